@@ -1,0 +1,222 @@
+"""SemanticKITTI semantic scene completion dataset (official tree layout).
+
+::
+
+    DATA_ROOT/sequences/XX/velodyne/NNNNNN.bin
+                          /labels/NNNNNN.label
+                          /voxels/NNNNNN.{bin,label,invalid,occluded}
+                          /calib.txt, poses.txt
+    PSEUDO_LABEL_ROOT/sequences/XX/predictions/NNNNNN.label   (optional)
+"""
+import os
+import os.path as osp
+from typing import Callable, Dict, List, Optional, Sequence, Union
+
+import numpy as np
+from mmengine.dataset import BaseDataset
+from mmengine.logging import print_log
+
+from ..core.grid import SEMANTIC_KITTI_GRID, detect_z_offset
+from ..core.label_map import SEMANTIC_KITTI, LabelMap
+from ..fileio import SSCDataError, read_poses, read_scan, read_voxel_mask
+from ..registry import DATASETS, TRANSFORMS
+
+__all__ = ['SemanticKittiSSCDataset', 'SPLITS', 'list_frames']
+
+SPLITS: Dict[str, List[str]] = {
+    'train': ['00', '01', '02', '03', '04', '05', '06', '07', '09', '10'],
+    'val': ['08'],
+    'test': [f'{i:02d}' for i in range(11, 22)],
+}
+SPLITS['trainval'] = sorted(SPLITS['train'] + SPLITS['val'])
+
+DEMO_HINT = ('Set `data_root` (e.g. --cfg-options '
+             'train_dataloader.dataset.data_root=/path/to/semantickitti/dataset) '
+             'to a SemanticKITTI tree, or use the built-in demo data: '
+             '`python tools/make_demo_data.py data/sscp_demo` and a '
+             'configs/demo/*.py config.')
+
+
+def _stems(directory: str, suffix: str) -> set:
+    if not osp.isdir(directory):
+        return set()
+    return {f[:-len(suffix)] for f in os.listdir(directory)
+            if f.endswith(suffix) and not f.startswith('.')}
+
+
+def list_frames(seq_dir: str) -> List[str]:
+    """Frame ids (``'000000'``...) of a sequence that have voxel files."""
+    return sorted(_stems(osp.join(seq_dir, 'voxels'), '.bin'))
+
+
+@DATASETS.register_module()
+class SemanticKittiSSCDataset(BaseDataset):
+    """SemanticKITTI-format SSC dataset.
+
+    Frames are those with a ``voxels/NNNNNN.bin`` file (every 5th scan in the
+    official release). Each data info carries every path a transform may
+    need; paths of files that do not exist are ``None`` (the test split has
+    no labels).
+
+    Args:
+        data_root: Root holding ``sequences/``.
+        split: ``'train'`` (00-07, 09, 10), ``'val'`` (08), ``'test'``
+            (11-21) or ``'trainval'``. Ignored when ``sequences`` is given.
+        sequences: Explicit sequence ids (``['00', '08']`` or ints).
+        z_offset: Voxel layer shift of the data: 0 (v1.1), 1 (old v1.0) or
+            ``'auto'`` to detect it from the first frame with a scan and a
+            ``voxels/*.bin`` (see ``tools/check_dataset.py``).
+        pseudo_label_root: Root of per-point segmentor predictions.
+        pseudo_label_pattern: Path of a frame's predictions relative to
+            ``pseudo_label_root``, formatted with ``seq`` and ``frame``.
+        label_config: Optional ``semantic-kitti.yaml``-format file for data
+            with other label maps; SemanticKITTI's maps by default.
+        max_frames: Keep only the first N frames (quick experiments).
+        pipeline: Transforms.
+        test_mode: mmengine test mode flag.
+        **kwargs: Passed to :class:`mmengine.dataset.BaseDataset`.
+
+    Examples:
+        >>> ds = SemanticKittiSSCDataset(
+        ...     data_root='data/sscp_demo', split='val')  # doctest: +SKIP
+        >>> info = ds.get_data_info(0)  # doctest: +SKIP
+        >>> info['lidar_path']  # doctest: +SKIP
+        'data/sscp_demo/sequences/08/velodyne/000000.bin'
+    """
+
+    METAINFO = SEMANTIC_KITTI.metainfo()
+
+    def __init__(self,
+                 data_root: str = '',
+                 split: str = 'train',
+                 sequences: Optional[Sequence[Union[str, int]]] = None,
+                 z_offset: Union[int, str] = 0,
+                 pseudo_label_root: Optional[str] = None,
+                 pseudo_label_pattern: str =
+                 'sequences/{seq}/predictions/{frame}.label',
+                 label_config: Optional[str] = None,
+                 max_frames: Optional[int] = None,
+                 pipeline: Sequence[Union[dict, Callable]] = (),
+                 test_mode: bool = False,
+                 **kwargs) -> None:
+        if sequences is None:
+            if split not in SPLITS:
+                raise ValueError(f'unknown split {split!r}; choose one of '
+                                 f'{sorted(SPLITS)} or pass `sequences`')
+            sequences = SPLITS[split]
+        self.split = split
+        self.sequences = [f'{int(s):02d}' if str(s).isdigit() else str(s)
+                          for s in sequences]
+        if not (z_offset == 'auto' or z_offset in (0, 1, -1)):
+            raise ValueError(f"z_offset must be 0, 1 or 'auto', got {z_offset!r}")
+        self.z_offset = z_offset
+        self.pseudo_label_root = pseudo_label_root
+        self.pseudo_label_pattern = pseudo_label_pattern
+        self.max_frames = max_frames
+        self.label_map: LabelMap = (LabelMap.from_yaml(label_config)
+                                    if label_config else SEMANTIC_KITTI)
+        metainfo = kwargs.pop('metainfo', None) or self.label_map.metainfo()
+        # Build through our registry so the dataset works without a default
+        # scope too (other scopes stay reachable as 'mmcv.X', 'mmdet3d.X').
+        pipeline = [TRANSFORMS.build(t) if isinstance(t, dict) else t
+                    for t in pipeline]
+        super().__init__(ann_file='', data_root=data_root, metainfo=metainfo,
+                         pipeline=pipeline, test_mode=test_mode, **kwargs)
+
+    # ------------------------------------------------------------------ #
+    def load_data_list(self) -> List[dict]:
+        """Scan the tree and build one data info per frame with voxel files."""
+        root = self.data_root
+        seq_root = osp.join(root, 'sequences')
+        if not osp.isdir(seq_root):
+            raise FileNotFoundError(
+                f'SemanticKittiSSCDataset: {seq_root!r} does not exist. '
+                + DEMO_HINT)
+        data_list: List[dict] = []
+        missing_seqs = []
+        for seq in self.sequences:
+            seq_dir = osp.join(seq_root, seq)
+            frames = list_frames(seq_dir)
+            if not frames:
+                missing_seqs.append(seq)
+                continue
+            data_list.extend(self._sequence_infos(seq, seq_dir, frames))
+        if missing_seqs:
+            print_log(f'sequences without voxels/*.bin under {seq_root}: '
+                      f'{missing_seqs}', logger='current', level=30)
+        if not data_list:
+            raise FileNotFoundError(
+                f'SemanticKittiSSCDataset: no frame with voxels/*.bin in '
+                f'sequences {self.sequences} under {seq_root}. ' + DEMO_HINT)
+        if self.max_frames is not None:
+            data_list = data_list[:int(self.max_frames)]
+        z_offset = (self._detect_z_offset(data_list)
+                    if self.z_offset == 'auto' else int(self.z_offset))
+        for i, info in enumerate(data_list):
+            info['sample_idx'] = i
+            info['z_offset'] = z_offset
+        return data_list
+
+    def _sequence_infos(self, seq: str, seq_dir: str,
+                        frames: List[str]) -> List[dict]:
+        vel = _stems(osp.join(seq_dir, 'velodyne'), '.bin')
+        lab = _stems(osp.join(seq_dir, 'labels'), '.label')
+        vox_dir = osp.join(seq_dir, 'voxels')
+        vox = {s: _stems(vox_dir, '.' + s)
+               for s in ('label', 'invalid', 'occluded')}
+        poses_path = osp.join(seq_dir, 'poses.txt')
+        poses = read_poses(poses_path) if osp.isfile(poses_path) else None
+        calib_path = osp.join(seq_dir, 'calib.txt')
+        infos = []
+        for frame in frames:
+            def path(sub, stem_set, suffix):
+                return (osp.join(seq_dir, sub, frame + suffix)
+                        if frame in stem_set else None)
+
+            pseudo = None
+            if self.pseudo_label_root:
+                pseudo = osp.join(self.pseudo_label_root,
+                                  self.pseudo_label_pattern.format(
+                                      seq=seq, frame=frame))
+            pose = None
+            if poses is not None and int(frame) < len(poses):
+                pose = poses[int(frame)]
+            infos.append(dict(
+                sequence=seq,
+                frame_id=frame,
+                token=f'{seq}/{frame}',
+                lidar_path=path('velodyne', vel, '.bin'),
+                pts_semantic_mask_path=path('labels', lab, '.label'),
+                pseudo_label_path=pseudo,
+                voxel_bin_path=osp.join(vox_dir, frame + '.bin'),
+                voxel_label_path=path('voxels', vox['label'], '.label'),
+                voxel_invalid_path=path('voxels', vox['invalid'], '.invalid'),
+                voxel_occluded_path=path('voxels', vox['occluded'],
+                                         '.occluded'),
+                calib_path=calib_path if osp.isfile(calib_path) else None,
+                poses_path=poses_path if poses is not None else None,
+                pose=pose,
+            ))
+        return infos
+
+    def _detect_z_offset(self, data_list: List[dict]) -> int:
+        for info in data_list:
+            if info['lidar_path'] is None:
+                continue
+            ious = detect_z_offset(read_scan(info['lidar_path']),
+                                   read_voxel_mask(info['voxel_bin_path']),
+                                   SEMANTIC_KITTI_GRID)
+            best = max(ious, key=ious.get)
+            print_log(f'z_offset=auto: {info["token"]} IoU per offset '
+                      f'{ {k: round(v, 3) for k, v in ious.items()} } -> '
+                      f'{best}', logger='current')
+            return best
+        raise SSCDataError("z_offset='auto' needs at least one frame with "
+                           'both velodyne/*.bin and voxels/*.bin under '
+                           f'{self.data_root}')
+
+    def get_data_info(self, idx: int) -> dict:
+        """Data info of frame ``idx`` (a copy; includes ``label_map``)."""
+        info = super().get_data_info(idx)
+        info['label_map'] = self.label_map
+        return info

@@ -1,0 +1,12 @@
+"""File formats of SemanticKITTI SSC data."""
+from .semantickitti import (SSCDataError, atomic_save_npy, atomic_write_bytes,
+                            pack_bits, read_calib, read_point_labels,
+                            read_poses, read_scan, read_voxel_labels,
+                            read_voxel_mask, unpack_bits, write_point_labels,
+                            write_scan, write_voxel_labels, write_voxel_mask)
+
+__all__ = ['SSCDataError', 'atomic_save_npy', 'atomic_write_bytes',
+           'pack_bits', 'read_calib', 'read_point_labels', 'read_poses',
+           'read_scan', 'read_voxel_labels', 'read_voxel_mask', 'unpack_bits',
+           'write_point_labels', 'write_scan', 'write_voxel_labels',
+           'write_voxel_mask']

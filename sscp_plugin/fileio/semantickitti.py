@@ -1,0 +1,264 @@
+"""Readers and writers of the SemanticKITTI (SSC) file formats.
+
+Every reader checks size and dtype and raises :class:`SSCDataError` naming
+the file; every writer is atomic (temp file in the same directory, then
+``os.replace``), so a crash never leaves a half-written file behind.
+
+=====================  ==========================================  ==========
+file                   content                                     reader
+=====================  ==========================================  ==========
+``velodyne/*.bin``     float32 x, y, z, remission per point        read_scan
+``labels/*.label``     uint32 per point, lower 16 bits = raw id    read_point_labels
+``voxels/*.bin``       packed bits (MSB first) 256*256*32, [x,y,z]  read_voxel_mask
+``.invalid/.occluded`` same packing                                read_voxel_mask
+``voxels/*.label``     uint16 raw id per voxel, [x,y,z]            read_voxel_labels
+=====================  ==========================================  ==========
+
+Examples:
+    >>> import numpy as np, tempfile, os
+    >>> from sscp_plugin.fileio import write_scan, read_scan
+    >>> path = os.path.join(tempfile.mkdtemp(), '000000.bin')
+    >>> write_scan(path, np.zeros((3, 4), np.float32))
+    >>> read_scan(path).shape
+    (3, 4)
+"""
+import os
+import os.path as osp
+import tempfile
+from typing import Optional, Sequence, Tuple
+
+import numpy as np
+from mmengine.fileio import get as fileio_get
+
+__all__ = ['SSCDataError', 'atomic_write_bytes', 'read_scan', 'write_scan',
+           'read_point_labels', 'write_point_labels', 'read_voxel_mask',
+           'write_voxel_mask', 'read_voxel_labels', 'write_voxel_labels',
+           'pack_bits', 'unpack_bits', 'atomic_save_npy', 'read_poses',
+           'read_calib']
+
+DEFAULT_DIMS: Tuple[int, int, int] = (256, 256, 32)
+
+
+class SSCDataError(ValueError):
+    """A data file is missing, truncated or holds values it must not."""
+
+
+def _read_bytes(path: str, backend_args: Optional[dict] = None) -> bytes:
+    if '://' not in str(path) and not osp.isfile(path):
+        raise SSCDataError(f'{path}: file not found')
+    try:
+        return fileio_get(path, backend_args=backend_args)
+    except (OSError, ValueError) as e:
+        raise SSCDataError(f'{path}: cannot read ({e})') from e
+
+
+def atomic_write_bytes(path: str, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically (temp file + rename).
+
+    Parent directories are created. On any failure the temp file is removed
+    and ``path`` keeps its previous content (or stays absent).
+    """
+    path = os.fspath(path)
+    parent = osp.dirname(osp.abspath(path))
+    os.makedirs(parent, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f'.{osp.basename(path)}.',
+                               suffix='.tmp', dir=parent)
+    try:
+        with os.fdopen(fd, 'wb') as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if osp.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def atomic_save_npy(path: str, array: np.ndarray) -> None:
+    """``np.save`` through :func:`atomic_write_bytes`."""
+    import io
+    buf = io.BytesIO()
+    np.save(buf, np.ascontiguousarray(array), allow_pickle=False)
+    atomic_write_bytes(path, buf.getvalue())
+
+
+# --------------------------------------------------------------------------- #
+# scans and point labels
+def read_scan(path: str, backend_args: Optional[dict] = None) -> np.ndarray:
+    """Read a ``velodyne/*.bin`` scan.
+
+    Returns:
+        np.ndarray: (N, 4) float32 — x, y, z, remission.
+
+    Raises:
+        SSCDataError: missing file or size not a multiple of 16 bytes.
+    """
+    data = _read_bytes(path, backend_args)
+    if len(data) % 16:
+        raise SSCDataError(
+            f'{path}: scan size {len(data)} bytes is not a multiple of 16 '
+            '(4 float32 per point); the file is truncated or not a '
+            'velodyne scan')
+    return np.frombuffer(data, dtype=np.float32).reshape(-1, 4).copy()
+
+
+def write_scan(path: str, points: np.ndarray) -> None:
+    """Write an (N, 4) float32 scan atomically."""
+    points = np.asarray(points)
+    if points.ndim != 2 or points.shape[1] != 4:
+        raise SSCDataError(f'{path}: a scan must be (N, 4), got {points.shape}')
+    atomic_write_bytes(path, points.astype(np.float32).tobytes())
+
+
+def read_point_labels(path: str, num_points: Optional[int] = None,
+                      backend_args: Optional[dict] = None,
+                      semantic_only: bool = True) -> np.ndarray:
+    """Read a per-point ``.label`` file (uint32).
+
+    Args:
+        path: File path.
+        num_points: Expected count (that of the scan); checked when given.
+        semantic_only: Return the raw semantic id (lower 16 bits) as uint16
+            instead of the full uint32 value.
+
+    Raises:
+        SSCDataError: missing file, size not a multiple of 4, or a count that
+            differs from ``num_points``.
+    """
+    data = _read_bytes(path, backend_args)
+    if len(data) % 4:
+        raise SSCDataError(f'{path}: label size {len(data)} bytes is not a '
+                           'multiple of 4 (one uint32 per point)')
+    labels = np.frombuffer(data, dtype=np.uint32)
+    if num_points is not None and labels.size != num_points:
+        raise SSCDataError(f'{path}: {labels.size} labels for a scan of '
+                           f'{num_points} points')
+    if semantic_only:
+        return (labels & 0xFFFF).astype(np.uint16)
+    return labels.copy()
+
+
+def write_point_labels(path: str, raw_labels: np.ndarray,
+                       instance: Optional[np.ndarray] = None) -> None:
+    """Write per-point raw ids (and optional instance ids) as uint32."""
+    raw = np.asarray(raw_labels)
+    if raw.ndim != 1:
+        raise SSCDataError(f'{path}: labels must be 1-D, got {raw.shape}')
+    if raw.size and (raw.min() < 0 or raw.max() >= 2**16):
+        raise SSCDataError(f'{path}: raw ids must fit in 16 bits')
+    out = raw.astype(np.uint32)
+    if instance is not None:
+        out |= (np.asarray(instance).astype(np.uint32) << 16)
+    atomic_write_bytes(path, out.tobytes())
+
+
+# --------------------------------------------------------------------------- #
+# voxel files
+def pack_bits(mask: np.ndarray) -> np.ndarray:
+    """Pack a boolean ``[x, y, z]`` grid MSB-first into uint8 (official format)."""
+    return np.packbits(np.asarray(mask, dtype=bool).reshape(-1),
+                       bitorder='big')
+
+
+def unpack_bits(packed: np.ndarray, dims: Sequence[int] = DEFAULT_DIMS
+                ) -> np.ndarray:
+    """Inverse of :func:`pack_bits`."""
+    n = int(np.prod(dims))
+    return np.unpackbits(packed, bitorder='big', count=n).astype(
+        bool).reshape(tuple(dims))
+
+
+def read_voxel_mask(path: str, dims: Sequence[int] = DEFAULT_DIMS,
+                    backend_args: Optional[dict] = None) -> np.ndarray:
+    """Read a packed voxel file (``.bin``, ``.invalid``, ``.occluded``).
+
+    Returns:
+        np.ndarray: bool array of shape ``dims`` in ``[x, y, z]`` order.
+    """
+    data = _read_bytes(path, backend_args)
+    expected = int(np.prod(dims)) // 8
+    if len(data) != expected:
+        raise SSCDataError(
+            f'{path}: packed voxel file has {len(data)} bytes, expected '
+            f'{expected} for a {tuple(dims)} grid (1 bit per voxel)')
+    return unpack_bits(np.frombuffer(data, dtype=np.uint8), dims)
+
+
+def write_voxel_mask(path: str, mask: np.ndarray) -> None:
+    """Write a boolean ``[x, y, z]`` grid in the packed official format."""
+    mask = np.asarray(mask)
+    if mask.size % 8:
+        raise SSCDataError(f'{path}: voxel count {mask.size} is not a '
+                           'multiple of 8')
+    atomic_write_bytes(path, pack_bits(mask).tobytes())
+
+
+def read_voxel_labels(path: str, dims: Sequence[int] = DEFAULT_DIMS,
+                      backend_args: Optional[dict] = None) -> np.ndarray:
+    """Read a voxel ``.label`` file (uint16 raw id per voxel).
+
+    Returns:
+        np.ndarray: uint16 array of shape ``dims`` (``[x, y, z]``).
+    """
+    data = _read_bytes(path, backend_args)
+    expected = int(np.prod(dims)) * 2
+    if len(data) != expected:
+        raise SSCDataError(
+            f'{path}: voxel label file has {len(data)} bytes, expected '
+            f'{expected} ({int(np.prod(dims))} uint16 values for a '
+            f'{tuple(dims)} grid)')
+    return np.frombuffer(data, dtype=np.uint16).reshape(tuple(dims)).copy()
+
+
+def write_voxel_labels(path: str, labels: np.ndarray) -> None:
+    """Write a ``[x, y, z]`` grid of raw ids as uint16 (predictions, GT)."""
+    labels = np.asarray(labels)
+    if labels.size and (labels.min() < 0 or labels.max() >= 2**16):
+        raise SSCDataError(f'{path}: voxel labels must fit in uint16')
+    atomic_write_bytes(path, labels.astype(np.uint16).tobytes())
+
+
+# --------------------------------------------------------------------------- #
+# poses and calibration
+def read_poses(path: str) -> np.ndarray:
+    """Read ``poses.txt`` (12 floats per line) as (N, 4, 4) float64."""
+    rows = []
+    with open(path, encoding='utf-8') as f:
+        for lineno, line in enumerate(f, 1):
+            if not line.strip():
+                continue
+            vals = line.split()
+            if len(vals) != 12:
+                raise SSCDataError(f'{path}:{lineno}: expected 12 numbers, '
+                                   f'got {len(vals)}')
+            rows.append([float(v) for v in vals])
+    poses = np.tile(np.eye(4), (len(rows), 1, 1))
+    if rows:
+        poses[:, :3, :] = np.asarray(rows).reshape(-1, 3, 4)
+    return poses
+
+
+def read_calib(path: str) -> dict:
+    """Read ``calib.txt`` into ``{name: (3, 4) or (4, 4) array}``.
+
+    ``Tr`` (velodyne → camera 0) is returned as a 4x4 matrix.
+    """
+    calib = {}
+    with open(path, encoding='utf-8') as f:
+        for lineno, line in enumerate(f, 1):
+            if ':' not in line:
+                continue
+            key, vals = line.split(':', 1)
+            try:
+                mat = np.array([float(v) for v in vals.split()])
+            except ValueError as e:
+                raise SSCDataError(f'{path}:{lineno}: {e}') from e
+            if mat.size != 12:
+                raise SSCDataError(f'{path}:{lineno}: {key} has {mat.size} '
+                                   'values, expected 12')
+            mat = mat.reshape(3, 4)
+            if key.strip() == 'Tr':
+                mat = np.vstack([mat, [0, 0, 0, 1]])
+            calib[key.strip()] = mat
+    return calib

@@ -1,0 +1,64 @@
+"""Registries of ``sscp_plugin`` (scope ``sscp``).
+
+Every node is a child of the mmengine root registry of the same name, so a
+config with ``default_scope='sscp'`` finds our modules directly, and a config
+of any other scope (mmdet3d, mmdet, ...) reaches them as ``'sscp.<Name>'``.
+``locations`` lets mmengine import the defining modules lazily the first time
+a registry builds, so ``custom_imports`` is the only line a config needs.
+
+Examples:
+    >>> from sscp_plugin.registry import TRANSFORMS
+    >>> TRANSFORMS.scope
+    'sscp'
+"""
+from mmengine.registry import DATA_SAMPLERS as MMENGINE_DATA_SAMPLERS
+from mmengine.registry import DATASETS as MMENGINE_DATASETS
+from mmengine.registry import EVALUATOR as MMENGINE_EVALUATOR
+from mmengine.registry import HOOKS as MMENGINE_HOOKS
+from mmengine.registry import LOOPS as MMENGINE_LOOPS
+from mmengine.registry import METRICS as MMENGINE_METRICS
+from mmengine.registry import MODEL_WRAPPERS as MMENGINE_MODEL_WRAPPERS
+from mmengine.registry import MODELS as MMENGINE_MODELS
+from mmengine.registry import OPTIM_WRAPPERS as MMENGINE_OPTIM_WRAPPERS
+from mmengine.registry import OPTIMIZERS as MMENGINE_OPTIMIZERS
+from mmengine.registry import PARAM_SCHEDULERS as MMENGINE_PARAM_SCHEDULERS
+from mmengine.registry import TRANSFORMS as MMENGINE_TRANSFORMS
+from mmengine.registry import VISBACKENDS as MMENGINE_VISBACKENDS
+from mmengine.registry import VISUALIZERS as MMENGINE_VISUALIZERS
+from mmengine.registry import WEIGHT_INITIALIZERS as MMENGINE_WEIGHT_INITIALIZERS
+from mmengine.registry import Registry
+
+SCOPE = 'sscp'
+
+DATASETS = Registry('dataset', parent=MMENGINE_DATASETS, scope=SCOPE,
+                    locations=['sscp_plugin.datasets'])
+DATA_SAMPLERS = Registry('data sampler', parent=MMENGINE_DATA_SAMPLERS,
+                         scope=SCOPE, locations=['sscp_plugin.datasets'])
+TRANSFORMS = Registry('transform', parent=MMENGINE_TRANSFORMS, scope=SCOPE,
+                      locations=['sscp_plugin.datasets.transforms'])
+MODELS = Registry('model', parent=MMENGINE_MODELS, scope=SCOPE,
+                  locations=['sscp_plugin.models'])
+MODEL_WRAPPERS = Registry('model_wrapper', parent=MMENGINE_MODEL_WRAPPERS,
+                          scope=SCOPE, locations=['sscp_plugin.models'])
+WEIGHT_INITIALIZERS = Registry('weight initializer',
+                               parent=MMENGINE_WEIGHT_INITIALIZERS,
+                               scope=SCOPE, locations=['sscp_plugin.models'])
+METRICS = Registry('metric', parent=MMENGINE_METRICS, scope=SCOPE,
+                   locations=['sscp_plugin.evaluation'])
+EVALUATOR = Registry('evaluator', parent=MMENGINE_EVALUATOR, scope=SCOPE,
+                     locations=['sscp_plugin.evaluation'])
+HOOKS = Registry('hook', parent=MMENGINE_HOOKS, scope=SCOPE,
+                 locations=['sscp_plugin.engine'])
+LOOPS = Registry('loop', parent=MMENGINE_LOOPS, scope=SCOPE,
+                 locations=['sscp_plugin.engine'])
+OPTIMIZERS = Registry('optimizer', parent=MMENGINE_OPTIMIZERS, scope=SCOPE,
+                      locations=['sscp_plugin.engine'])
+OPTIM_WRAPPERS = Registry('optim_wrapper', parent=MMENGINE_OPTIM_WRAPPERS,
+                          scope=SCOPE, locations=['sscp_plugin.engine'])
+PARAM_SCHEDULERS = Registry('parameter scheduler',
+                            parent=MMENGINE_PARAM_SCHEDULERS, scope=SCOPE,
+                            locations=['sscp_plugin.engine'])
+VISUALIZERS = Registry('visualizer', parent=MMENGINE_VISUALIZERS, scope=SCOPE,
+                       locations=['sscp_plugin.visualization'])
+VISBACKENDS = Registry('vis_backend', parent=MMENGINE_VISBACKENDS, scope=SCOPE,
+                       locations=['sscp_plugin.visualization'])

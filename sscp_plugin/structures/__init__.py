@@ -1,0 +1,4 @@
+"""Data structures."""
+from .ssc_data_sample import SSCDataSample
+
+__all__ = ['SSCDataSample']
