@@ -8,7 +8,8 @@ in the official files); backbones permute inside their own wrappers.
 ``z_offset`` handles the two published versions of the voxel data: the
 re-generated v1.1 data (``z_offset=0``) and the old v1.0 data whose voxels are
 shifted one layer up (``z_offset=1``, PRBonn/semantic-kitti-api issue 49).
-A point at height ``z`` falls into layer ``floor((z + 2) / 0.2) + z_offset``.
+A point at height ``z`` in ``[-2, 4.4)`` falls into layer
+``floor((z + 2) / 0.2) + z_offset`` and is dropped if that is >= 32.
 
 Examples:
     >>> import numpy as np
@@ -98,9 +99,13 @@ class VoxelGrid:
         finite = np.isfinite(rel).all(axis=1)
         rel[~finite] = -1
         idx = rel.astype(np.int64)
+        dims = np.asarray(self.dims)
+        # The metric extent is filtered first, then the layer shift applied:
+        # with z_offset=1 (v1.0 data) layer 0 stays empty and points of the
+        # top 0.2 m fall out, exactly like the official v1.0 voxels.
+        keep = finite & (idx >= 0).all(axis=1) & (idx < dims).all(axis=1)
         idx[:, 2] += self.z_offset
-        keep = finite & (idx >= 0).all(axis=1) & (
-            idx < np.asarray(self.dims)).all(axis=1)
+        keep &= (idx[:, 2] >= 0) & (idx[:, 2] < dims[2])
         return idx, keep
 
     def flat_index(self, idx: np.ndarray) -> np.ndarray:

@@ -31,6 +31,10 @@ def test_points_to_voxels_bounds_and_offset():
     # v1.0 shift: one layer up, so the top layer falls out of the grid.
     assert idx1[0].tolist() == [0, 0, 1]
     assert not keep1[4]
+    # ... and points just below the extent do not enter layer 0.
+    _, keep_low = SEMANTIC_KITTI_GRID.with_z_offset(1).points_to_voxels(
+        np.array([[5.0, 0.0, -2.1]]))
+    assert not keep_low[0]
 
 
 def test_flat_index_matches_numpy_ravel():
