@@ -1,4 +1,10 @@
 """Data transforms (registered in ``sscp_plugin.registry.TRANSFORMS``)."""
+from .augment import RandomFlipSSC
+from .crop import RandomCropSSC
+from .formatting import PackSSCInputs
 from .loading import LoadLidarScan, LoadSSCTarget, LoadVoxelOccupancy
+from .priors import BuildPriorTensor, LoadPseudoLabels, RaycastVisibility
 
-__all__ = ['LoadLidarScan', 'LoadSSCTarget', 'LoadVoxelOccupancy']
+__all__ = ['LoadLidarScan', 'LoadSSCTarget', 'LoadVoxelOccupancy',
+           'LoadPseudoLabels', 'RaycastVisibility', 'BuildPriorTensor',
+           'RandomFlipSSC', 'RandomCropSSC', 'PackSSCInputs']

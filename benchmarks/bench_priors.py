@@ -1,0 +1,191 @@
+"""Time the three input priors on a real scan and check them against the
+straightforward numpy implementation (``tests/reference_priors.py``).
+
+Reported (wall-clock medians after warm-up, plus the 10th percentile, which
+is closer to the quiet-machine figure on a shared box):
+
+* ``RaycastVisibility`` (delta 0.2 m, 5x5x5 safety margin), numba, N threads
+  and 1 thread;
+* the whole prior path: read scan + labels -> LoadPseudoLabels ->
+  RaycastVisibility -> BuildPriorTensor (starting from file paths);
+* the torch path on CPU (and on CUDA when available, synchronized);
+* the reference implementation side by side: speed ratio and the fraction of
+  identical voxel states (visibility and the 21-state prior).
+
+Usage::
+
+    python benchmarks/bench_priors.py                 # 2 threads, real scan
+    python benchmarks/bench_priors.py --threads 1 --iters 50
+    python benchmarks/bench_priors.py --scan S.bin --labels S.label \\
+        --z-offset 0
+"""
+import argparse
+import os
+import os.path as osp
+import statistics
+import sys
+import time
+from typing import Callable, Dict, List
+
+REPO = osp.dirname(osp.dirname(osp.abspath(__file__)))
+DEFAULT_ROOT = osp.normpath(osp.join(REPO, '..', 'shared', 'data',
+                                     'semantickitti_mini', 'sequences', '00'))
+
+
+def parse_args() -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    p.add_argument('--scan', default=osp.join(DEFAULT_ROOT, 'velodyne',
+                                              '000000.bin'))
+    p.add_argument('--labels', default=osp.join(DEFAULT_ROOT, 'labels',
+                                                '000000.label'))
+    p.add_argument('--z-offset', type=int, default=1,
+                   help='voxel layer shift of the data (1 for the v1.0 '
+                        'sample, 0 for v1.1)')
+    p.add_argument('--threads', type=int, default=2)
+    p.add_argument('--iters', type=int, default=30)
+    p.add_argument('--ref-iters', type=int, default=3)
+    p.add_argument('--safety-margin', type=int, default=5)
+    p.add_argument('--no-torch', action='store_true',
+                   help='skip the torch paths')
+    return p.parse_args()
+
+
+def timeit(fn: Callable[[], object], iters: int, sync: Callable = None
+           ) -> Dict[str, float]:
+    """Wall-clock statistics (ms) of ``iters`` calls after one warm-up."""
+    fn()
+    if sync:
+        sync()
+    wall: List[float] = []
+    cpu: List[float] = []
+    for _ in range(iters):
+        t0, c0 = time.perf_counter(), time.process_time()
+        fn()
+        if sync:
+            sync()
+        wall.append((time.perf_counter() - t0) * 1e3)
+        cpu.append((time.process_time() - c0) * 1e3)
+    wall.sort()
+    return dict(median=statistics.median(wall),
+                p10=wall[max(0, int(0.1 * len(wall)) - 1)],
+                cpu=statistics.median(cpu), n=iters)
+
+
+def main() -> None:
+    args = parse_args()
+    os.environ.setdefault('NUMBA_NUM_THREADS', str(max(args.threads, 1)))
+    sys.path.insert(0, REPO)
+    import numba
+    import numpy as np
+    import torch
+
+    import sscp_plugin  # noqa: F401  (picks numba's fork-safe layer first)
+    numba.set_num_threads(min(args.threads, numba.config.NUMBA_NUM_THREADS))
+    torch.set_num_threads(args.threads)
+
+    from mmcv.transforms import Compose
+
+    from sscp_plugin.core.grid import SEMANTIC_KITTI_GRID
+    from sscp_plugin.datasets.transforms import (BuildPriorTensor,
+                                                 LoadPseudoLabels,
+                                                 RaycastVisibility)
+    from sscp_plugin.fileio import read_scan
+    from sscp_plugin.ops import raycast_visibility_torch
+    from tests.reference_priors import reference_prior, reference_visibility
+
+    if not osp.isfile(args.scan):
+        sys.exit(f'{args.scan}: scan not found (pass --scan / --labels)')
+    load0 = os.getloadavg()
+    grid = SEMANTIC_KITTI_GRID.with_z_offset(args.z_offset)
+    info = dict(lidar_path=args.scan, pts_semantic_mask_path=args.labels,
+                z_offset=args.z_offset, token=osp.basename(args.scan))
+    t0 = time.perf_counter()
+    ray = RaycastVisibility(safety_margin=args.safety_margin)
+    ray_1t = RaycastVisibility(safety_margin=args.safety_margin,
+                               parallel=False)
+    first = ray(dict(points=read_scan(args.scan), z_offset=args.z_offset))
+    first_ms = (time.perf_counter() - t0) * 1e3
+    path = Compose([dict(type='sscp.LoadLidarScan'),
+                    LoadPseudoLabels(source='gt'), ray, BuildPriorTensor()])
+    frame = path(dict(info))
+    points, labels = frame['points'], frame['pts_semantic_mask']
+
+    rows = []
+    res = timeit(lambda: ray(dict(points=points, z_offset=args.z_offset)),
+                 args.iters)
+    rows.append((f'RaycastVisibility, numba, {args.threads} threads', res))
+    ray_ms = res['median']
+    res = timeit(lambda: ray_1t(dict(points=points, z_offset=args.z_offset)),
+                 args.iters)
+    rows.append(('RaycastVisibility, numba, 1 thread', res))
+    build = BuildPriorTensor()
+    res = timeit(lambda: build(dict(points=points, pts_semantic_mask=labels,
+                                    visibility=frame['visibility'],
+                                    z_offset=args.z_offset)), args.iters)
+    rows.append(('BuildPriorTensor (21 states)', res))
+    res = timeit(lambda: path(dict(info)), args.iters)
+    rows.append(('whole path: read scan + labels -> 3 transforms', res))
+    path_ms = res['median']
+    if not args.no_torch:
+        tp = torch.from_numpy(points)
+        res = timeit(lambda: raycast_visibility_torch(
+            tp, grid, safety_margin=args.safety_margin),
+            max(3, args.iters // 6))
+        rows.append((f'raycast torch path, CPU, {args.threads} threads', res))
+        if torch.cuda.is_available():
+            tc = tp.cuda()
+            res = timeit(lambda: raycast_visibility_torch(
+                tc, grid, safety_margin=args.safety_margin), args.iters,
+                sync=torch.cuda.synchronize)
+            rows.append((f'raycast torch path, CUDA '
+                         f'({torch.cuda.get_device_name()})', res))
+    ref_vis = reference_visibility(points, grid,
+                                   safety_margin=args.safety_margin)
+    res = timeit(lambda: reference_visibility(
+        points, grid, safety_margin=args.safety_margin),
+        max(1, args.ref_iters - 1))
+    rows.append(('reference numpy visibility', res))
+    ref_ms = res['median']
+    ref_prior = reference_prior(points, labels, grid, ref_vis)
+    load1 = os.getloadavg()
+
+    vis_same = float((frame['visibility'] == ref_vis).mean())
+    prior_same = float((frame['prior'] == ref_prior).mean())
+    torch_same = float('nan')
+    if not args.no_torch:
+        torch_same = float((raycast_visibility_torch(
+            torch.from_numpy(points), grid,
+            safety_margin=args.safety_margin).numpy()
+            == frame['visibility']).mean())
+
+    print(f'\nscan {args.scan}: {len(points):,} points, z_offset '
+          f'{args.z_offset}, delta 0.2 m, safety margin {args.safety_margin}; '
+          f'numba {numba.__version__} ({numba.threading_layer()}), '
+          f'torch {torch.__version__}, {os.cpu_count()} CPUs, load average '
+          f'{load0[0]:.2f} before / {load1[0]:.2f} after')
+    print(f'first RaycastVisibility call (kernels from the disk cache or '
+          f'compiled): {first_ms:.0f} ms\n')
+    print('| what | median ms | p10 ms | CPU ms | runs |')
+    print('|---|---:|---:|---:|---:|')
+    for name, r in rows:
+        print(f'| {name} | {r["median"]:.1f} | {r["p10"]:.1f} | '
+              f'{r["cpu"]:.1f} | {r["n"]} |')
+    counts = np.bincount(frame['visibility'].ravel(), minlength=3)
+    print()
+    print('| check | value | target |')
+    print('|---|---:|---:|')
+    print(f'| RaycastVisibility median | {ray_ms:.1f} ms | <= 20 ms |')
+    print(f'| whole prior path median | {path_ms:.1f} ms | <= 40 ms |')
+    print(f'| speed-up over the reference (visibility) | '
+          f'{ref_ms / ray_ms:.0f}x | >= 35x |')
+    print(f'| identical visibility voxels vs reference | {vis_same:.5%} | '
+          '>= 99.9 % |')
+    print(f'| identical prior states vs reference | {prior_same:.5%} | '
+          '>= 99.9 % |')
+    print(f'| identical voxels torch vs numba | {torch_same:.5%} | 100 % |')
+    print(f'| visibility voxels unknown / empty / occupied | '
+          f'{counts[0]:,} / {counts[1]:,} / {counts[2]:,} | |')
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,189 @@
+"""The one module that owns the state ids of the input prior grid ``V``.
+
+``BuildPriorTensor`` writes these ids, the models' data preprocessors expand
+them to one-hot channels (channel order = state order), so every producer
+and consumer imports them from here.
+
+Two kinds of codes live here and must not be confused:
+
+* **visibility codes** — the values of the ``visibility`` grid written by
+  ``RaycastVisibility``: 0 = unknown, 1 = empty, 2 = occupied;
+* **prior state ids** — the values of the ``prior`` grid, which depend on
+  which priors are on:
+
+  ======================  ===================================  ==========
+  priors                  state ids                            num_states
+  ======================  ===================================  ==========
+  semantics + visibility  class c in 1..C -> c - 1,            C + 2 (21)
+                          EMPTY = C, UNKNOWN = C + 1
+  semantics only          same ids; EMPTY is reserved but      C + 2 (21)
+                          never written (both semantic
+                          variants share one channel layout)
+  visibility only         OCCUPIED 0, EMPTY 1, UNKNOWN 2       3
+  neither (baseline)      OCCUPIED 0, UNKNOWN 1                2
+  ======================  ===================================  ==========
+
+  The vanilla baseline is the paper's 2-state {occupied, unknown} input; a
+  backbone that wants binary occupancy uses channel ``OCCUPIED`` (= 0).
+
+Examples:
+    >>> from sscp_plugin.core.prior_states import (prior_states,
+    ...                                            num_prior_states)
+    >>> num_prior_states(semantic=True, visibility=True)
+    21
+    >>> s = prior_states(semantic=True, visibility=True)
+    >>> s.class_state(1), s.empty, s.unknown
+    (0, 19, 20)
+    >>> prior_states(semantic=False, visibility=False).unknown
+    1
+"""
+from dataclasses import dataclass
+from typing import List, Optional, Sequence
+
+__all__ = ['VISIBILITY_UNKNOWN', 'VISIBILITY_EMPTY', 'VISIBILITY_OCCUPIED',
+           'SEMANTIC_EMPTY', 'SEMANTIC_UNKNOWN', 'GEOMETRY_OCCUPIED',
+           'GEOMETRY_EMPTY', 'GEOMETRY_UNKNOWN', 'BASELINE_OCCUPIED',
+           'BASELINE_UNKNOWN', 'PriorStates', 'prior_states',
+           'num_prior_states']
+
+#: Visibility grid codes (``results['visibility']``).
+VISIBILITY_UNKNOWN = 0
+VISIBILITY_EMPTY = 1
+VISIBILITY_OCCUPIED = 2
+
+#: Prior state ids with semantics (SemanticKITTI, C = 19).
+SEMANTIC_EMPTY = 19
+SEMANTIC_UNKNOWN = 20
+#: Prior state ids with visibility but no semantics.
+GEOMETRY_OCCUPIED = 0
+GEOMETRY_EMPTY = 1
+GEOMETRY_UNKNOWN = 2
+#: Prior state ids of the vanilla baseline (no semantics, no visibility).
+BASELINE_OCCUPIED = 0
+BASELINE_UNKNOWN = 1
+
+
+@dataclass(frozen=True)
+class PriorStates:
+    """State-id layout of a prior configuration.
+
+    Args:
+        semantic: Occupied voxels carry a class (majority vote).
+        visibility: Ray-cast free space is marked EMPTY.
+        num_classes: Number of semantic classes C, without "empty" (19 on
+            SemanticKITTI, 12 on SSCBench-nuScenes).
+
+    Examples:
+        >>> PriorStates(True, False).names([str(c) for c in range(1, 20)])[-2:]
+        ['empty', 'unknown']
+    """
+
+    semantic: bool
+    visibility: bool
+    num_classes: int = 19
+
+    def __post_init__(self) -> None:
+        if int(self.num_classes) != self.num_classes or self.num_classes < 1:
+            raise ValueError(
+                f'num_classes must be a positive int, got {self.num_classes}')
+        object.__setattr__(self, 'semantic', bool(self.semantic))
+        object.__setattr__(self, 'visibility', bool(self.visibility))
+        object.__setattr__(self, 'num_classes', int(self.num_classes))
+
+    @property
+    def num_states(self) -> int:
+        """Number of states (= one-hot channels)."""
+        if self.semantic:
+            return self.num_classes + 2
+        return 3 if self.visibility else 2
+
+    @property
+    def occupied(self) -> Optional[int]:
+        """State of an occupied voxel without semantics (None with them)."""
+        return None if self.semantic else 0
+
+    @property
+    def empty(self) -> Optional[int]:
+        """State id of EMPTY (reserved but unused for semantics only).
+
+        ``None`` for the vanilla baseline, which has no EMPTY state.
+        """
+        if self.semantic:
+            return self.num_classes
+        return 1 if self.visibility else None
+
+    @property
+    def unknown(self) -> int:
+        """State id of UNKNOWN (also class-less occupied voxels)."""
+        if self.semantic:
+            return self.num_classes + 1
+        return 2 if self.visibility else 1
+
+    def class_state(self, train_id: int) -> int:
+        """State id of train id ``train_id`` in 1..C (semantic layouts only).
+
+        Raises:
+            ValueError: without semantics or for an id outside 1..C.
+        """
+        if not self.semantic:
+            raise ValueError('this prior layout has no semantic states')
+        if not 1 <= int(train_id) <= self.num_classes:
+            raise ValueError(f'train id must lie in 1..{self.num_classes}, '
+                             f'got {train_id}')
+        return int(train_id) - 1
+
+    def names(self, class_names: Optional[Sequence[str]] = None) -> List[str]:
+        """Human-readable name of every state, in state order.
+
+        Args:
+            class_names: The C class names (train ids 1..C); defaults to
+                ``'class_<c>'``.
+        """
+        if not self.semantic:
+            return (['occupied', 'empty', 'unknown'] if self.visibility
+                    else ['occupied', 'unknown'])
+        if class_names is None:
+            class_names = [f'class_{c}'
+                           for c in range(1, self.num_classes + 1)]
+        if len(class_names) != self.num_classes:
+            raise ValueError(f'expected {self.num_classes} class names, got '
+                             f'{len(class_names)}')
+        return list(class_names) + ['empty', 'unknown']
+
+
+def prior_states(semantic: bool = True, visibility: bool = True,
+                 num_classes: int = 19) -> PriorStates:
+    """State layout of a prior configuration (see the module table).
+
+    Args:
+        semantic: Semantic prior on.
+        visibility: Visibility prior on.
+        num_classes: Number of semantic classes C.
+
+    Returns:
+        PriorStates: the layout.
+
+    Examples:
+        >>> prior_states(False, True).names()
+        ['occupied', 'empty', 'unknown']
+    """
+    return PriorStates(semantic, visibility, num_classes)
+
+
+def num_prior_states(semantic: bool = True, visibility: bool = True,
+                     num_classes: int = 19) -> int:
+    """Number of prior states (one-hot channels) of a configuration.
+
+    Args:
+        semantic: Semantic prior on.
+        visibility: Visibility prior on.
+        num_classes: Number of semantic classes C.
+
+    Returns:
+        int: ``C + 2`` with semantics, 3 with visibility only, 2 otherwise.
+
+    Examples:
+        >>> num_prior_states(False, False), num_prior_states(True, False)
+        (2, 21)
+    """
+    return prior_states(semantic, visibility, num_classes).num_states

@@ -1,0 +1,528 @@
+"""The three input priors: pseudo-labels, ray-cast visibility, prior grid.
+
+A typical pipeline (any scope; from another scope write ``'sscp.<Name>'``)::
+
+    [dict(type='LoadLidarScan'),
+     dict(type='LoadPseudoLabels', source='label'),   # WaffleIron .label
+     dict(type='RaycastVisibility'),                  # delta 0.2, margin 5
+     dict(type='BuildPriorTensor'),                   # 21 states, uint8
+     dict(type='LoadSSCTarget'),
+     dict(type='RandomFlipSSC'),
+     dict(type='PackSSCInputs')]
+
+Grid: every transform uses ``SEMANTIC_KITTI_GRID`` (or its own ``grid``
+argument) with ``results['z_offset']`` when present (the dataset always sets
+it), else the transform's ``z_offset`` argument.
+"""
+import io
+import os.path as osp
+from typing import Dict, Optional, Sequence, Union
+
+import numpy as np
+import torch
+from mmcv.transforms import BaseTransform
+from mmengine.fileio import get as fileio_get
+from mmengine.logging import print_log
+
+from ...core.grid import SEMANTIC_KITTI_GRID, VoxelGrid
+from ...core.label_map import SEMANTIC_KITTI
+from ...core.prior_states import num_prior_states
+from ...fileio import SSCDataError, read_point_labels
+from ...ops.raycast import (ORACLE_IGNORE_MODES, check_raycast_args,
+                            raycast_visibility, raycast_visibility_torch,
+                            set_threads)
+from ...ops.voxel_vote import build_prior, prior_to_onehot
+from ...registry import TRANSFORMS
+
+__all__ = ['LoadPseudoLabels', 'RaycastVisibility', 'BuildPriorTensor',
+           'resolve_grid']
+
+GridLike = Optional[Union[VoxelGrid, Dict]]
+
+
+def resolve_grid(results: dict, grid: GridLike = None,
+                 z_offset: int = 0) -> VoxelGrid:
+    """The grid a transform must use for ``results``.
+
+    Args:
+        results: Transform input; its ``z_offset`` wins when present (and
+            not ``None``).
+        grid: A :class:`VoxelGrid`, a dict of its fields, or ``None`` for
+            ``SEMANTIC_KITTI_GRID``.
+        z_offset: Fallback layer shift when ``results`` has none.
+
+    Returns:
+        VoxelGrid: the grid with the right ``z_offset``.
+
+    Examples:
+        >>> resolve_grid({'z_offset': 1}).z_offset
+        1
+    """
+    if grid is None:
+        base = SEMANTIC_KITTI_GRID
+    elif isinstance(grid, VoxelGrid):
+        base = grid
+    elif isinstance(grid, dict):
+        base = VoxelGrid(**grid)
+    else:
+        raise TypeError(f'grid must be a VoxelGrid, a dict of its fields or '
+                        f'None, got {type(grid).__name__}')
+    z = results.get('z_offset')
+    return base.with_z_offset(z_offset if z is None else z)
+
+
+def _frame(results: dict) -> str:
+    return str(results.get('token', results.get('sample_idx', '?')))
+
+
+def _get_points(results: dict, owner: str):
+    if 'points' not in results:
+        raise KeyError(f"{owner}: results of frame {_frame(results)} have no "
+                       "'points' (add LoadLidarScan before it)")
+    return results['points']
+
+
+def _to_numpy(x) -> np.ndarray:
+    if isinstance(x, torch.Tensor):
+        return x.detach().cpu().numpy()
+    return np.asarray(x)
+
+
+# --------------------------------------------------------------------------- #
+@TRANSFORMS.register_module()
+class LoadPseudoLabels(BaseTransform):
+    """Load per-point semantic labels (ground truth or a segmenter's output).
+
+    Sources:
+
+    * ``'gt'`` — the oracle, ``labels/NNNNNN.label``
+      (``pts_semantic_mask_path``), uint32, lower 16 bits = raw id →
+      ``learning_map``;
+    * ``'label'`` — a prediction tree ``ROOT/sequences/XX/predictions/
+      NNNNNN.label`` (``pseudo_label_path``): uint32 raw ids, the format
+      WaffleIron and Pointcept's SemanticKITTI submission writer produce
+      (argmax through ``learning_map_inv``), mapped with ``learning_map``;
+    * ``'npy'`` — per-point ids in a ``.npy`` (Pointcept ``*_pred.npy``,
+      OpenPCSeg style). ``label_space='train'``: values are train ids 0..19
+      (0 = unlabelled); ``label_space='train_no_unlabeled'``: values 0..18
+      mean classes 1..19 (what Pointcept / OpenPCSeg predict: they drop the
+      unlabelled class and argmax over 19 logits), so 1 is added;
+    * ``'probs'`` — per-point class scores ``(N, 19)`` in a ``.npy`` or
+      ``.npz`` (column c = class c + 1, e.g. PaSCo's WaffleIron ``vote``):
+      labels = argmax + 1, and the scores themselves become
+      ``pts_semantic_prob`` (a soft prior, beyond the paper).
+
+    The label map is ``results['label_map']`` (set by the dataset) or
+    SemanticKITTI's.
+
+    Required Keys:
+        - points
+        - pts_semantic_mask_path (``source='gt'``) or pseudo_label_path
+        - label_map (optional)
+
+    Added Keys:
+        - pts_semantic_mask: (N,) int64 train ids 0..C (0 = unlabelled).
+        - pts_semantic_prob: (N, C) float32 (``source='probs'`` only).
+
+    Args:
+        source: ``'gt'``, ``'label'``, ``'npy'`` or ``'probs'``.
+        label_space: For ``'npy'``: ``'train'`` or ``'train_no_unlabeled'``.
+        missing: ``'raise'`` (default) or ``'unknown'``: a frame without the
+            file gets every point unlabelled (and uniform scores for
+            ``'probs'``), with a logged warning.
+        npz_key: Array name inside an ``.npz``; ``None`` = its only array.
+        backend_args: mmengine file backend arguments.
+
+    Raises:
+        SSCDataError: missing file (with ``missing='raise'``), unreadable
+            file, a count different from ``len(points)``, or values outside
+            the label space — always naming the file.
+
+    Examples:
+        >>> t = LoadPseudoLabels('npy', label_space='train_no_unlabeled')
+        >>> t.source, t.label_space
+        ('npy', 'train_no_unlabeled')
+    """
+
+    SOURCES = ('gt', 'label', 'npy', 'probs')
+    LABEL_SPACES = ('train', 'train_no_unlabeled')
+
+    def __init__(self, source: str = 'label', label_space: str = 'train',
+                 missing: str = 'raise', npz_key: Optional[str] = None,
+                 backend_args: Optional[dict] = None) -> None:
+        if source not in self.SOURCES:
+            raise ValueError(f'source must be one of {self.SOURCES}, got '
+                             f'{source!r}')
+        if label_space not in self.LABEL_SPACES:
+            raise ValueError(f'label_space must be one of {self.LABEL_SPACES}'
+                             f', got {label_space!r}')
+        if missing not in ('raise', 'unknown'):
+            raise ValueError(f"missing must be 'raise' or 'unknown', got "
+                             f'{missing!r}')
+        self.source = source
+        self.label_space = label_space
+        self.missing = missing
+        self.npz_key = npz_key
+        self.backend_args = backend_args
+
+    @property
+    def path_key(self) -> str:
+        """The data-info key holding this source's file path."""
+        return 'pts_semantic_mask_path' if self.source == 'gt' \
+            else 'pseudo_label_path'
+
+    # ------------------------------------------------------------------ #
+    def _load_array(self, path: str) -> np.ndarray:
+        try:
+            data = fileio_get(path, backend_args=self.backend_args)
+        except (OSError, ValueError) as e:
+            raise SSCDataError(f'{path}: cannot read ({e})') from e
+        try:
+            if data[:6] == b'\x93NUMPY':
+                return np.load(io.BytesIO(data), allow_pickle=False)
+            if data[:2] == b'PK':
+                with np.load(io.BytesIO(data), allow_pickle=False) as npz:
+                    keys = list(npz.keys())
+                    if self.npz_key is not None:
+                        if self.npz_key not in keys:
+                            raise SSCDataError(
+                                f'{path}: no array {self.npz_key!r} in the '
+                                f'.npz (it holds {keys})')
+                        return npz[self.npz_key]
+                    if len(keys) != 1:
+                        raise SSCDataError(
+                            f'{path}: the .npz holds {keys}; set npz_key to '
+                            'the per-point array')
+                    return npz[keys[0]]
+        except SSCDataError:
+            raise
+        except (ValueError, OSError, EOFError) as e:
+            raise SSCDataError(f'{path}: not a valid .npy/.npz file ({e})'
+                               ) from e
+        raise SSCDataError(f'{path}: not a .npy or .npz file (unknown magic '
+                           f'bytes {data[:6]!r})')
+
+    def _missing(self, results: dict, path: Optional[str], n: int,
+                 num_classes: int) -> dict:
+        what = (f'{path}: file not found' if path is not None else
+                f'frame {_frame(results)} has no {self.path_key!r}')
+        if self.missing == 'raise':
+            raise SSCDataError(f'{type(self).__name__}(source={self.source!r})'
+                               f': {what}')
+        print_log(f'{type(self).__name__}: {what}; marking all {n} points '
+                  'unlabelled', logger='current', level=30)
+        results['pts_semantic_mask'] = np.zeros(n, dtype=np.int64)
+        if self.source == 'probs':
+            results['pts_semantic_prob'] = np.full(
+                (n, num_classes), 1.0 / num_classes, dtype=np.float32)
+        return results
+
+    def transform(self, results: dict) -> dict:
+        """Add ``pts_semantic_mask`` (and ``pts_semantic_prob``)."""
+        n = int(_get_points(results, type(self).__name__).shape[0])
+        label_map = results.get('label_map', SEMANTIC_KITTI)
+        num_classes = label_map.num_classes - 1
+        path = results.get(self.path_key)
+        if path is None or ('://' not in str(path) and not osp.isfile(path)):
+            return self._missing(results, path, n, num_classes)
+        if self.source in ('gt', 'label'):
+            raw = read_point_labels(path, num_points=n,
+                                    backend_args=self.backend_args)
+            try:
+                labels = label_map.raw_to_train(raw, source=path)
+            except ValueError as e:
+                raise SSCDataError(str(e)) from e
+            results['pts_semantic_mask'] = labels.astype(np.int64)
+            return results
+        arr = self._load_array(path)
+        if self.source == 'npy':
+            if arr.ndim == 2 and arr.shape[1] == 1:
+                arr = arr[:, 0]
+            if arr.ndim != 1:
+                raise SSCDataError(f'{path}: per-point labels must be (N,), '
+                                   f'got shape {arr.shape} (use '
+                                   "source='probs' for (N, C) scores)")
+            if arr.dtype.kind not in 'iu':
+                raise SSCDataError(f'{path}: per-point labels must be '
+                                   f'integers, got dtype {arr.dtype}')
+            if arr.shape[0] != n:
+                raise SSCDataError(f'{path}: {arr.shape[0]} labels for a '
+                                   f'scan of {n} points')
+            labels = arr.astype(np.int64)
+            hi = num_classes if self.label_space == 'train' \
+                else num_classes - 1
+            if labels.size and (labels.min() < 0 or labels.max() > hi):
+                raise SSCDataError(
+                    f'{path}: labels span [{labels.min()}, {labels.max()}] '
+                    f'but label_space={self.label_space!r} allows 0..{hi}')
+            if self.label_space == 'train_no_unlabeled':
+                labels = labels + 1
+            results['pts_semantic_mask'] = labels
+            return results
+        # probs
+        if arr.ndim != 2 or arr.shape[1] != num_classes:
+            raise SSCDataError(f'{path}: per-point scores must be (N, '
+                               f'{num_classes}), got shape {arr.shape}')
+        if arr.shape[0] != n:
+            raise SSCDataError(f'{path}: {arr.shape[0]} score rows for a '
+                               f'scan of {n} points')
+        if arr.dtype.kind != 'f':
+            raise SSCDataError(f'{path}: scores must be floats, got dtype '
+                               f'{arr.dtype}')
+        prob = np.ascontiguousarray(arr, dtype=np.float32)
+        if not np.isfinite(prob).all():
+            raise SSCDataError(f'{path}: scores contain NaN or inf')
+        results['pts_semantic_mask'] = (np.argmax(prob, axis=1) + 1).astype(
+            np.int64)
+        results['pts_semantic_prob'] = prob
+        return results
+
+    def __repr__(self) -> str:
+        return (f'{type(self).__name__}(source={self.source!r}, '
+                f'label_space={self.label_space!r}, '
+                f'missing={self.missing!r})')
+
+
+# --------------------------------------------------------------------------- #
+@TRANSFORMS.register_module()
+class RaycastVisibility(BaseTransform):
+    """Visibility prior: ray-cast free space from the sensor.
+
+    One ray per point from ``origin``; markers every ``delta`` metres
+    (``k·delta`` for ``k >= 1`` while ``k·delta < range``), markers and
+    returns clipped to the grid individually (rays to points outside the grid
+    still mark their in-grid part). A voxel is OCCUPIED (2) iff it holds a
+    return, EMPTY (1) iff it holds a marker, no return, and lies outside the
+    safety volume (occupied voxels dilated by a ``safety_margin``³ cube;
+    0 or 1 = no dilation), UNKNOWN (0) otherwise. Non-finite and zero-range
+    points are dropped; an empty scan gives all UNKNOWN.
+
+    ``safety_margin=5`` is the ICIP paper's 5×5×5 safety volume; the journal
+    extension's default is dense markers *without* dilation
+    (``safety_margin=0``), which it found slightly better.
+
+    ``mode='oracle'`` (the paper's visibility oracle) additionally turns EMPTY
+    voxels that GT marks occupied (``gt_ssc`` in 1..19) into UNKNOWN. GT
+    voxels of 255 mix invalid (never observed) voxels with occupied voxels of
+    ignored classes, so by default (``oracle_ignore='unknown'``) they are
+    demoted too: an oracle EMPTY voxel is one GT confirms empty.
+    ``oracle_ignore='keep'`` leaves them EMPTY. The oracle leaks GT: use it for
+    upper bounds only, never to train a model evaluated without it.
+
+    If ``points`` is a CUDA tensor the torch path runs on that device and
+    ``visibility`` is a CUDA uint8 tensor; a CPU tensor gives a CPU tensor;
+    a numpy array a numpy array. Both paths give identical grids.
+
+    Required Keys:
+        - points
+        - z_offset (optional)
+        - gt_ssc (``mode='oracle'`` only)
+
+    Added Keys:
+        - visibility: uint8 ``[x, y, z]``; 0 unknown, 1 empty, 2 occupied.
+
+    Args:
+        delta: Marker spacing in metres (the paper: 0.2 = the voxel size).
+        safety_margin: Safety-cube edge in voxels (odd, or 0/1 for none).
+        origin: Sensor position in the velodyne frame.
+        mode: ``'ours'`` or ``'oracle'``.
+        oracle_ignore: ``'unknown'`` or ``'keep'`` (see above).
+        z_offset: Grid layer shift used when ``results`` has no ``z_offset``.
+        grid: Grid geometry (VoxelGrid or dict of its fields); default
+            ``SEMANTIC_KITTI_GRID``.
+        backend: ``'auto'`` (torch for CUDA tensors, numba otherwise),
+            ``'numba'`` or ``'torch'`` (on the points' device).
+        parallel: Multi-threaded numba marker kernel (fork-safe threading
+            layer, see :mod:`sscp_plugin.ops.raycast`). Set ``False`` when
+            the data loader already runs one worker per core.
+        num_threads: numba threads for this process (``None`` = numba's
+            default, all cores).
+
+    Examples:
+        >>> import numpy as np
+        >>> t = RaycastVisibility(safety_margin=0)
+        >>> out = t(dict(points=np.array([[1.0, 0.05, 0.05, 0.]], np.float32)))
+        >>> out['visibility'][:6, 128, 10].tolist()
+        [1, 1, 1, 1, 1, 2]
+    """
+
+    MODES = ('ours', 'oracle')
+    BACKENDS = ('auto', 'numba', 'torch')
+
+    def __init__(self, delta: float = 0.2, safety_margin: int = 5,
+                 origin: Sequence[float] = (0.0, 0.0, 0.0),
+                 mode: str = 'ours', oracle_ignore: str = 'unknown',
+                 z_offset: int = 0, grid: GridLike = None,
+                 backend: str = 'auto', parallel: bool = True,
+                 num_threads: Optional[int] = None) -> None:
+        self.delta, self.safety_margin, self.origin = check_raycast_args(
+            delta, safety_margin, origin)
+        if mode not in self.MODES:
+            raise ValueError(f'mode must be one of {self.MODES}, got {mode!r}')
+        if oracle_ignore not in ORACLE_IGNORE_MODES:
+            raise ValueError(f'oracle_ignore must be one of '
+                             f'{ORACLE_IGNORE_MODES}, got {oracle_ignore!r}')
+        if backend not in self.BACKENDS:
+            raise ValueError(f'backend must be one of {self.BACKENDS}, got '
+                             f'{backend!r}')
+        self.mode = mode
+        self.oracle_ignore = oracle_ignore
+        self.z_offset = int(z_offset)
+        self.grid = grid
+        resolve_grid({}, grid, z_offset)  # validate now, not per frame
+        self.backend = backend
+        self.parallel = bool(parallel)
+        self.num_threads = num_threads
+
+    def transform(self, results: dict) -> dict:
+        """Add ``visibility``."""
+        points = _get_points(results, type(self).__name__)
+        grid = resolve_grid(results, self.grid, self.z_offset)
+        gt = None
+        if self.mode == 'oracle':
+            if results.get('gt_ssc') is None:
+                raise KeyError(
+                    f"RaycastVisibility(mode='oracle'): frame "
+                    f"{_frame(results)} has no 'gt_ssc' (add LoadSSCTarget "
+                    'before RaycastVisibility)')
+            gt = results['gt_ssc']
+        kw = dict(grid=grid, delta=self.delta,
+                  safety_margin=self.safety_margin, origin=self.origin,
+                  gt_ssc=gt, oracle_ignore=self.oracle_ignore)
+        is_tensor = isinstance(points, torch.Tensor)
+        use_torch = self.backend == 'torch' or (
+            self.backend == 'auto' and is_tensor
+            and points.device.type != 'cpu')
+        try:
+            if use_torch:
+                pts = points if is_tensor else torch.from_numpy(
+                    np.asarray(points))
+                vis = raycast_visibility_torch(pts, **kw)
+                if not is_tensor:
+                    vis = vis.numpy()
+            else:
+                set_threads(self.num_threads)
+                vis = raycast_visibility(_to_numpy(points),
+                                         parallel=self.parallel, **kw)
+                if is_tensor:
+                    vis = torch.from_numpy(vis)
+        except ValueError as e:
+            raise ValueError(f'RaycastVisibility: frame {_frame(results)}: '
+                             f'{e}') from e
+        results['visibility'] = vis
+        return results
+
+    def __repr__(self) -> str:
+        return (f'{type(self).__name__}(delta={self.delta}, '
+                f'safety_margin={self.safety_margin}, origin={self.origin}, '
+                f'mode={self.mode!r}, backend={self.backend!r})')
+
+
+# --------------------------------------------------------------------------- #
+@TRANSFORMS.register_module()
+class BuildPriorTensor(BaseTransform):
+    """Assemble the prior grid ``V`` from pseudo-labels and visibility.
+
+    State ids (see :mod:`sscp_plugin.core.prior_states`; one-hot channel
+    order = state order):
+
+    * ``semantic=True``: class c in 1..C → c - 1, EMPTY = C, UNKNOWN = C + 1
+      (C + 2 = 21 states). Without visibility the EMPTY state is kept but
+      never written, so both semantic variants share one 21-state layout.
+    * ``semantic=False, visibility=True``: OCCUPIED 0, EMPTY 1, UNKNOWN 2.
+    * ``semantic=False, visibility=False``: the vanilla baseline, OCCUPIED 0,
+      UNKNOWN 1 (binary occupancy = channel 0).
+
+    Occupied voxels are those holding a return (the visibility grid's
+    occupied voxels when ``visibility`` is in ``results``, else the valid
+    points voxelized here with the same rule). With semantics an occupied
+    voxel takes the majority vote of its labelled points (0 = unlabelled
+    does not vote), ties → smallest class id; a voxel with only unlabelled
+    points is occupied but class-less and gets UNKNOWN.
+
+    ``encoding='index'`` gives a uint8 grid (2 MiB): expand it to one-hot on
+    the device (the model's data preprocessor). ``'onehot'`` gives float32
+    ``(S, X, Y, Z)`` (176 MiB for 21 states) for other pipelines.
+
+    Required Keys:
+        - points (with semantics, or without a visibility grid)
+        - pts_semantic_mask (``semantic=True``)
+        - visibility (``visibility=True``; optional otherwise)
+        - z_offset (optional), label_map (optional)
+
+    Added Keys:
+        - prior: uint8 ``[x, y, z]`` or float32 ``(S, X, Y, Z)``.
+        - num_states: int, S.
+
+    Args:
+        semantic: Semantic prior on.
+        visibility: Visibility prior on.
+        encoding: ``'index'`` or ``'onehot'``.
+        origin: Sensor position (zero-range points are not returns), as in
+            RaycastVisibility.
+        z_offset: Grid layer shift used when ``results`` has no ``z_offset``.
+        grid: Grid geometry (VoxelGrid or dict); default SemanticKITTI's.
+
+    Examples:
+        >>> BuildPriorTensor(semantic=False, visibility=False).num_states
+        2
+    """
+
+    def __init__(self, semantic: bool = True, visibility: bool = True,
+                 encoding: str = 'index',
+                 origin: Sequence[float] = (0.0, 0.0, 0.0),
+                 z_offset: int = 0, grid: GridLike = None) -> None:
+        if encoding not in ('index', 'onehot'):
+            raise ValueError(f"encoding must be 'index' or 'onehot', got "
+                             f'{encoding!r}')
+        self.semantic = bool(semantic)
+        self.visibility = bool(visibility)
+        self.encoding = encoding
+        self.origin = check_raycast_args(1.0, 0, origin)[2]
+        self.z_offset = int(z_offset)
+        self.grid = grid
+        resolve_grid({}, grid, z_offset)
+
+    @property
+    def num_states(self) -> int:
+        """S for SemanticKITTI (19 classes); per frame from its label map."""
+        return num_prior_states(self.semantic, self.visibility, 19)
+
+    def transform(self, results: dict) -> dict:
+        """Add ``prior`` and ``num_states``."""
+        name = type(self).__name__
+        grid = resolve_grid(results, self.grid, self.z_offset)
+        num_classes = results.get('label_map', SEMANTIC_KITTI).num_classes - 1
+        vis = results.get('visibility')
+        if self.visibility and vis is None:
+            raise KeyError(f"{name}(visibility=True): frame {_frame(results)}"
+                           " has no 'visibility' (add RaycastVisibility "
+                           'before BuildPriorTensor)')
+        points = labels = None
+        if self.semantic or vis is None:
+            points = _to_numpy(_get_points(results, name))
+        if self.semantic:
+            if 'pts_semantic_mask' not in results:
+                raise KeyError(f"{name}(semantic=True): frame "
+                               f"{_frame(results)} has no 'pts_semantic_mask'"
+                               ' (add LoadPseudoLabels before it)')
+            labels = _to_numpy(results['pts_semantic_mask'])
+        try:
+            prior = build_prior(
+                grid, points, labels,
+                visibility=None if vis is None else _to_numpy(vis),
+                semantic=self.semantic, num_classes=num_classes,
+                origin=self.origin, use_empty=self.visibility)
+        except ValueError as e:
+            raise ValueError(f'{name}: frame {_frame(results)}: {e}') from e
+        num_states = num_prior_states(self.semantic, self.visibility,
+                                      num_classes)
+        if self.encoding == 'onehot':
+            prior = prior_to_onehot(prior, num_states)
+        results['prior'] = prior
+        results['num_states'] = num_states
+        return results
+
+    def __repr__(self) -> str:
+        return (f'{type(self).__name__}(semantic={self.semantic}, '
+                f'visibility={self.visibility}, encoding={self.encoding!r})')

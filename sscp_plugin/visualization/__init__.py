@@ -1,0 +1,1 @@
+"""Visualization (headless renderers arrive with the study/pictures issue)."""
