@@ -8,5 +8,6 @@ registers every module in the ``sscp`` scope.
 from .version import __version__
 from . import core, fileio, registry, structures  # noqa: F401
 from . import datasets  # noqa: F401
+from . import models  # noqa: F401
 
 __all__ = ['__version__']

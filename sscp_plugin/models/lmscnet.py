@@ -1,0 +1,140 @@
+"""LMSCNet-SS wrapper: the prior as BEV channels, weighted CE.
+
+Input layout ("each height bin carries the full one-hot vector"): the
+one-hot prior ``[B, S, X, Y, Z]`` becomes the BEV image ``[B, Z·S, X, Y]``
+with **channel = z · S + state** — the S channels of height bin 0 first,
+then those of bin 1, and so on. Only the first convolution of the network
+sees this width; everything after it is the original LMSCNet-SS.
+
+Vanilla baseline (``num_states == 2``: OCCUPIED = 0, UNKNOWN = 1): the two
+states are complementary, so by default (``binary_baseline=True``) only the
+OCCUPIED channel is fed — exactly the original binary occupancy input with
+``Z = 32`` channels and the original 348,044 parameters. Set
+``binary_baseline=False`` to feed both channels (64 inputs) instead.
+"""
+from typing import Dict, List, Optional, Sequence, Union
+
+import torch
+import torch.nn as nn
+
+from ..core.label_map import IGNORE_INDEX
+from ..registry import MODELS
+from ..structures import SSCDataSample
+from .backbones.lmscnet_ss import LMSCNetSSBackbone
+from .losses import class_weight_tensor, weighted_cross_entropy
+from .ssc_model import BaseSSCModel
+
+__all__ = ['LMSCNetSS', 'prior_to_bev']
+
+# State 0 is "occupied / first class" in every encoding
+# (sscp_plugin.core.prior_states: BASELINE_OCCUPIED = GEOMETRY_OCCUPIED = 0).
+OCCUPIED_STATE = 0
+
+
+def prior_to_bev(one_hot: torch.Tensor) -> torch.Tensor:
+    """Fold a one-hot prior ``[B, S, X, Y, Z]`` into BEV ``[B, Z·S, X, Y]``.
+
+    Channel ``z · S + s`` of the result is state ``s`` of height bin ``z``.
+
+    Args:
+        one_hot: Float one-hot prior.
+
+    Returns:
+        Contiguous BEV tensor.
+
+    Examples:
+        >>> oh = torch.zeros(1, 3, 2, 2, 4)
+        >>> oh[0, 2, 1, 0, 3] = 1  # state 2 at x=1, y=0, z=3
+        >>> bev = prior_to_bev(oh)
+        >>> bev.shape, bool(bev[0, 3 * 3 + 2, 1, 0])
+        (torch.Size([1, 12, 2, 2]), True)
+    """
+    b, s, x, y, z = one_hot.shape
+    return one_hot.permute(0, 4, 1, 2, 3).reshape(b, z * s, x, y).contiguous()
+
+
+@MODELS.register_module()
+class LMSCNetSS(BaseSSCModel):
+    """LMSCNet-SS with an S-state input prior.
+
+    Args:
+        num_states: Number of prior states S (input width ``S · height``;
+            ``height`` when ``num_states == 2`` and ``binary_baseline``).
+        num_classes: Output classes (20).
+        height: Number of height bins Z of the grid (32); all widths of the
+            network derive from it, as in the original.
+        binary_baseline: With 2 states, feed only the OCCUPIED channel.
+        class_weights: CE class weights: ``'lmscnet'`` (``1/ln(f+0.001)``
+            of LMSCNet's frequencies), another name, a list, or None.
+        loss_weight: Multiplier of the CE loss.
+        ignore_index: Ignored target label (255).
+        data_preprocessor: Preprocessor config (default
+            ``SSCDataPreprocessor(one_hot=True, num_states=num_states)``).
+        init_cfg: mmengine weight-init config.
+
+    Examples:
+        >>> model = LMSCNetSS(num_states=2)
+        >>> sum(p.numel() for p in model.parameters())
+        348044
+        >>> logits = model(dict(prior_index=torch.zeros(1, 16, 16, 32,
+        ...                                             dtype=torch.uint8)))
+        >>> logits.shape
+        torch.Size([1, 20, 16, 16, 32])
+    """
+
+    default_one_hot = True
+
+    def __init__(self, num_states: int, num_classes: int = 20,
+                 height: int = 32, binary_baseline: bool = True,
+                 class_weights: Union[None, str,
+                                      Sequence[float]] = 'lmscnet',
+                 loss_weight: float = 1.0,
+                 ignore_index: int = IGNORE_INDEX,
+                 data_preprocessor: Optional[Union[dict, nn.Module]] = None,
+                 init_cfg: Optional[dict] = None) -> None:
+        super().__init__(num_states, num_classes, ignore_index,
+                         data_preprocessor, init_cfg)
+        self.height = int(height)
+        self.binary_baseline = bool(binary_baseline) and self.num_states == 2
+        states_in = 1 if self.binary_baseline else self.num_states
+        self.backbone = LMSCNetSSBackbone(in_channels=states_in * self.height,
+                                          height=self.height,
+                                          num_classes=self.num_classes)
+        weight = class_weight_tensor(class_weights, self.num_classes)
+        self.register_buffer('class_weight', weight, persistent=False)
+        self.loss_weight = float(loss_weight)
+
+    def _bev_input(self, inputs: dict) -> torch.Tensor:
+        shape = self._grid_shape(inputs)
+        if shape[2] != self.height:
+            raise ValueError(
+                f'LMSCNetSS: the model was built for Z={self.height} height '
+                f'bins (model.height), but the prior grid is {shape}; set '
+                f'model.height={shape[2]} or use a Z={self.height} grid')
+        if self.binary_baseline:
+            index = self._prior_index(inputs)
+            occ = (index == OCCUPIED_STATE).float()  # [B, X, Y, Z]
+            return occ.permute(0, 3, 1, 2).contiguous()  # [B, Z, X, Y]
+        return prior_to_bev(self._prior_one_hot(inputs))
+
+    def _forward(self, inputs: dict) -> torch.Tensor:
+        """Logits ``[B, num_classes, X, Y, Z]``."""
+        out = self.backbone(self._bev_input(inputs))  # [B, C, Z, X, Y]
+        return out.permute(0, 1, 3, 4, 2)
+
+    def loss(self, inputs: dict,
+             data_samples: List[SSCDataSample]) -> Dict[str, torch.Tensor]:
+        """Class-weighted CE over all voxels, ignoring 255.
+
+        Args:
+            inputs: Preprocessed inputs.
+            data_samples: Samples with ``gt_ssc``.
+
+        Returns:
+            ``dict(loss_ce=...)``.
+        """
+        logits = self._forward(inputs)
+        target = self._stack_targets(data_samples, logits.shape[2:],
+                                     logits.device)
+        return dict(loss_ce=self.loss_weight * weighted_cross_entropy(
+            logits, target, self.class_weight, self.ignore_index))

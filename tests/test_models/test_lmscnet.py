@@ -1,0 +1,156 @@
+"""LMSCNet-SS wrapper: parameter counts, input layout, loss/predict/tensor."""
+import pytest
+import torch
+from mmengine.optim import OptimWrapper
+
+from sscp_plugin.models import LMSCNetSS, SSCDataPreprocessor, prior_to_bev
+from sscp_plugin.registry import MODELS
+from sscp_plugin.structures import SSCDataSample
+
+from ._helpers import make_batch, n_params, run_slow
+
+ANCHORS = {2: 348_044, 21: 532_364}  # method_and_backbones.md §3.1
+
+
+@pytest.mark.parametrize('num_states', [2, 21])
+def test_parameter_counts(num_states):
+    n = n_params(LMSCNetSS(num_states=num_states))
+    assert abs(n - ANCHORS[num_states]) <= 0.01 * ANCHORS[num_states]
+    assert n == ANCHORS[num_states]  # exact layer-by-layer count
+
+
+def test_first_conv_width_follows_num_states():
+    for s, cin in ((2, 32), (3, 96), (21, 672)):
+        conv = LMSCNetSS(num_states=s).backbone.enc1[0]
+        assert conv.in_channels == cin
+    # 2 states, both channels fed: only the first conv grows (+32*32*9).
+    full = LMSCNetSS(num_states=2, binary_baseline=False)
+    assert full.backbone.enc1[0].in_channels == 64
+    assert n_params(full) - ANCHORS[2] == 32 * 32 * 9
+
+
+def test_bev_channel_order_is_z_major():
+    s, dims = 3, (4, 6, 5)
+    oh = torch.zeros((1, s) + dims)
+    oh[0, 1, 2, 3, 4] = 1.0  # state 1 at x=2, y=3, z=4
+    oh[0, 2, 0, 5, 0] = 1.0  # state 2 at x=0, y=5, z=0
+    bev = prior_to_bev(oh)
+    assert bev.shape == (1, 5 * s, 4, 6)
+    hot = torch.nonzero(bev[0]).tolist()
+    assert sorted(hot) == sorted([[4 * s + 1, 2, 3], [0 * s + 2, 0, 5]])
+    # the wrapper uses exactly this layout for its first conv
+    model = LMSCNetSS(num_states=3, height=8)
+    idx = torch.full((1, 8, 8, 8), 2, dtype=torch.uint8)
+    idx[0, 1, 2, 7] = 0
+    x = model._bev_input(dict(prior_index=idx))
+    assert x.shape == (1, 24, 8, 8)
+    assert x[0, 7 * 3 + 0, 1, 2] == 1 and x[0, 7 * 3 + 2, 1, 2] == 0
+    # baseline: only the OCCUPIED channel (state 0), one per height bin
+    base = LMSCNetSS(num_states=2, height=8)
+    x = base._bev_input(dict(prior_index=(idx == 2).to(torch.uint8)))
+    assert x.shape == (1, 8, 8, 8)
+    assert x[0, 7, 1, 2] == 1 and x.sum() == 1
+
+
+def test_wrong_num_states_is_a_clear_error():
+    model = LMSCNetSS(num_states=21, height=16)
+    batch = make_batch((16, 16, 16), num_states=3, n=1)
+    with pytest.raises(ValueError, match=r'num_states=3.*num_states=21'):
+        model.data_preprocessor(batch)
+    with pytest.raises(ValueError, match='data_preprocessor.num_states=3'):
+        LMSCNetSS(num_states=21,
+                  data_preprocessor=dict(type='SSCDataPreprocessor',
+                                         num_states=3))
+    with pytest.raises(ValueError, match='num_states must be an int'):
+        LMSCNetSS(num_states=1)
+    # one-hot of the wrong width handed straight to the model
+    with pytest.raises(ValueError, match=r'\[B, 21, X, Y, Z\]'):
+        model(dict(prior=torch.zeros(1, 3, 16, 16, 16)))
+    # grid height the network was not built for
+    with pytest.raises(ValueError, match='model.height'):
+        model(dict(prior_index=torch.zeros(1, 16, 16, 32, dtype=torch.uint8)))
+
+
+@pytest.mark.parametrize('num_states,dims,height', [
+    (21, (16, 16, 32), 32), (2, (16, 24, 16), 16), (3, (24, 16, 8), 8)])
+def test_loss_predict_tensor_reduced_grid(num_states, dims, height):
+    torch.manual_seed(0)
+    model = LMSCNetSS(num_states=num_states, height=height)
+    data = model.data_preprocessor(make_batch(dims, num_states))
+    # tensor
+    logits = model(**data, mode='tensor')
+    assert logits.shape == (2, 20) + dims
+    # loss + backward
+    losses = model(**data, mode='loss')
+    assert set(losses) == {'loss_ce'}
+    assert torch.isfinite(losses['loss_ce'])
+    losses['loss_ce'].backward()
+    first = model.backbone.enc1[0].weight.grad
+    assert first is not None and first.abs().sum() > 0
+    assert model.backbone.head.conv_classes.weight.grad.abs().sum() > 0
+    # loss equals the weighted CE of the tensor-mode logits
+    gt = torch.stack([s.gt_ssc for s in data['data_samples']]).long()
+    ref = torch.nn.functional.cross_entropy(
+        logits, gt, weight=model.class_weight, ignore_index=255)
+    assert float(losses['loss_ce'].detach()) == pytest.approx(
+        float(ref.detach()), rel=1e-5)
+    # predict
+    model.eval()
+    with torch.no_grad():
+        ref_logits = model(**data, mode='tensor')
+        gts = [s.gt_ssc.clone() for s in data['data_samples']]
+        out = model(**data, mode='predict')
+    assert len(out) == 2 and all(isinstance(s, SSCDataSample) for s in out)
+    for i, s in enumerate(out):
+        assert s.pred_ssc.dtype == torch.uint8 and s.pred_ssc.shape == dims
+        assert int(s.pred_ssc.max()) <= 19
+        assert torch.equal(s.pred_ssc, ref_logits[i].argmax(0).to(torch.uint8))
+        assert torch.equal(s.gt_ssc, gts[i])
+        assert s.metainfo['token'] == f'08/{i:06d}'
+
+
+def test_predict_without_samples_and_loss_without_gt():
+    model = LMSCNetSS(num_states=2, height=8).eval()
+    data = model.data_preprocessor(make_batch((8, 8, 8), 2, n=1,
+                                              with_gt=False))
+    with torch.no_grad():
+        out = model(data['inputs'], None, mode='predict')
+    assert out[0].pred_ssc.shape == (8, 8, 8)
+    with pytest.raises(KeyError, match='has no gt_ssc'):
+        model(**data, mode='loss')
+    with pytest.raises(ValueError, match="mode must be"):
+        model(**data, mode='nope')
+
+
+def test_registry_and_train_step():
+    torch.manual_seed(0)
+    model = MODELS.build(dict(type='LMSCNetSS', num_states=3, height=8))
+    assert isinstance(model.data_preprocessor, SSCDataPreprocessor)
+    assert model.data_preprocessor.one_hot and \
+        model.data_preprocessor.num_states == 3
+    wrapper = OptimWrapper(torch.optim.Adam(model.parameters(), lr=1e-3))
+    before = model.backbone.enc1[0].weight.detach().clone()
+    log = model.train_step(make_batch((16, 16, 8), 3), wrapper)
+    assert 'loss' in log and torch.isfinite(log['loss'])
+    assert not torch.equal(before, model.backbone.enc1[0].weight)
+    preds = model.val_step(make_batch((16, 16, 8), 3))
+    assert preds[0].pred_ssc.dtype == torch.uint8
+
+
+def test_full_resolution_forward():
+    """One (256, 256, 32) forward, 21 states (~2-3 s on 2 CPU cores)."""
+    model = LMSCNetSS(num_states=21).eval()
+    data = model.data_preprocessor(make_batch((256, 256, 32), 21, n=1,
+                                              with_gt=False))
+    with torch.no_grad():
+        out = model(**data, mode='predict')
+    assert out[0].pred_ssc.shape == (256, 256, 32)
+
+
+@pytest.mark.slow
+def test_full_resolution_forward_backward(request):
+    run_slow(request)
+    model = LMSCNetSS(num_states=21)
+    data = model.data_preprocessor(make_batch((256, 256, 32), 21, n=1))
+    model(**data, mode='loss')['loss_ce'].backward()
+    assert model.backbone.enc1[0].weight.grad.abs().sum() > 0
