@@ -49,7 +49,7 @@ setup(
     long_description_content_type='text/markdown',
     license='Apache-2.0',
     python_requires='>=3.9',
-    packages=find_packages(include=['sscp_plugin', 'sscp_plugin.*']),
+    packages=find_packages(include=['sscp_plugin', 'sscp_plugin.*', 'sscp']),
     include_package_data=True,
     install_requires=INSTALL_REQUIRES,
     extras_require=EXTRAS,

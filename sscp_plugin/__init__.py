@@ -9,5 +9,6 @@ from .version import __version__
 from . import core, fileio, registry, structures  # noqa: F401
 from . import datasets  # noqa: F401
 from . import models  # noqa: F401
+from . import evaluation, utils, engine  # noqa: F401
 
 __all__ = ['__version__']

@@ -1,0 +1,58 @@
+# The built-in synthetic demo dataset (sscp_plugin.datasets.demo), laid out
+# like SemanticKITTI: sequences/00 (train) and sequences/08 (val), each with
+# velodyne/, labels/, voxels/ and predictions/ (an emulated segmentor's
+# per-point labels, uint32 raw ids -- the WaffleIron/Pointcept format).
+# Pipelines: the full recipe of semantickitti_ssc.py (pseudo-labels read
+# with source='label' from the demo's own predictions/ + visibility).
+_base_ = ['./semantickitti_ssc.py']
+
+data_root = 'data/sscp_demo'
+# tools/train.py and tools/test.py generate the demo tree first if it is
+# missing (sscp_plugin.utils.prepare_demo_data -> ensure_demo_data(root,
+# **kwargs)); extra keys are passed to the generator. Disable with
+# --cfg-options demo_data=None.
+demo_data = dict(root=data_root)
+
+# Training on crops keeps the dense backbone within a CPU budget; the priors
+# are computed on the full grid first (the rays start at the sensor), and
+# validation/test run on the full 256 x 256 x 32 grid.
+crop_size = (128, 128, 32)  # placeholder, to be tuned with the schedule
+train_pipeline = [
+    dict(type='LoadLidarScan'),
+    dict(type='LoadSSCTarget'),
+    dict(type='LoadPseudoLabels', source='label'),
+    dict(type='RaycastVisibility', delta=0.2, safety_margin=5, mode='ours'),
+    dict(type='BuildPriorTensor', semantic=True, visibility=True),
+    dict(type='RandomFlipSSC', flip_ratio_y=0.5),
+    dict(type='RandomCropSSC', crop_size=crop_size),
+    dict(type='PackSSCInputs', keys=('prior', )),
+]
+
+train_dataloader = dict(
+    batch_size=2,
+    num_workers=0,
+    persistent_workers=False,
+    dataset=dict(
+        data_root=data_root,
+        sequences=['00'],
+        z_offset=0,  # the demo data follows the v1.1 convention
+        pseudo_label_root=data_root,
+        pipeline=train_pipeline))
+val_dataloader = dict(
+    batch_size=1,
+    num_workers=0,
+    persistent_workers=False,
+    dataset=dict(
+        data_root=data_root,
+        sequences=['08'],
+        z_offset=0,
+        pseudo_label_root=data_root))
+test_dataloader = dict(
+    batch_size=1,
+    num_workers=0,
+    persistent_workers=False,
+    dataset=dict(
+        data_root=data_root,
+        sequences=['08'],
+        z_offset=0,
+        pseudo_label_root=data_root))

@@ -1,0 +1,36 @@
+# Runtime shared by every sscp config (mmengine Runner).
+default_scope = 'sscp'
+custom_imports = dict(imports=['sscp_plugin'], allow_failed_imports=False)
+
+default_hooks = dict(
+    timer=dict(type='IterTimerHook'),
+    logger=dict(type='LoggerHook', interval=50),
+    param_scheduler=dict(type='ParamSchedulerHook'),
+    # one checkpoint per epoch, the 3 newest kept, plus the best val mIoU
+    # (SSCMetric reports plain names: 'mIoU', 'IoU', ...).
+    checkpoint=dict(type='CheckpointHook', interval=1, by_epoch=True,
+                    max_keep_ckpts=3, save_best='mIoU', rule='greater'),
+    sampler_seed=dict(type='DistSamplerSeedHook'),
+)
+
+env_cfg = dict(
+    cudnn_benchmark=False,
+    mp_cfg=dict(mp_start_method='fork', opencv_num_threads=0),
+    dist_cfg=dict(backend='nccl'),  # use 'gloo' for CPU-only multi-process
+)
+
+vis_backends = [dict(type='LocalVisBackend')]
+visualizer = dict(type='Visualizer', vis_backends=vis_backends,
+                  name='visualizer')
+log_processor = dict(type='LogProcessor', window_size=50, by_epoch=True)
+log_level = 'INFO'
+
+load_from = None
+resume = False
+randomness = dict(seed=0)
+
+# Checkpoint unpickling (torch >= 2.6, see sscp_plugin/utils/checkpoint.py):
+# None/False = trusted files (our own Runner checkpoints; needed for resume),
+# True = weights_only=True for every local load (external weights of unknown
+# origin; or per file: load_from = 'weights-only://path.pth').
+checkpoint_weights_only = None

@@ -1,0 +1,29 @@
+# The main job: LMSCNet-SS with semantic (emulated segmentor) + visibility
+# priors on the built-in demo dataset, at CPU cost (2 cores).
+#   python tools/train.py configs/demo/lmscnet-ss_prior_demo.py
+# generates data/sscp_demo if missing, trains, validates at the end and
+# prints the SSC metric table. lmscnet-ss_baseline_demo.py inherits this
+# file (identical schedule) and only removes the priors.
+#
+# NOTE: the schedule numbers (epochs, batch, intervals) are placeholders to
+# be tuned for the <= 10 min CPU budget.
+_base_ = [
+    '../_base_/models/lmscnet-ss.py',
+    '../_base_/datasets/sscp_demo.py',
+    '../_base_/schedules/lmscnet-ss_adam-exp_80e.py',
+    '../_base_/default_runtime.py',
+]
+
+model = dict(num_states=21)
+
+max_epochs = 10
+train_cfg = dict(max_epochs=max_epochs, val_interval=max_epochs)
+param_scheduler = [
+    dict(type='ExponentialLR', gamma=0.98, by_epoch=True, begin=0,
+         end=max_epochs),
+]
+train_dataloader = dict(batch_size=2)
+default_hooks = dict(
+    logger=dict(interval=5),
+    checkpoint=dict(interval=max_epochs, max_keep_ckpts=1))
+log_processor = dict(window_size=5)

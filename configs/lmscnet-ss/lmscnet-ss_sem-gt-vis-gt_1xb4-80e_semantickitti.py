@@ -1,0 +1,10 @@
+# LMSCNet-SS: GT semantics + GT visibility (both oracles; beyond the paper
+# tables).
+_base_ = [
+    '../_base_/models/lmscnet-ss.py',
+    '../_base_/datasets/semantickitti_ssc_sem-gt-vis-gt.py',
+    '../_base_/schedules/lmscnet-ss_adam-exp_80e.py',
+    '../_base_/default_runtime.py',
+]
+
+model = dict(num_states=21)

@@ -1,0 +1,9 @@
+# LMSCNet-SS: semantic oracle (GT point labels) -- paper Tab. 1 (e).
+_base_ = [
+    '../_base_/models/lmscnet-ss.py',
+    '../_base_/datasets/semantickitti_ssc_sem-gt.py',
+    '../_base_/schedules/lmscnet-ss_adam-exp_80e.py',
+    '../_base_/default_runtime.py',
+]
+
+model = dict(num_states=21)

@@ -1,0 +1,9 @@
+# LMSCNet-SS: visibility oracle (GT) -- paper Tab. 2 (c).
+_base_ = [
+    '../_base_/models/lmscnet-ss.py',
+    '../_base_/datasets/semantickitti_ssc_vis-gt.py',
+    '../_base_/schedules/lmscnet-ss_adam-exp_80e.py',
+    '../_base_/default_runtime.py',
+]
+
+model = dict(num_states=3)

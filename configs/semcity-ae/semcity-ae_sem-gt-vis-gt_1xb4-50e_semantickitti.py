@@ -1,0 +1,10 @@
+# SemCity-AE: GT semantics + GT visibility (both oracles; beyond the paper
+# tables).
+_base_ = [
+    '../_base_/models/semcity-ae.py',
+    '../_base_/datasets/semantickitti_ssc_sem-gt-vis-gt.py',
+    '../_base_/schedules/semcity-ae_adam-cosine_50e.py',
+    '../_base_/default_runtime.py',
+]
+
+model = dict(num_states=21)

@@ -1,0 +1,9 @@
+# SemCity-AE: GT semantics + visibility (ours) -- paper Tab. 3, Oracle row.
+_base_ = [
+    '../_base_/models/semcity-ae.py',
+    '../_base_/datasets/semantickitti_ssc_sem-gt-vis.py',
+    '../_base_/schedules/semcity-ae_adam-cosine_50e.py',
+    '../_base_/default_runtime.py',
+]
+
+model = dict(num_states=21)

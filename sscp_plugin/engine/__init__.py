@@ -1,0 +1,11 @@
+"""Engine components (location of the ``sscp`` HOOKS, LOOPS, OPTIMIZERS,
+OPTIM_WRAPPERS and PARAM_SCHEDULERS registries).
+
+The SSC recipes need nothing beyond mmengine's built-in loops, hooks,
+optimizers and schedulers (``EpochBasedTrainLoop``, ``CheckpointHook``,
+``Adam``, ``ExponentialLR``, ``CosineAnnealingLR``); configs reach them from
+the ``sscp`` scope through the parent registries. Plugin-specific hooks go
+here.
+"""
+
+__all__: list = []

@@ -1,0 +1,19 @@
+"""Utilities: checkpoint loading fix (torch >= 2.6), environment helpers.
+
+Importing this package registers the checkpoint loaders (see
+:mod:`sscp_plugin.utils.checkpoint`).
+"""
+from .checkpoint import (WEIGHTS_ONLY_ENV, WEIGHTS_ONLY_PREFIX,
+                         CheckpointLoadError, apply_checkpoint_cfg,
+                         get_weights_only, load_external_weights,
+                         load_from_local, load_torch_file,
+                         register_checkpoint_loaders, set_weights_only)
+from .setup_env import (REGISTRY_HINT, prepare_demo_data,
+                        register_all_modules, registry_hint,
+                        setup_cpu_distributed)
+
+__all__ = ['CheckpointLoadError', 'WEIGHTS_ONLY_ENV', 'WEIGHTS_ONLY_PREFIX',
+           'apply_checkpoint_cfg', 'get_weights_only', 'load_external_weights',
+           'load_from_local', 'load_torch_file', 'register_checkpoint_loaders',
+           'set_weights_only', 'REGISTRY_HINT', 'prepare_demo_data',
+           'register_all_modules', 'registry_hint', 'setup_cpu_distributed']

@@ -1,0 +1,285 @@
+"""Checkpoint loading that works with mmengine 0.10.7 under torch >= 2.6.
+
+torch 2.6 changed the default of ``torch.load`` to ``weights_only=True``.
+mmengine 0.10.7's local-file loader calls ``torch.load(filename,
+map_location)`` without the argument, so ``resume=True``, ``load_from`` and
+``mmengine.runner.load_checkpoint`` fail on every checkpoint the Runner
+saved: its ``message_hub`` holds ``mmengine.logging.HistoryBuffer`` objects
+whose bound statistics methods are pickled through ``builtins.getattr``,
+which no safe allow-list can admit (upstream mmengine issue 1655, no
+released fix).
+
+``import sscp_plugin`` replaces the local-file scheme (``prefixes=''``) of
+:class:`mmengine.runner.checkpoint.CheckpointLoader` by
+:func:`load_from_local`, which makes the ``weights_only`` choice explicit:
+
+* **trusted (default)** — ``weights_only=False``: checkpoints written by our
+  own Runner runs (``meta``, ``message_hub``, optimizer and scheduler
+  states) load and resume as they did before torch 2.6. Only load files you
+  (or a party you trust) produced: unpickling can run code.
+* **weights only** — ``weights_only=True`` with a small allow-list of numpy
+  types: for external weights of unknown origin. Enable it with
+
+  - the environment variable ``SSCP_CKPT_WEIGHTS_ONLY=1``,
+  - the top-level config key ``checkpoint_weights_only = True``
+    (applied by ``tools/train.py``/``tools/test.py`` through
+    :func:`sscp_plugin.utils.apply_checkpoint_cfg`),
+  - :func:`set_weights_only` in code, or
+  - per file, the prefix ``load_from = 'weights-only://path/to/file.pth'``.
+
+  A full Runner checkpoint cannot be resumed in this mode (see above); the
+  error says so.
+
+:func:`load_external_weights` always loads with ``weights_only=True`` and
+returns the state dict. The other schemes (``http://``, ``pavi://``,
+``s3://``, ``open-mmlab://`` ...) are left untouched.
+
+Examples:
+    >>> import sscp_plugin  # doctest: +SKIP
+    >>> from mmengine.runner import load_checkpoint  # doctest: +SKIP
+    >>> load_checkpoint(model, 'work_dirs/x/epoch_80.pth')  # doctest: +SKIP
+"""
+import os
+import os.path as osp
+import pickle
+import zipfile
+from typing import Any, Dict, Optional, Union
+
+import numpy as np
+import torch
+from mmengine.logging import print_log
+from mmengine.runner.checkpoint import CheckpointLoader
+
+__all__ = ['CheckpointLoadError', 'WEIGHTS_ONLY_ENV', 'WEIGHTS_ONLY_PREFIX',
+           'set_weights_only', 'get_weights_only', 'load_from_local',
+           'load_from_weights_only', 'load_external_weights',
+           'load_torch_file', 'register_checkpoint_loaders',
+           'apply_checkpoint_cfg']
+
+#: Environment variable selecting ``weights_only=True`` for local files.
+WEIGHTS_ONLY_ENV = 'SSCP_CKPT_WEIGHTS_ONLY'
+#: Path prefix that loads one file with ``weights_only=True``.
+WEIGHTS_ONLY_PREFIX = 'weights-only://'
+
+_TRUE = {'1', 'true', 'yes', 'on'}
+_FALSE = {'0', 'false', 'no', 'off', ''}
+_override: Optional[bool] = None
+
+
+class CheckpointLoadError(RuntimeError):
+    """A checkpoint file cannot be loaded (truncated, corrupt, unsafe)."""
+
+
+def set_weights_only(value: Optional[bool]) -> None:
+    """Set the process-wide ``weights_only`` choice for local files.
+
+    Args:
+        value: True (external weights: safe unpickler), False (trusted
+            checkpoints) or None (back to ``$SSCP_CKPT_WEIGHTS_ONLY``, default
+            False).
+    """
+    global _override
+    if value is not None and not isinstance(value, bool):
+        raise TypeError(f'weights_only must be True, False or None, got '
+                        f'{value!r}')
+    _override = value
+
+
+def get_weights_only() -> bool:
+    """The ``weights_only`` choice now in force for local files.
+
+    Raises:
+        ValueError: ``$SSCP_CKPT_WEIGHTS_ONLY`` holds something else than a
+            boolean word.
+    """
+    if _override is not None:
+        return _override
+    raw = os.environ.get(WEIGHTS_ONLY_ENV, '').strip().lower()
+    if raw in _TRUE:
+        return True
+    if raw in _FALSE:
+        return False
+    raise ValueError(f'{WEIGHTS_ONLY_ENV}={raw!r}: expected 1/0/true/false')
+
+
+def _numpy_safe_globals() -> list:
+    """numpy objects that ``weights_only`` unpickling may rebuild (arrays,
+    dtypes and scalars in checkpoint metadata); nothing that runs code."""
+    core = getattr(np, '_core', None) or np.core
+    items = [core.multiarray._reconstruct, core.multiarray.scalar,
+             np.ndarray, np.dtype]
+    dtypes = getattr(np, 'dtypes', None)
+    if dtypes is not None:
+        items += [getattr(dtypes, n) for n in dir(dtypes)
+                  if n.endswith('DType')]
+    return items
+
+
+def _hint_unsafe(filename: str, err: Exception) -> str:
+    return (f'{filename}: refusing to unpickle non-weight objects with '
+            f'weights_only=True ({str(err).splitlines()[-1][:300]}). A full '
+            'mmengine Runner checkpoint (message_hub, HistoryBuffer) can only '
+            'be loaded as a trusted file: unset '
+            f'{WEIGHTS_ONLY_ENV} / `checkpoint_weights_only` (or drop the '
+            f'{WEIGHTS_ONLY_PREFIX} prefix) if you trust it; for external '
+            'weights save a plain state_dict instead.')
+
+
+def load_torch_file(filename: str, map_location: Any = None,
+                    weights_only: Optional[bool] = None) -> Any:
+    """``torch.load`` a local file with an explicit ``weights_only`` and
+    clear errors.
+
+    Args:
+        filename: Local path (``~`` is expanded).
+        map_location: Same as :func:`torch.load`.
+        weights_only: Explicit choice; None uses :func:`get_weights_only`.
+
+    Returns:
+        The unpickled object.
+
+    Raises:
+        FileNotFoundError: the file does not exist.
+        CheckpointLoadError: the file is truncated/corrupt, or holds objects
+            the ``weights_only`` unpickler refuses; the message names the file.
+    """
+    filename = osp.expanduser(os.fspath(filename))
+    if not osp.isfile(filename):
+        raise FileNotFoundError(f'{filename}: checkpoint file not found')
+    if weights_only is None:
+        weights_only = get_weights_only()
+    try:
+        if weights_only:
+            with torch.serialization.safe_globals(_numpy_safe_globals()):
+                return torch.load(filename, map_location=map_location,
+                                  weights_only=True)
+        return torch.load(filename, map_location=map_location,
+                          weights_only=False)
+    except pickle.UnpicklingError as e:
+        if weights_only and 'Weights only load failed' in str(e):
+            raise CheckpointLoadError(_hint_unsafe(filename, e)) from e
+        raise CheckpointLoadError(_corrupt_msg(filename, e)) from e
+    except (RuntimeError, EOFError, zipfile.BadZipFile, ValueError,
+            OSError) as e:
+        raise CheckpointLoadError(_corrupt_msg(filename, e)) from e
+
+
+def _corrupt_msg(filename: str, err: Exception) -> str:
+    size = osp.getsize(filename) if osp.exists(filename) else -1
+    first = str(err).strip().splitlines()[0][:300] if str(err) else ''
+    return (f'{filename}: cannot load checkpoint ({size} bytes): the file is '
+            f'truncated, corrupt or not a torch checkpoint '
+            f'[{type(err).__name__}: {first}]. If a run was interrupted while '
+            'saving, resume from an earlier checkpoint of the work dir.')
+
+
+def load_from_local(filename: str, map_location: Any = None) -> Any:
+    """Local-file checkpoint loader registered for ``prefixes=''``.
+
+    Replaces mmengine 0.10.7's ``load_from_local`` (which relies on torch's
+    default ``weights_only``); the choice comes from
+    :func:`get_weights_only` — trusted (``False``) unless configured.
+
+    Args:
+        filename: Local checkpoint path.
+        map_location: Same as :func:`torch.load`.
+
+    Returns:
+        The checkpoint (usually a dict with ``state_dict``, ``meta``, ...).
+    """
+    return load_torch_file(filename, map_location)
+
+
+def load_from_weights_only(filename: str, map_location: Any = None) -> Any:
+    """Loader of ``weights-only://PATH``: ``PATH`` with ``weights_only=True``.
+
+    Args:
+        filename: ``weights-only://`` followed by a local path.
+        map_location: Same as :func:`torch.load`.
+    """
+    path = filename[len(WEIGHTS_ONLY_PREFIX):] \
+        if filename.startswith(WEIGHTS_ONLY_PREFIX) else filename
+    return load_torch_file(path, map_location, weights_only=True)
+
+
+def load_external_weights(path: str, map_location: Any = 'cpu',
+                          key: Optional[str] = 'auto',
+                          strip_prefix: Optional[str] = None
+                          ) -> Dict[str, torch.Tensor]:
+    """Load third-party weights safely (``weights_only=True``).
+
+    Args:
+        path: Local file (a state dict, or a dict holding one).
+        map_location: Same as :func:`torch.load`.
+        key: Sub-dict holding the weights: ``'auto'`` takes ``state_dict``
+            or ``model`` when present, None uses the object itself.
+        strip_prefix: Remove this prefix from parameter names (e.g.
+            ``'module.'`` of DataParallel checkpoints).
+
+    Returns:
+        dict: parameter name → tensor.
+
+    Raises:
+        CheckpointLoadError: unreadable file, non-weight objects, or no
+            tensors under ``key``.
+
+    Examples:
+        >>> sd = load_external_weights('lmscnet_ss.pth')  # doctest: +SKIP
+        >>> model.load_state_dict(sd, strict=False)  # doctest: +SKIP
+    """
+    obj = load_torch_file(path, map_location, weights_only=True)
+    if key == 'auto':
+        key = next((k for k in ('state_dict', 'model')
+                    if isinstance(obj, dict) and isinstance(obj.get(k), dict)),
+                   None)
+    if key is not None:
+        if not isinstance(obj, dict) or key not in obj:
+            keys = sorted(obj)[:10] if isinstance(obj, dict) else type(obj)
+            raise CheckpointLoadError(f'{path}: no {key!r} entry (has {keys})')
+        obj = obj[key]
+    if not isinstance(obj, dict) or not any(
+            isinstance(v, torch.Tensor) for v in obj.values()):
+        raise CheckpointLoadError(f'{path}: holds no tensors to load as '
+                                  'weights (expected a state dict)')
+    out = {}
+    for name, value in obj.items():
+        if strip_prefix and name.startswith(strip_prefix):
+            name = name[len(strip_prefix):]
+        out[name] = value
+    return out
+
+
+def register_checkpoint_loaders() -> None:
+    """(Re-)register our local-file and ``weights-only://`` loaders.
+
+    Idempotent; called on ``import sscp_plugin``. Other schemes are kept.
+    """
+    CheckpointLoader.register_scheme(prefixes='', loader=load_from_local,
+                                     force=True)
+    CheckpointLoader.register_scheme(prefixes=WEIGHTS_ONLY_PREFIX,
+                                     loader=load_from_weights_only,
+                                     force=True)
+
+
+def apply_checkpoint_cfg(cfg: Union[dict, Any]) -> Optional[bool]:
+    """Apply a config's top-level ``checkpoint_weights_only`` (if set).
+
+    Args:
+        cfg: An mmengine ``Config`` or dict.
+
+    Returns:
+        The value applied, or None when the config does not set it.
+    """
+    value = cfg.get('checkpoint_weights_only', None)
+    if value is None:
+        return None
+    if not isinstance(value, bool):
+        raise TypeError('config key `checkpoint_weights_only` must be True, '
+                        f'False or None, got {value!r}')
+    set_weights_only(value)
+    print_log(f'checkpoint loading: weights_only={value} (config)',
+              logger='current')
+    return value
+
+
+register_checkpoint_loaders()

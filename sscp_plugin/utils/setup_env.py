@@ -1,0 +1,190 @@
+"""Environment helpers for runner tools and notebooks.
+
+* :func:`register_all_modules` — import every sub-package (so all modules
+  are in the ``sscp`` registries) and make ``sscp`` the default scope, the
+  programmatic equivalent of a config's ``default_scope='sscp'`` +
+  ``custom_imports=dict(imports=['sscp_plugin'])``.
+* :func:`registry_hint` — re-raise mmengine's "X is not in the ... registry"
+  ``KeyError`` with a hint about ``custom_imports``/``default_scope``.
+* :func:`prepare_demo_data` — generate the built-in demo dataset when a
+  config asks for it with a top-level ``demo_data = dict(root=..., ...)``.
+* :func:`setup_cpu_distributed` — let ``--launcher pytorch`` (torchrun) run
+  on machines without CUDA (gloo), which mmengine 0.10.7 does not support.
+"""
+import contextlib
+import importlib
+import logging
+import os
+import os.path as osp
+from typing import Any, Iterator, Optional
+
+import torch
+from mmengine.logging import print_log
+from mmengine.registry import init_default_scope
+
+from ..registry import SCOPE
+
+__all__ = ['register_all_modules', 'registry_hint', 'REGISTRY_HINT',
+           'prepare_demo_data', 'setup_cpu_distributed']
+
+#: Sub-packages whose import registers modules.
+SUBPACKAGES = ('datasets', 'datasets.transforms', 'evaluation', 'engine',
+               'models', 'visualization')
+
+REGISTRY_HINT = (
+    'Hint: sscp_plugin modules are registered in the `sscp` scope. Make sure '
+    "the config has `custom_imports=dict(imports=['sscp_plugin'], "
+    "allow_failed_imports=False)` and `default_scope='sscp'` (both come with "
+    'configs/_base_/default_runtime.py), that the package is installed '
+    '(`pip install -e .`), and that the type name is spelled as registered; '
+    "from another scope (mmdet3d, mmdet) write `type='sscp.<Name>'`.")
+
+
+def register_all_modules(init_scope: bool = True) -> None:
+    """Import all ``sscp_plugin`` sub-packages and set the default scope.
+
+    Sub-packages that do not exist (yet) are skipped; an import error inside
+    an existing one propagates.
+
+    Args:
+        init_scope: Also call ``mmengine.registry.init_default_scope('sscp')``.
+
+    Examples:
+        >>> from sscp_plugin.utils import register_all_modules
+        >>> register_all_modules()
+        >>> from mmengine.registry import DefaultScope
+        >>> DefaultScope.get_current_instance().scope_name
+        'sscp'
+    """
+    for sub in SUBPACKAGES:
+        name = f'sscp_plugin.{sub}'
+        try:
+            importlib.import_module(name)
+        except ModuleNotFoundError as e:
+            if e.name != name:
+                raise
+    if init_scope:
+        init_default_scope(SCOPE)
+
+
+def _is_registry_miss(err: BaseException) -> bool:
+    msg = str(err)
+    return 'is not in the' in msg and 'registry' in msg
+
+
+@contextlib.contextmanager
+def registry_hint() -> Iterator[None]:
+    """Add :data:`REGISTRY_HINT` to mmengine's unregistered-type ``KeyError``.
+
+    Other exceptions (and ``KeyError`` s of other origins) pass unchanged.
+
+    Examples:
+        >>> from mmengine.registry import MODELS
+        >>> with registry_hint():  # doctest: +SKIP
+        ...     MODELS.build(dict(type='NoSuchModel'))
+        KeyError: "NoSuchModel is not in the ... registry ... Hint: ..."
+    """
+    try:
+        yield
+    except KeyError as e:
+        if not _is_registry_miss(e) or 'custom_imports' in str(e):
+            raise
+        msg = e.args[0] if e.args else str(e)
+        raise KeyError(f'{msg}\n{REGISTRY_HINT}') from e
+
+
+def prepare_demo_data(cfg: Any) -> Optional[str]:
+    """Generate the demo dataset if the config asks for it and it is missing.
+
+    A config opts in with a top-level ``demo_data = dict(root='data/sscp_demo',
+    **generator_kwargs)``; the keyword arguments go to
+    :func:`sscp_plugin.datasets.demo.ensure_demo_data`, which returns at once
+    when a complete tree with the same parameters exists. ``demo_data=None``
+    (e.g. ``--cfg-options demo_data=None``) turns it off.
+
+    Args:
+        cfg: An mmengine ``Config`` or dict.
+
+    Returns:
+        str or None: The demo root, or None when the config has no
+        ``demo_data``.
+
+    Raises:
+        ImportError: the demo generator is not available.
+        TypeError: ``demo_data`` is not a dict.
+    """
+    spec = cfg.get('demo_data', None)
+    if spec is None:
+        return None
+    if not hasattr(spec, 'items'):
+        raise TypeError(f'config key `demo_data` must be a dict such as '
+                        f"dict(root='data/sscp_demo'), got {spec!r}")
+    kwargs = dict(spec)
+    try:
+        from ..datasets.demo import ensure_demo_data
+    except ImportError as e:
+        raise ImportError('the config sets `demo_data`, but '
+                          'sscp_plugin.datasets.demo.ensure_demo_data cannot '
+                          f'be imported ({e})') from e
+    root = kwargs.pop('root', 'data/sscp_demo')
+    print_log(f'demo data: ensuring {osp.abspath(root)} (demo_data={spec})',
+              logger='current', level=logging.INFO)
+    # Several processes of one machine (torchrun) take turns: the first
+    # generates, the others then find the tree up to date.
+    with _file_lock(osp.abspath(root).rstrip(os.sep) + '.lock'):
+        return ensure_demo_data(root, **kwargs)
+
+
+@contextlib.contextmanager
+def _file_lock(path: str) -> Iterator[None]:
+    try:
+        import fcntl
+    except ImportError:  # not POSIX: no inter-process lock
+        yield
+        return
+    os.makedirs(osp.dirname(path) or '.', exist_ok=True)
+    with open(path, 'a') as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
+def setup_cpu_distributed(cfg: Any) -> bool:
+    """Prepare a ``launcher='pytorch'`` run on a machine without CUDA.
+
+    mmengine 0.10.7's ``init_dist('pytorch')`` always calls
+    ``torch.cuda.set_device`` and its DDP wrapper passes ``device_ids``, both
+    of which fail without CUDA. When the config's launcher is ``'pytorch'``
+    and CUDA is unavailable, this initialises the process group with the
+    ``gloo`` backend from torchrun's environment (the Runner then skips its
+    own ``init_dist``) and sets ``model_wrapper_cfg.device_ids=None``.
+    Nothing changes on CUDA machines or for other launchers.
+
+    Args:
+        cfg: The mmengine ``Config`` (modified in place).
+
+    Returns:
+        bool: True if the CPU distributed setup was applied.
+    """
+    if cfg.get('launcher', 'none') != 'pytorch' or torch.cuda.is_available():
+        return False
+    import torch.distributed as dist
+    if not dist.is_initialized():
+        missing = [k for k in ('RANK', 'WORLD_SIZE', 'MASTER_ADDR',
+                               'MASTER_PORT') if k not in os.environ]
+        if missing:
+            raise RuntimeError(f'--launcher pytorch needs the torchrun '
+                               f'environment; {missing} are not set (start '
+                               'with tools/dist_train.sh or torchrun)')
+        dist.init_process_group(backend='gloo')
+    wrapper = dict(cfg.get('model_wrapper_cfg', None) or dict(
+        type='MMDistributedDataParallel', broadcast_buffers=False,
+        find_unused_parameters=cfg.get('find_unused_parameters', False)))
+    wrapper['device_ids'] = None
+    cfg.model_wrapper_cfg = wrapper
+    print_log(f'no CUDA: distributed run on CPU with gloo (rank '
+              f'{dist.get_rank()}/{dist.get_world_size()})',
+              logger='current')
+    return True

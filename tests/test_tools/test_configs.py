@@ -1,0 +1,255 @@
+"""Every config parses, follows the naming scheme, names only registered
+types with accepted arguments, and is consistent (num_states, schedules)."""
+import glob
+import inspect
+import os.path as osp
+import re
+
+import pytest
+from mmengine.config import Config
+
+import sscp_plugin  # noqa: F401
+from sscp_plugin import registry as R
+from sscp_plugin.utils import register_all_modules
+
+REPO = osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__))))
+CONFIG_DIR = osp.join(REPO, 'configs')
+CONFIGS = sorted(p for p in glob.glob(osp.join(CONFIG_DIR, '*', '*.py'))
+                 if '_base_' not in p)
+PAPER_CONFIGS = [p for p in CONFIGS if '/demo/' not in p]
+DEMO_CONFIGS = [p for p in CONFIGS if '/demo/' in p]
+NAME_RE = re.compile(r'^(?P<model>lmscnet-ss|semcity-ae)_'
+                     r'(?P<priors>[a-z0-9-]+)_'
+                     r'(?P<gpus>\d+)xb(?P<batch>\d+)-(?P<epochs>\d+)e_'
+                     r'semantickitti\.py$')
+# Types another part of issue 3/4 provides; tests skip (not fail) while they
+# are not registered yet. Any other unknown type is a config error.
+PENDING = {'LoadPseudoLabels', 'RaycastVisibility', 'BuildPriorTensor',
+           'RandomFlipSSC', 'RandomCropSSC', 'PackSSCInputs', 'LMSCNetSS',
+           'SemCityAE', 'SSCDataPreprocessor'}
+AUGMENTATIONS = ('RandomFlipSSC', 'RandomCropSSC')
+
+
+def rel(path):
+    return osp.relpath(path, CONFIG_DIR)
+
+
+@pytest.fixture(scope='module', autouse=True)
+def _scope():
+    register_all_modules()
+
+
+def test_there_are_configs_for_every_paper_row():
+    names = {osp.basename(p) for p in PAPER_CONFIGS}
+    for model, tag in (('lmscnet-ss', '1xb4-80e'), ('semcity-ae', '1xb4-50e')):
+        for priors in ('baseline', 'sem-wi', 'sem-mink', 'sem-witta', 'sem-gt',
+                       'vis', 'vis-gt', 'sem-witta-vis', 'sem-gt-vis'):
+            assert f'{model}_{priors}_{tag}_semantickitti.py' in names
+    assert {osp.basename(p) for p in DEMO_CONFIGS} >= {
+        'lmscnet-ss_prior_demo.py', 'lmscnet-ss_baseline_demo.py'}
+
+
+@pytest.mark.parametrize('path', CONFIGS, ids=rel)
+def test_parses_with_runtime_defaults(path):
+    cfg = Config.fromfile(path)
+    assert cfg.default_scope == 'sscp'
+    assert 'sscp_plugin' in cfg.custom_imports['imports']
+    assert cfg.custom_imports['allow_failed_imports'] is False
+    assert cfg.randomness == dict(seed=0)
+    ckpt = cfg.default_hooks.checkpoint
+    assert ckpt.by_epoch and ckpt.save_best == 'mIoU'
+    assert cfg.val_evaluator.type == 'SSCMetric'
+    for split in ('train', 'val', 'test'):
+        assert cfg[f'{split}_dataloader'].dataset.type == \
+            'SemanticKittiSSCDataset'
+
+
+@pytest.mark.parametrize('path', PAPER_CONFIGS, ids=rel)
+def test_name_matches_content(path):
+    m = NAME_RE.match(osp.basename(path))
+    assert m, f'{rel(path)} does not follow {{model}}_{{priors}}_NxbM-Ee_data'
+    cfg = Config.fromfile(path)
+    assert cfg.train_dataloader.batch_size == int(m['batch'])
+    assert cfg.train_cfg.max_epochs == int(m['epochs'])
+    assert cfg.model.type == {'lmscnet-ss': 'LMSCNetSS',
+                              'semcity-ae': 'SemCityAE'}[m['model']]
+    assert cfg.train_dataloader.dataset.data_root == \
+        'data/semantickitti/dataset'
+    splits = [cfg[f'{s}_dataloader'].dataset.split
+              for s in ('train', 'val', 'test')]
+    assert splits == ['train', 'val', 'val']
+
+    # the priors in the name are the priors of the pipeline
+    pipe = {t.type: t for t in cfg.train_dataloader.dataset.pipeline}
+    priors = m['priors']
+    sem = pipe.get('LoadPseudoLabels')
+    vis = pipe.get('RaycastVisibility')
+    if priors == 'baseline':
+        assert sem is None and vis is None
+    if priors.startswith('sem-'):
+        seg = priors.split('-')[1]
+        assert sem is not None
+        assert sem.source == ('gt' if seg == 'gt' else 'label')
+        if seg != 'gt':
+            expected = {'wi': 'waffleiron', 'mink': 'minkunet',
+                        'witta': 'waffleiron-tta'}[seg]
+            for s in ('train', 'val', 'test'):
+                root = cfg[f'{s}_dataloader'].dataset.pseudo_label_root
+                assert root.endswith(f'/pseudo_labels/{expected}')
+    else:
+        assert sem is None
+    if 'vis' in priors.split('-'):
+        assert vis is not None
+        assert vis.mode == ('oracle' if priors.endswith('vis-gt') else 'ours')
+        assert (vis.delta, vis.safety_margin) == (0.2, 5)
+    else:
+        assert vis is None
+    prior = pipe['BuildPriorTensor']
+    assert prior.semantic == (sem is not None)
+    assert prior.visibility == (vis is not None)
+
+
+@pytest.mark.parametrize('path', CONFIGS, ids=rel)
+def test_pipelines_consistent_and_num_states(path):
+    from sscp_plugin.core.prior_states import num_prior_states
+    cfg = Config.fromfile(path)
+    pipes = {s: cfg[f'{s}_dataloader'].dataset.pipeline
+             for s in ('train', 'val', 'test')}
+    # eval pipelines = train pipeline without the augmentation
+    train_wo_aug = [t for t in pipes['train']
+                    if t.type not in AUGMENTATIONS]
+    assert [t.type for t in pipes['val']] == [t.type for t in train_wo_aug]
+    assert [t.type for t in pipes['test']] == [t.type for t in train_wo_aug]
+    for a, b in zip(train_wo_aug, pipes['val']):
+        assert a == b
+    assert [t for t in pipes['train'] if t.type == 'RandomFlipSSC'] == [
+        dict(type='RandomFlipSSC', flip_ratio_y=0.5)]
+    if '/demo/' not in path:  # paper configs train on the full grid
+        assert 'RandomCropSSC' not in [t.type for t in pipes['train']]
+    else:  # crops come after the priors and the flip
+        types = [t.type for t in pipes['train']]
+        assert types[-2:] == ['RandomCropSSC', 'PackSSCInputs']
+    # the oracle visibility needs the target first
+    types = [t.type for t in pipes['train']]
+    assert types.index('LoadSSCTarget') < types.index('BuildPriorTensor')
+    if 'RaycastVisibility' in types:
+        assert types.index('LoadSSCTarget') < types.index('RaycastVisibility')
+    assert types[-1] == 'PackSSCInputs'
+    prior = next(t for t in pipes['train'] if t.type == 'BuildPriorTensor')
+    assert cfg.model.num_states == num_prior_states(
+        semantic=prior.semantic, visibility=prior.visibility)
+
+
+# --------------------------------------------------------------------------- #
+# registered types and constructor arguments
+_SECTIONS = [
+    # (config path to a dict or list of dicts, registry)
+    ('model', R.MODELS), ('model.data_preprocessor', R.MODELS),
+    ('optim_wrapper', R.OPTIM_WRAPPERS), ('optim_wrapper.optimizer',
+                                          R.OPTIMIZERS),
+    ('param_scheduler', R.PARAM_SCHEDULERS),
+    ('train_cfg', R.LOOPS), ('val_cfg', R.LOOPS), ('test_cfg', R.LOOPS),
+    ('val_evaluator', R.METRICS), ('test_evaluator', R.METRICS),
+    ('visualizer', R.VISUALIZERS), ('vis_backends', R.VISBACKENDS),
+    ('log_processor', R.LOG_PROCESSORS),
+] + [(f'{s}_dataloader.dataset', R.DATASETS) for s in ('train', 'val', 'test')
+     ] + [(f'{s}_dataloader.sampler', R.DATA_SAMPLERS)
+          for s in ('train', 'val', 'test')
+          ] + [(f'{s}_dataloader.dataset.pipeline', R.TRANSFORMS)
+               for s in ('train', 'val', 'test')]
+
+
+def _get(cfg, dotted):
+    node = cfg
+    for key in dotted.split('.'):
+        if node is None or key not in node:
+            return None
+        node = node[key]
+    return node
+
+
+def _entries(cfg):
+    for section, registry in _SECTIONS:
+        node = _get(cfg, section)
+        if node is None:
+            continue
+        for item in node if isinstance(node, (list, tuple)) else [node]:
+            if 'type' in item:
+                yield section, registry, item
+    for name, hook in cfg.default_hooks.items():
+        yield f'default_hooks.{name}', R.HOOKS, hook
+    for hook in cfg.get('custom_hooks', []):
+        yield 'custom_hooks', R.HOOKS, hook
+
+
+def _check_args(cls, item, where):
+    target = cls.__init__ if inspect.isclass(cls) else cls
+    params = inspect.signature(target).parameters
+    if any(p.kind == p.VAR_KEYWORD for p in params.values()):
+        return
+    unknown = set(item) - {'type'} - set(params)
+    assert not unknown, f'{where}: {cls.__name__} takes no {sorted(unknown)}'
+
+
+@pytest.mark.parametrize('path', CONFIGS, ids=rel)
+def test_only_registered_types_with_valid_arguments(path):
+    cfg = Config.fromfile(path)
+    pending = set()
+    for section, registry, item in _entries(cfg):
+        name = item['type']
+        cls = registry.get(name)
+        if cls is None:
+            assert name in PENDING, (
+                f'{rel(path)}: {section} type {name!r} is not registered in '
+                f'the sscp {registry.name} registry (nor its parents)')
+            pending.add(name)
+            continue
+        _check_args(cls, item, f'{rel(path)} {section}')
+    if pending:
+        pytest.skip(f'types of other parts not registered yet: '
+                    f'{sorted(pending)}')
+    # the values are accepted too: build every transform and the model
+    for split in ('train', 'val', 'test'):
+        for t in cfg[f'{split}_dataloader'].dataset.pipeline:
+            R.TRANSFORMS.build(t)
+    model = R.MODELS.build(cfg.model)
+    assert model.num_states == cfg.model.num_states
+
+
+def test_demo_configs_share_the_schedule():
+    prior = Config.fromfile(osp.join(CONFIG_DIR, 'demo',
+                                     'lmscnet-ss_prior_demo.py'))
+    base = Config.fromfile(osp.join(CONFIG_DIR, 'demo',
+                                    'lmscnet-ss_baseline_demo.py'))
+    for key in ('train_cfg', 'val_cfg', 'test_cfg', 'optim_wrapper',
+                'param_scheduler', 'default_hooks', 'randomness',
+                'demo_data', 'log_processor'):
+        assert prior[key] == base[key], key
+    for split in ('train', 'val', 'test'):
+        a, b = prior[f'{split}_dataloader'], base[f'{split}_dataloader']
+        assert a.batch_size == b.batch_size
+        assert a.dataset.data_root == b.dataset.data_root == 'data/sscp_demo'
+        assert a.dataset.sequences == b.dataset.sequences
+    assert prior.train_dataloader.dataset.sequences == ['00']
+    assert prior.val_dataloader.dataset.sequences == ['08']
+    assert prior.demo_data.root == 'data/sscp_demo'
+    # the prior config reads the demo's emulated segmentor predictions
+    pipe = {t.type: t for t in prior.train_dataloader.dataset.pipeline}
+    assert pipe['LoadPseudoLabels'].source == 'label'
+    assert prior.train_dataloader.dataset.pseudo_label_root == 'data/sscp_demo'
+    assert 'LoadPseudoLabels' not in [
+        t.type for t in base.train_dataloader.dataset.pipeline]
+    assert 'RaycastVisibility' not in [
+        t.type for t in base.train_dataloader.dataset.pipeline]
+    crops = [[t for t in c.train_dataloader.dataset.pipeline
+              if t.type == 'RandomCropSSC'] for c in (prior, base)]
+    assert crops[0] == crops[1] and len(crops[0]) == 1
+
+
+def test_readme_maps_every_config():
+    with open(osp.join(CONFIG_DIR, 'README.md'), encoding='utf-8') as f:
+        readme = f.read()
+    for path in CONFIGS:
+        assert rel(path) in readme, f'{rel(path)} missing in configs/README.md'
+    for link in re.findall(r'\]\(([^)]+\.py)\)', readme):
+        assert osp.isfile(osp.join(CONFIG_DIR, link)), link

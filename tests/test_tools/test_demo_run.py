@@ -1,0 +1,181 @@
+"""The demo configs on a tiny generated demo tree.
+
+* ``test_demo_configs_predict_and_score``: each demo config's datasets,
+  pipelines, model and metric work together (one val sample through
+  ``model.val_step`` into ``SSCMetric``), without a Runner.
+* ``test_test_split_without_labels_writes_submission``: the test pipeline,
+  model and metric on a sequence without voxel labels.
+* ``test_demo_prior_config_two_iterations``: a 2-iteration train + test run
+  of the prior config through tools/train.py and tools/test.py. LMSCNet-SS
+  validates/tests on the full 256x256x32 grid and the run takes 1-2 min on 2
+  shared CPU cores, so it is opt-in on CPU (``-m slow`` or
+  ``SSCP_RUN_SLOW=1``); it runs by default when CUDA is available.
+"""
+import importlib.util
+import os
+import os.path as osp
+import subprocess
+import sys
+
+import pytest
+import torch
+
+REPO = osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__))))
+TOOLS = osp.join(REPO, 'tools')
+DEMO_CFG = osp.join(REPO, 'configs', 'demo', 'lmscnet-ss_prior_demo.py')
+
+
+
+def _skip_unless_slow_enabled(config):
+    """Run with ``-m slow``, ``SSCP_RUN_SLOW=1`` or on a CUDA machine."""
+    expr = config.getoption('markexpr', '') or ''
+    if (os.environ.get('SSCP_RUN_SLOW') or torch.cuda.is_available()
+            or ('slow' in expr and 'not slow' not in expr)):
+        return
+    pytest.skip('slow on CPU (LMSCNet-SS train + full-grid test, 1-2 min); '
+                'run with -m slow or SSCP_RUN_SLOW=1')
+
+TINY = '''
+_base_ = [{base!r}]
+root = {root!r}
+demo_data = dict(root=root, sequences={{'00': 2, '08': 1}}, azimuth_steps=256,
+                 progress=False)
+train_cfg = dict(max_epochs=1, val_interval=1)
+param_scheduler = [dict(type='ExponentialLR', gamma=0.98, by_epoch=True,
+                        begin=0, end=1)]
+default_hooks = dict(logger=dict(interval=1), checkpoint=dict(interval=1))
+train_dataloader = dict(batch_size=1, dataset=dict(
+    data_root=root, pseudo_label_root=root, max_frames=2))
+val_dataloader = dict(dataset=dict(data_root=root, pseudo_label_root=root,
+                                   max_frames=1))
+test_dataloader = dict(dataset=dict(data_root=root, pseudo_label_root=root,
+                                    max_frames=1))
+'''
+
+
+def _missing():
+    for mod in ('sscp_plugin.datasets.demo', 'sscp_plugin.models'):
+        if importlib.util.find_spec(mod) is None:
+            return mod
+    return None
+
+
+def _run(script, args, cwd):
+    env = dict(os.environ)
+    env.pop('LOCAL_RANK', None)
+    proc = subprocess.run([sys.executable, osp.join(TOOLS, script)] + args,
+                          cwd=cwd, env=env, capture_output=True, text=True,
+                          timeout=1200)
+    out = proc.stdout + proc.stderr
+    assert proc.returncode == 0, out[-6000:]
+    return out
+
+
+@pytest.fixture(scope='module')
+def tiny_demo(tmp_path_factory):
+    if _missing():
+        pytest.skip(f'{_missing()} not available yet')
+    from sscp_plugin.datasets.demo import ensure_demo_data
+    root = str(tmp_path_factory.mktemp('demo') / 'sscp_demo')
+    return ensure_demo_data(root, sequences={'00': 1, '08': 1},
+                            azimuth_steps=256, progress=False)
+
+
+@pytest.mark.parametrize('name, num_states', [
+    ('lmscnet-ss_prior_demo.py', 21), ('lmscnet-ss_baseline_demo.py', 2)])
+def test_demo_configs_predict_and_score(tiny_demo, name, num_states):
+    from mmengine.config import Config
+    from mmengine.dataset import pseudo_collate
+
+    from sscp_plugin.evaluation import SSCMetric
+    from sscp_plugin.registry import DATASETS, MODELS
+    from sscp_plugin.utils import register_all_modules
+    register_all_modules()
+    cfg = Config.fromfile(osp.join(REPO, 'configs', 'demo', name))
+    assert cfg.model.num_states == num_states
+    for split in ('train', 'val'):
+        ds_cfg = cfg[f'{split}_dataloader'].dataset
+        ds_cfg.data_root = tiny_demo
+        if ds_cfg.get('pseudo_label_root'):
+            ds_cfg.pseudo_label_root = tiny_demo
+        dataset = DATASETS.build(ds_cfg)
+        sample = dataset[0]
+        prior = sample['inputs']['prior']
+        crop = [t.crop_size for t in ds_cfg.pipeline
+                if t.type == 'RandomCropSSC']
+        expected = tuple(crop[0]) if crop else (256, 256, 32)
+        assert split == 'train' or expected == (256, 256, 32)
+        assert prior.dtype == torch.uint8 and tuple(prior.shape) == expected
+        assert tuple(sample['data_samples'].gt_ssc.shape) == expected
+        assert sample['data_samples'].num_states == num_states
+        assert int(prior.max()) < num_states
+    model = MODELS.build(cfg.model).eval()
+    with torch.no_grad():
+        out = model.val_step(pseudo_collate([sample]))
+    assert out[0].pred_ssc.shape == out[0].gt_ssc.shape
+    metric = SSCMetric(log_table=False)
+    metric.process(None, [o.to_dict() for o in out])
+    res = metric.evaluate(1)
+    assert 0 <= res['mIoU'] <= 100 and 0 <= res['IoU'] <= 100
+
+
+def test_test_split_without_labels_writes_submission(tiny_demo, tmp_path):
+    """The test pipeline + model + metric on a sequence without voxel labels
+    (like SemanticKITTI 11-21): predictions are written, no scores."""
+    import shutil
+
+    from mmengine.config import Config
+    from mmengine.dataset import pseudo_collate
+
+    from sscp_plugin.core.label_map import SEMANTIC_KITTI
+    from sscp_plugin.evaluation import SSCMetric
+    from sscp_plugin.fileio import read_voxel_labels
+    from sscp_plugin.registry import DATASETS, MODELS
+    from sscp_plugin.utils import register_all_modules
+    register_all_modules()
+    root = tmp_path / 'kitti_like'
+    shutil.copytree(osp.join(tiny_demo, 'sequences', '08'),
+                    root / 'sequences' / '11')
+    for f in (root / 'sequences' / '11' / 'voxels').iterdir():
+        if f.suffix in ('.label', '.invalid', '.occluded'):
+            f.unlink()
+    cfg = Config.fromfile(osp.join(REPO, 'configs', 'demo',
+                                   'lmscnet-ss_prior_demo.py'))
+    ds_cfg = cfg.test_dataloader.dataset
+    ds_cfg.update(data_root=str(root), pseudo_label_root=str(root),
+                  sequences=['11'])
+    sample = DATASETS.build(ds_cfg)[0]
+    assert 'gt_ssc' not in sample['data_samples']
+    model = MODELS.build(cfg.model).eval()
+    with torch.no_grad():
+        out = model.test_step(pseudo_collate([sample]))
+    sub = tmp_path / 'submission'
+    metric = SSCMetric(submission_dir=str(sub), log_table=False)
+    metric.process(None, [o.to_dict() for o in out])
+    assert metric.evaluate(1) == {}
+    path = sub / 'sequences' / '11' / 'predictions' / '000000.label'
+    raw = read_voxel_labels(str(path))
+    pred = out[0].pred_ssc.numpy()
+    assert (SEMANTIC_KITTI.raw_to_ssc(raw) == pred).all()
+
+
+@pytest.mark.slow
+def test_demo_prior_config_two_iterations(tmp_path, request):
+    _skip_unless_slow_enabled(request.config)
+    if _missing():
+        pytest.skip(f'{_missing()} not available yet')
+    cfg = tmp_path / 'tiny_prior_demo.py'
+    cfg.write_text(TINY.format(base=DEMO_CFG, root=str(tmp_path / 'demo')))
+    out = _run('train.py', [str(cfg)], str(tmp_path))
+    assert 'Epoch(train) [1][2/2]' in out  # exactly 2 iterations
+    assert 'SSC results over 1 samples' in out
+    work_dir = tmp_path / 'work_dirs' / 'tiny_prior_demo'
+    ckpt = work_dir / 'epoch_1.pth'
+    assert ckpt.is_file()
+
+    sub = tmp_path / 'submission'
+    out = _run('test.py', [str(cfg), str(ckpt), '--submission-dir', str(sub)],
+               str(tmp_path))
+    assert 'mIoU' in out and 'SSC results over 1 samples' in out
+    assert (sub / 'sequences' / '08' / 'predictions' /
+            '000000.label').stat().st_size == 2 * 256 * 256 * 32

@@ -1,0 +1,146 @@
+"""Train an SSC model with mmengine's Runner.
+
+Usage::
+
+    python tools/train.py CONFIG [--work-dir DIR] [--amp] [--resume [PATH]]
+        [--auto-scale-lr] [--cfg-options KEY=VALUE ...]
+        [--launcher none|pytorch|slurm|mpi]
+
+The work dir defaults to ``./work_dirs/<config stem>`` (CLI > config >
+default). ``--resume`` without a path resumes from the latest checkpoint of
+the work dir; with a path, from that file. A config with a top-level
+``demo_data = dict(root=...)`` generates the built-in demo dataset first if
+it is missing. Multi-GPU: ``tools/dist_train.sh CONFIG GPUS [args]``.
+"""
+import argparse
+import logging
+import os
+import os.path as osp
+import sys
+from typing import List, Optional
+
+try:
+    import sscp_plugin  # noqa: F401  (registries + checkpoint fix)
+except ImportError:  # not installed: fall back to the repository checkout
+    sys.path.insert(0, osp.dirname(osp.dirname(osp.abspath(__file__))))
+    import sscp_plugin  # noqa: F401
+
+from mmengine.config import Config, DictAction
+from mmengine.device import get_device
+from mmengine.logging import print_log
+from mmengine.registry import RUNNERS
+from mmengine.runner import Runner
+
+from sscp_plugin.utils import (apply_checkpoint_cfg, prepare_demo_data,
+                               registry_hint, setup_cpu_distributed)
+
+
+def parse_args(argv: Optional[List[str]] = None) -> argparse.Namespace:
+    """Parse the command line (``argv`` defaults to ``sys.argv[1:]``)."""
+    parser = argparse.ArgumentParser(description='Train an SSC model')
+    parser.add_argument('config', help='train config file path')
+    parser.add_argument('--work-dir', help='the dir to save logs and models')
+    parser.add_argument('--amp', action='store_true', default=False,
+                        help='enable automatic mixed precision training')
+    parser.add_argument('--auto-scale-lr', action='store_true',
+                        help='scale the lr by the real batch size '
+                        '(auto_scale_lr.base_batch_size in the config)')
+    parser.add_argument(
+        '--resume', nargs='?', type=str, const='auto',
+        help='resume from the given checkpoint; without a path, from the '
+        'latest checkpoint in the work dir')
+    parser.add_argument(
+        '--cfg-options', nargs='+', action=DictAction,
+        help='override config settings, KEY=VALUE pairs (xxx=yyy); lists as '
+        'KEY=[a,b] or KEY=a,b, nested lists/tuples as KEY="[(a,b),(c,d)]"')
+    parser.add_argument('--launcher', choices=['none', 'pytorch', 'slurm',
+                                               'mpi'], default='none',
+                        help='job launcher')
+    # torch.distributed.launch passes --local-rank (torchrun sets LOCAL_RANK)
+    parser.add_argument('--local_rank', '--local-rank', type=int, default=0)
+    args = parser.parse_args(argv)
+    if 'LOCAL_RANK' not in os.environ:
+        os.environ['LOCAL_RANK'] = str(args.local_rank)
+    return args
+
+
+def default_work_dir(config: str) -> str:
+    """``./work_dirs/<config stem>`` (relative to the current directory)."""
+    return osp.join('./work_dirs', osp.splitext(osp.basename(config))[0])
+
+
+def setup_cfg(args: argparse.Namespace) -> Config:
+    """Load the config and apply the command-line options.
+
+    Args:
+        args: Parsed arguments (:func:`parse_args`).
+
+    Returns:
+        Config: ready for ``Runner.from_cfg``.
+    """
+    cfg = Config.fromfile(args.config)
+    cfg.launcher = args.launcher
+    if args.cfg_options is not None:
+        cfg.merge_from_dict(args.cfg_options)
+
+    if args.work_dir is not None:
+        cfg.work_dir = args.work_dir
+    elif cfg.get('work_dir', None) is None:
+        cfg.work_dir = default_work_dir(args.config)
+
+    if args.amp:
+        if get_device() == 'cpu':
+            raise ValueError('--amp needs an accelerator: mmengine\'s '
+                             'AmpOptimWrapper supports CUDA/NPU/MLU/MUSA '
+                             'only; drop --amp to train on the CPU')
+        optim_wrapper = cfg.optim_wrapper.get('type', 'OptimWrapper')
+        if optim_wrapper == 'AmpOptimWrapper':
+            print_log('AMP training is already enabled in the config.',
+                      logger='current', level=logging.WARNING)
+        else:
+            if optim_wrapper != 'OptimWrapper':
+                raise ValueError('--amp only supports `OptimWrapper`, the '
+                                 f'config uses {optim_wrapper!r}')
+            cfg.optim_wrapper.type = 'AmpOptimWrapper'
+            cfg.optim_wrapper.loss_scale = 'dynamic'
+
+    if args.auto_scale_lr:
+        if ('auto_scale_lr' in cfg and 'base_batch_size' in cfg.auto_scale_lr):
+            cfg.auto_scale_lr.enable = True
+        else:
+            raise RuntimeError('--auto-scale-lr needs `auto_scale_lr = '
+                               'dict(enable=False, base_batch_size=N)` in the '
+                               'config')
+
+    if args.resume == 'auto':
+        cfg.resume = True
+        cfg.load_from = None
+    elif args.resume is not None:
+        cfg.resume = True
+        cfg.load_from = args.resume
+    return cfg
+
+
+def build_runner(cfg: Config) -> Runner:
+    """``Runner.from_cfg`` (or ``RUNNERS.build`` with ``runner_type``)."""
+    with registry_hint():
+        if 'runner_type' not in cfg:
+            return Runner.from_cfg(cfg)
+        return RUNNERS.build(cfg)
+
+
+def main(argv: Optional[List[str]] = None) -> Runner:
+    """Entry point; returns the runner after training."""
+    args = parse_args(argv)
+    cfg = setup_cfg(args)
+    apply_checkpoint_cfg(cfg)
+    setup_cpu_distributed(cfg)  # --launcher pytorch without CUDA: gloo
+    prepare_demo_data(cfg)
+    runner = build_runner(cfg)
+    with registry_hint():  # datasets and loops are built lazily in train()
+        runner.train()
+    return runner
+
+
+if __name__ == '__main__':
+    main()
