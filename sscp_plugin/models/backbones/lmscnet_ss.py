@@ -18,6 +18,7 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from ...registry import MODELS
+from ..layers.fast_conv import PhaseDilatedConv3d as Conv3d
 
 __all__ = ['LMSCNetSSBackbone', 'SegmentationHead3D']
 
@@ -33,6 +34,11 @@ class SegmentationHead3D(nn.Module):
     A 1-channel 3D volume → Conv3d(1, planes) + ReLU → an ASPP-like sum of
     ``len(dilations)`` residual branches (Conv3d-BN-ReLU-Conv3d-BN, no bias,
     dilation d) added to the input and ReLU'd → Conv3d(planes, classes).
+
+    The convolutions are :class:`~sscp_plugin.models.layers.PhaseDilatedConv3d`
+    (plain ``nn.Conv3d`` parameters and keys): PyTorch's CPU kernel for
+    dilated 3D convolutions is ~30× slower than the phase-folded equivalent,
+    which is what makes CPU training of this head feasible.
 
     Args:
         in_channels: Channels of the input volume (1).
@@ -50,17 +56,17 @@ class SegmentationHead3D(nn.Module):
                  num_classes: int = 20,
                  dilations: Sequence[int] = (1, 2, 3)) -> None:
         super().__init__()
-        self.conv0 = nn.Conv3d(in_channels, planes, kernel_size=3, padding=1)
+        self.conv0 = Conv3d(in_channels, planes, kernel_size=3, padding=1)
         self.branches = nn.ModuleList()
         for d in dilations:
             self.branches.append(nn.Sequential(
-                nn.Conv3d(planes, planes, 3, padding=d, dilation=d,
+                Conv3d(planes, planes, 3, padding=d, dilation=d,
                           bias=False),
                 nn.BatchNorm3d(planes), nn.ReLU(),
-                nn.Conv3d(planes, planes, 3, padding=d, dilation=d,
+                Conv3d(planes, planes, 3, padding=d, dilation=d,
                           bias=False),
                 nn.BatchNorm3d(planes)))
-        self.conv_classes = nn.Conv3d(planes, num_classes, kernel_size=3,
+        self.conv_classes = Conv3d(planes, num_classes, kernel_size=3,
                                       padding=1)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
