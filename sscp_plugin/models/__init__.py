@@ -1,7 +1,8 @@
 """SSC models: data preprocessor, losses, LMSCNet-SS and SemCity-AE wrappers.
 
 Registered in :data:`sscp_plugin.registry.MODELS` (scope ``sscp``):
-``SSCDataPreprocessor``, ``LMSCNetSS``, ``SemCityAE``, the backbones
+``SSCDataPreprocessor``, ``LMSCNetSS``, ``SemCityAE``, ``SSASC``,
+``JS3CNet``, the backbones
 ``LMSCNetSSBackbone`` / ``SemCityTriplaneAE`` and the losses
 ``SSCCrossEntropyLoss`` / ``LovaszSoftmaxLoss``.
 """
@@ -13,6 +14,8 @@ from .losses import (LovaszSoftmaxLoss, SSCCrossEntropyLoss,
                      weighted_cross_entropy)
 from .semcity import (SemCityAE, dense_voxel_coords, near_surface_free_mask,
                       sample_training_queries)
+from .js3cnet import JS3CNet
+from .ssasc import SSASC
 from .ssc_model import BaseSSCModel
 
 __all__ = [
@@ -20,5 +23,5 @@ __all__ = [
     'prior_to_bev', 'SemCityAE', 'sample_training_queries',
     'near_surface_free_mask', 'dense_voxel_coords', 'weighted_cross_entropy',
     'lovasz_softmax', 'lovasz_softmax_flat', 'class_weight_tensor',
-    'SSCCrossEntropyLoss', 'LovaszSoftmaxLoss'
+    'SSCCrossEntropyLoss', 'LovaszSoftmaxLoss', 'SSASC', 'JS3CNet'
 ]
