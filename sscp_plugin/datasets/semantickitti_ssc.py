@@ -30,11 +30,19 @@ SPLITS: Dict[str, List[str]] = {
 }
 SPLITS['trainval'] = sorted(SPLITS['train'] + SPLITS['val'])
 
-DEMO_HINT = ('Set `data_root` (e.g. --cfg-options '
-             'train_dataloader.dataset.data_root=/path/to/semantickitti/dataset) '
-             'to a SemanticKITTI tree, or use the built-in demo data: '
-             '`python tools/make_demo_data.py data/sscp_demo` and a '
-             'configs/demo/*.py config.')
+_KITTI = '/path/to/semantickitti/dataset'
+DEMO_HINT = ('Point `data_root` at a SemanticKITTI tree. Configs set it per '
+             'dataloader, so override each one that runs (tools/train.py: '
+             'train + val; tools/test.py: test), e.g. --cfg-options '
+             f'train_dataloader.dataset.data_root={_KITTI} '
+             f'val_dataloader.dataset.data_root={_KITTI} '
+             f'test_dataloader.dataset.data_root={_KITTI} '
+             '(a top-level data_root=... does not reach them; semantic-prior '
+             'configs also read <split>_dataloader.dataset.pseudo_label_root)'
+             '. Or use the built-in demo data: a configs/demo/*.py config '
+             '(generates data/sscp_demo when missing), or '
+             '`python tools/make_demo_data.py data/sscp_demo` and '
+             'data_root=data/sscp_demo.')
 
 
 def _stems(directory: str, suffix: str) -> set:

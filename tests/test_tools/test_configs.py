@@ -18,7 +18,7 @@ CONFIGS = sorted(p for p in glob.glob(osp.join(CONFIG_DIR, '*', '*.py'))
                  if '_base_' not in p)
 PAPER_CONFIGS = [p for p in CONFIGS if '/demo/' not in p]
 DEMO_CONFIGS = [p for p in CONFIGS if '/demo/' in p]
-NAME_RE = re.compile(r'^(?P<model>lmscnet-ss|semcity-ae)_'
+NAME_RE = re.compile(r'^(?P<model>lmscnet-ss|semcity-ae|ssa-sc|js3c-net)_'
                      r'(?P<priors>[a-z0-9-]+)_'
                      r'(?P<gpus>\d+)xb(?P<batch>\d+)-(?P<epochs>\d+)e_'
                      r'semantickitti\.py$')
@@ -28,6 +28,13 @@ PENDING = {'LoadPseudoLabels', 'RaycastVisibility', 'BuildPriorTensor',
            'RandomFlipSSC', 'RandomCropSSC', 'PackSSCInputs', 'LMSCNetSS',
            'SemCityAE', 'SSCDataPreprocessor'}
 AUGMENTATIONS = ('RandomFlipSSC', 'RandomCropSSC')
+# train-only steps besides the augmentation: the point models' GT point labels
+# for the loss (LoadPseudoLabels(source='gt') under a KeyMapper)
+TRAIN_ONLY = ('KeyMapper', )
+# models that read the raw scan: always the full grid (no crops)
+POINT_MODELS = ('SSASC', 'JS3CNet')
+MODEL_TYPES = {'lmscnet-ss': 'LMSCNetSS', 'semcity-ae': 'SemCityAE',
+               'ssa-sc': 'SSASC', 'js3c-net': 'JS3CNet'}
 
 
 def rel(path):
@@ -71,8 +78,7 @@ def test_name_matches_content(path):
     cfg = Config.fromfile(path)
     assert cfg.train_dataloader.batch_size == int(m['batch'])
     assert cfg.train_cfg.max_epochs == int(m['epochs'])
-    assert cfg.model.type == {'lmscnet-ss': 'LMSCNetSS',
-                              'semcity-ae': 'SemCityAE'}[m['model']]
+    assert cfg.model.type == MODEL_TYPES[m['model']]
     assert cfg.train_dataloader.dataset.data_root == \
         'data/semantickitti/dataset'
     splits = [cfg[f'{s}_dataloader'].dataset.split
@@ -117,14 +123,17 @@ def test_pipelines_consistent_and_num_states(path):
              for s in ('train', 'val', 'test')}
     # eval pipelines = train pipeline without the augmentation
     train_wo_aug = [t for t in pipes['train']
-                    if t.type not in AUGMENTATIONS]
+                    if t.type not in AUGMENTATIONS + TRAIN_ONLY]
     assert [t.type for t in pipes['val']] == [t.type for t in train_wo_aug]
     assert [t.type for t in pipes['test']] == [t.type for t in train_wo_aug]
     for a, b in zip(train_wo_aug, pipes['val']):
         assert a == b
-    assert [t for t in pipes['train'] if t.type == 'RandomFlipSSC'] == [
-        dict(type='RandomFlipSSC', flip_ratio_y=0.5)]
-    if '/demo/' not in path:  # paper configs train on the full grid
+    # JS3C-Net's recipe has no completion-grid flips
+    assert [t for t in pipes['train'] if t.type == 'RandomFlipSSC'] == (
+        [] if cfg.model.type == 'JS3CNet'
+        else [dict(type='RandomFlipSSC', flip_ratio_y=0.5)])
+    if '/demo/' not in path or cfg.model.type in POINT_MODELS:
+        # paper configs and point models train on the full grid
         assert 'RandomCropSSC' not in [t.type for t in pipes['train']]
     else:  # crops come after the priors and the flip
         types = [t.type for t in pipes['train']]

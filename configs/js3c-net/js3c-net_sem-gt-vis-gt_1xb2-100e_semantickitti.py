@@ -1,0 +1,10 @@
+# JS3C-Net: GT semantics + GT visibility (both oracles) -- beyond the paper
+# tables.
+_base_ = [
+    '../_base_/models/js3c-net.py',
+    '../_base_/datasets/semantickitti_ssc-js3c_sem-gt-vis-gt.py',
+    '../_base_/schedules/js3c-net_adam-step_100e.py',
+    '../_base_/default_runtime.py',
+]
+
+model = dict(num_states=21)

@@ -1,0 +1,17 @@
+# JS3C-Net: semantic prior, WaffleIron pseudo-labels -- beyond the paper
+# tables.
+_base_ = [
+    '../_base_/models/js3c-net.py',
+    '../_base_/datasets/semantickitti_ssc-js3c_sem.py',
+    '../_base_/schedules/js3c-net_adam-step_100e.py',
+    '../_base_/default_runtime.py',
+]
+
+# semantics without visibility: no EMPTY channel in the completion input
+model = dict(num_states=21, visibility_prior=False)
+
+# per-point predictions of WaffleIron (sequences/XX/predictions/*.label)
+pseudo_label_root = 'data/semantickitti/pseudo_labels/waffleiron'
+train_dataloader = dict(dataset=dict(pseudo_label_root=pseudo_label_root))
+val_dataloader = dict(dataset=dict(pseudo_label_root=pseudo_label_root))
+test_dataloader = dict(dataset=dict(pseudo_label_root=pseudo_label_root))

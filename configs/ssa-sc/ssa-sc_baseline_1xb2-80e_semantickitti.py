@@ -1,0 +1,10 @@
+# SSA-SC: vanilla input (no prior) -- paper Tab. 3, baseline row: IoU / mIoU
+# 58.3 / 24.5 (the SSA-SC paper's numbers).
+_base_ = [
+    '../_base_/models/ssa-sc.py',
+    '../_base_/datasets/semantickitti_ssc-pts_baseline.py',
+    '../_base_/schedules/ssa-sc_adam-exp_80e.py',
+    '../_base_/default_runtime.py',
+]
+
+model = dict(num_states=2)
