@@ -5,8 +5,9 @@
 # prints the SSC metric table. lmscnet-ss_baseline_demo.py inherits this
 # file (identical schedule) and only removes the priors.
 #
-# NOTE: the schedule numbers (epochs, batch, intervals) are placeholders to
-# be tuned for the <= 10 min CPU budget.
+# CPU budget (<= 10 min on 2 cores for generation + training + validation):
+# 40 epochs x 12 steps of batch 2 on random 64 x 64 x 32 crops (~0.5 s per
+# step on a quiet 2-core machine), validation on the 8 full-grid val frames.
 _base_ = [
     '../_base_/models/lmscnet-ss.py',
     '../_base_/datasets/sscp_demo.py',
@@ -16,7 +17,7 @@ _base_ = [
 
 model = dict(num_states=21)
 
-max_epochs = 10
+max_epochs = 40
 train_cfg = dict(max_epochs=max_epochs, val_interval=max_epochs)
 param_scheduler = [
     dict(type='ExponentialLR', gamma=0.98, by_epoch=True, begin=0,

@@ -16,7 +16,7 @@ demo_data = dict(root=data_root)
 # Training on crops keeps the dense backbone within a CPU budget; the priors
 # are computed on the full grid first (the rays start at the sensor), and
 # validation/test run on the full 256 x 256 x 32 grid.
-crop_size = (128, 128, 32)  # placeholder, to be tuned with the schedule
+crop_size = (64, 64, 32)  # 12.8 m x 12.8 m: ~0.5 s per batch-2 step on 2 cores
 train_pipeline = [
     dict(type='LoadLidarScan'),
     dict(type='LoadSSCTarget'),
