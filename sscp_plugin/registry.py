@@ -80,3 +80,24 @@ OPTIM_WRAPPER_CONSTRUCTORS = Registry(
     locations=['sscp_plugin.engine'])
 LOG_PROCESSORS = Registry('log_processor', parent=MMENGINE_LOG_PROCESSORS,
                           scope=SCOPE, locations=['sscp_plugin.engine'])
+
+
+def build_in_scope(registry: Registry, cfg, *args, **kwargs):
+    """Build ``cfg`` from ``registry`` in the ``sscp`` scope.
+
+    mmengine resolves a bare ``type`` in the *current default scope*; a
+    Runner of another scope (``'mmengine'`` is the Runner's default) would
+    then look our modules up in its own registry and fail. Pinning
+    ``_scope_`` keeps our internal builds (a dataset's pipeline, a model's
+    data preprocessor) independent of that global state; a cfg that names
+    its own ``_scope_`` and scope-prefixed types (``'mmcv.X'``) still work.
+
+    Examples:
+        >>> from sscp_plugin.registry import TRANSFORMS, build_in_scope
+        >>> import sscp_plugin  # noqa: F401
+        >>> type(build_in_scope(TRANSFORMS, dict(type='LoadLidarScan'))).__name__
+        'LoadLidarScan'
+    """
+    if isinstance(cfg, dict) and '_scope_' not in cfg:
+        cfg = dict(cfg, _scope_=SCOPE)
+    return registry.build(cfg, *args, **kwargs)

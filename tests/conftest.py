@@ -4,11 +4,15 @@ import os.path as osp
 
 import pytest
 
-REAL_ROOT = os.environ.get(
-    'SSCP_REAL_SAMPLE',
-    osp.join(osp.dirname(osp.abspath(__file__)), '..', '..', 'shared', 'data',
-             'semantickitti_mini'))
-REAL_ROOT = osp.normpath(REAL_ROOT)
+_HERE = osp.dirname(osp.abspath(__file__))
+_CANDIDATES = [
+    os.environ.get('SSCP_REAL_SAMPLE', ''),
+    osp.join(_HERE, '..', '..', 'shared', 'data', 'semantickitti_mini'),
+    '/work/shared/data/semantickitti_mini',
+]
+REAL_ROOT = next((osp.normpath(c) for c in _CANDIDATES
+                  if c and osp.isdir(osp.join(c, 'sequences', '00'))),
+                 osp.normpath(_CANDIDATES[1]))
 
 
 @pytest.fixture(scope='session')
@@ -25,3 +29,14 @@ def real_yaml(real_root) -> str:
     if not osp.isfile(path):
         pytest.skip(f'{path} not found')
     return path
+
+
+@pytest.fixture(autouse=True)
+def _restore_default_scope():
+    """A Runner built by one test leaves its scope as mmengine's global
+    default; restore the previous state so tests do not depend on order."""
+    from mmengine.registry import DefaultScope
+    saved = dict(DefaultScope._instance_dict)
+    yield
+    DefaultScope._instance_dict.clear()
+    DefaultScope._instance_dict.update(saved)

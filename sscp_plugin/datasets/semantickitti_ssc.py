@@ -19,7 +19,7 @@ from mmengine.logging import print_log
 from ..core.grid import SEMANTIC_KITTI_GRID, detect_z_offset
 from ..core.label_map import SEMANTIC_KITTI, LabelMap
 from ..fileio import SSCDataError, read_poses, read_scan, read_voxel_mask
-from ..registry import DATASETS, TRANSFORMS
+from ..registry import DATASETS, TRANSFORMS, build_in_scope
 
 __all__ = ['SemanticKittiSSCDataset', 'SPLITS', 'list_frames']
 
@@ -126,7 +126,7 @@ class SemanticKittiSSCDataset(BaseDataset):
         metainfo = kwargs.pop('metainfo', None) or self.label_map.metainfo()
         # Build through our registry so the dataset works without a default
         # scope too (other scopes stay reachable as 'mmcv.X', 'mmdet3d.X').
-        pipeline = [TRANSFORMS.build(t) if isinstance(t, dict) else t
+        pipeline = [build_in_scope(TRANSFORMS, t) if isinstance(t, dict) else t
                     for t in pipeline]
         super().__init__(ann_file='', data_root=data_root, metainfo=metainfo,
                          pipeline=pipeline, test_mode=test_mode, **kwargs)

@@ -16,7 +16,7 @@ import torch.nn as nn
 from mmengine.model import BaseModel
 
 from ..core.label_map import IGNORE_INDEX
-from ..registry import MODELS
+from ..registry import MODELS, build_in_scope
 from ..structures import SSCDataSample
 from .data_preprocessor import SSCDataPreprocessor, one_hot_prior
 
@@ -106,7 +106,7 @@ class BaseSSCModel(BaseModel):
                     f'data_preprocessor.num_states={cfg["num_states"]}; set '
                     'both to the number of states of the prior the pipeline '
                     'produces (or drop data_preprocessor.num_states)')
-        return MODELS.build(cfg)
+        return build_in_scope(MODELS, cfg)
 
     # ------------------------------------------------------------------ #
     # input helpers

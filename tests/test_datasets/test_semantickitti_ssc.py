@@ -133,3 +133,15 @@ def test_cross_scope_build(tmp_path):
                                  data_root=root, split='val',
                                  pipeline=[dict(type='sscp.LoadLidarScan')]))
     assert ds[0]['points'].shape == (50, 4)
+
+
+def test_pipeline_builds_under_a_foreign_default_scope(tmp_path):
+    """A Runner of another scope (mmengine's default) leaves that scope as
+    the global default; our dataset must still build its own pipeline."""
+    from mmengine.registry import DefaultScope
+    root = make_tree(str(tmp_path), seqs=('08',), frames=('000000',))
+    with DefaultScope.overwrite_default_scope('mmengine'):
+        ds = SemanticKittiSSCDataset(
+            data_root=root, split='val',
+            pipeline=[dict(type='LoadLidarScan')])
+        assert ds[0]['points'].shape == (50, 4)

@@ -5,7 +5,7 @@ import torch
 from mmengine.dataset import default_collate, pseudo_collate
 
 from sscp_plugin.models import SSCDataPreprocessor, one_hot_prior
-from sscp_plugin.registry import MODELS
+from sscp_plugin.registry import MODELS, build_in_scope
 from sscp_plugin.structures import SSCDataSample
 
 DIMS = (8, 6, 4)
@@ -69,7 +69,8 @@ def test_collate_variants_agree_and_samples_kept():
 
 def test_points_and_index_mode():
     frames = _frames(num_states=3)
-    pre = MODELS.build(dict(type='SSCDataPreprocessor', one_hot=False))
+    pre = build_in_scope(MODELS, dict(type='SSCDataPreprocessor',
+                                      one_hot=False))
     out = pre(pseudo_collate(frames))
     assert out['inputs']['prior'].dtype == torch.uint8
     assert out['inputs']['prior'].shape == (2,) + DIMS
@@ -142,3 +143,12 @@ def test_moves_to_cuda():
     assert out['inputs']['prior_index'].is_cuda
     assert out['data_samples'][0].gt_ssc.is_cuda
     assert all(p.is_cuda for p in out['inputs']['points'])
+
+
+def test_model_builds_its_preprocessor_under_a_foreign_default_scope():
+    from mmengine.registry import DefaultScope
+
+    from sscp_plugin.models import LMSCNetSS, SSCDataPreprocessor
+    with DefaultScope.overwrite_default_scope('mmengine'):
+        model = LMSCNetSS(num_states=2)
+    assert isinstance(model.data_preprocessor, SSCDataPreprocessor)
