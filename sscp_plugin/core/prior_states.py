@@ -44,7 +44,7 @@ __all__ = ['VISIBILITY_UNKNOWN', 'VISIBILITY_EMPTY', 'VISIBILITY_OCCUPIED',
            'SEMANTIC_EMPTY', 'SEMANTIC_UNKNOWN', 'GEOMETRY_OCCUPIED',
            'GEOMETRY_EMPTY', 'GEOMETRY_UNKNOWN', 'BASELINE_OCCUPIED',
            'BASELINE_UNKNOWN', 'PriorStates', 'prior_states',
-           'num_prior_states']
+           'num_prior_states', 'states_from_count']
 
 #: Visibility grid codes (``results['visibility']``).
 VISIBILITY_UNKNOWN = 0
@@ -187,3 +187,37 @@ def num_prior_states(semantic: bool = True, visibility: bool = True,
         (2, 21)
     """
     return prior_states(semantic, visibility, num_classes).num_states
+
+
+def states_from_count(num_states: int, num_classes: int = 19) -> PriorStates:
+    """The state layout implied by a number of states alone.
+
+    A model only knows how many input states it gets; the count identifies
+    the layout (2: baseline, 3: visibility only, ``C + 2``: semantics, with
+    or without visibility -- both share one channel layout).
+
+    Args:
+        num_states: Number of prior states S.
+        num_classes: Number of semantic classes C.
+
+    Returns:
+        PriorStates: the layout (``visibility=True`` for ``C + 2``).
+
+    Raises:
+        ValueError: for a count that matches no layout.
+
+    Examples:
+        >>> states_from_count(3).names()
+        ['occupied', 'empty', 'unknown']
+        >>> states_from_count(21).unknown
+        20
+    """
+    if num_states == 2:
+        return PriorStates(False, False, num_classes)
+    if num_states == 3:
+        return PriorStates(False, True, num_classes)
+    if num_states == num_classes + 2:
+        return PriorStates(True, True, num_classes)
+    raise ValueError(f'{num_states} prior states match no layout with '
+                     f'{num_classes} classes (expected 2, 3 or '
+                     f'{num_classes + 2})')
