@@ -1,4 +1,7 @@
 """File formats of SemanticKITTI SSC data."""
+from .converters import (ConversionReport, convert_mmdet3d, convert_openpcseg,
+                         convert_pointcept, parse_sequence_frame,
+                         prediction_label_path, to_raw_ids)
 from .semantickitti import (SSCDataError, atomic_save_npy, atomic_write_bytes,
                             pack_bits, read_calib, read_point_labels,
                             read_poses, read_scan, read_voxel_labels,
@@ -9,4 +12,6 @@ __all__ = ['SSCDataError', 'atomic_save_npy', 'atomic_write_bytes',
            'pack_bits', 'read_calib', 'read_point_labels', 'read_poses',
            'read_scan', 'read_voxel_labels', 'read_voxel_mask', 'unpack_bits',
            'write_point_labels', 'write_scan', 'write_voxel_labels',
-           'write_voxel_mask']
+           'write_voxel_mask', 'ConversionReport', 'convert_mmdet3d',
+           'convert_openpcseg', 'convert_pointcept', 'parse_sequence_frame',
+           'prediction_label_path', 'to_raw_ids']
