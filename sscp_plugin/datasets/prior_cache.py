@@ -1,0 +1,1002 @@
+"""Priors cache: compute each frame's prior grid once, read it back later.
+
+The prior of a frame (``LoadPseudoLabels`` -> ``RaycastVisibility`` ->
+``BuildPriorTensor``, the uint8 state-id grid ``prior``) depends only on the
+scan, the per-point labels and a handful of settings, yet ray casting it is
+the most expensive step of a data pipeline. :class:`CachedPriors` wraps those
+transforms: it reads a frame's grid from the cache when the entry is valid
+and runs the wrapped transforms otherwise. ``tools/precompute_priors.py``
+fills the cache for whole splits in worker processes.
+
+Layout (``K`` = the first 12 hex digits of the *settings key*, ``S`` = the
+first 8 of the frame's *source key*)::
+
+    CACHE_ROOT/K/cache_meta.json            settings of this key (JSON)
+    CACHE_ROOT/K/sequences/XX/NNNNNN-S.npz  prior (+ visibility) + meta JSON
+
+What a key covers (everything that changes the grid, nothing else):
+
+* **settings** (directory ``K``): the cache format version and, per wrapped
+  transform, its type and every argument that changes the result —
+  ``LoadPseudoLabels``: ``source``, ``label_space`` (``'npy'`` only),
+  ``npz_key`` (``'npy'``/``'probs'`` only); ``RaycastVisibility``:
+  ``delta``, ``safety_margin``, ``origin``, ``mode``, ``oracle_ignore``
+  (``mode='oracle'`` only), the grid; ``BuildPriorTensor``: ``semantic``,
+  ``visibility``, ``encoding``, ``origin``, the grid. Grid = ``min_bound``,
+  ``voxel_size``, ``dims``. Not covered (they do not change the grid):
+  ``backend``, ``parallel``, ``num_threads``, ``backend_args``, the
+  transforms' fallback ``z_offset`` argument (the frame's effective
+  ``z_offset`` is in the source key), the error policies ``missing`` and
+  ``out_of_grid`` and everything outside the wrapped transforms (crop size,
+  flips, packing). Error policies: an entry exists only for a frame whose
+  computation succeeded; a frame whose label file is missing is never served
+  from the cache under ``missing='raise'`` (the wrapped transform raises),
+  while the out-of-grid check is not repeated on a hit.
+* **source** (file suffix ``S``): the frame's effective ``z_offset``, the
+  label map (digest of ``learning_map`` + ``learning_map_inv``) and the real
+  path of the per-point label file. Two label sources (e.g. WaffleIron and
+  MinkUNet predictions) thus live side by side under one settings key.
+* **inputs** (stored in the entry, checked on every read): a content digest
+  of the ``points`` array as loaded (it is in memory anyway: SHA-1 of 2 MB,
+  1.5-3 ms; any change counts, even of the unused remission column or
+  ``use_dim``), the label file's size and ``mtime_ns`` (the usual make-style
+  cache identity: its content is exactly what a hit avoids reading; remote
+  ``scheme://`` files are content-hashed instead) and, for
+  ``mode='oracle'``, a digest of ``gt_ssc`` (it depends on
+  ``LoadSSCTarget``'s arguments, which the cache cannot see).
+
+A changed *setting* or *source* selects another entry (a miss); the first miss
+of a process compares with what the cache holds and logs which fields differ
+(``transforms[1].delta: 0.2 -> 0.3``). A changed *input* makes the entry
+**stale**; an unreadable one is **corrupt**. Both are logged with the file
+and the reason and recomputed (``on_stale`` / ``on_corrupt='recompute'``,
+rewritten when ``write=True``) or raise :class:`PriorCacheError`
+(``'error'``). Entries are written atomically (temp file + ``os.replace``):
+a crash never leaves a partial entry under the final name.
+
+Examples:
+    >>> pipeline = [
+    ...     dict(type='LoadLidarScan'),
+    ...     dict(type='CachedPriors', cache_root='data/x/priors_cache',
+    ...          transforms=[dict(type='LoadPseudoLabels', source='label'),
+    ...                      dict(type='RaycastVisibility'),
+    ...                      dict(type='BuildPriorTensor')]),
+    ...     dict(type='PackSSCInputs', keys=('prior', ))]
+"""
+import copy
+import hashlib
+import io
+import json
+import logging
+import os
+import os.path as osp
+import re
+from collections import Counter
+from typing import (Any, Dict, List, NamedTuple, Optional, Sequence, Tuple,
+                    Union)
+
+import numpy as np
+import torch
+from mmcv.transforms import BaseTransform
+from mmengine.fileio import get as fileio_get
+from mmengine.logging import print_log
+
+from ..core.label_map import SEMANTIC_KITTI, LabelMap
+from ..fileio import SSCDataError, atomic_write_bytes
+from ..registry import TRANSFORMS, build_in_scope
+from .transforms.priors import (BuildPriorTensor, LoadPseudoLabels,
+                                RaycastVisibility, resolve_grid)
+
+__all__ = ['PRIOR_CACHE_VERSION', 'CACHE_META_FILE', 'PRIOR_TRANSFORMS',
+           'PriorCacheError', 'CacheLookup', 'CachedPriors', 'canonical_json',
+           'spec_key', 'diff_specs', 'transform_spec', 'prior_settings_spec',
+           'find_prior_transforms', 'wrap_prior_transforms',
+           'read_cache_entry', 'write_cache_entry', 'to_plain_config']
+
+#: Bumped whenever the entry format or the meaning of a key field changes.
+PRIOR_CACHE_VERSION = 1
+#: Per settings-key directory: the settings spec as JSON.
+CACHE_META_FILE = 'cache_meta.json'
+#: Transform types a :class:`CachedPriors` may wrap (in pipeline order).
+PRIOR_TRANSFORMS = ('LoadPseudoLabels', 'RaycastVisibility',
+                    'BuildPriorTensor')
+#: Keys the wrapped transforms may add besides ``prior`` / ``num_states``.
+EXTRA_KEYS = ('visibility', 'pts_semantic_mask', 'pts_semantic_prob')
+_ADDED_KEYS = ('prior', 'num_states') + EXTRA_KEYS
+_POLICIES = ('recompute', 'error')
+_MAX_LOGS = 5  # full warnings per kind and process, then one notice
+_DIGEST_CHARS = 16
+
+_TYPES = {'LoadPseudoLabels': LoadPseudoLabels,
+          'RaycastVisibility': RaycastVisibility,
+          'BuildPriorTensor': BuildPriorTensor}
+
+
+class PriorCacheError(SSCDataError):
+    """A priors cache entry is stale or corrupt (message names the file)."""
+
+
+class CacheLookup(NamedTuple):
+    """Result of :meth:`CachedPriors.lookup`."""
+
+    status: str
+    path: str
+    entry: Optional[dict]
+    reason: str
+    source: dict
+    inputs: dict
+
+
+# --------------------------------------------------------------------------- #
+# keys
+def canonical_json(obj: Any) -> str:
+    """Stable JSON text of ``obj`` (sorted keys, no spaces, tuples as lists).
+
+    Args:
+        obj: JSON-serialisable data (tuples become lists).
+
+    Returns:
+        str: the canonical text; equal data give equal text.
+
+    Examples:
+        >>> canonical_json({'b': (1, 2), 'a': 0.2})
+        '{"a":0.2,"b":[1,2]}'
+    """
+    return json.dumps(obj, sort_keys=True, separators=(',', ':'),
+                      allow_nan=False)
+
+
+def spec_key(spec: Any) -> str:
+    """SHA-1 hex digest of :func:`canonical_json` of ``spec``.
+
+    Examples:
+        >>> spec_key({'a': 1, 'b': 2}) == spec_key({'b': 2, 'a': 1})
+        True
+        >>> len(spec_key({}))
+        40
+    """
+    return hashlib.sha1(canonical_json(spec).encode()).hexdigest()
+
+
+def _fmt(value: Any) -> str:
+    return json.dumps(value) if not isinstance(value, str) else value
+
+
+def diff_specs(old: Any, new: Any, prefix: str = '') -> List[str]:
+    """The fields in which two specs differ, as ``'field: old -> new'``.
+
+    Dicts are compared key by key, lists of equal length element by element
+    (``transforms[1].delta``); anything else as a whole.
+
+    Args:
+        old: The stored spec.
+        new: The current spec.
+        prefix: Name of the spec's root field.
+
+    Returns:
+        list[str]: one line per differing leaf field; empty when equal.
+
+    Examples:
+        >>> diff_specs({'a': 1, 'l': [{'d': 0.2}]},
+        ...            {'a': 1, 'l': [{'d': 0.3}]})
+        ['l[0].d: 0.2 -> 0.3']
+    """
+    if isinstance(old, dict) and isinstance(new, dict):
+        out = []
+        for k in sorted(set(old) | set(new), key=str):
+            name = f'{prefix}.{k}' if prefix else str(k)
+            if k not in old:
+                out.append(f'{name}: (absent) -> {_fmt(new[k])}')
+            elif k not in new:
+                out.append(f'{name}: {_fmt(old[k])} -> (absent)')
+            else:
+                out.extend(diff_specs(old[k], new[k], name))
+        return out
+    if (isinstance(old, (list, tuple)) and isinstance(new, (list, tuple))
+            and len(old) == len(new)):
+        out = []
+        for i, (a, b) in enumerate(zip(old, new)):
+            out.extend(diff_specs(a, b, f'{prefix}[{i}]'))
+        return out
+    if json.loads(canonical_json(old)) == json.loads(canonical_json(new)):
+        return []
+    return [f'{prefix or "value"}: {_fmt(old)} -> {_fmt(new)}']
+
+
+def _grid_spec(grid_arg) -> dict:
+    g = resolve_grid({}, grid_arg, 0)
+    return dict(min_bound=list(g.min_bound), voxel_size=float(g.voxel_size),
+                dims=list(g.dims))
+
+
+def _type_name(t: BaseTransform) -> str:
+    for name, cls in _TYPES.items():
+        if type(t) is cls:
+            return name
+    return f'{type(t).__module__}.{type(t).__qualname__}'
+
+
+def transform_spec(t: BaseTransform) -> dict:
+    """The result-affecting arguments of one prior transform.
+
+    Args:
+        t: A ``LoadPseudoLabels``, ``RaycastVisibility`` or
+            ``BuildPriorTensor`` (or a subclass) instance.
+
+    Returns:
+        dict: ``type`` plus the arguments listed in the module docstring.
+
+    Raises:
+        TypeError: ``t`` is not one of the three prior transforms.
+
+    Examples:
+        >>> transform_spec(RaycastVisibility(backend='torch'))['mode']
+        'ours'
+        >>> 'backend' in transform_spec(RaycastVisibility())
+        False
+    """
+    spec: Dict[str, Any] = dict(type=_type_name(t))
+    if isinstance(t, LoadPseudoLabels):
+        spec['source'] = t.source
+        if t.source == 'npy':
+            spec['label_space'] = t.label_space
+        if t.source in ('npy', 'probs'):
+            spec['npz_key'] = t.npz_key
+    elif isinstance(t, RaycastVisibility):
+        spec.update(delta=float(t.delta), safety_margin=int(t.safety_margin),
+                    origin=[float(v) for v in t.origin], mode=t.mode,
+                    grid=_grid_spec(t.grid))
+        if t.mode == 'oracle':
+            spec['oracle_ignore'] = t.oracle_ignore
+    elif isinstance(t, BuildPriorTensor):
+        spec.update(semantic=t.semantic, visibility=t.visibility,
+                    encoding=t.encoding,
+                    origin=[float(v) for v in t.origin],
+                    grid=_grid_spec(t.grid))
+    else:
+        raise TypeError(f'CachedPriors can only wrap {PRIOR_TRANSFORMS}, '
+                        f'got {type(t).__name__}')
+    return spec
+
+
+def prior_settings_spec(transforms: Sequence[BaseTransform]) -> dict:
+    """Settings spec (directory key) of a list of prior transforms.
+
+    Examples:
+        >>> prior_settings_spec([BuildPriorTensor()])['version']
+        1
+    """
+    return dict(version=PRIOR_CACHE_VERSION,
+                transforms=[transform_spec(t) for t in transforms])
+
+
+_LABEL_MAP_DIGESTS: Dict[int, Tuple[LabelMap, str]] = {}
+
+
+def _label_map_digest(label_map: LabelMap) -> str:
+    hit = _LABEL_MAP_DIGESTS.get(id(label_map))
+    if hit is not None and hit[0] is label_map:
+        return hit[1]
+    digest = spec_key(dict(
+        learning_map=sorted((int(k), int(v))
+                            for k, v in label_map.learning_map.items()),
+        learning_map_inv=sorted((int(k), int(v)) for k, v in
+                                label_map.learning_map_inv.items())))
+    digest = digest[:_DIGEST_CHARS]
+    _LABEL_MAP_DIGESTS[id(label_map)] = (label_map, digest)
+    return digest
+
+
+def _to_numpy(x) -> np.ndarray:
+    if isinstance(x, torch.Tensor):
+        return x.detach().cpu().numpy()
+    return np.asarray(x)
+
+
+def _array_digest(arr: np.ndarray) -> str:
+    arr = np.ascontiguousarray(arr)
+    h = hashlib.sha1(f'{arr.dtype.str}{arr.shape}'.encode())
+    h.update(memoryview(arr).cast('B'))
+    return h.hexdigest()[:_DIGEST_CHARS]
+
+
+def _file_identity(path: Optional[str]) -> Tuple[Optional[str], dict]:
+    """(real path, volatile identity) of a label file."""
+    if path is None:
+        return None, dict(exists=False)
+    path = str(path)
+    if '://' in path:  # remote backend: no cheap stat, hash the content
+        try:
+            data = fileio_get(path)
+        except Exception:  # noqa: BLE001 - reported as "absent"
+            return path, dict(exists=False)
+        return path, dict(exists=True, sha1=hashlib.sha1(
+            data).hexdigest()[:_DIGEST_CHARS])
+    real = osp.realpath(path)
+    try:
+        st = os.stat(real)
+    except OSError:
+        return real, dict(exists=False)
+    return real, dict(exists=True, size=int(st.st_size),
+                      mtime_ns=int(st.st_mtime_ns))
+
+
+# --------------------------------------------------------------------------- #
+# entries
+def write_cache_entry(path: str, prior: np.ndarray, meta: dict,
+                      visibility: Optional[np.ndarray] = None) -> int:
+    """Write one cache entry atomically (``np.savez_compressed``).
+
+    Args:
+        path: Final ``.npz`` path (parents are created).
+        prior: uint8 ``[x, y, z]`` state-id grid.
+        meta: JSON-serialisable meta data (the entry's keys).
+        visibility: Optional uint8 visibility grid stored beside it.
+
+    Returns:
+        int: bytes written.
+
+    Examples:
+        >>> import tempfile, numpy as np
+        >>> p = osp.join(tempfile.mkdtemp(), 'a', '000000-0.npz')
+        >>> n = write_cache_entry(p, np.zeros((4, 4, 2), np.uint8), {})
+        >>> read_cache_entry(p)['prior'].shape
+        (4, 4, 2)
+    """
+    arrays = dict(prior=np.ascontiguousarray(prior, dtype=np.uint8),
+                  meta=np.frombuffer(canonical_json(meta).encode(),
+                                     dtype=np.uint8))
+    if visibility is not None:
+        arrays['visibility'] = np.ascontiguousarray(visibility,
+                                                    dtype=np.uint8)
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    data = buf.getvalue()
+    atomic_write_bytes(path, data)
+    return len(data)
+
+
+def read_cache_entry(path: str) -> dict:
+    """Read a cache entry written by :func:`write_cache_entry`.
+
+    Args:
+        path: The ``.npz`` file.
+
+    Returns:
+        dict: ``prior`` (and ``visibility`` when stored) arrays and ``meta``.
+
+    Raises:
+        FileNotFoundError: no such file.
+        PriorCacheError: the file is not a complete entry (truncated, not a
+            zip, missing arrays, unreadable meta) — the message names it.
+    """
+    if not osp.isfile(path):
+        raise FileNotFoundError(path)
+    try:
+        with np.load(path, allow_pickle=False) as npz:
+            names = set(npz.files)
+            missing = {'prior', 'meta'} - names
+            if missing:
+                raise PriorCacheError(
+                    f'{path}: corrupt priors cache entry: no array(s) '
+                    f'{sorted(missing)} (it holds {sorted(names)})')
+            out = {k: npz[k] for k in ('prior', 'visibility') if k in names}
+            meta_raw = npz['meta']
+    except PriorCacheError:
+        raise
+    except Exception as e:  # noqa: BLE001 - zipfile/zlib/numpy errors
+        raise PriorCacheError(
+            f'{path}: corrupt priors cache entry, cannot be read '
+            f'({type(e).__name__}: {e}); delete it or recompute') from e
+    try:
+        meta = json.loads(meta_raw.tobytes().decode())
+        if not isinstance(meta, dict):
+            raise ValueError('meta is not a JSON object')
+    except (ValueError, UnicodeDecodeError) as e:
+        raise PriorCacheError(f'{path}: corrupt priors cache entry: its meta '
+                              f'data is not valid JSON ({e})') from e
+    out['meta'] = meta
+    return out
+
+
+_SAFE = re.compile(r'^[A-Za-z0-9_.\-]+$')
+
+
+def _safe_name(value: Any, what: str) -> str:
+    s = str(value)
+    if not _SAFE.match(s) or s in ('.', '..'):
+        raise ValueError(f'CachedPriors: {what} {s!r} cannot name a cache '
+                         'file (letters, digits, "_", "-", "." only)')
+    return s
+
+
+# --------------------------------------------------------------------------- #
+@TRANSFORMS.register_module()
+class CachedPriors(BaseTransform):
+    """Run the prior transforms through an on-disk cache.
+
+    On a valid cache entry the frame's ``prior`` (and ``num_states``, and
+    the optional ``keys``) come from the cache and the wrapped transforms do
+    not run; otherwise they run as usual (and the result is written when
+    ``write=True``). Keys, layout and validity rules: see
+    :mod:`sscp_plugin.datasets.prior_cache`. Hit and miss give the same
+    output keys: keys the wrapped transforms add that are not in ``keys``
+    are dropped, so a pipeline never depends on whether a frame was cached.
+
+    Works in DataLoader worker processes (each has its own counters and log
+    limits; concurrent writers of one entry are safe, the last atomic rename
+    wins) and from any scope (``type='sscp.CachedPriors'``; the wrapped
+    transforms are built in the ``sscp`` scope). Hits return numpy arrays.
+
+    Required Keys:
+        - points (content-keyed), label_map (optional), z_offset (optional)
+        - sequence + frame_id (or token ``'XX/NNNNNN'``): the entry's name
+        - the wrapped transforms' Required Keys on a miss (pseudo-label path,
+          ``gt_ssc`` for ``mode='oracle'`` — also needed on a hit then)
+
+    Added Keys:
+        - prior: uint8 ``[x, y, z]`` state-id grid.
+        - num_states: int.
+        - visibility / pts_semantic_mask / pts_semantic_prob: when listed in
+          ``keys`` (visibility is stored in the cache; the point labels are
+          re-read by the wrapped ``LoadPseudoLabels``, a cheap file read).
+
+    Modified Keys:
+        - none; what the wrapped transforms add beyond ``keys``
+          (``visibility``, ``pts_semantic_mask``, ...) is removed again on a
+          miss, unless it was in the results before.
+
+    Args:
+        transforms: The wrapped prior transforms (configs or instances):
+            ``BuildPriorTensor`` last, optionally preceded by
+            ``LoadPseudoLabels`` and/or ``RaycastVisibility``, each at most
+            once. ``BuildPriorTensor(encoding='index')`` only.
+        cache_root: Cache directory (``tools/precompute_priors.py`` defaults
+            to ``<data_root>/priors_cache``).
+        write: Write computed entries (misses, stale and corrupt ones).
+            A failed write is logged once and training goes on.
+        on_stale: ``'recompute'`` (log a warning naming the file and the
+            changed fields, then compute) or ``'error'`` (raise).
+        on_corrupt: The same for unreadable / inconsistent entries.
+        keys: Output keys; ``'prior'`` and ``'num_states'`` always, plus any
+            of ``'visibility'``, ``'pts_semantic_mask'``,
+            ``'pts_semantic_prob'`` that later transforms need.
+
+    Raises:
+        PriorCacheError: a stale/corrupt entry with the ``'error'`` policy.
+
+    Examples:
+        >>> t = CachedPriors(cache_root='/tmp/pc', transforms=[
+        ...     dict(type='RaycastVisibility'), dict(type='BuildPriorTensor',
+        ...     semantic=False)])
+        >>> [type(x).__name__ for x in t.transforms]
+        ['RaycastVisibility', 'BuildPriorTensor']
+        >>> len(t.settings_key)
+        40
+    """
+
+    def __init__(self, transforms: Sequence[Union[dict, BaseTransform]],
+                 cache_root: str, write: bool = False,
+                 on_stale: str = 'recompute', on_corrupt: str = 'recompute',
+                 keys: Sequence[str] = ('prior', 'num_states')) -> None:
+        if not cache_root or not isinstance(cache_root, (str, os.PathLike)):
+            raise ValueError(f'CachedPriors: cache_root must be a directory '
+                             f'path, got {cache_root!r}')
+        for name, pol in (('on_stale', on_stale), ('on_corrupt', on_corrupt)):
+            if pol not in _POLICIES:
+                raise ValueError(f'CachedPriors: {name} must be one of '
+                                 f'{_POLICIES}, got {pol!r}')
+        built = [build_in_scope(TRANSFORMS, t) if isinstance(t, dict) else t
+                 for t in (transforms or [])]
+        self._check_transforms(built)
+        self.transforms = built
+        self.cache_root = osp.expanduser(os.fspath(cache_root))
+        self.write = bool(write)
+        self.on_stale = on_stale
+        self.on_corrupt = on_corrupt
+        keys = tuple(dict.fromkeys(('prior', 'num_states') + tuple(keys)))
+        bad = [k for k in keys if k not in _ADDED_KEYS]
+        if bad:
+            raise ValueError(f'CachedPriors: keys {bad} are not produced by '
+                             f'the prior transforms (allowed: {_ADDED_KEYS})')
+        if 'visibility' in keys and self._find(RaycastVisibility) is None:
+            raise ValueError("CachedPriors: keys has 'visibility' but no "
+                             'RaycastVisibility is wrapped')
+        for k in ('pts_semantic_mask', 'pts_semantic_prob'):
+            if k in keys and self._find(LoadPseudoLabels) is None:
+                raise ValueError(f'CachedPriors: keys has {k!r} but no '
+                                 'LoadPseudoLabels is wrapped')
+        self.keys = keys
+        self.settings = prior_settings_spec(built)
+        self.settings_key = spec_key(self.settings)
+        self.key_dir = osp.join(self.cache_root, self.settings_key[:12])
+        self.stats: Counter = Counter()
+        self._logged: Counter = Counter()
+
+    # ------------------------------------------------------------------ #
+    @staticmethod
+    def _check_transforms(built: List[BaseTransform]) -> None:
+        if not built:
+            raise ValueError('CachedPriors: transforms is empty; wrap at '
+                             'least BuildPriorTensor')
+        names = []
+        for t in built:
+            kind = next((n for n, c in _TYPES.items() if isinstance(t, c)),
+                        None)
+            if kind is None:
+                raise TypeError(f'CachedPriors can only wrap '
+                                f'{PRIOR_TRANSFORMS}, got '
+                                f'{type(t).__name__}; keep other transforms '
+                                'outside it')
+            names.append(kind)
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise ValueError(f'CachedPriors: {dup} wrapped more than once')
+        if names[-1] != 'BuildPriorTensor':
+            raise ValueError('CachedPriors: the last wrapped transform must '
+                             f'be BuildPriorTensor, got {names}')
+        order = [PRIOR_TRANSFORMS.index(n) for n in names]
+        if order != sorted(order):
+            raise ValueError(f'CachedPriors: wrap the transforms in the order '
+                             f'{PRIOR_TRANSFORMS}, got {names}')
+        if built[-1].encoding != 'index':
+            raise ValueError("CachedPriors caches the uint8 index grid: use "
+                             "BuildPriorTensor(encoding='index') (the model's "
+                             'data preprocessor expands it to one-hot)')
+
+    def _find(self, cls):
+        return next((t for t in self.transforms if isinstance(t, cls)), None)
+
+    def _log(self, kind: str, msg: str, level: int = logging.WARNING) -> None:
+        self._logged[kind] += 1
+        n = self._logged[kind]
+        if n <= _MAX_LOGS:
+            print_log(msg, logger='current', level=level)
+        if n == _MAX_LOGS and kind != 'miss':
+            print_log(f'CachedPriors: further {kind} entries are not logged '
+                      f'(see .stats)', logger='current', level=level)
+
+    # ------------------------------------------------------------------ #
+    def _grid_transforms(self):
+        return [t for t in self.transforms
+                if isinstance(t, (RaycastVisibility, BuildPriorTensor))]
+
+    def source_spec(self, results: dict) -> dict:
+        """The frame's source key fields (they select the entry file).
+
+        Args:
+            results: The frame's results (a data info works: nothing is
+                loaded).
+
+        Returns:
+            dict: ``z_offset``, ``label_map`` digest and ``pseudo_labels``
+            (real path of the label file, when ``LoadPseudoLabels`` is
+            wrapped).
+        """
+        zs = sorted({resolve_grid(results, t.grid, t.z_offset).z_offset
+                     for t in self._grid_transforms()})
+        spec: Dict[str, Any] = dict(
+            z_offset=zs[0] if len(zs) == 1 else zs,
+            label_map=_label_map_digest(
+                results.get('label_map', SEMANTIC_KITTI)))
+        lp = self._find(LoadPseudoLabels)
+        if lp is not None:
+            spec['pseudo_labels'] = _file_identity(
+                results.get(lp.path_key))[0]
+        return spec
+
+    def inputs_spec(self, results: dict) -> dict:
+        """The frame's input identities, checked on every read.
+
+        Raises:
+            KeyError: no ``points`` (or no ``gt_ssc`` in oracle mode).
+        """
+        if 'points' not in results:
+            raise KeyError(f"CachedPriors: results of frame "
+                           f"{results.get('token', '?')} have no 'points' "
+                           '(add LoadLidarScan before it)')
+        spec: Dict[str, Any] = dict(
+            points=_array_digest(_to_numpy(results['points'])))
+        lp = self._find(LoadPseudoLabels)
+        if lp is not None:
+            spec['pseudo_labels'] = _file_identity(
+                results.get(lp.path_key))[1]
+        rv = self._find(RaycastVisibility)
+        if rv is not None and rv.mode == 'oracle':
+            if results.get('gt_ssc') is None:
+                raise KeyError(f"CachedPriors(mode='oracle'): frame "
+                               f"{results.get('token', '?')} has no 'gt_ssc'"
+                               ' (add LoadSSCTarget before it)')
+            spec['gt_ssc'] = _array_digest(_to_numpy(results['gt_ssc']))
+        return spec
+
+    def entry_path(self, results: dict,
+                   source: Optional[dict] = None) -> str:
+        """Cache file of a frame (``KEY_DIR/sequences/XX/NNNNNN-S.npz``).
+
+        Args:
+            results: The frame's results (or data info).
+            source: Its :meth:`source_spec` (computed when ``None``).
+
+        Returns:
+            str: the path (it may not exist).
+        """
+        seq, frame = results.get('sequence'), results.get('frame_id')
+        if seq is None or frame is None:
+            token = results.get('token')
+            if token is None or '/' not in str(token):
+                raise KeyError('CachedPriors: the results have no '
+                               "'sequence'/'frame_id' (or 'token' "
+                               "'XX/NNNNNN') to name the cache entry")
+            seq, frame = str(token).rsplit('/', 1)
+        source = self.source_spec(results) if source is None else source
+        name = (f'{_safe_name(frame, "frame_id")}-'
+                f'{spec_key(source)[:8]}.npz')
+        return osp.join(self.key_dir, 'sequences',
+                        _safe_name(seq, 'sequence'), name)
+
+    # ------------------------------------------------------------------ #
+    def _expected_shape(self, results: dict) -> Tuple[int, ...]:
+        build = self.transforms[-1]
+        return tuple(resolve_grid(results, build.grid, build.z_offset).dims)
+
+    def lookup(self, results: dict) -> 'CacheLookup':
+        """Check a frame's cache entry.
+
+        Args:
+            results: The frame's results (points loaded).
+
+        Returns:
+            CacheLookup: ``status`` is ``'hit'``, ``'miss'``,
+            ``'incomplete'`` (valid but lacks a requested ``visibility``),
+            ``'stale'``, ``'corrupt'`` or ``'no_labels'`` (the label file is
+            missing and ``missing='raise'``: computing raises the wrapped
+            transform's error); ``entry`` is the read entry on a
+            hit, ``reason`` explains the other states; ``source`` and
+            ``inputs`` are the frame's current key fields.
+        """
+        source = self.source_spec(results)
+        path = self.entry_path(results, source)
+        inputs = self.inputs_spec(results)
+
+        def out(status, entry=None, reason=''):
+            return CacheLookup(status, path, entry, reason, source, inputs)
+
+        lp = self._find(LoadPseudoLabels)
+        if (lp is not None and lp.missing == 'raise'
+                and not inputs['pseudo_labels']['exists']):
+            # an entry computed under missing='unknown' must not hide the
+            # error this configuration asks for: compute (and raise)
+            return out('no_labels', reason='the label file is missing')
+        try:
+            entry = read_cache_entry(path)
+        except FileNotFoundError:
+            return out('miss', reason='not cached')
+        except PriorCacheError as e:
+            return out('corrupt', reason=str(e))
+        meta = entry['meta']
+        token = results.get('token', '?')
+        stored = dict(settings=meta.get('settings'), source=meta.get('source'),
+                      inputs=meta.get('inputs'))
+        current = dict(settings=self.settings, source=source, inputs=inputs)
+        diffs = diff_specs(stored, current)
+        if diffs:
+            return out('stale', reason=(
+                f'{path}: stale priors cache entry for frame {token}, '
+                f'changed: {"; ".join(diffs)}'))
+        prior = entry['prior']
+        num_states = meta.get('num_states')
+        shape = self._expected_shape(results)
+        problem = None
+        if prior.dtype != np.uint8 or prior.shape != shape:
+            problem = (f'prior is {prior.dtype} {prior.shape}, expected uint8 '
+                       f'{shape}')
+        elif (not isinstance(num_states, int) or isinstance(num_states, bool)
+              or not 0 < num_states <= 256):
+            problem = f'bad num_states {num_states!r}'
+        elif prior.size and int(prior.max()) >= num_states:
+            problem = (f'prior holds state {int(prior.max())} >= num_states '
+                       f'{num_states}')
+        elif 'visibility' in entry and entry['visibility'].shape != shape:
+            problem = (f'visibility has shape {entry["visibility"].shape}, '
+                       f'expected {shape}')
+        if problem:
+            return out('corrupt', reason=(
+                f'{path}: corrupt priors cache entry for frame {token}: '
+                f'{problem}'))
+        if 'visibility' in self.keys and 'visibility' not in entry:
+            return out('incomplete', reason=(
+                f'{path}: the entry has no visibility grid (keys asks for '
+                'it)'))
+        return out('hit', entry=entry)
+
+    def _compute(self, results: dict) -> dict:
+        before = set(results)
+        for t in self.transforms:
+            results = t(results)
+            if results is None:
+                raise RuntimeError(f'CachedPriors: {type(t).__name__} '
+                                   'returned None')
+        for k in _ADDED_KEYS:
+            if k not in self.keys and k not in before:
+                results.pop(k, None)
+        return results
+
+    def _store(self, path: str, results: dict, source: dict,
+               inputs: dict) -> int:
+        prior = _to_numpy(results['prior'])
+        vis = None
+        if 'visibility' in self.keys and results.get('visibility') is not None:
+            vis = _to_numpy(results['visibility'])
+        meta = dict(version=PRIOR_CACHE_VERSION, settings=self.settings,
+                    source=source, inputs=inputs,
+                    token=str(results.get('token', '?')),
+                    num_states=int(results['num_states']))
+        self.ensure_meta()
+        n = write_cache_entry(path, prior, meta, visibility=vis)
+        self.stats['written'] += 1
+        return n
+
+    def ensure_meta(self) -> None:
+        """Write ``KEY_DIR/cache_meta.json`` (the settings) if it is absent."""
+        meta_path = osp.join(self.key_dir, CACHE_META_FILE)
+        if osp.isfile(meta_path):
+            return
+        atomic_write_bytes(meta_path, json.dumps(
+            dict(settings=self.settings, key=self.settings_key),
+            indent=2, sort_keys=True).encode())
+
+    def _handle_invalid(self, status: str, reason: str) -> None:
+        policy = self.on_stale if status == 'stale' else self.on_corrupt
+        if policy == 'error':
+            raise PriorCacheError(
+                f'{reason} (on_{status}=\'error\'; recompute with '
+                'tools/precompute_priors.py, or delete the file)')
+        self._log(status, f'CachedPriors: {reason}; recomputing'
+                  + (' and rewriting it' if self.write else ''))
+
+    def _report_miss(self, path: str, source: dict) -> None:
+        """Log (once per process) why the first missing entry is missing."""
+        if self._logged['miss']:
+            return
+        closest = None
+        if osp.isdir(self.key_dir):
+            seq_dir, name = osp.split(path)
+            stem = name.rsplit('-', 1)[0]
+            others = sorted(f for f in os.listdir(seq_dir)
+                            if f.startswith(stem + '-')
+                            and f.endswith('.npz')) if osp.isdir(
+                                seq_dir) else []
+            for f in others:
+                try:
+                    meta = read_cache_entry(osp.join(seq_dir, f))['meta']
+                except (PriorCacheError, OSError):
+                    continue
+                d = diff_specs(meta.get('source'), source, 'source')
+                if d and (closest is None or len(d) < len(closest[1])):
+                    closest = (osp.join(seq_dir, f), d)
+        elif osp.isdir(self.cache_root):
+            for d_name in sorted(os.listdir(self.cache_root)):
+                meta_path = osp.join(self.cache_root, d_name, CACHE_META_FILE)
+                try:
+                    with open(meta_path) as f:
+                        other = json.load(f)['settings']
+                except (OSError, ValueError, KeyError, TypeError):
+                    continue
+                d = diff_specs(other, self.settings, 'settings')
+                if d and (closest is None or len(d) < len(closest[1])):
+                    closest = (osp.dirname(meta_path), d)
+        if closest is None:
+            self._log('miss', f'CachedPriors: {path} is not cached; computing '
+                      'the priors (fill the cache with tools/precompute_'
+                      'priors.py or write=True)', logging.INFO)
+        else:
+            self._log('miss', f'CachedPriors: {path} is not cached for these '
+                      f'settings; the cache holds {closest[0]}, which differs'
+                      f' in: {"; ".join(closest[1])}. Computing the priors '
+                      '(rerun tools/precompute_priors.py for the new '
+                      'settings)')
+
+    def _apply_hit(self, results: dict, entry: dict) -> dict:
+        results['prior'] = entry['prior']
+        results['num_states'] = int(entry['meta']['num_states'])
+        if 'visibility' in self.keys:
+            results['visibility'] = entry['visibility']
+        if ('pts_semantic_mask' in self.keys
+                or 'pts_semantic_prob' in self.keys):
+            before = set(results)
+            results = self._find(LoadPseudoLabels)(results)
+            for k in ('pts_semantic_mask', 'pts_semantic_prob'):
+                if k not in self.keys and k not in before:
+                    results.pop(k, None)
+        return results
+
+    # ------------------------------------------------------------------ #
+    def transform(self, results: dict) -> dict:
+        """Add ``prior`` / ``num_states`` (+ ``keys``) from cache or compute.
+
+        Args:
+            results: The frame's results.
+
+        Returns:
+            dict: ``results`` with the prior keys.
+        """
+        look = self.lookup(results)
+        self.stats[look.status] += 1
+        if look.status == 'hit':
+            return self._apply_hit(results, look.entry)
+        if look.status in ('stale', 'corrupt'):
+            self._handle_invalid(look.status, look.reason)
+        elif look.status == 'miss':
+            self._report_miss(look.path, look.source)
+        results = self._compute(results)
+        if self.write:
+            try:
+                self._store(look.path, results, look.source, look.inputs)
+            except OSError as e:
+                self.stats['write_failed'] += 1
+                self._log('write_failed', f'CachedPriors: cannot write '
+                          f'{look.path} ({e}); going on without caching it')
+        return results
+
+    def precompute(self, results: dict) -> Tuple[str, str, int]:
+        """Make the frame's entry valid (the tool's per-frame step).
+
+        Args:
+            results: The frame's results after the transforms that precede
+                the priors in the pipeline.
+
+        Returns:
+            tuple: ``(status, path, nbytes)``; status ``'skipped'`` (already
+            valid), ``'written'`` (was missing) or ``'refreshed'`` (was
+            stale, corrupt or incomplete; the old reason is logged).
+
+        Raises:
+            OSError: the entry cannot be written.
+        """
+        look = self.lookup(results)
+        if look.status == 'hit':
+            return 'skipped', look.path, os.path.getsize(look.path)
+        if look.status in ('stale', 'corrupt', 'incomplete'):
+            self._log(look.status, f'CachedPriors: {look.reason}; rewriting '
+                      'it')
+        computed = self._compute(dict(results))
+        n = self._store(look.path, computed, look.source, look.inputs)
+        status = 'written' if look.status == 'miss' else 'refreshed'
+        return status, look.path, n
+
+    def __repr__(self) -> str:
+        inner = ', '.join(repr(t) for t in self.transforms)
+        return (f'{type(self).__name__}(cache_root={self.cache_root!r}, '
+                f'key={self.settings_key[:12]}, write={self.write}, '
+                f'keys={self.keys}, transforms=[{inner}])')
+
+
+# --------------------------------------------------------------------------- #
+# pipeline configs
+def _cfg_type(entry: Any) -> Optional[str]:
+    if isinstance(entry, dict) or hasattr(entry, 'get'):
+        t = entry.get('type')
+        if isinstance(t, str):
+            return t.split('.', 1)[1] if t.startswith('sscp.') else t
+        return getattr(t, '__name__', None)
+    return type(entry).__name__
+
+
+def find_prior_transforms(pipeline: Sequence[Any]
+                          ) -> Optional[Tuple[int, int]]:
+    """Locate the prior transforms in a pipeline config.
+
+    Args:
+        pipeline: A list of transform configs (or instances).
+
+    Returns:
+        tuple or None: ``(start, stop)`` slice of the contiguous run of
+        prior transforms — or of a single ``CachedPriors`` entry — or
+        ``None`` when the pipeline has none.
+
+    Raises:
+        ValueError: the prior transforms are not adjacent, or a random
+            transform (``Random*``) runs before them (its output would
+            differ every epoch, so a cache cannot hold it).
+
+    Examples:
+        >>> find_prior_transforms([dict(type='LoadLidarScan'),
+        ...     dict(type='RaycastVisibility'), dict(type='BuildPriorTensor'),
+        ...     dict(type='PackSSCInputs')])
+        (1, 3)
+    """
+    types = [_cfg_type(e) for e in pipeline]
+    idx = [i for i, t in enumerate(types)
+           if t in PRIOR_TRANSFORMS or t == 'CachedPriors']
+    if not idx:
+        return None
+    start, stop = idx[0], idx[-1] + 1
+    if idx != list(range(start, stop)):
+        gap = [types[i] for i in range(start, stop) if i not in idx]
+        raise ValueError(f'the prior transforms (positions {idx}) are not '
+                         f'adjacent in the pipeline: move {gap} before or '
+                         'after them to cache them')
+    if 'CachedPriors' in types[start:stop] and stop - start > 1:
+        raise ValueError('the pipeline mixes CachedPriors with unwrapped '
+                         'prior transforms')
+    rnd = [t for t in types[:start] if t and t.startswith('Random')]
+    if rnd:
+        raise ValueError(f'random transform(s) {rnd} run before the priors: '
+                         'their prior changes every epoch and cannot be '
+                         'cached; move them after BuildPriorTensor')
+    return start, stop
+
+
+def _needed_keys(rest: Sequence[Any]) -> Tuple[str, ...]:
+    extra = []
+    for e in rest:
+        if _cfg_type(e) == 'PackSSCInputs' and hasattr(e, 'get'):
+            for k in e.get('keys', ('prior', )):
+                if k in EXTRA_KEYS and k not in extra:
+                    extra.append(k)
+    return tuple(extra)
+
+
+def wrap_prior_transforms(pipeline: Sequence[Any], cache_root: str,
+                          **kwargs) -> List[Any]:
+    """Return ``pipeline`` with its prior transforms wrapped in CachedPriors.
+
+    ``keys`` defaults to what a later ``PackSSCInputs`` packs of
+    ``visibility`` / ``pts_semantic_mask`` / ``pts_semantic_prob``. An
+    existing ``CachedPriors`` entry gets ``cache_root`` and ``kwargs``.
+
+    Args:
+        pipeline: Transform configs.
+        cache_root: The cache directory.
+        **kwargs: Further :class:`CachedPriors` arguments (``write``, ...).
+
+    Returns:
+        list: a new list of configs (the input is not modified).
+
+    Raises:
+        ValueError: see :func:`find_prior_transforms`; also when the
+            pipeline has no prior transforms.
+
+    Examples:
+        >>> p = wrap_prior_transforms([dict(type='LoadLidarScan'),
+        ...     dict(type='BuildPriorTensor'), dict(type='PackSSCInputs')],
+        ...     'cache')
+        >>> [e['type'] for e in p]
+        ['LoadLidarScan', 'CachedPriors', 'PackSSCInputs']
+    """
+    loc = find_prior_transforms(pipeline)
+    if loc is None:
+        raise ValueError('the pipeline has no prior transforms '
+                         f'({PRIOR_TRANSFORMS}) to cache')
+    start, stop = loc
+    plain = [to_plain_config(e) for e in pipeline]
+    if _cfg_type(plain[start]) == 'CachedPriors':
+        wrapped = dict(plain[start], cache_root=cache_root, **kwargs)
+    else:
+        wrapped = dict(type='CachedPriors', cache_root=cache_root,
+                       transforms=plain[start:stop])
+        keys = _needed_keys(plain[stop:])
+        if keys:
+            wrapped['keys'] = ('prior', 'num_states') + keys
+        wrapped.update(kwargs)
+    if isinstance(pipeline[start], dict) and str(
+            pipeline[start].get('type', '')).startswith('sscp.'):
+        wrapped['type'] = 'sscp.CachedPriors'
+    return plain[:start] + [wrapped] + plain[stop:]
+
+
+def to_plain_config(entry: Any) -> Any:
+    """Deep copy of a config entry with ConfigDicts turned into dicts.
+
+    Examples:
+        >>> to_plain_config([dict(type='A', keys=('prior', ))])
+        [{'type': 'A', 'keys': ('prior',)}]
+    """
+    if hasattr(entry, 'to_dict'):
+        return entry.to_dict()
+    if isinstance(entry, dict):
+        return {k: to_plain_config(v) for k, v in entry.items()}
+    if isinstance(entry, list):
+        return [to_plain_config(v) for v in entry]
+    return copy.deepcopy(entry)

@@ -1,0 +1,283 @@
+"""tools/precompute_priors.py end to end on a tiny private demo tree.
+
+The tree (train 00: 2 frames, val/test 08: 1 frame, 64 x 256 rays per scan)
+is generated once per module in a temp dir (~5 s); each test works on its
+own copy of it, so cache files never leak between tests.
+"""
+import glob
+import importlib.util
+import os
+import os.path as osp
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from mmengine.config import Config
+
+REPO = osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__))))
+TOOL = osp.join(REPO, 'tools', 'precompute_priors.py')
+DEMO_PRIOR = osp.join(REPO, 'configs', 'demo', 'lmscnet-ss_prior_demo.py')
+DEMO_BASELINE = osp.join(REPO, 'configs', 'demo',
+                         'lmscnet-ss_baseline_demo.py')
+
+CFG = '''
+_base_ = [{base!r}]
+root = {root!r}
+demo_data = None
+train_dataloader = dict(dataset=dict(data_root=root, pseudo_label_root=root))
+val_dataloader = dict(dataset=dict(data_root=root, pseudo_label_root=root))
+test_dataloader = dict(dataset=dict(data_root=root, pseudo_label_root=root))
+'''
+
+
+def _load_tool():
+    spec = importlib.util.spec_from_file_location('precompute_priors', TOOL)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules['precompute_priors'] = mod  # the worker pool pickles by name
+    spec.loader.exec_module(mod)
+    return mod
+
+
+tool = _load_tool()
+
+
+@pytest.fixture(scope='module')
+def demo_tree(tmp_path_factory):
+    from sscp_plugin.datasets.demo import generate_demo_dataset
+    root = str(tmp_path_factory.mktemp('demo') / 'tree')
+    generate_demo_dataset(root, sequences={'00': 2, '08': 1},
+                          azimuth_steps=256, progress=False)
+    return root
+
+
+@pytest.fixture
+def tree(demo_tree, tmp_path):
+    root = str(tmp_path / 'tree')
+    shutil.copytree(demo_tree, root)
+    return root
+
+
+def write_cfg(tmp_path, root, base=DEMO_PRIOR, extra='', name='cfg.py'):
+    path = str(tmp_path / name)
+    with open(path, 'w') as f:
+        f.write(CFG.format(base=base, root=root) + extra)
+    return path
+
+
+def entries(cache_root):
+    return sorted(glob.glob(osp.join(cache_root, '*', 'sequences', '*',
+                                     '*.npz')))
+
+
+def leftovers(root):
+    return [osp.join(d, f) for d, _, fs in os.walk(root) for f in fs
+            if f.endswith('.tmp')]
+
+
+def uncached_priors(cfg_path, split):
+    """Each frame's prior through the config's own (uncached) pipeline."""
+    from sscp_plugin.registry import DATASETS, TRANSFORMS, build_in_scope
+    cfg = Config.fromfile(cfg_path)
+    ds_cfg = cfg[f'{split}_dataloader'].dataset.to_dict()
+    pipeline = ds_cfg.pop('pipeline')
+    stop = [t['type'] for t in pipeline].index('BuildPriorTensor') + 1
+    ds = build_in_scope(DATASETS, dict(ds_cfg, pipeline=[]))
+    steps = [build_in_scope(TRANSFORMS, t) for t in pipeline[:stop]]
+    out = {}
+    for i in range(len(ds)):
+        r = ds.get_data_info(i)
+        for t in steps:
+            r = t(r)
+        out[r['token']] = r['prior']
+    return out
+
+
+def run(argv, capsys):
+    rc = tool.main(argv)
+    cap = capsys.readouterr()
+    return rc, cap.out, cap.err
+
+
+# --------------------------------------------------------------------------- #
+def test_precompute_then_skip_then_read_through_the_generated_config(
+        tree, tmp_path, capsys):
+    from sscp_plugin.datasets.prior_cache import read_cache_entry
+    from sscp_plugin.registry import DATASETS, build_in_scope
+    cfg = write_cfg(tmp_path, tree)
+    out_cfg = str(tmp_path / 'configs' / 'cached.py')
+    cache_root = osp.join(tree, 'priors_cache')  # default: beside the data
+    rc, out, err = run([cfg, '--workers', '2', '--no-progress',
+                        '--out-config', out_cfg], capsys)
+    assert rc == 0, out + err
+    # train 00 (2 frames) + val 08 (1); test = val: shared, computed once
+    assert '3 entries: 3 written, 0 refreshed' in out, out
+    assert '1 shared with an earlier split' in out, out
+    assert 'KiB per frame' in out
+    files = entries(cache_root)
+    assert [osp.basename(osp.dirname(f)) for f in files] == ['00', '00',
+                                                             '08']
+    assert len(glob.glob(osp.join(cache_root, '*', 'cache_meta.json'))) == 1
+    assert leftovers(cache_root) == []
+    expected = {**uncached_priors(cfg, 'train'), **uncached_priors(cfg, 'val')}
+    got = {read_cache_entry(f)['meta']['token']: read_cache_entry(f)['prior']
+           for f in files}
+    assert sorted(got) == sorted(expected) == ['00/000000', '00/000005',
+                                               '08/000000']
+    for token, prior in expected.items():
+        np.testing.assert_array_equal(got[token], prior)
+
+    # second run: everything valid, nothing rewritten
+    mtimes = [os.stat(f).st_mtime_ns for f in files]
+    rc, out, err = run([cfg, '--workers', '2', '--no-progress'], capsys)
+    assert rc == 0, out + err
+    assert '0 written, 0 refreshed (stale/corrupt), 3 skipped' in out, out
+    assert [os.stat(f).st_mtime_ns for f in files] == mtimes
+    assert 'CachedPriors' in out  # the snippet to enable the cache
+
+    # the generated config reads the cache: every train frame is a hit
+    gen = Config.fromfile(out_cfg)
+    ds_cfg = gen.train_dataloader.dataset.to_dict()
+    types = [t['type'] for t in ds_cfg['pipeline']]
+    assert types == ['LoadLidarScan', 'LoadSSCTarget', 'CachedPriors',
+                     'RandomFlipSSC', 'RandomCropSSC', 'PackSSCInputs']
+    assert ds_cfg['pipeline'][2]['cache_root'] == cache_root
+    ds = build_in_scope(DATASETS, ds_cfg)
+    for i in range(len(ds)):
+        assert ds[i]['inputs']['prior'].shape == (64, 64, 32)
+    stats = ds.pipeline.transforms[2].stats
+    assert stats['hit'] == 2 and stats['miss'] == 0, stats
+    # and the tool recognises it
+    rc, out, _ = run([out_cfg, '--no-progress'], capsys)
+    assert rc == 0 and 'already reads this cache' in out, out
+
+
+def test_changed_label_file_is_refreshed(tree, tmp_path, capsys):
+    cfg = write_cfg(tmp_path, tree)
+    assert run([cfg, '--split', 'train', '--workers', '1', '--no-progress'],
+               capsys)[0] == 0
+    pred = osp.join(tree, 'sequences', '00', 'predictions', '000005.label')
+    st = os.stat(pred)
+    os.utime(pred, ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))
+    rc, out, err = run([cfg, '--split', 'train', '--workers', '1',
+                        '--no-progress'], capsys)
+    assert rc == 0, out + err
+    assert '0 written, 1 refreshed (stale/corrupt), 1 skipped' in out, out
+
+
+def test_split_and_cache_dir(tree, tmp_path, capsys):
+    cfg = write_cfg(tmp_path, tree)
+    cache = str(tmp_path / 'elsewhere')
+    rc, out, err = run([cfg, '--split', 'val', '--cache-dir', cache,
+                        '--no-progress'], capsys)
+    assert rc == 0, out + err
+    assert [osp.basename(osp.dirname(f)) for f in entries(cache)] == ['08']
+    assert not osp.exists(osp.join(tree, 'priors_cache'))
+    assert f"cache_root='{cache}'" in out  # the printed snippet
+
+
+def test_changed_setting_gets_its_own_cache(tree, tmp_path, capsys):
+    cfg = write_cfg(tmp_path, tree)
+    assert run([cfg, '--split', 'val', '--no-progress'], capsys)[0] == 0
+    rc, out, err = run([cfg, '--split', 'val', '--no-progress',
+                        '--cfg-options',
+                        'val_dataloader.dataset.pipeline.3.delta=0.4'],
+                       capsys)
+    assert rc == 0, out + err
+    assert '1 written' in out
+    dirs = glob.glob(osp.join(tree, 'priors_cache', '*', 'cache_meta.json'))
+    assert len(dirs) == 2
+
+
+def test_nothing_to_precompute_exits_non_zero(tree, tmp_path, capsys):
+    cfg = write_cfg(tmp_path, tree, base=DEMO_BASELINE, name='base.py')
+    cfg_none = write_cfg(tmp_path, tree, name='none.py', extra='''
+train_dataloader = dict(dataset=dict(pipeline=[dict(type='LoadLidarScan')]))
+val_dataloader = dict(dataset=dict(pipeline=[dict(type='LoadLidarScan')]))
+test_dataloader = dict(dataset=dict(pipeline=[dict(type='LoadLidarScan')]))
+''')
+    rc, out, err = run([cfg_none, '--no-progress'], capsys)
+    assert rc == 1 and 'nothing to precompute' in err, out + err
+    assert not osp.exists(osp.join(tree, 'priors_cache'))
+    # the baseline has BuildPriorTensor only: still cacheable
+    rc, out, err = run([cfg, '--split', 'val', '--no-progress'], capsys)
+    assert rc == 0, out + err
+
+
+def test_uncacheable_pipeline_and_unwritable_cache_are_explained(
+        tree, tmp_path, capsys):
+    cfg = write_cfg(tmp_path, tree, extra='''
+val_dataloader = dict(dataset=dict(pipeline=[
+    dict(type='LoadLidarScan'), dict(type='RandomFlipSSC'),
+    dict(type='BuildPriorTensor', semantic=False, visibility=False)]))
+''')
+    rc, out, err = run([cfg, '--split', 'val', '--no-progress'], capsys)
+    assert rc == 2 and 'RandomFlipSSC' in err, out + err
+    blocker = tmp_path / 'a_file'
+    blocker.write_text('x')
+    rc, out, err = run([write_cfg(tmp_path, tree, name='ok.py'), '--split',
+                        'val', '--cache-dir', str(blocker / 'cache'),
+                        '--no-progress'], capsys)
+    assert rc == 2 and '--cache-dir' in err and str(blocker) in err, err
+
+
+def test_failed_frame_is_reported_and_the_rest_written(tree, tmp_path,
+                                                       capsys):
+    bad = osp.join(tree, 'sequences', '00', 'predictions', '000000.label')
+    with open(bad, 'r+b') as f:
+        f.truncate(6)
+    rc, out, err = run([write_cfg(tmp_path, tree), '--split', 'train',
+                        '--workers', '2', '--no-progress'], capsys)
+    assert rc == 1
+    assert '1 written' in out and '1 failed' in out, out
+    assert '00/000000' in err and bad in err, err
+    assert leftovers(osp.join(tree, 'priors_cache')) == []
+
+
+def test_interrupt_removes_the_temp_files_of_the_run(tree, tmp_path,
+                                                     monkeypatch):
+    cache = osp.join(tree, 'priors_cache')
+
+    def interrupted(tasks, workers, progress):
+        # a worker died between creating its temp file and the rename
+        seq = osp.join(glob.glob(osp.join(cache, '*'))[0], 'sequences', '00')
+        os.makedirs(seq, exist_ok=True)
+        open(osp.join(seq, '.000000-abcd.npz.x1.tmp'), 'wb').close()
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(tool, 'run_tasks', interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        tool.main([write_cfg(tmp_path, tree), '--split', 'train',
+                   '--no-progress'])
+    assert leftovers(cache) == [] and entries(cache) == []
+
+
+def test_child_config_text_parses_and_nests_dataset_wrappers(tmp_path):
+    from sscp_plugin.datasets.prior_cache import wrap_prior_transforms
+    pipeline = [dict(type='LoadLidarScan'),
+                dict(type='BuildPriorTensor', semantic=False,
+                     visibility=False),
+                dict(type='RandomCropSSC', crop_size=(64, 64, 32)),
+                dict(type='PackSSCInputs', keys=('prior', ))]
+    job = tool.Job('train', None, [], None, ('dataset', 'dataset'),
+                   pipeline, wrap_prior_transforms(pipeline, 'C'))
+    text = tool.format_child_config(DEMO_PRIOR, [job])
+    path = tmp_path / 'child.py'
+    path.write_text(text)
+    cfg = Config.fromfile(str(path))
+    pipe = cfg.train_dataloader.dataset.dataset.pipeline
+    assert [t.type for t in pipe] == ['LoadLidarScan', 'CachedPriors',
+                                      'RandomCropSSC', 'PackSSCInputs']
+    assert pipe[2].crop_size == (64, 64, 32)
+    assert pipe[1].transforms == pipeline[1:2]
+
+
+def test_command_line_help():
+    r = subprocess.run([sys.executable, TOOL, '--help'], capture_output=True,
+                       text=True, timeout=120, cwd=REPO)
+    assert r.returncode == 0, r.stderr
+    for opt in ('--split', '--cache-dir', '--workers', '--out-config',
+                '--cfg-options'):
+        assert opt in r.stdout
+

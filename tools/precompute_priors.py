@@ -1,0 +1,395 @@
+#!/usr/bin/env python
+"""Precompute the prior grids of a config's splits into a priors cache.
+
+Usage::
+
+    python tools/precompute_priors.py CONFIG [--split train val test | all]
+        [--cache-dir DIR] [--workers N] [--out-config PATH]
+        [--cfg-options KEY=VALUE ...] [--no-progress]
+
+For each selected dataloader (``train`` -> ``train_dataloader``, ...) the
+dataset is built from the config, the prior transforms of its pipeline
+(``LoadPseudoLabels`` / ``RaycastVisibility`` / ``BuildPriorTensor``, or an
+existing ``CachedPriors``) are located, and every frame's prior is computed
+once in worker processes (with a progress bar) and written atomically to
+``DIR/<settings key>/sequences/XX/NNNNNN-<source key>.npz``. Valid entries
+are skipped, stale or corrupt ones rewritten (see
+:mod:`sscp_plugin.datasets.prior_cache` for the keys). Frames shared by
+several dataloaders (val and test are often the same sequence) are computed
+once.
+
+The cache lives beside the data (``<data_root>/priors_cache``) unless
+``--cache-dir`` is given or the config's ``CachedPriors`` names one. To read
+it, the pipelines must wrap the prior transforms in ``CachedPriors``: the
+tool prints the config lines that do so (a child config of CONFIG), or
+writes them to ``--out-config``.
+
+Exit status: 0 on success, 1 when there is nothing to compute (no prior
+transforms in the selected pipelines) or some frames failed, 2 for a config
+that cannot be cached.
+"""
+import argparse
+import importlib.util
+import os
+import os.path as osp
+import signal
+import sys
+import time
+from typing import Any, Dict, List, Optional, Tuple
+
+from mmengine.config import Config, DictAction
+
+if importlib.util.find_spec('sscp_plugin') is None:
+    # not installed: fall back to the repository checkout
+    sys.path.insert(0, osp.dirname(osp.dirname(osp.abspath(__file__))))
+# sscp_plugin itself (torch, numba: seconds) is imported in main(), after
+# the arguments are parsed, so that --help answers at once.
+
+SPLITS = ('train', 'val', 'test')
+
+
+def parse_args(argv: Optional[List[str]] = None) -> argparse.Namespace:
+    """Parse the command line (``argv`` defaults to ``sys.argv[1:]``)."""
+    p = argparse.ArgumentParser(
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument('config', help='config file path')
+    p.add_argument('--split', nargs='+', default=['all'],
+                   choices=list(SPLITS) + ['all'],
+                   help='dataloaders to precompute (default: all)')
+    p.add_argument('--cache-dir', help='cache root (default: the config\'s '
+                   'CachedPriors cache_root, else <data_root>/priors_cache)')
+    p.add_argument('--workers', type=int, default=None,
+                   help='worker processes (default: CPU count, at most 8)')
+    p.add_argument('--out-config', help='write a child config of CONFIG '
+                   'that reads the cache to this path')
+    p.add_argument('--no-progress', action='store_true',
+                   help='no progress bar')
+    p.add_argument('--cfg-options', nargs='+', action=DictAction,
+                   help='override config settings, KEY=VALUE pairs')
+    return p.parse_args(argv)
+
+
+# --------------------------------------------------------------------------- #
+class Job:
+    """One dataloader's dataset, pre-prior transforms and cache transform."""
+
+    def __init__(self, split: str, dataset, prefix: List, cached,
+                 cfg_path: Tuple[str, ...], pipeline: List,
+                 wrapped: List) -> None:
+        self.split = split
+        self.dataset = dataset
+        self.prefix = prefix
+        self.cached = cached
+        self.cfg_path = cfg_path  # keys from the dataloader to the pipeline
+        self.pipeline = pipeline
+        self.wrapped = wrapped
+
+
+_JOBS: List[Job] = []  # inherited by forked workers
+
+
+def _init_worker() -> None:
+    """Worker setup: one compute thread each; SIGTERM -> clean exit."""
+    import torch
+    from sscp_plugin.ops.raycast import set_threads
+    torch.set_num_threads(1)
+    set_threads(1)
+    # Pool.terminate() sends SIGTERM: exit through Python so that an
+    # interrupted atomic write removes its temp file.
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(1))
+
+
+def _run_task(task: Tuple[int, int]) -> Dict[str, Any]:
+    """Compute one frame; never raises (errors are reported)."""
+    j, i = task
+    job = _JOBS[j]
+    token = '?'
+    try:
+        info = job.dataset.get_data_info(i)
+        token = info.get('token', str(i))
+        results = info
+        for t in job.prefix:
+            results = t(results)
+            if results is None:
+                raise RuntimeError(f'{type(t).__name__} returned None')
+        status, path, nbytes = job.cached.precompute(results)
+        return dict(split=job.split, token=token, status=status, path=path,
+                    nbytes=nbytes)
+    except Exception as e:  # noqa: BLE001 - reported per frame
+        return dict(split=job.split, token=token, status='error',
+                    error=f'{type(e).__name__}: {e}')
+
+
+def _dataset_cfg(dl_cfg) -> Tuple[dict, Tuple[str, ...]]:
+    """The dataset config holding the pipeline (through dataset wrappers)."""
+    ds, path = dl_cfg['dataset'], ('dataset', )
+    while 'pipeline' not in ds and isinstance(ds.get('dataset'), dict):
+        ds, path = ds['dataset'], path + ('dataset', )
+    return ds, path
+
+
+def build_jobs(cfg: Config, splits: List[str], cache_dir: Optional[str],
+               log) -> List[Job]:
+    """Build one :class:`Job` per selected dataloader that has priors.
+
+    Raises:
+        ValueError: a pipeline whose priors cannot be cached.
+    """
+    from sscp_plugin.datasets.prior_cache import (find_prior_transforms,
+                                                  to_plain_config,
+                                                  wrap_prior_transforms)
+    from sscp_plugin.registry import DATASETS, TRANSFORMS, build_in_scope
+    jobs = []
+    for split in splits:
+        dl = cfg.get(f'{split}_dataloader')
+        if not dl or not dl.get('dataset'):
+            log(f'{split}: the config has no {split}_dataloader.dataset; '
+                'skipped')
+            continue
+        ds_cfg, path = _dataset_cfg(dl)
+        pipeline = to_plain_config(list(ds_cfg.get('pipeline', [])))
+        try:
+            loc = find_prior_transforms(pipeline)
+        except ValueError as e:
+            raise ValueError(f'{split}_dataloader: {e}') from e
+        if loc is None:
+            log(f'{split}: no prior transforms in the pipeline; skipped')
+            continue
+        start, stop = loc
+        own = pipeline[start] if stop - start == 1 and str(
+            pipeline[start].get('type', '')).split('.')[-1] == \
+            'CachedPriors' else None
+        dataset = build_in_scope(DATASETS,
+                                 dict(to_plain_config(ds_cfg), pipeline=[]))
+        root = cache_dir or (own or {}).get('cache_root') or osp.join(
+            dataset.data_root, 'priors_cache')
+        wrapped = wrap_prior_transforms(pipeline, root)
+        entry = dict(wrapped[start], write=True)
+        cached = build_in_scope(TRANSFORMS, entry)
+        prefix = [build_in_scope(TRANSFORMS, t) for t in pipeline[:start]]
+        jobs.append(Job(split, dataset, prefix, cached, path, pipeline,
+                        wrapped))
+    return jobs
+
+
+# --------------------------------------------------------------------------- #
+def _py(value: Any, indent: int) -> str:
+    """Config-file text of a value (dicts as ``dict(...)``)."""
+    pad = ' ' * indent
+    if isinstance(value, dict):
+        keys = sorted(value, key=lambda k: (k != 'type', k != 'transforms'))
+        keys = [k for k in keys if k != 'transforms'] + (
+            ['transforms'] if 'transforms' in value else [])
+        if all(isinstance(k, str) and k.isidentifier() for k in keys):
+            parts = [f'{k}={_py(value[k], indent)}' for k in keys]
+            return 'dict(' + ', '.join(parts) + ')'
+        return '{' + ', '.join(f'{k!r}: {_py(v, indent)}'
+                               for k, v in value.items()) + '}'
+    if isinstance(value, list):
+        if any(isinstance(v, dict) for v in value):
+            inner = ''.join(f'{pad}    {_py(v, indent + 4)},\n'
+                            for v in value)
+            return '[\n' + inner + pad + ']'
+        return '[' + ', '.join(_py(v, indent) for v in value) + ']'
+    if isinstance(value, tuple):
+        items = ', '.join(_py(v, indent) for v in value)
+        return f'({items},)' if len(value) == 1 else f'({items})'
+    return repr(value)
+
+
+def format_child_config(base: str, jobs: List[Job],
+                        cfg_options: Optional[dict] = None) -> str:
+    """Text of a config inheriting ``base`` whose pipelines read the cache.
+
+    Args:
+        base: Path written into ``_base_`` (relative to the new file).
+        jobs: The jobs whose wrapped pipelines are written.
+        cfg_options: The ``--cfg-options`` of the run, noted in a comment
+            (they are not part of the new config).
+
+    Returns:
+        str: the config file text.
+    """
+    lines = ['# Reads the priors cache filled by tools/precompute_priors.py; '
+             'generated', f'# from {osp.basename(base)}. A changed '
+             'setting or input is detected (logged, recomputed).']
+    if cfg_options:
+        opts = ' '.join(f'{k}={v}' for k, v in cfg_options.items())
+        lines.append(f'# The cache was filled with --cfg-options {opts}: '
+                     'pass them to tools/train.py too.')
+    lines += [f'_base_ = [{base!r}]', '']
+    for job in jobs:
+        body = _py(job.wrapped, 0)
+        opening = f'{job.split}_dataloader = dict(' + ''.join(
+            f'{k}=dict(' for k in job.cfg_path)
+        closing = ')' * (len(job.cfg_path) + 1)
+        lines.append(f'{opening}pipeline={body}{closing}')
+    return '\n'.join(lines) + '\n'
+
+
+def _sweep_temp_files(dirs, since: float) -> int:
+    """Remove temp files of interrupted writes (created by this run)."""
+    n = 0
+    for d in dirs:
+        if not osp.isdir(d):
+            continue
+        for f in os.listdir(d):
+            p = osp.join(d, f)
+            if f.startswith('.') and f.endswith('.tmp'):
+                try:
+                    if os.stat(p).st_mtime >= since - 1:
+                        os.unlink(p)
+                        n += 1
+                except OSError:
+                    pass
+    return n
+
+
+def run_tasks(tasks: List[Tuple[int, int]], workers: int,
+              progress: bool) -> List[Dict[str, Any]]:
+    """Run the frame tasks (in a fork pool when ``workers > 1``)."""
+    from mmengine.utils import ProgressBar
+    import multiprocessing as mp
+    bar = ProgressBar(len(tasks)) if progress and tasks else None
+    out: List[Dict[str, Any]] = []
+    if workers <= 1 or len(tasks) <= 1:
+        for task in tasks:
+            out.append(_run_task(task))
+            if bar:
+                bar.update()
+    else:
+        ctx = mp.get_context('fork')
+        pool = ctx.Pool(workers, initializer=_init_worker)
+        try:
+            for res in pool.imap_unordered(_run_task, tasks, chunksize=1):
+                out.append(res)
+                if bar:
+                    bar.update()
+            pool.close()
+        except BaseException:
+            pool.terminate()
+            raise
+        finally:
+            pool.join()
+    if bar:
+        bar.file.write('\n')
+    return out
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    """Entry point; returns the exit status."""
+    args = parse_args(argv)
+
+    def log(msg):
+        print(f'precompute_priors: {msg}', flush=True)
+
+    def fail(msg, code):
+        print(f'precompute_priors: error: {msg}', file=sys.stderr, flush=True)
+        return code
+
+    import sscp_plugin  # noqa: F401  (registries)
+    from mmengine.utils import import_modules_from_strings
+    from sscp_plugin.utils import prepare_demo_data
+    cfg = Config.fromfile(args.config)
+    if args.cfg_options:
+        cfg.merge_from_dict(args.cfg_options)
+    if cfg.get('custom_imports'):
+        import_modules_from_strings(**cfg['custom_imports'])
+    prepare_demo_data(cfg)
+    splits = list(SPLITS) if 'all' in args.split else list(
+        dict.fromkeys(args.split))
+    try:
+        jobs = build_jobs(cfg, splits, args.cache_dir, log)
+    except (ValueError, TypeError, KeyError, FileNotFoundError) as e:
+        return fail(str(e), 2)
+    if not jobs:
+        return fail(f'nothing to precompute: no prior transforms '
+                    f'(LoadPseudoLabels/RaycastVisibility/BuildPriorTensor) '
+                    f'in the {"/".join(splits)} pipeline(s) of '
+                    f'{args.config}', 1)
+
+    # one task per distinct cache entry (val and test often share frames)
+    tasks, seen, dirs = [], {}, set()
+    for j, job in enumerate(jobs):
+        n_dup = 0
+        for i in range(len(job.dataset)):
+            path = job.cached.entry_path(job.dataset.get_data_info(i))
+            if path in seen:
+                n_dup += 1
+                continue
+            seen[path] = (j, i)
+            dirs.add(osp.dirname(path))
+            tasks.append((j, i))
+        log(f'{job.split}: {len(job.dataset)} frames -> '
+            f'{job.cached.key_dir}'
+            + (f' ({n_dup} shared with an earlier split)' if n_dup else ''))
+    for job in jobs:
+        try:
+            os.makedirs(job.cached.key_dir, exist_ok=True)
+            job.cached.ensure_meta()
+        except OSError as e:
+            return fail(f'cannot write the cache under '
+                        f'{job.cached.cache_root} ({e}); choose another '
+                        'location with --cache-dir', 2)
+
+    workers = args.workers or min(8, os.cpu_count() or 1)
+    _JOBS[:] = jobs
+    t0 = time.time()
+    try:
+        results = run_tasks(tasks, workers, not args.no_progress)
+    except BaseException:
+        n = _sweep_temp_files(dirs, t0)
+        print(f'precompute_priors: interrupted; removed {n} temp file(s), '
+              'finished entries are kept', file=sys.stderr)
+        raise
+    finally:
+        _JOBS[:] = []
+    seconds = time.time() - t0
+    _sweep_temp_files(dirs, t0)
+
+    counts: Dict[str, int] = {}
+    for r in results:
+        counts[r['status']] = counts.get(r['status'], 0) + 1
+    ok = [r for r in results if r['status'] != 'error']
+    nbytes = sum(r['nbytes'] for r in ok)
+    computed = counts.get('written', 0) + counts.get('refreshed', 0)
+    log(f'{len(results)} entries: {counts.get("written", 0)} written, '
+        f'{counts.get("refreshed", 0)} refreshed (stale/corrupt), '
+        f'{counts.get("skipped", 0)} skipped (valid), '
+        f'{counts.get("error", 0)} failed; {seconds:.1f} s with {workers} '
+        f'worker(s)' + (f', {seconds / computed:.3f} s per computed frame'
+                        if computed else ''))
+    if ok:
+        log(f'cache size: {nbytes / 2**20:.2f} MiB for {len(ok)} frames, '
+            f'{nbytes / len(ok) / 1024:.1f} KiB per frame')
+    errors = [r for r in results if r['status'] == 'error']
+    for r in errors[:10]:
+        print(f'precompute_priors: {r["split"]} {r["token"]}: {r["error"]}',
+              file=sys.stderr)
+    if len(errors) > 10:
+        print(f'precompute_priors: ... and {len(errors) - 10} more failures',
+              file=sys.stderr)
+
+    changed = [job for job in jobs if job.wrapped != job.pipeline]
+    if not changed:
+        log('the config already reads this cache (CachedPriors)')
+    elif args.out_config:
+        from sscp_plugin.fileio import atomic_write_bytes
+        src = osp.abspath(args.config)
+        out_dir = osp.dirname(osp.abspath(args.out_config))
+        base = (osp.relpath(src, out_dir)
+                if osp.commonpath([src, out_dir]) != os.sep else src)
+        atomic_write_bytes(args.out_config, format_child_config(
+            base, changed, args.cfg_options).encode())
+        log(f'wrote {args.out_config}; train with the cache: python '
+            f'tools/train.py {args.out_config}')
+    else:
+        log('to read the cache, save these lines as a config (or rerun with '
+            '--out-config PATH):\n\n'
+            + format_child_config(args.config, changed, args.cfg_options))
+    return 1 if errors else 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
