@@ -24,7 +24,8 @@ Examples:
 """
 import os
 import os.path as osp
-import tempfile
+import secrets
+import stat
 from typing import Optional, Sequence, Tuple
 
 import numpy as np
@@ -55,19 +56,50 @@ def _read_bytes(path: str, backend_args: Optional[dict] = None) -> bytes:
 def atomic_write_bytes(path: str, data: bytes) -> None:
     """Write ``data`` to ``path`` atomically (temp file + rename).
 
-    Parent directories are created. On any failure the temp file is removed
-    and ``path`` keeps its previous content (or stays absent).
+    Parent directories are created. The temp file lives next to ``path``
+    (``.NAME.<8 hex>.tmp``, same file system, so ``os.replace`` is atomic)
+    and is removed on any failure: ``path`` keeps its previous content (or
+    stays absent). The file gets the permissions a plain ``open(path, 'wb')``
+    would give: those of the file it replaces, else ``0o666`` minus the
+    umask (not ``mkstemp``'s ``0o600``), so shared work dirs stay readable.
+
+    Args:
+        path: Destination file.
+        data: Bytes to write.
+
+    Examples:
+        >>> import os, tempfile
+        >>> p = os.path.join(tempfile.mkdtemp(), 'a', 'x.bin')
+        >>> atomic_write_bytes(p, b'abc')
+        >>> open(p, 'rb').read()
+        b'abc'
     """
     path = os.fspath(path)
     parent = osp.dirname(osp.abspath(path))
     os.makedirs(parent, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f'.{osp.basename(path)}.',
-                               suffix='.tmp', dir=parent)
+    try:
+        mode = stat.S_IMODE(os.stat(path).st_mode)
+    except OSError:
+        mode = None
+    for _ in range(100):
+        tmp = osp.join(parent,
+                       f'.{osp.basename(path)}.{secrets.token_hex(4)}.tmp')
+        try:
+            # 0o666 & ~umask, exactly like open(); O_EXCL as mkstemp does
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL
+                         | getattr(os, 'O_BINARY', 0), 0o666)
+            break
+        except FileExistsError:
+            continue
+    else:  # pragma: no cover - 100 name collisions in a row
+        raise FileExistsError(f'{path}: no free temporary file name')
     try:
         with os.fdopen(fd, 'wb') as f:
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
+        if mode is not None:
+            os.chmod(tmp, mode)
         os.replace(tmp, path)
     except BaseException:
         if osp.exists(tmp):

@@ -1,4 +1,5 @@
-"""Checkpoint loading that works with mmengine 0.10.7 under torch >= 2.6.
+"""Checkpoints with mmengine 0.10.7 under torch >= 2.6: explicit
+``weights_only`` on every load path, atomic saving.
 
 torch 2.6 changed the default of ``torch.load`` to ``weights_only=True``.
 mmengine 0.10.7's local-file loader calls ``torch.load(filename,
@@ -31,8 +32,39 @@ released fix).
   error says so.
 
 :func:`load_external_weights` always loads with ``weights_only=True`` and
-returns the state dict. The other schemes (``http://``, ``pavi://``,
-``s3://``, ``open-mmlab://`` ...) are left untouched.
+returns the state dict.
+
+**Downloads are external weights**: mmengine fetches ``http(s)://``,
+``torchvision://``, ``open-mmlab://`` and ``mmcls://`` checkpoints through
+``mmengine.runner.checkpoint.load_url`` (torch's
+``load_state_dict_from_url``, whose default is ``weights_only=False``:
+a downloaded pickle could run code). ``import sscp_plugin`` replaces it by
+:func:`load_url_weights_only`, which always passes ``weights_only=True``. To
+use a *trusted* Runner checkpoint from a URL, download it and load the local
+file. ``pavi://`` and ``s3://`` / ``petrel://`` keep mmengine's loaders
+(``torch.load`` without the argument: ``weights_only=True`` on torch >= 2.6).
+
+Which path uses which choice:
+
+* ``resume``, ``load_from`` and ``tools/test.py CONFIG CKPT`` with a local
+  path: **trusted** (``weights_only=False``) -- they are meant for the
+  checkpoints our own Runner wrote, which a weights-only load cannot read
+  (``message_hub``) -- unless ``SSCP_CKPT_WEIGHTS_ONLY=1``,
+  ``checkpoint_weights_only=True`` or :func:`set_weights_only` turns the
+  weights-only mode on;
+* a ``weights-only://PATH`` path (also as ``tools/test.py``'s CKPT
+  argument or ``load_from``): ``weights_only=True``;
+* :func:`load_external_weights`: ``weights_only=True``;
+* URLs and model-zoo schemes: ``weights_only=True``.
+
+**Atomic checkpoint saving**: mmengine's ``LocalBackend.put`` (used by
+``Runner.save_checkpoint``, so by ``CheckpointHook`` and its ``save_best``)
+writes the file in place, so a crash or a full disk mid-save leaves a
+truncated ``.pth``. ``import sscp_plugin`` registers
+:class:`AtomicLocalBackend` as mmengine's ``'local'`` file backend: the same
+backend with ``put``/``put_text`` going through
+:func:`sscp_plugin.fileio.atomic_write_bytes` (temp file + ``os.replace``),
+so a checkpoint is either complete or absent.
 
 Examples:
     >>> import sscp_plugin  # doctest: +SKIP
@@ -42,18 +74,24 @@ Examples:
 import os
 import os.path as osp
 import pickle
+import re
 import zipfile
 from typing import Any, Dict, Optional, Union
 
 import numpy as np
 import torch
+from mmengine.fileio import LocalBackend, register_backend
 from mmengine.logging import print_log
+from mmengine.runner import checkpoint as mmengine_checkpoint
 from mmengine.runner.checkpoint import CheckpointLoader
+
+from ..fileio import atomic_write_bytes
 
 __all__ = ['CheckpointLoadError', 'WEIGHTS_ONLY_ENV', 'WEIGHTS_ONLY_PREFIX',
            'set_weights_only', 'get_weights_only', 'load_from_local',
            'load_from_weights_only', 'load_external_weights',
-           'load_torch_file', 'register_checkpoint_loaders',
+           'load_torch_file', 'load_url_weights_only', 'AtomicLocalBackend',
+           'register_checkpoint_loaders', 'register_atomic_local_backend',
            'apply_checkpoint_cfg']
 
 #: Environment variable selecting ``weights_only=True`` for local files.
@@ -115,14 +153,31 @@ def _numpy_safe_globals() -> list:
     return items
 
 
+def _refused_global(err: Exception) -> Optional[str]:
+    """The global torch's weights-only unpickler refused (``'shutil.copy'``,
+    ``'mmengine.logging.history_buffer.HistoryBuffer'``), if it says."""
+    m = re.search(r'Unsupported global: GLOBAL (\S+)', str(err))
+    return m.group(1) if m else None
+
+
 def _hint_unsafe(filename: str, err: Exception) -> str:
-    return (f'{filename}: refusing to unpickle non-weight objects with '
-            f'weights_only=True ({str(err).splitlines()[-1][:300]}). A full '
-            'mmengine Runner checkpoint (message_hub, HistoryBuffer) can only '
-            'be loaded as a trusted file: unset '
+    name = _refused_global(err)
+    what = (f'the non-weight global `{name}`' if name else
+            f'non-weight objects ({str(err).splitlines()[-1][:300]})')
+    msg = (f'{filename}: refused to unpickle {what} with weights_only=True '
+           '(unpickling it could run code; nothing was executed). ')
+    if name is None or name.startswith('mmengine.'):
+        return msg + (
+            'A full mmengine Runner checkpoint (message_hub, HistoryBuffer) '
+            'can only be loaded as a trusted file: unset '
             f'{WEIGHTS_ONLY_ENV} / `checkpoint_weights_only` (or drop the '
             f'{WEIGHTS_ONLY_PREFIX} prefix) if you trust it; for external '
             'weights save a plain state_dict instead.')
+    return msg + (
+        'This is not a plain weights file: do not load it unless you trust '
+        'its source (then drop the weights-only mode: unset '
+        f'{WEIGHTS_ONLY_ENV} / `checkpoint_weights_only`, or the '
+        f'{WEIGHTS_ONLY_PREFIX} prefix).')
 
 
 def load_torch_file(filename: str, map_location: Any = None,
@@ -249,16 +304,126 @@ def load_external_weights(path: str, map_location: Any = 'cpu',
     return out
 
 
-def register_checkpoint_loaders() -> None:
-    """(Re-)register our local-file and ``weights-only://`` loaders.
+def load_url_weights_only(url: str, model_dir: Optional[str] = None,
+                          map_location: Any = None, progress: bool = True,
+                          check_hash: bool = False,
+                          file_name: Optional[str] = None,
+                          weights_only: bool = True) -> Any:
+    """Download (or reuse the cached copy of) ``url`` and load it with
+    ``weights_only=True``.
 
-    Idempotent; called on ``import sscp_plugin``. Other schemes are kept.
+    Replaces ``mmengine.runner.checkpoint.load_url`` (see the module
+    docstring): a downloaded checkpoint is external, so the ``weights_only``
+    argument is ignored and always True.
+
+    Args:
+        url: ``http(s)://`` address of the checkpoint.
+        model_dir: Download directory (torch hub's ``checkpoints`` dir by
+            default: ``$TORCH_HOME/hub/checkpoints``).
+        map_location: Same as :func:`torch.load`.
+        progress: Show a download progress bar.
+        check_hash: Check the ``-<sha256>`` suffix of the file name.
+        file_name: Local file name (default: the URL's).
+        weights_only: Ignored (always True).
+
+    Returns:
+        The unpickled checkpoint.
+
+    Raises:
+        CheckpointLoadError: the file holds non-weight objects, or is
+            truncated/corrupt; the message names the URL.
+    """
+    del weights_only
+    try:
+        with torch.serialization.safe_globals(_numpy_safe_globals()):
+            return torch.hub.load_state_dict_from_url(
+                url, model_dir=model_dir, map_location=map_location,
+                progress=progress, check_hash=check_hash, file_name=file_name,
+                weights_only=True)
+    except pickle.UnpicklingError as e:
+        if 'Weights only load failed' in str(e):
+            name = _refused_global(e)
+            what = (f'the non-weight global `{name}`' if name else
+                    f'non-weight objects ({str(e).splitlines()[-1][:300]})')
+            raise CheckpointLoadError(
+                f'{url}: downloaded checkpoints are loaded with '
+                f'weights_only=True and this one holds {what} (unpickling '
+                'it could run code; nothing was executed). If you trust it, '
+                'download it and load the local file (trusted by default).'
+            ) from e
+        raise CheckpointLoadError(f'{url}: cannot load the downloaded '
+                                  f'checkpoint ({e})') from e
+    except (RuntimeError, EOFError, zipfile.BadZipFile, ValueError) as e:
+        raise CheckpointLoadError(
+            f'{url}: cannot load the downloaded checkpoint: truncated, '
+            f'corrupt or not a torch checkpoint [{type(e).__name__}: '
+            f'{str(e).strip().splitlines()[0][:300] if str(e) else ""}]; '
+            'delete the cached copy under torch hub\'s checkpoints dir and '
+            'retry') from e
+
+
+def register_checkpoint_loaders() -> None:
+    """(Re-)register our local-file and ``weights-only://`` loaders and make
+    downloads weights-only.
+
+    Idempotent; called on ``import sscp_plugin``. The other schemes are
+    kept; those that download (``http(s)://``, ``torchvision://``,
+    ``open-mmlab://``, ``mmcls://``) now load through
+    :func:`load_url_weights_only`.
     """
     CheckpointLoader.register_scheme(prefixes='', loader=load_from_local,
                                      force=True)
     CheckpointLoader.register_scheme(prefixes=WEIGHTS_ONLY_PREFIX,
                                      loader=load_from_weights_only,
                                      force=True)
+    # mmengine's http/zoo loaders look this module attribute up at call time
+    mmengine_checkpoint.load_url = load_url_weights_only
+
+
+class AtomicLocalBackend(LocalBackend):
+    """mmengine's local file backend with atomic ``put`` / ``put_text``.
+
+    ``Runner.save_checkpoint`` (``CheckpointHook``, ``save_best``) and
+    ``mmengine.dump`` write through the backend of the path; with this one a
+    crash or a full disk mid-write leaves the previous file (or none), never
+    a truncated one, and no temp file. Registered as ``'local'`` (prefix
+    ``''``) by :func:`register_atomic_local_backend` on ``import
+    sscp_plugin``; everything else is :class:`mmengine.fileio.LocalBackend`.
+
+    Examples:
+        >>> from mmengine.fileio import get_file_backend
+        >>> type(get_file_backend('work_dirs/x/epoch_1.pth')).__name__
+        'AtomicLocalBackend'
+    """
+
+    def put(self, obj: bytes, filepath: Union[str, os.PathLike]) -> None:
+        """Write bytes to ``filepath`` atomically (parents are created).
+
+        Args:
+            obj: Data to write.
+            filepath: Destination path.
+        """
+        atomic_write_bytes(os.fspath(filepath), obj)
+
+    def put_text(self, obj: str, filepath: Union[str, os.PathLike],
+                 encoding: str = 'utf-8') -> None:
+        """Write text to ``filepath`` atomically (parents are created).
+
+        Args:
+            obj: Text to write.
+            filepath: Destination path.
+            encoding: Text encoding.
+        """
+        atomic_write_bytes(os.fspath(filepath), obj.encode(encoding))
+
+
+def register_atomic_local_backend() -> None:
+    """Make :class:`AtomicLocalBackend` mmengine's ``'local'`` backend.
+
+    Idempotent; called on ``import sscp_plugin``. Backend instances that
+    were created before keep their class.
+    """
+    register_backend('local', AtomicLocalBackend, force=True, prefixes='')
 
 
 def apply_checkpoint_cfg(cfg: Union[dict, Any]) -> Optional[bool]:
@@ -283,3 +448,4 @@ def apply_checkpoint_cfg(cfg: Union[dict, Any]) -> Optional[bool]:
 
 
 register_checkpoint_loaders()
+register_atomic_local_backend()

@@ -1,8 +1,10 @@
 """Loading transforms: lidar scan, SSC target, input occupancy."""
+import logging
 from typing import Optional
 
 import numpy as np
 from mmcv.transforms import BaseTransform
+from mmengine.logging import print_log
 
 from ...core.grid import SEMANTIC_KITTI_GRID
 from ...core.label_map import IGNORE_INDEX, SEMANTIC_KITTI
@@ -25,7 +27,23 @@ def _require(results: dict, key: str, owner: str) -> str:
 
 @TRANSFORMS.register_module()
 class LoadLidarScan(BaseTransform):
-    """Load a ``velodyne/*.bin`` scan.
+    """Load a ``velodyne/*.bin`` scan and check its points.
+
+    Bad scans (see the troubleshooting table of the README):
+
+    * a size that is not a multiple of 16 bytes (truncated file) raises
+      :class:`SSCDataError` naming the file (:func:`read_scan`);
+    * points with a NaN/inf value (in the ``use_dim`` columns kept) are
+      **kept**, so that per-point label files stay aligned with the scan;
+      every consumer (ray casting, prior voxelization, the point branches
+      of SSA-SC / JS3C-Net) skips non-finite points. ``nonfinite='warn'``
+      (default) logs a warning naming the file and the count,
+      ``'raise'`` raises, ``'keep'`` accepts them silently (data sets that
+      mark missing returns with NaN);
+    * a scan without any finite point (a 0-byte file, or all NaN/inf)
+      raises by default (``empty='raise'``): it is almost always a failed
+      copy, and its priors would be all UNKNOWN. ``empty='warn'`` logs a
+      warning and goes on (the frame's priors are then all UNKNOWN).
 
     Required Keys:
         - lidar_path
@@ -35,24 +53,79 @@ class LoadLidarScan(BaseTransform):
 
     Args:
         use_dim: Number of leading columns to keep (4 = x, y, z, remission).
+        nonfinite: ``'warn'``, ``'raise'`` or ``'keep'`` (see above).
+        empty: ``'raise'`` or ``'warn'`` (see above).
         backend_args: mmengine file backend arguments.
+
+    Raises:
+        SSCDataError: missing or truncated file, NaN/inf points with
+            ``nonfinite='raise'``, no finite point with ``empty='raise'``.
+
+    Examples:
+        >>> LoadLidarScan(nonfinite='raise')
+        LoadLidarScan(use_dim=4, nonfinite='raise', empty='raise')
     """
 
-    def __init__(self, use_dim: int = 4,
+    NONFINITE = ('warn', 'raise', 'keep')
+    EMPTY = ('raise', 'warn')
+
+    def __init__(self, use_dim: int = 4, nonfinite: str = 'warn',
+                 empty: str = 'raise',
                  backend_args: Optional[dict] = None) -> None:
         if not 3 <= use_dim <= 4:
             raise ValueError(f'use_dim must be 3 or 4, got {use_dim}')
+        if nonfinite not in self.NONFINITE:
+            raise ValueError(f'nonfinite must be one of {self.NONFINITE}, '
+                             f'got {nonfinite!r}')
+        if empty not in self.EMPTY:
+            raise ValueError(f'empty must be one of {self.EMPTY}, got '
+                             f'{empty!r}')
         self.use_dim = use_dim
+        self.nonfinite = nonfinite
+        self.empty = empty
         self.backend_args = backend_args
 
     def transform(self, results: dict) -> dict:
-        path = _require(results, 'lidar_path', type(self).__name__)
-        results['points'] = np.ascontiguousarray(
+        name = type(self).__name__
+        path = _require(results, 'lidar_path', name)
+        points = np.ascontiguousarray(
             read_scan(path, self.backend_args)[:, :self.use_dim])
+        n = points.shape[0]
+        bad = ~np.isfinite(points).all(axis=1)
+        num_bad = int(bad.sum())
+        if num_bad and self.nonfinite != 'keep':
+            rows = np.flatnonzero(bad)[:5].tolist()
+            what = (f'{path}: {num_bad} of {n} points have a NaN/inf value '
+                    f'(rows {rows}{"..." if num_bad > 5 else ""})')
+            if self.nonfinite == 'raise':
+                raise SSCDataError(
+                    f'{what}; the scan is corrupt, or the data marks missing '
+                    f"returns with NaN: then use {name}(nonfinite='warn' or "
+                    "'keep') -- such points are skipped by the priors and "
+                    'models')
+            if num_bad < n:  # all bad: the empty-scan rule below decides
+                print_log(f'{name}: {what}; they are kept (point labels stay '
+                          'aligned) and skipped by the priors and models',
+                          logger='current', level=logging.WARNING)
+        if n == num_bad:
+            what = (f'{path}: the scan holds no points (0 bytes)' if n == 0
+                    else f'{path}: the scan holds no finite point (all {n} '
+                    'have a NaN/inf value)')
+            if self.empty == 'raise':
+                raise SSCDataError(
+                    f'{what}: an interrupted download or copy? Re-create the '
+                    "file, or set LoadLidarScan(empty='warn') to accept "
+                    'empty scans (their priors are all UNKNOWN)')
+            print_log(f'{name}: {what}; frame '
+                      f'{results.get("token", results.get("sample_idx", "?"))}'
+                      ' gets all-UNKNOWN priors', logger='current',
+                      level=logging.WARNING)
+        results['points'] = points
         return results
 
     def __repr__(self) -> str:
-        return f'{type(self).__name__}(use_dim={self.use_dim})'
+        return (f'{type(self).__name__}(use_dim={self.use_dim}, '
+                f'nonfinite={self.nonfinite!r}, empty={self.empty!r})')
 
 
 @TRANSFORMS.register_module()
@@ -70,6 +143,10 @@ class LoadSSCTarget(BaseTransform):
 
     Added Keys:
         - gt_ssc: uint8 ``[x, y, z]``; 0 empty, 1..19 classes, 255 ignore.
+
+    Raises:
+        SSCDataError: a missing file, a voxel file of the wrong size, or raw
+            ids unknown to the label map -- naming the file.
 
     Args:
         with_invalid: Mark ``.invalid`` voxels as 255.
@@ -91,7 +168,10 @@ class LoadSSCTarget(BaseTransform):
         label_map = results.get('label_map', SEMANTIC_KITTI)
         dims = SEMANTIC_KITTI_GRID.dims
         raw = read_voxel_labels(path, dims, self.backend_args)
-        target = label_map.raw_to_ssc(raw, source=path)
+        try:
+            target = label_map.raw_to_ssc(raw, source=path)
+        except ValueError as e:  # unknown raw ids: name the file
+            raise SSCDataError(str(e)) from e
         if self.with_invalid:
             inv_path = _require(results, 'voxel_invalid_path',
                                 type(self).__name__)

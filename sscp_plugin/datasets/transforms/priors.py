@@ -15,12 +15,15 @@ argument) with ``results['z_offset']`` when present (the dataset always sets
 it), else the transform's ``z_offset`` argument.
 """
 import io
+import logging
+import math
 import os.path as osp
 from typing import Dict, Optional, Sequence, Union
 
 import numpy as np
 import torch
 from mmcv.transforms import BaseTransform
+from numba import njit
 from mmengine.fileio import get as fileio_get
 from mmengine.logging import print_log
 
@@ -86,6 +89,100 @@ def _to_numpy(x) -> np.ndarray:
     if isinstance(x, torch.Tensor):
         return x.detach().cpu().numpy()
     return np.asarray(x)
+
+
+OUT_OF_GRID_MODES = ('raise', 'warn')
+
+
+@njit(cache=True)
+def _scan_in_grid(xyz, lo, voxel_size, dims, z_offset, origin):
+    """``(found, n_valid)``: stops at the first valid point inside the grid
+    (``n_valid`` is then partial); scans all points otherwise."""
+    n_valid = 0
+    for i in range(xyz.shape[0]):
+        px, py, pz = float(xyz[i, 0]), float(xyz[i, 1]), float(xyz[i, 2])
+        if not (math.isfinite(px) and math.isfinite(py)
+                and math.isfinite(pz)):
+            continue
+        dx, dy, dz = px - origin[0], py - origin[1], pz - origin[2]
+        if not dx * dx + dy * dy + dz * dz > 0:
+            continue
+        n_valid += 1
+        i0 = math.floor((px - lo[0]) / voxel_size)
+        i1 = math.floor((py - lo[1]) / voxel_size)
+        i2 = math.floor((pz - lo[2]) / voxel_size)
+        if (0 <= i0 < dims[0] and 0 <= i1 < dims[1] and 0 <= i2 < dims[2]
+                and 0 <= i2 + z_offset < dims[2]):
+            return True, n_valid
+    return False, n_valid
+
+
+def _in_grid_counts(points, grid: VoxelGrid, origin: Sequence[float]):
+    """``(found, n_valid)``: whether a valid return (finite, non-zero range
+    from ``origin``) lies inside ``grid``, by the rule of
+    :meth:`VoxelGrid.points_to_voxels`, and the number of valid returns
+    (complete only when none is inside). Stops at the first point inside:
+    microseconds for a normal scan. CUDA tensors are checked on their
+    device."""
+    if isinstance(points, torch.Tensor) and points.device.type != 'cpu':
+        xyz = points[:, :3].to(torch.float64)
+        org = torch.as_tensor(origin, dtype=torch.float64, device=xyz.device)
+        finite = torch.isfinite(xyz).all(dim=1)
+        valid = finite & (((xyz - org) ** 2).sum(dim=1) > 0)
+        lo = torch.as_tensor(grid.min_bound, dtype=torch.float64,
+                             device=xyz.device)
+        rel = torch.floor((xyz - lo) / grid.voxel_size)
+        dims = torch.as_tensor(grid.dims, dtype=torch.float64,
+                               device=xyz.device)
+        inside = valid & (rel >= 0).all(dim=1) & (rel < dims).all(dim=1)
+        kz = rel[:, 2] + grid.z_offset
+        inside &= (kz >= 0) & (kz < grid.dims[2])
+        return bool(inside.any()), int(valid.sum())
+    xyz = np.ascontiguousarray(_to_numpy(points))  # (N, >=3), no copy
+    return _scan_in_grid(
+        xyz, np.asarray(grid.min_bound, np.float64), float(grid.voxel_size),
+        np.asarray(grid.dims, np.int64), int(grid.z_offset),
+        np.asarray(origin, np.float64))
+
+
+def _span(points) -> str:
+    xyz = _to_numpy(points)[:, :3].astype(np.float64)
+    xyz = xyz[np.isfinite(xyz).all(axis=1)]
+    return ' '.join(f'{a} [{lo:.1f}, {hi:.1f}]' for a, lo, hi in
+                    zip('xyz', xyz.min(axis=0), xyz.max(axis=0)))
+
+
+def _check_in_grid(results: dict, points, grid: VoxelGrid,
+                   origin: Sequence[float], owner: str, policy: str) -> None:
+    """Raise (``policy='raise'``) or warn when a scan with valid returns has
+    none inside the grid: its priors would be all UNKNOWN.
+
+    A scan without any valid return is left to ``LoadLidarScan(empty=...)``.
+    """
+    if getattr(points, 'ndim', 0) != 2 or points.shape[1] < 3:
+        return  # the ops raise their own shape error
+    found, n_valid = _in_grid_counts(points, grid, origin)
+    if found or n_valid == 0:
+        return
+    nz = grid.dims[2]
+    k_lo, k_hi = max(0, -grid.z_offset), min(nz, nz - grid.z_offset)
+    z_lo = grid.min_bound[2] + k_lo * grid.voxel_size
+    z_hi = grid.min_bound[2] + k_hi * grid.voxel_size
+    (x0, y0, _), (x1, y1, _) = grid.min_bound, grid.max_bound
+    src = results.get('lidar_path')
+    where = f'frame {_frame(results)}' + (f' ({src})' if src else '')
+    msg = (f'{owner}: {where}: none of its {n_valid} valid points lies '
+           f'inside the grid (x [{x0:g}, {x1:g}) y [{y0:g}, {y1:g}) z '
+           f'[{z_lo:g}, {z_hi:g}) m with z_offset={grid.z_offset}); the '
+           f'points span {_span(points)} m, so the priors would be all '
+           'UNKNOWN. The scan is probably in another frame or unit (the '
+           'grid is in the velodyne frame, metres), or the grid / z_offset '
+           'is wrong for the data (tools/check_dataset.py checks z_offset)')
+    if policy == 'raise':
+        raise SSCDataError(msg + f"; set {owner}(out_of_grid='warn') to "
+                           'accept such frames')
+    print_log(msg + '; continuing (out_of_grid=\'warn\')', logger='current',
+              level=logging.WARNING)
 
 
 # --------------------------------------------------------------------------- #
@@ -207,8 +304,15 @@ class LoadPseudoLabels(BaseTransform):
         what = (f'{path}: file not found' if path is not None else
                 f'frame {_frame(results)} has no {self.path_key!r}')
         if self.missing == 'raise':
-            raise SSCDataError(f'{type(self).__name__}(source={self.source!r})'
-                               f': {what}')
+            hint = ('check the dataset\'s pseudo_label_root / '
+                    'pseudo_label_pattern (one file per frame, e.g. '
+                    'ROOT/sequences/XX/predictions/NNNNNN.label)'
+                    if self.path_key == 'pseudo_label_path' else
+                    'the frame has no labels/NNNNNN.label')
+            raise SSCDataError(
+                f'{type(self).__name__}(source={self.source!r}): {what}; '
+                f"{hint}, or set missing='unknown' to mark the frame's points "
+                'unlabelled (logged)')
         print_log(f'{type(self).__name__}: {what}; marking all {n} points '
                   'unlabelled', logger='current', level=30)
         results['pts_semantic_mask'] = np.zeros(n, dtype=np.int64)
@@ -297,6 +401,14 @@ class RaycastVisibility(BaseTransform):
     0 or 1 = no dilation), UNKNOWN (0) otherwise. Non-finite and zero-range
     points are dropped; an empty scan gives all UNKNOWN.
 
+    A scan whose valid points all lie outside the grid would give a grid
+    without any OCCUPIED voxel: that means wrong data (another frame or
+    unit) or a wrong grid / ``z_offset`` -- real SemanticKITTI scans put
+    about half of their points inside the grid -- so by default
+    (``out_of_grid='raise'``) it raises :class:`SSCDataError` naming the
+    frame and scan file, with the points' extent and the grid's bounds.
+    ``out_of_grid='warn'`` logs that message as a warning and goes on.
+
     ``safety_margin=5`` is the ICIP paper's 5×5×5 safety volume; the journal
     extension's default is dense markers *without* dilation
     (``safety_margin=0``), which it found slightly better.
@@ -337,6 +449,13 @@ class RaycastVisibility(BaseTransform):
             the data loader already runs one worker per core.
         num_threads: numba threads for this process (``None`` = numba's
             default, all cores).
+        out_of_grid: ``'raise'`` or ``'warn'`` for a scan with no valid
+            point inside the grid (see above).
+
+    Raises:
+        SSCDataError: no valid point inside the grid (``out_of_grid=
+            'raise'``).
+        ValueError: malformed points or ``gt_ssc``, naming the frame.
 
     Examples:
         >>> import numpy as np
@@ -354,9 +473,14 @@ class RaycastVisibility(BaseTransform):
                  mode: str = 'ours', oracle_ignore: str = 'unknown',
                  z_offset: int = 0, grid: GridLike = None,
                  backend: str = 'auto', parallel: bool = True,
-                 num_threads: Optional[int] = None) -> None:
+                 num_threads: Optional[int] = None,
+                 out_of_grid: str = 'raise') -> None:
         self.delta, self.safety_margin, self.origin = check_raycast_args(
             delta, safety_margin, origin)
+        if out_of_grid not in OUT_OF_GRID_MODES:
+            raise ValueError(f'out_of_grid must be one of '
+                             f'{OUT_OF_GRID_MODES}, got {out_of_grid!r}')
+        self.out_of_grid = out_of_grid
         if mode not in self.MODES:
             raise ValueError(f'mode must be one of {self.MODES}, got {mode!r}')
         if oracle_ignore not in ORACLE_IGNORE_MODES:
@@ -378,6 +502,8 @@ class RaycastVisibility(BaseTransform):
         """Add ``visibility``."""
         points = _get_points(results, type(self).__name__)
         grid = resolve_grid(results, self.grid, self.z_offset)
+        _check_in_grid(results, points, grid, self.origin,
+                       type(self).__name__, self.out_of_grid)
         gt = None
         if self.mode == 'oracle':
             if results.get('gt_ssc') is None:
@@ -440,6 +566,10 @@ class BuildPriorTensor(BaseTransform):
     does not vote), ties → smallest class id; a voxel with only unlabelled
     points is occupied but class-less and gets UNKNOWN.
 
+    When it voxelizes the points itself (no ``visibility`` in ``results``),
+    a scan with valid points but none inside the grid is handled as in
+    :class:`RaycastVisibility` (``out_of_grid``: raise by default, or warn).
+
     ``encoding='index'`` gives a uint8 grid (2 MiB): expand it to one-hot on
     the device (the model's data preprocessor). ``'onehot'`` gives float32
     ``(S, X, Y, Z)`` (176 MiB for 21 states) for other pipelines.
@@ -462,6 +592,14 @@ class BuildPriorTensor(BaseTransform):
             RaycastVisibility.
         z_offset: Grid layer shift used when ``results`` has no ``z_offset``.
         grid: Grid geometry (VoxelGrid or dict); default SemanticKITTI's.
+        out_of_grid: ``'raise'`` or ``'warn'`` for a scan with no valid
+            point inside the grid (checked only without a visibility grid).
+
+    Raises:
+        SSCDataError: no valid point inside the grid (``out_of_grid=
+            'raise'``).
+        KeyError: a required key is missing (names the transform to add).
+        ValueError: malformed inputs, naming the frame.
 
     Examples:
         >>> BuildPriorTensor(semantic=False, visibility=False).num_states
@@ -471,10 +609,15 @@ class BuildPriorTensor(BaseTransform):
     def __init__(self, semantic: bool = True, visibility: bool = True,
                  encoding: str = 'index',
                  origin: Sequence[float] = (0.0, 0.0, 0.0),
-                 z_offset: int = 0, grid: GridLike = None) -> None:
+                 z_offset: int = 0, grid: GridLike = None,
+                 out_of_grid: str = 'raise') -> None:
         if encoding not in ('index', 'onehot'):
             raise ValueError(f"encoding must be 'index' or 'onehot', got "
                              f'{encoding!r}')
+        if out_of_grid not in OUT_OF_GRID_MODES:
+            raise ValueError(f'out_of_grid must be one of '
+                             f'{OUT_OF_GRID_MODES}, got {out_of_grid!r}')
+        self.out_of_grid = out_of_grid
         self.semantic = bool(semantic)
         self.visibility = bool(visibility)
         self.encoding = encoding
@@ -501,6 +644,9 @@ class BuildPriorTensor(BaseTransform):
         points = labels = None
         if self.semantic or vis is None:
             points = _to_numpy(_get_points(results, name))
+        if vis is None:
+            _check_in_grid(results, points, grid, self.origin, name,
+                           self.out_of_grid)
         if self.semantic:
             if 'pts_semantic_mask' not in results:
                 raise KeyError(f"{name}(semantic=True): frame "
