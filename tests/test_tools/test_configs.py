@@ -15,7 +15,8 @@ from sscp_plugin.utils import register_all_modules
 REPO = osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__))))
 CONFIG_DIR = osp.join(REPO, 'configs')
 CONFIGS = sorted(p for p in glob.glob(osp.join(CONFIG_DIR, '*', '*.py'))
-                 if '_base_' not in p)
+                 if '_base_' not in p
+                 and not osp.basename(p).startswith('study_'))  # study specs
 PAPER_CONFIGS = [p for p in CONFIGS if '/demo/' not in p]
 DEMO_CONFIGS = [p for p in CONFIGS if '/demo/' in p]
 NAME_RE = re.compile(r'^(?P<model>lmscnet-ss|semcity-ae|ssa-sc|js3c-net)_'
