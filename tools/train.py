@@ -10,7 +10,15 @@ The work dir defaults to ``./work_dirs/<config stem>`` (CLI > config >
 default). ``--resume`` without a path resumes from the latest checkpoint of
 the work dir; with a path, from that file. A config with a top-level
 ``demo_data = dict(root=...)`` generates the built-in demo dataset first if
-it is missing. Multi-GPU: ``tools/dist_train.sh CONFIG GPUS [args]``.
+it is missing. Multi-GPU: ``tools/dist_train.sh CONFIG GPUS [args]``
+(torchrun; on a machine without CUDA the ranks use gloo on the CPU); SLURM:
+``srun ... python tools/train.py CONFIG --launcher slurm``.
+
+Every run gets :class:`sscp_plugin.engine.EpochSeedHook` (unless the config
+lists it or sets ``reseed_every_epoch = False``): ``random``/``np.random``/
+torch are reseeded from ``(seed, epoch, rank)`` at each epoch start, so a run
+resumed from an epoch checkpoint draws the same augmentations as an
+uninterrupted one.
 """
 import argparse
 import logging
@@ -31,8 +39,9 @@ from mmengine.logging import print_log
 from mmengine.registry import RUNNERS
 from mmengine.runner import Runner
 
-from sscp_plugin.utils import (apply_checkpoint_cfg, prepare_demo_data,
-                               registry_hint, setup_cpu_distributed)
+from sscp_plugin.utils import (add_epoch_seed_hook, apply_checkpoint_cfg,
+                               prepare_demo_data, registry_hint,
+                               setup_cpu_distributed)
 
 
 def parse_args(argv: Optional[List[str]] = None) -> argparse.Namespace:
@@ -118,6 +127,9 @@ def setup_cfg(args: argparse.Namespace) -> Config:
     elif args.resume is not None:
         cfg.resume = True
         cfg.load_from = args.resume
+    # per-epoch reseeding: a resumed run draws the same augmentations as an
+    # uninterrupted one (opt out: --cfg-options reseed_every_epoch=False)
+    add_epoch_seed_hook(cfg)
     return cfg
 
 
@@ -134,7 +146,7 @@ def main(argv: Optional[List[str]] = None) -> Runner:
     args = parse_args(argv)
     cfg = setup_cfg(args)
     apply_checkpoint_cfg(cfg)
-    setup_cpu_distributed(cfg)  # --launcher pytorch without CUDA: gloo
+    setup_cpu_distributed(cfg)  # --launcher pytorch|slurm without CUDA: gloo
     prepare_demo_data(cfg)
     runner = build_runner(cfg)
     with registry_hint():  # datasets and loops are built lazily in train()

@@ -1,0 +1,100 @@
+"""Determinism of tools/train.py on CPU.
+
+* ``test_train_adds_epoch_seed_hook`` (fast): tools/train.py adds
+  ``EpochSeedHook`` once, keeps a config's own, honours the opt-out.
+* ``test_same_seed_same_weights_and_metrics`` (slow): two runs of the tiny
+  demo job (tiny_demo.py) with the same seed give bit-identical weights and
+  identical val metrics; the second run also sets
+  ``randomness.deterministic=True`` (``torch.use_deterministic_algorithms``),
+  which must work on CPU and change nothing there. A run with another seed
+  gives other weights, so the comparison can fail.
+
+Both runs use one intra-op thread: CPU results are only bit-identical for
+the same thread count (and the same CPU kernels / ISA).
+"""
+import importlib.util
+import os.path as osp
+
+import pytest
+
+from tests.test_tools.tiny_demo import (differing_tensors, final_metrics,
+                                        load_checkpoint, make_demo,
+                                        skip_unless_slow, tool, train_losses,
+                                        write_tiny_config)
+from tests.test_tools.toy_plugin import TOOLS, write_toy_files
+
+EPOCHS = 2
+
+
+def _load_train_tool():
+    spec = importlib.util.spec_from_file_location(
+        'sscp_tools_train_determinism', osp.join(TOOLS, 'train.py'))
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_train_adds_epoch_seed_hook(tmp_path, monkeypatch):
+    monkeypatch.syspath_prepend(str(tmp_path))
+    cfg_path = write_toy_files(tmp_path)
+    train = _load_train_tool()
+
+    def hooks(*argv):
+        cfg = train.setup_cfg(train.parse_args([cfg_path, *argv]))
+        return [h['type'] for h in cfg.get('custom_hooks', [])]
+
+    assert hooks() == ['EpochSeedHook']
+    assert hooks('--resume') == ['EpochSeedHook']
+    assert hooks('--cfg-options', 'reseed_every_epoch=False') == []
+    # a config that lists the hook itself (any scope spelling) keeps one
+    assert hooks('--cfg-options', 'custom_hooks=[]') == ['EpochSeedHook']
+    own = tmp_path / 'own_hook.py'
+    own.write_text(f'_base_ = [{cfg_path!r}]\ncustom_hooks = ['
+                   "dict(type='sscp.EpochSeedHook', seed_workers=False)]\n")
+    cfg = train.setup_cfg(train.parse_args([str(own)]))
+    assert cfg.custom_hooks == [dict(type='sscp.EpochSeedHook',
+                                     seed_workers=False)]
+
+
+@pytest.fixture(scope='module')
+def runs(tmp_path_factory, request):
+    skip_unless_slow(request.config)
+    tmp = tmp_path_factory.mktemp('determinism')
+    root = make_demo(tmp / 'demo')
+    cfg = write_tiny_config(tmp / 'tiny_determinism.py', root,
+                            max_epochs=EPOCHS)
+    out = {}
+    out['a'] = tool(['train.py', cfg, '--work-dir', str(tmp / 'a')], tmp)
+    out['b'] = tool(['train.py', cfg, '--work-dir', str(tmp / 'b'),
+                     '--cfg-options', 'randomness.deterministic=True'], tmp)
+    # another seed: one epoch, no validation, is enough to differ
+    out['c'] = tool(['train.py', cfg, '--work-dir', str(tmp / 'c'),
+                     '--cfg-options', 'randomness.seed=1',
+                     'train_cfg.max_epochs=1', 'train_cfg.val_begin=100'],
+                    tmp)
+    return tmp, out
+
+
+@pytest.mark.slow
+def test_same_seed_same_weights_and_metrics(runs):
+    tmp, out = runs
+    a = load_checkpoint(tmp / 'a' / f'epoch_{EPOCHS}.pth')
+    b = load_checkpoint(tmp / 'b' / f'epoch_{EPOCHS}.pth')
+    assert a['meta']['seed'] == b['meta']['seed'] == 0
+    assert len(a['state_dict']) > 50
+    assert differing_tensors(a['state_dict'], b['state_dict']) == []
+    assert train_losses(out['a']) == train_losses(out['b'])
+    assert len(train_losses(out['a'])) == 3 * EPOCHS
+    metrics = final_metrics(out['a'])
+    assert {'IoU', 'mIoU', 'Precision', 'Recall'} <= set(metrics)
+    assert final_metrics(out['b']) == metrics
+
+
+@pytest.mark.slow
+def test_other_seed_other_weights(runs):
+    tmp, out = runs
+    a = load_checkpoint(tmp / 'a' / 'epoch_1.pth')['state_dict']
+    c = load_checkpoint(tmp / 'c' / 'epoch_1.pth')
+    assert c['meta']['seed'] == 1
+    assert len(differing_tensors(a, c['state_dict'])) > len(a) // 2
+    assert 'Epoch(val)' not in out['c']
