@@ -12,15 +12,18 @@ OCCUPIED channel is fed — exactly the original binary occupancy input with
 ``Z = 32`` channels and the original 348,044 parameters. Set
 ``binary_baseline=False`` to feed both channels (64 inputs) instead.
 
-Input-layer initialisation (``input_init``): ``'default'`` is PyTorch's
-(what the paper's from-scratch runs use). ``'occupancy'`` makes the widened
-network start as the baseline network: every class state of height bin z
-shares one filter, drawn exactly like the baseline's first convolution, and
-EMPTY / UNKNOWN start at zero, so at step 0 the prior network computes the
-occupancy network's function and training only has to learn what the extra
-states add. Why it matters on short schedules: a from-scratch 672-channel
-input layer must learn 19 separate "occupied" filters per height bin (rare
-classes see few gradients) before it even matches the baseline's geometry.
+UNKNOWN as the reference state (``unknown_as_zero=True``, the default): the
+S channels of a height bin are one-hot, so the UNKNOWN channel is exactly
+``1 - (sum of the others)`` — it carries no information beyond a per-bin
+bias, but it is 1 in ~90 % of the voxels. Fed as is, its weights act as a
+dense bias with a 288-fold fan-in that Adam moves by ``lr`` per weight and
+step, and the network learns much more slowly (demo, same schedule: 69.5 /
+10.3 IoU / mIoU with it, 78.3 / 14.7 without). With ``unknown_as_zero``
+UNKNOWN is fed as the all-zero vector (reference coding) — the same coding
+as the binary baseline, whose only channel is OCCUPIED. The first conv keeps
+the published ``S · 32`` input width (532,364 parameters for 21 states); the
+UNKNOWN slice of its kernel multiplies zeros and keeps its initial values.
+``unknown_as_zero=False`` feeds the literal one-hot vector.
 """
 from typing import Dict, List, Optional, Sequence, Union
 
@@ -36,8 +39,6 @@ from .losses import class_weight_tensor, weighted_cross_entropy
 from .ssc_model import BaseSSCModel
 
 __all__ = ['LMSCNetSS', 'prior_to_bev']
-
-INPUT_INITS = ('default', 'occupancy')
 
 # State 0 is "occupied / first class" in every encoding
 # (sscp_plugin.core.prior_states: BASELINE_OCCUPIED = GEOMETRY_OCCUPIED = 0).
@@ -77,9 +78,9 @@ class LMSCNetSS(BaseSSCModel):
         height: Number of height bins Z of the grid (32); all widths of the
             network derive from it, as in the original.
         binary_baseline: With 2 states, feed only the OCCUPIED channel.
-        input_init: ``'default'`` (PyTorch init) or ``'occupancy'``
-            (function-preserving widening, see the module docstring;
-            no effect on the binary baseline).
+        unknown_as_zero: Feed UNKNOWN as the all-zero vector (reference
+            coding, see the module docstring); False feeds the literal
+            one-hot vector.
         class_weights: CE class weights: ``'lmscnet'`` (``1/ln(f+0.001)``
             of LMSCNet's frequencies), another name, a list, or None.
         loss_weight: Multiplier of the CE loss.
@@ -106,16 +107,13 @@ class LMSCNetSS(BaseSSCModel):
                                       Sequence[float]] = 'lmscnet',
                  loss_weight: float = 1.0,
                  ignore_index: int = IGNORE_INDEX,
-                 input_init: str = 'default',
+                 unknown_as_zero: bool = True,
                  data_preprocessor: Optional[Union[dict, nn.Module]] = None,
                  init_cfg: Optional[dict] = None) -> None:
         super().__init__(num_states, num_classes, ignore_index,
                          data_preprocessor, init_cfg)
-        if input_init not in INPUT_INITS:
-            raise ValueError(f'LMSCNetSS: input_init must be one of '
-                             f'{INPUT_INITS}, got {input_init!r}')
-        self.input_init = input_init
         self.height = int(height)
+        self.unknown_as_zero = bool(unknown_as_zero)
         self.binary_baseline = bool(binary_baseline) and self.num_states == 2
         states_in = 1 if self.binary_baseline else self.num_states
         self.backbone = LMSCNetSSBackbone(in_channels=states_in * self.height,
@@ -124,31 +122,6 @@ class LMSCNetSS(BaseSSCModel):
         weight = class_weight_tensor(class_weights, self.num_classes)
         self.register_buffer('class_weight', weight, persistent=False)
         self.loss_weight = float(loss_weight)
-        self._init_input_layer()
-
-    def init_weights(self) -> None:
-        """mmengine init (``init_cfg``), then the ``input_init`` rule."""
-        super().init_weights()
-        self._init_input_layer()
-
-    def _init_input_layer(self) -> None:
-        """Apply ``input_init='occupancy'`` to the first convolution."""
-        if self.input_init == 'default' or self.binary_baseline:
-            return
-        layout = states_from_count(self.num_states, self.num_classes - 1)
-        free = {layout.empty, layout.unknown} - {None}
-        occupied = [s for s in range(self.num_states) if s not in free]
-        conv = self.backbone.enc1[0]
-        # drawn like the baseline's first conv (fan-in Z·9, not Z·S·9)
-        ref = nn.Conv2d(self.height, conv.out_channels, conv.kernel_size,
-                        padding=conv.padding)
-        with torch.no_grad():
-            # channel = z · S + state  ->  view [out, Z, S, kh, kw]
-            weight = conv.weight.view(conv.out_channels, self.height,
-                                      self.num_states, *conv.kernel_size)
-            weight.zero_()
-            weight[:, :, occupied] = ref.weight.unsqueeze(2)
-            conv.bias.copy_(ref.bias)
 
     def _bev_input(self, inputs: dict) -> torch.Tensor:
         shape = self._grid_shape(inputs)
@@ -161,7 +134,15 @@ class LMSCNetSS(BaseSSCModel):
             index = self._prior_index(inputs)
             occ = (index == OCCUPIED_STATE).float()  # [B, X, Y, Z]
             return occ.permute(0, 3, 1, 2).contiguous()  # [B, Z, X, Y]
-        return prior_to_bev(self._prior_one_hot(inputs))
+        one_hot = self._prior_one_hot(inputs)
+        if self.unknown_as_zero:
+            unknown = states_from_count(self.num_states,
+                                        self.num_classes - 1).unknown
+            keep = torch.ones(self.num_states, device=one_hot.device,
+                              dtype=one_hot.dtype)
+            keep[unknown] = 0
+            one_hot = one_hot * keep.view(1, -1, 1, 1, 1)
+        return prior_to_bev(one_hot)
 
     def _forward(self, inputs: dict) -> torch.Tensor:
         """Logits ``[B, num_classes, X, Y, Z]``."""

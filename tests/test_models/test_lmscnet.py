@@ -156,53 +156,41 @@ def test_full_resolution_forward_backward(request):
     assert model.backbone.enc1[0].weight.grad.abs().sum() > 0
 
 
-def _occupancy_twin(model: LMSCNetSS, height: int) -> LMSCNetSS:
-    """The binary baseline carrying the prior model's weights, with the
-    shared class filter of the prior model's first conv as its own."""
-    twin = LMSCNetSS(num_states=2, height=height).eval()
-    state = {k: v for k, v in model.backbone.state_dict().items()
-             if k != 'enc1.0.weight'}
-    twin.backbone.load_state_dict(state, strict=False)
-    conv = model.backbone.enc1[0]
-    w = conv.weight.detach().view(conv.out_channels, height,
-                                  model.num_states, 3, 3)
-    twin.backbone.enc1[0].weight.data.copy_(w[:, :, 0])
-    return twin
 
-
-@pytest.mark.parametrize('num_states,free', [(21, (19, 20)), (3, (1, 2))])
-def test_occupancy_init_starts_as_the_baseline(num_states, free):
+@pytest.mark.parametrize('num_states,unknown', [(21, 20), (3, 2)])
+def test_unknown_is_fed_as_the_zero_vector(num_states, unknown):
     torch.manual_seed(0)
-    height = 8
-    model = LMSCNetSS(num_states=num_states, height=height,
-                      input_init='occupancy').eval()
-    assert n_params(model) == n_params(
-        LMSCNetSS(num_states=num_states, height=height))
-    index = torch.randint(0, num_states, (2, 16, 8, height))
-    # occupied = any state except EMPTY / UNKNOWN (ids from the table in
-    # sscp_plugin.core.prior_states)
-    occupied = ~((index == free[0]) | (index == free[1]))
-    baseline_index = torch.where(occupied, 0, 1)  # OCCUPIED 0, UNKNOWN 1
-    twin = _occupancy_twin(model, height)
-    with torch.no_grad():
-        out = model(dict(prior_index=index))
-        ref = twin(dict(prior_index=baseline_index))
-    assert torch.allclose(out, ref, atol=1e-5)
-    # and it is not the trivial network: the output depends on occupancy
-    with torch.no_grad():
-        other = model(dict(prior_index=torch.full_like(index, free[1])))
-    assert not torch.allclose(out, other, atol=1e-3)
+    model = LMSCNetSS(num_states=num_states, height=8).eval()
+    assert model.unknown_as_zero  # the default
+    index = torch.randint(0, num_states, (1, 8, 8, 8))
+    bev = model._bev_input(dict(prior_index=index))
+    z, state = 8, num_states
+    bev = bev.view(1, z, state, 8, 8)  # channel = z * S + state
+    assert not bev[:, :, unknown].any()
+    # every other state stays one-hot where it occurs
+    expected = torch.zeros(1, z, state, 8, 8)
+    for s in range(state):
+        if s != unknown:
+            expected[0, :, s] = (index[0] == s).permute(2, 0, 1).float()
+    assert torch.equal(bev, expected)
+    literal = LMSCNetSS(num_states=num_states, height=8,
+                        unknown_as_zero=False)
+    full = literal._bev_input(dict(prior_index=index)).view(1, z, state, 8, 8)
+    assert torch.equal(full.sum(2), torch.ones(1, z, 8, 8))
+    # same parameter count either way (the published first-conv width)
+    assert n_params(model) == n_params(literal)
 
 
-def test_occupancy_init_survives_init_weights_and_is_validated():
-    model = LMSCNetSS(num_states=21, height=8, input_init='occupancy',
-                      init_cfg=dict(type='Kaiming', layer='Conv2d'))
-    model.init_weights()
-    w = model.backbone.enc1[0].weight.view(8, 8, 21, 3, 3)
-    assert torch.equal(w[:, :, 5], w[:, :, 0])  # class filters shared
-    assert not w[:, :, 19:].any()  # EMPTY / UNKNOWN start at zero
-    default = LMSCNetSS(num_states=21, height=8).backbone.enc1[0].weight
-    assert not torch.equal(default.view(8, 8, 21, 3, 3)[:, :, 5],
-                           default.view(8, 8, 21, 3, 3)[:, :, 0])
-    with pytest.raises(ValueError, match='input_init'):
-        LMSCNetSS(num_states=21, input_init='tied')
+def test_reference_coding_ignores_the_unknown_weights():
+    torch.manual_seed(0)
+    model = LMSCNetSS(num_states=21, height=8).eval()
+    index = torch.randint(0, 21, (1, 8, 8, 8))
+    with torch.no_grad():
+        before = model(dict(prior_index=index))
+        w = model.backbone.enc1[0].weight.view(8, 8, 21, 3, 3)
+        w[:, :, 20] += 1.0  # the UNKNOWN slice
+        after = model(dict(prior_index=index))
+        w[:, :, 19] += 1.0  # the EMPTY slice does matter
+        moved = model(dict(prior_index=index))
+    assert torch.equal(before, after)
+    assert not torch.allclose(after, moved)
