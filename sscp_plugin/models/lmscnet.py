@@ -45,13 +45,16 @@ __all__ = ['LMSCNetSS', 'prior_to_bev']
 OCCUPIED_STATE = 0
 
 
-def prior_to_bev(one_hot: torch.Tensor) -> torch.Tensor:
+def prior_to_bev(one_hot: torch.Tensor,
+                 zero_state: Optional[int] = None) -> torch.Tensor:
     """Fold a one-hot prior ``[B, S, X, Y, Z]`` into BEV ``[B, Z·S, X, Y]``.
 
     Channel ``z · S + s`` of the result is state ``s`` of height bin ``z``.
 
     Args:
         one_hot: Float one-hot prior.
+        zero_state: A state fed as zeros (the reference state of reference
+            coding: UNKNOWN, see the module docstring); None keeps all.
 
     Returns:
         Contiguous BEV tensor.
@@ -62,9 +65,21 @@ def prior_to_bev(one_hot: torch.Tensor) -> torch.Tensor:
         >>> bev = prior_to_bev(oh)
         >>> bev.shape, bool(bev[0, 3 * 3 + 2, 1, 0])
         (torch.Size([1, 12, 2, 2]), True)
+        >>> bool(prior_to_bev(oh, zero_state=2).any())
+        False
     """
     b, s, x, y, z = one_hot.shape
+    if zero_state is not None:
+        keep = torch.ones(s, device=one_hot.device, dtype=one_hot.dtype)
+        keep[zero_state] = 0
+        one_hot = one_hot * keep.view(1, s, 1, 1, 1)
     return one_hot.permute(0, 4, 1, 2, 3).reshape(b, z * s, x, y).contiguous()
+
+
+def reference_state(num_states: int, num_classes: int) -> int:
+    """The UNKNOWN state id of a ``num_states`` layout (``num_classes``
+    includes "empty", i.e. 20 on SemanticKITTI)."""
+    return states_from_count(num_states, num_classes - 1).unknown
 
 
 @MODELS.register_module()
@@ -134,15 +149,9 @@ class LMSCNetSS(BaseSSCModel):
             index = self._prior_index(inputs)
             occ = (index == OCCUPIED_STATE).float()  # [B, X, Y, Z]
             return occ.permute(0, 3, 1, 2).contiguous()  # [B, Z, X, Y]
-        one_hot = self._prior_one_hot(inputs)
-        if self.unknown_as_zero:
-            unknown = states_from_count(self.num_states,
-                                        self.num_classes - 1).unknown
-            keep = torch.ones(self.num_states, device=one_hot.device,
-                              dtype=one_hot.dtype)
-            keep[unknown] = 0
-            one_hot = one_hot * keep.view(1, -1, 1, 1, 1)
-        return prior_to_bev(one_hot)
+        zero = (reference_state(self.num_states, self.num_classes)
+                if self.unknown_as_zero else None)
+        return prior_to_bev(self._prior_one_hot(inputs), zero)
 
     def _forward(self, inputs: dict) -> torch.Tensor:
         """Logits ``[B, num_classes, X, Y, Z]``."""

@@ -7,6 +7,8 @@ channel ``z · S + state`` (the same layout as LMSCNet-SS,
 32 PointNet BEV channels — 704 inputs for 21 states. The vanilla baseline
 (``num_states == 2``: OCCUPIED = 0, UNKNOWN = 1) feeds the binary occupancy
 (state 0), 32 channels + 32 = the original's 64 (``binary_baseline=True``).
+UNKNOWN is fed as the zero vector by default (``unknown_as_zero``; reference
+coding, see :mod:`sscp_plugin.models.lmscnet`).
 The PointNet and the 3D segmentation branch are unchanged and read the raw
 scan, so the pipeline must pack ``points``.
 
@@ -51,7 +53,7 @@ from ..core.label_map import IGNORE_INDEX
 from ..registry import MODELS
 from ..structures import SSCDataSample
 from .backbones.ssasc import SSASCBackbone, occupancy_to_bev
-from .lmscnet import prior_to_bev
+from .lmscnet import prior_to_bev, reference_state
 from .losses import class_weight_tensor, lovasz_softmax, weighted_cross_entropy
 from .ssc_model import BaseSSCModel
 
@@ -164,6 +166,9 @@ class SSASC(BaseSSCModel):
             the per-point loss.
         dropout: Dropout before the completion head (0.5).
         ignore_index: Ignored target label (255).
+        unknown_as_zero: Feed UNKNOWN as the all-zero vector (reference
+            coding, as :class:`~sscp_plugin.models.LMSCNetSS`; the input
+            width and parameter count stay those of the full one-hot).
         data_preprocessor: Preprocessor config (default
             ``SSCDataPreprocessor(one_hot=True, num_states=num_states)``).
         init_cfg: mmengine weight-init config.
@@ -188,11 +193,13 @@ class SSASC(BaseSSCModel):
                  point_label_key: str = 'gt_pts_semantic_mask',
                  dropout: float = 0.5,
                  ignore_index: int = IGNORE_INDEX,
+                 unknown_as_zero: bool = True,
                  data_preprocessor: Optional[Union[dict, nn.Module]] = None,
                  init_cfg: Optional[dict] = None) -> None:
         super().__init__(num_states, num_classes, ignore_index,
                          data_preprocessor, init_cfg)
         self.grid = _as_grid(grid)
+        self.unknown_as_zero = bool(unknown_as_zero)
         self.binary_baseline = bool(binary_baseline) and self.num_states == 2
         self.point_seg_loss_weight = float(point_seg_loss_weight)
         self.backbone = SSASCBackbone(
@@ -233,7 +240,9 @@ class SSASC(BaseSSCModel):
         if self.binary_baseline:
             occ = self._prior_index(inputs) == OCCUPIED_STATE
             return occupancy_to_bev(occ).contiguous()
-        return prior_to_bev(self._prior_one_hot(inputs))
+        zero = (reference_state(self.num_states, self.num_classes)
+                if self.unknown_as_zero else None)
+        return prior_to_bev(self._prior_one_hot(inputs), zero)
 
     def _run(self, inputs: dict) -> dict:
         bev = self._bev_input(inputs)

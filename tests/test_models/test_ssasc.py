@@ -361,3 +361,17 @@ def test_wrapper_errors_name_the_fix():
     with pytest.raises(ValueError, match=r'built for a \(32, 32, 8\) grid'
                                          r'.*prior grid is \(16, 16, 8\)'):
         SSASC(num_states=3, grid=small_grid((32, 32, 8)))(data['inputs'])
+
+
+def test_ssasc_feeds_unknown_as_zero():
+    from sscp_plugin.models.ssasc import SSASC as _SSASC
+    grid = dict(min_bound=(0., -3.2, -2.), voxel_size=0.2, dims=(32, 32, 32))
+    index = torch.randint(0, 21, (1, 32, 32, 32))
+    ref = _SSASC(num_states=21, grid=grid)
+    lit = _SSASC(num_states=21, grid=grid, unknown_as_zero=False)
+    bev = ref._bev_input(dict(prior_index=index)).view(1, 32, 21, 32, 32)
+    full = lit._bev_input(dict(prior_index=index)).view(1, 32, 21, 32, 32)
+    assert not bev[:, :, 20].any()
+    assert torch.equal(bev[:, :, :20], full[:, :, :20])
+    assert torch.equal(full[:, :, 20], (index == 20).permute(0, 3, 1, 2)
+                       .float())
