@@ -12,7 +12,6 @@ import os
 import os.path as osp
 from typing import Callable, Dict, List, Optional, Sequence, Union
 
-import numpy as np
 from mmengine.dataset import BaseDataset
 from mmengine.logging import print_log
 

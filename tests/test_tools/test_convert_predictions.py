@@ -6,7 +6,6 @@ ids) is re-exported in each toolbox's format with the hand-written
 byte-identical to the original; the evaluation tool then scores it like
 the original.
 """
-import importlib.util
 import json
 import os.path as osp
 import subprocess
@@ -16,9 +15,8 @@ import numpy as np
 import pytest
 
 from sscp_plugin.fileio import read_point_labels
+from tests.test_tools.toy_plugin import TOOLS, load_tool
 
-REPO = osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__))))
-TOOLS = osp.join(REPO, 'tools')
 TOOL = osp.join(TOOLS, 'convert_predictions.py')
 
 #: Raw id of train ids 0..19 (semantic-kitti.yaml learning_map_inv).
@@ -26,14 +24,6 @@ RAW_OF_TRAIN = [0, 10, 11, 15, 18, 20, 30, 31, 32, 40, 44, 48, 49, 50, 51,
                 70, 71, 72, 80, 81]
 TRAIN_OF_RAW = {r: t for t, r in enumerate(RAW_OF_TRAIN)}
 FRAMES = ['000000', '000005']
-
-
-def load_tool(name):
-    spec = importlib.util.spec_from_file_location(
-        f'sscp_tools_{name}', osp.join(TOOLS, f'{name}.py'))
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 @pytest.fixture(scope='module')

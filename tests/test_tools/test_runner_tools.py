@@ -1,7 +1,6 @@
 """tools/train.py and tools/test.py: arguments, config handling, and a real
 run (train -> resume -> test with submission) from another working directory
 on a toy model/dataset, so it needs none of the heavy components."""
-import importlib.util
 import os
 import os.path as osp
 
@@ -11,15 +10,7 @@ from mmengine.config import Config
 
 from sscp_plugin.core.label_map import SEMANTIC_KITTI
 from sscp_plugin.fileio import read_voxel_labels
-from tests.test_tools.toy_plugin import TOOLS, run_tool, write_toy_files
-
-
-def load_tool(name):
-    spec = importlib.util.spec_from_file_location(
-        f'sscp_tools_{name}', osp.join(TOOLS, f'{name}.py'))
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+from tests.test_tools.toy_plugin import load_tool, run_tool, write_toy_files
 
 
 @pytest.fixture(scope='module')

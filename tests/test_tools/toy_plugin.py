@@ -1,4 +1,5 @@
 """Toy SSC model/dataset plugin and config used by the tools tests."""
+import importlib.util
 import os
 import os.path as osp
 import subprocess
@@ -92,6 +93,16 @@ default_hooks = dict(logger=dict(interval=1))
 
 REPO = osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__))))
 TOOLS = osp.join(REPO, 'tools')
+
+
+def load_tool(name: str):
+    """Import ``tools/<name>.py`` as a module (the tools are scripts, not a
+    package), so tests can call its functions in-process."""
+    spec = importlib.util.spec_from_file_location(
+        f'sscp_tools_{name}', osp.join(TOOLS, f'{name}.py'))
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 RUNTIME = osp.join(REPO, 'configs', '_base_', 'default_runtime.py')
 CONFIG_NAME = 'toy_ssc_1xb2-1e_toy.py'
 
