@@ -3,18 +3,20 @@
 Usage::
 
     python tools/test.py CONFIG CHECKPOINT [--work-dir DIR]
-        [--submission-dir DIR] [--show-dir DIR] [--cfg-options KEY=VALUE ...]
+        [--submission-dir DIR] [--show-dir DIR [--show-interval N]]
+        [--cfg-options KEY=VALUE ...]
         [--launcher none|pytorch|slurm|mpi]
 
 ``--submission-dir DIR`` writes every prediction as
 ``DIR/sequences/XX/predictions/NNNNNN.label`` (uint16 raw ids), the layout of
 the official evaluator and benchmark server. On the test split (no labels;
 ``--cfg-options test_dataloader.dataset.split=test``) the metric only writes
-and says that no labels were available. Multi-GPU:
+and says that no labels were available. ``--show-dir DIR`` saves a picture
+per sample (``DIR/08_000000.png``: scan | prior | prediction | GT; open3d
+offscreen, or the matplotlib bird's-eye view without a renderer). Multi-GPU:
 ``tools/dist_test.sh CONFIG CHECKPOINT GPUS [args]``.
 """
 import argparse
-import logging
 import os
 import os.path as osp
 import sys
@@ -35,6 +37,7 @@ from sscp_plugin.utils import (apply_checkpoint_cfg, prepare_demo_data,
                                registry_hint, setup_cpu_distributed)
 
 METRIC_TYPES = ('SSCMetric', 'sscp.SSCMetric')
+VIS_HOOK_TYPES = ('SSCVisualizationHook', 'sscp.SSCVisualizationHook')
 
 
 def parse_args(argv: Optional[List[str]] = None) -> argparse.Namespace:
@@ -48,8 +51,12 @@ def parse_args(argv: Optional[List[str]] = None) -> argparse.Namespace:
         '--submission-dir',
         help='write predictions as DIR/sequences/XX/predictions/NNNNNN.label '
         '(uint16 raw ids, official SemanticKITTI layout)')
-    parser.add_argument('--show-dir', help='directory for visualisations '
-                        '(accepted; not implemented yet)')
+    parser.add_argument(
+        '--show-dir',
+        help='save a picture (scan | prior | prediction | GT) of every test '
+        'sample to DIR/<seq>_<frame>.png (SSCVisualizationHook)')
+    parser.add_argument('--show-interval', type=int, default=1,
+                        help='with --show-dir: draw every N-th sample')
     parser.add_argument(
         '--cfg-options', nargs='+', action=DictAction,
         help='override config settings, KEY=VALUE pairs (xxx=yyy)')
@@ -97,6 +104,22 @@ def _set_submission_dir(cfg: Config, out_dir: str) -> None:
             cfg.test_evaluator = [evaluator, extra]
 
 
+def _set_show_dir(cfg: Config, out_dir: str, interval: int = 1) -> None:
+    """Point the config's SSCVisualizationHook at ``out_dir`` (adding one
+    to ``custom_hooks`` if it has none)."""
+    hooks = list(cfg.get('custom_hooks', None) or [])
+    found = [h for h in hooks if h.get('type') in VIS_HOOK_TYPES]
+    for hook in found:
+        hook['out_dir'] = out_dir
+        hook['interval'] = interval
+    if not found:
+        hooks.append(dict(type='SSCVisualizationHook', out_dir=out_dir,
+                          interval=interval))
+    cfg.custom_hooks = hooks
+    print_log(f'--show-dir: SSCVisualizationHook writes pictures (every '
+              f'{interval} sample(s)) to {out_dir}', logger='current')
+
+
 def setup_cfg(args: argparse.Namespace) -> Config:
     """Load the config and apply the command-line options.
 
@@ -121,9 +144,7 @@ def setup_cfg(args: argparse.Namespace) -> Config:
     if args.submission_dir:
         _set_submission_dir(cfg, args.submission_dir)
     if args.show_dir:
-        print_log(f'--show-dir {args.show_dir}: visualisation is not '
-                  'implemented yet; the option is ignored.',
-                  logger='current', level=logging.WARNING)
+        _set_show_dir(cfg, args.show_dir, args.show_interval)
     return cfg
 
 

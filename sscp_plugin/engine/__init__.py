@@ -7,5 +7,10 @@ optimizers and schedulers (``EpochBasedTrainLoop``, ``CheckpointHook``,
 the ``sscp`` scope through the parent registries. Plugin-specific hooks go
 here.
 """
+from .hooks import SSCVisualizationHook
+from .seed_hook import EpochSeedHook, epoch_seed, seed_everything
+from .study import StudyResult, load_study, run_study, write_study_outputs
 
-__all__: list = []
+__all__ = ['EpochSeedHook', 'epoch_seed', 'seed_everything',
+           'SSCVisualizationHook', 'StudyResult', 'load_study', 'run_study',
+           'write_study_outputs']

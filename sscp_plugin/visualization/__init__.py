@@ -1,1 +1,32 @@
-"""Visualization (headless renderers arrive with the study/pictures issue)."""
+"""Headless SSC pictures: scan | prior | prediction | GT in one PNG.
+
+* :mod:`.colors` — label grids → SemanticKITTI palette, prior states →
+  colours (EMPTY light cyan, UNKNOWN dark grey), scans → height colours;
+* :mod:`.scene` — backend-independent panels;
+* :mod:`.render_open3d` — 3-D voxel cubes with open3d's offscreen renderer
+  (probed once per process in a child process);
+* :mod:`.render_matplotlib` — the renderer-free bird's-eye view + slice;
+* :mod:`.compose` — tiles panels with titles and a legend into one PNG;
+* :mod:`.ply` — ``.ply`` export of voxel centres or cubes;
+* :mod:`.visualizer` — :func:`render_ssc` and the mmengine
+  :class:`SSCLocalVisualizer` (``VISUALIZERS``, scope ``sscp``).
+"""
+from .colors import (EMPTY_COLOR, OCCUPIED_COLOR, UNKNOWN_COLOR,
+                     infer_prior_states, label_colors, prior_colors,
+                     prior_state_lut)
+from .compose import compose_panels, composite_size, save_png
+from .ply import export_panels_ply, write_ply
+from .render_open3d import open3d_status, reset_open3d_status
+from .scene import Panel, labels_panel, legend_entries, prior_panel, scan_panel
+from .visualizer import (BACKENDS, PANEL_NAMES, SSCLocalVisualizer,
+                         build_panels, render_panels, render_ssc,
+                         resolve_backend, sample_to_arrays)
+
+__all__ = ['EMPTY_COLOR', 'OCCUPIED_COLOR', 'UNKNOWN_COLOR',
+           'infer_prior_states', 'label_colors', 'prior_colors',
+           'prior_state_lut', 'compose_panels', 'composite_size', 'save_png',
+           'export_panels_ply', 'write_ply', 'open3d_status',
+           'reset_open3d_status', 'Panel', 'labels_panel', 'legend_entries',
+           'prior_panel', 'scan_panel', 'BACKENDS', 'PANEL_NAMES',
+           'SSCLocalVisualizer', 'build_panels', 'render_panels',
+           'render_ssc', 'resolve_backend', 'sample_to_arrays']

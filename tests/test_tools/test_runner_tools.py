@@ -98,7 +98,8 @@ def test_test_tool_checkpoint_submission_show_dir(test_tool, toy_cfg,
     assert cfg.load_from == 'ck.pth' and cfg.resume is False
     assert cfg.work_dir == osp.join('./work_dirs', 'toy_ssc_1xb2-1e_toy')
     assert cfg.test_evaluator.submission_dir == 'sub'
-    assert any('--show-dir vis' in m and 'ignored' in m for m in logged)
+    assert cfg.custom_hooks[-1] == dict(type='SSCVisualizationHook',
+                                        out_dir='vis', interval=1)
 
 
 @pytest.mark.parametrize('evaluator', [

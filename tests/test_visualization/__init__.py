@@ -1,0 +1,1 @@
+"""Tests of sscp_plugin.visualization."""
