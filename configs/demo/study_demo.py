@@ -1,7 +1,8 @@
-# Demo study: baseline vs both priors (emulated segmentor + our visibility)
-# for the backbones that have demo configs, on the built-in synthetic demo
-# data (data/sscp_demo), sized for 2 CPU cores (estimated <= 30 min in all:
-# LMSCNet-SS ~10 min per row, SSA-SC ~2 min per row).
+# Demo study: LMSCNet-SS without priors, with the visibility prior only and
+# with both priors (emulated segmentor + our visibility) -- the rows of the
+# paper's Table 2 that fit a CPU budget -- on the built-in synthetic demo
+# data (data/sscp_demo), each with the main job's schedule (60 epochs x 12
+# steps, ~7 min per row on 2 CPU cores; about 21 min in all).
 #   python tools/study.py configs/demo/study_demo.py
 # writes work_dirs/study_demo/{study.md,study.csv,teaser.png}. The numbers
 # are demo numbers (synthetic scenes, a few frames), NOT SemanticKITTI ones.
@@ -11,8 +12,15 @@
 #       train_dataloader.dataset.max_frames=4 \
 #       val_dataloader.dataset.max_frames=2
 #
-# Not listed: JS3C-Net (configs/demo/js3c-net_prior_demo.py has no demo
-# baseline config to compare to, and its two rows would exceed the budget).
+# Not listed: SSA-SC / JS3C-Net (their demo configs are smoke-test sized:
+# a full-grid step costs ~30-60 s on CPU, so no meaningful demo schedule
+# fits) and SemCity-AE (no demo config at CPU cost).
+_vis_only = {
+    'model.num_states': 3,  # OCCUPIED, EMPTY, UNKNOWN
+    'train_dataloader.dataset.pipeline.4.semantic': False,
+    'val_dataloader.dataset.pipeline.4.semantic': False,
+    'test_dataloader.dataset.pipeline.4.semantic': False,
+}
 study = dict(
     name='demo',
     title='Demo study (synthetic demo data, CPU; not SemanticKITTI numbers)',
@@ -22,11 +30,10 @@ study = dict(
     rows=[
         dict(backbone='LMSCNet-SS', variant='baseline', baseline=True,
              config='configs/demo/lmscnet-ss_baseline_demo.py'),
+        dict(backbone='LMSCNet-SS', variant='+vis',
+             config='configs/demo/lmscnet-ss_prior_demo.py',
+             name='lmscnet-ss_vis_demo', cfg_options=_vis_only),
         dict(backbone='LMSCNet-SS', variant='+sem+vis',
              config='configs/demo/lmscnet-ss_prior_demo.py'),
-        dict(backbone='SSA-SC', variant='baseline', baseline=True,
-             config='configs/demo/ssa-sc_baseline_demo.py'),
-        dict(backbone='SSA-SC', variant='+sem+vis',
-             config='configs/demo/ssa-sc_prior_demo.py'),
     ],
 )
