@@ -16,7 +16,7 @@ from torch.utils.data import DataLoader, Dataset
 
 import sscp_plugin.engine.seed_hook as seed_hook_mod
 from sscp_plugin.engine import EpochSeedHook, epoch_seed, seed_everything
-from sscp_plugin.registry import HOOKS
+from sscp_plugin.registry import HOOKS, build_in_scope
 
 
 def fake_runner(seed, epoch, loader=None):
@@ -56,7 +56,8 @@ def test_seed_everything_seeds_three_generators():
 
 
 def test_registered_and_runs_first():
-    hook = HOOKS.build(dict(type='EpochSeedHook'))
+    # whatever the current default scope (another test may have set one)
+    hook = build_in_scope(HOOKS, dict(type='EpochSeedHook'))
     assert isinstance(hook, EpochSeedHook)
     assert get_priority(hook.priority) < get_priority('NORMAL')
 

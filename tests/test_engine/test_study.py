@@ -538,5 +538,13 @@ def test_demo_study_file_is_valid(monkeypatch):
     for row in spec.rows:
         plan = plan_row(spec, row)
         assert plan.final_step == plan.cfg.train_cfg.max_epochs
-        assert plan.options == {}  # the configs run as they are
         assert (plan.cfg.model.num_states == 2) == row.baseline
+        if row.variant == '+vis':  # the prior config, semantics switched off
+            assert plan.cfg.model.num_states == 3
+            for split in ('train', 'val', 'test'):
+                steps = plan.cfg[f'{split}_dataloader'].dataset.pipeline
+                build = [t for t in steps if t.type == 'BuildPriorTensor']
+                assert len(build) == 1 and build[0].semantic is False
+                assert build[0].visibility is True
+        else:
+            assert plan.options == {}  # the configs run as they are
