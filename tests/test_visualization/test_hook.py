@@ -11,7 +11,7 @@ from PIL import Image
 
 from sscp_plugin.core.label_map import SEMANTIC_KITTI
 from sscp_plugin.engine.hooks import SSCVisualizationHook
-from sscp_plugin.registry import HOOKS
+from sscp_plugin.registry import HOOKS, VISUALIZERS, build_in_scope
 from sscp_plugin.structures import SSCDataSample
 from tests.test_tools.toy_plugin import write_toy_files
 
@@ -47,7 +47,9 @@ def _runner(tmp_path):
 
 
 def test_hook_is_registered_and_validates():
-    hook = HOOKS.build(dict(type='SSCVisualizationHook', interval=3))
+    # build_in_scope: whatever default scope an earlier test left behind
+    hook = build_in_scope(HOOKS, dict(type='SSCVisualizationHook',
+                                      interval=3))
     assert isinstance(hook, SSCVisualizationHook) and hook.interval == 3
     with pytest.raises(ValueError, match='interval'):
         SSCVisualizationHook(interval=0)
@@ -127,8 +129,7 @@ def test_hook_in_a_real_toy_test_run(toy_cfg, tmp_path):
 
 
 def test_visualizer_sends_pictures_to_vis_backends(tmp_path):
-    from sscp_plugin.registry import VISUALIZERS
-    vis = VISUALIZERS.build(dict(
+    vis = build_in_scope(VISUALIZERS, dict(
         type='SSCLocalVisualizer', name='test_backends', backend='matplotlib',
         panel_size=(64, 64), vis_backends=[dict(type='LocalVisBackend')],
         save_dir=str(tmp_path)))
