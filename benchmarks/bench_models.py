@@ -64,6 +64,42 @@ def timeit(fn: Callable[[], None], device: torch.device, warmup: int,
     return times
 
 
+def time_model(model: torch.nn.Module, batch: dict, device: torch.device,
+               args: argparse.Namespace) -> str:
+    """Time a training step (forward + backward) and inference of
+    ``model`` on ``batch`` (per ``args.warmup`` / ``args.iters`` /
+    ``args.no_train`` / ``args.no_infer``); returns the row's columns."""
+    row = ''
+    if not args.no_train:
+        model.train()
+
+        def train_step():
+            data = model.data_preprocessor(batch, True)
+            loss, _ = model.parse_losses(model(**data, mode='loss'))
+            loss.backward()
+            model.zero_grad(set_to_none=True)
+
+        t = timeit(train_step, device, args.warmup, args.iters)
+        row += (f'  train fwd+bwd {statistics.median(t):9.1f} ms '
+                f'(min {min(t):.1f})')
+    if not args.no_infer:
+        model.eval()
+
+        def infer():
+            with torch.inference_mode():
+                data = model.data_preprocessor(batch, False)
+                model(**data, mode='predict')
+
+        t = timeit(infer, device, args.warmup, args.iters)
+        row += (f'  infer {statistics.median(t):9.1f} ms '
+                f'(min {min(t):.1f})')
+    if device.type == 'cuda':
+        peak = torch.cuda.max_memory_allocated(device) / 2**30
+        row += f'  peak mem {peak:.2f} GiB'
+        torch.cuda.reset_peak_memory_stats(device)
+    return row
+
+
 def build(name: str, num_states: int, queries: int) -> torch.nn.Module:
     """The wrapper ``name`` with ``num_states`` prior states."""
     if name == 'lmscnet':
@@ -102,33 +138,7 @@ def main() -> None:
             nparam = sum(p.numel() for p in model.parameters())
             batch = make_batch(states)
             row = f'{name:8s} S={states:2d} params={nparam:,}'
-            if not args.no_train:
-                model.train()
-
-                def train_step():
-                    data = model.data_preprocessor(batch, True)
-                    losses = model(**data, mode='loss')
-                    sum(losses.values()).backward()
-                    model.zero_grad(set_to_none=True)
-
-                t = timeit(train_step, device, args.warmup, args.iters)
-                row += (f'  train fwd+bwd {statistics.median(t):9.1f} ms '
-                        f'(min {min(t):.1f})')
-            if not args.no_infer:
-                model.eval()
-
-                def infer():
-                    with torch.inference_mode():
-                        data = model.data_preprocessor(batch, False)
-                        model(**data, mode='predict')
-
-                t = timeit(infer, device, args.warmup, args.iters)
-                row += (f'  infer {statistics.median(t):9.1f} ms '
-                        f'(min {min(t):.1f})')
-            if device.type == 'cuda':
-                peak = torch.cuda.max_memory_allocated(device) / 2**30
-                row += f'  peak mem {peak:.2f} GiB'
-                torch.cuda.reset_peak_memory_stats(device)
+            row += time_model(model, batch, device, args)
             print(row, flush=True)
             del model
 

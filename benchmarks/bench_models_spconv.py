@@ -25,9 +25,7 @@ Usage::
 """
 import argparse
 import os.path as osp
-import statistics
-import time
-from typing import Callable, List, Optional, Tuple
+from typing import Optional, Tuple
 
 import numpy as np
 import torch
@@ -37,6 +35,8 @@ from sscp_plugin.core.grid import SEMANTIC_KITTI_GRID
 from sscp_plugin.models.js3cnet import JS3CNet
 from sscp_plugin.models.ssasc import SSASC
 from sscp_plugin.structures import SSCDataSample
+
+from bench_models import time_model  # same directory (benchmarks/)
 
 GRID = SEMANTIC_KITTI_GRID
 HERE = osp.dirname(osp.abspath(__file__))
@@ -106,26 +106,6 @@ def make_batch(points: np.ndarray, labels: np.ndarray, num_states: int,
     return pseudo_collate([dict(inputs=inputs, data_samples=sample)])
 
 
-def _sync(device: torch.device) -> None:
-    if device.type == 'cuda':
-        torch.cuda.synchronize(device)
-
-
-def timeit(fn: Callable[[], None], device: torch.device, warmup: int,
-           iters: int) -> List[float]:
-    """Milliseconds of each of ``iters`` calls after ``warmup`` calls."""
-    for _ in range(warmup):
-        fn()
-    _sync(device)
-    times = []
-    for _ in range(iters):
-        t0 = time.perf_counter()
-        fn()
-        _sync(device)
-        times.append(1000 * (time.perf_counter() - t0))
-    return times
-
-
 def build(name: str, num_states: int) -> torch.nn.Module:
     """The wrapper ``name`` for ``num_states`` prior states."""
     if name == 'ssasc':
@@ -166,34 +146,7 @@ def main() -> None:
             nparam = sum(p.numel() for p in model.parameters())
             batch = make_batch(points, labels, states)
             row = f'{name:6s} S={states:2d} params={nparam:,}'
-            if not args.no_train:
-                model.train()
-
-                def train_step():
-                    data = model.data_preprocessor(batch, True)
-                    losses = model(**data, mode='loss')
-                    loss, _ = model.parse_losses(losses)
-                    loss.backward()
-                    model.zero_grad(set_to_none=True)
-
-                t = timeit(train_step, device, args.warmup, args.iters)
-                row += (f'  train fwd+bwd {statistics.median(t):9.1f} ms '
-                        f'(min {min(t):.1f})')
-            if not args.no_infer:
-                model.eval()
-
-                def infer():
-                    with torch.inference_mode():
-                        data = model.data_preprocessor(batch, False)
-                        model(**data, mode='predict')
-
-                t = timeit(infer, device, args.warmup, args.iters)
-                row += (f'  infer {statistics.median(t):9.1f} ms '
-                        f'(min {min(t):.1f})')
-            if device.type == 'cuda':
-                peak = torch.cuda.max_memory_allocated(device) / 2**30
-                row += f'  peak mem {peak:.2f} GiB'
-                torch.cuda.reset_peak_memory_stats(device)
+            row += time_model(model, batch, device, args)
             print(row, flush=True)
 
 
