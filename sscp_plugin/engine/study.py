@@ -11,6 +11,7 @@ with one top-level ``study`` dict::
         cfg_options={'train_cfg.max_epochs': 1},  # every run (optional)
         train_args=[],                      # extra tools/train.py arguments
         teaser=dict(metric='mIoU', variants='each'),  # or 'best' / [names]
+        seeds=None,                         # e.g. [0, 1, 2]: a seed sweep
         rows=[
             dict(backbone='LMSCNet-SS', variant='baseline', baseline=True,
                  config='configs/demo/lmscnet-ss_baseline_demo.py'),
@@ -26,6 +27,17 @@ the table are relative to it. ``cfg_options`` use the semantics of
 ``tools/train.py --cfg-options`` (:meth:`Config.merge_from_dict`: dotted
 keys, list indices, lists replaced whole) but may hold any Python value
 (dicts, pipelines); the precedence is study < row < command line.
+
+**Seed sweeps.** With ``seeds=[s0, s1, ...]`` every row runs once per seed
+(``randomness.seed`` set after the row's options; setting it in
+``cfg_options`` as well is an error), in work dirs ``<name>_seed<s>``
+(``<work_dir>/seed<s>`` for rows with an explicit ``work_dir``). The main
+table of ``study.md`` then shows the mean ± sample standard deviation over
+the seeds of each variant, the Δ of the means, and the paired Δ mIoU of
+every seed (the variant's run minus the baseline's run with the same seed:
+the spread of the gap itself, not of the two means); a table of the single
+runs follows. The chart shows the means with the standard deviation as
+error bars.
 
 **Runs.** A row runs as ``python tools/train.py CONFIG --work-dir WORK_DIR``
 in a subprocess whose output goes to ``WORK_DIR/study_train.log``. Without
@@ -85,7 +97,7 @@ __all__ = [
     'config_fingerprint', 'find_train_runs', 'read_scalars',
     'last_val_metrics', 'collect_row', 'order_results', 'format_value',
     'format_delta', 'build_study_table', 'teaser_groups',
-    'format_study_markdown',
+    'format_study_markdown', 'aggregate_seeds', 'build_seed_table',
     'write_study_csv', 'read_study_csv', 'plot_teaser', 'write_study_outputs',
     'run_study', 'MARKER_FILE', 'LOG_FILE'
 ]
@@ -103,7 +115,8 @@ LOG_FILE = 'study_train.log'
 RUN_DIR_RE = re.compile(r'^\d{8}_\d{6}$')
 SUMMARY_METRICS = ('IoU', 'mIoU', 'Precision', 'Recall')
 STUDY_KEYS = ('name', 'title', 'work_root', 'out_dir', 'rows', 'cfg_options',
-              'train_args', 'teaser')
+              'train_args', 'teaser', 'seeds')
+SEED_KEY = 'randomness.seed'
 ROW_KEYS = ('backbone', 'variant', 'config', 'baseline', 'cfg_options',
             'name', 'work_dir')
 TEASER_KEYS = ('metric', 'variants')
@@ -127,6 +140,7 @@ class StudyRow:
         cfg_options: Options of this row (merged after the study's).
         name: Work dir name (unique in the study).
         work_dir: Absolute work dir of the run.
+        seed: ``randomness.seed`` of the run in a seed sweep (else None).
     """
 
     backbone: str
@@ -136,11 +150,13 @@ class StudyRow:
     cfg_options: Dict[str, Any] = field(default_factory=dict)
     name: str = ''
     work_dir: str = ''
+    seed: Optional[int] = None
 
     @property
     def label(self) -> str:
-        """``'<backbone> / <variant>'``."""
-        return f'{self.backbone} / {self.variant}'
+        """``'<backbone> / <variant>'`` (``+ ' / seed <s>'`` in a sweep)."""
+        label = f'{self.backbone} / {self.variant}'
+        return label if self.seed is None else f'{label} / seed {self.seed}'
 
 
 @dataclass
@@ -158,6 +174,7 @@ class StudySpec:
         teaser_metric: ``'mIoU'`` or ``'IoU'``.
         teaser_variants: ``'each'``, ``'best'`` or a list of variant names.
         source: The study file (None for a dict).
+        seeds: The seeds of a seed sweep (None: one run per row).
     """
 
     name: str
@@ -170,6 +187,7 @@ class StudySpec:
     teaser_metric: str = 'mIoU'
     teaser_variants: Union[str, List[str]] = 'each'
     source: Optional[str] = None
+    seeds: Optional[List[int]] = None
 
 
 @dataclass
@@ -189,6 +207,10 @@ class StudyResult:
         config: The row's config file.
         wall_s: Wall time of the study's run of the row, seconds.
         message: Why the row is not ``ok`` (or a note).
+        seed: The run's seed in a seed sweep (None otherwise and for the
+            means of :func:`aggregate_seeds`).
+        seed_values: For the means of :func:`aggregate_seeds`: the per-seed
+            values ``{metric: [v_seed0, ...]}`` and ``'seeds'``.
 
     Examples:
         >>> r = StudyResult('LMSCNet-SS', 'baseline', True,
@@ -208,6 +230,8 @@ class StudyResult:
     config: Optional[str] = None
     wall_s: Optional[float] = None
     message: str = ''
+    seed: Optional[int] = None
+    seed_values: Dict[str, list] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.status not in STATUSES:
@@ -423,26 +447,65 @@ def parse_study(study: Mapping, source: Optional[str] = None,
                     f'{what} {key!r}{hint}')
             seen[key] = i
     _check_baselines(rows, where)
+    seeds = _check_seeds(f'{where}.seeds', study.get('seeds'))
+    if seeds is not None:
+        if SEED_KEY in options:
+            raise StudySpecError(f'{where}: `seeds` and cfg_options '
+                                 f'{SEED_KEY!r} both set the seed; keep one')
+        rows = [_seeded_row(row, seed, f'{where}.rows[{i}] ({row.label})')
+                for i, row in enumerate(rows) for seed in seeds]
     return StudySpec(name=name, title=title, work_root=root, out_dir=out,
-                     rows=rows, cfg_options=options,
+                     rows=rows, cfg_options=options, seeds=seeds,
                      train_args=list(train_args), teaser_metric=metric,
                      teaser_variants=(list(variants) if isinstance(
                          variants, (list, tuple)) else variants),
                      source=osp.abspath(source) if source else None)
 
 
+def _check_seeds(where: str, value: Any) -> Optional[List[int]]:
+    """None, or a non-empty list of distinct non-negative ints."""
+    if value is None:
+        return None
+    if (not isinstance(value, (list, tuple)) or not value or not all(
+            isinstance(v, int) and not isinstance(v, bool) and v >= 0
+            for v in value)):
+        raise StudySpecError(f'{where} must be a non-empty list of '
+                             f'non-negative ints, got {value!r}')
+    if len(set(value)) != len(value):
+        raise StudySpecError(f'{where} has repeated seeds: {list(value)}')
+    return list(value)
+
+
+def _seeded_row(row: StudyRow, seed: int, where: str) -> StudyRow:
+    """The run of ``row`` with ``randomness.seed = seed``."""
+    if SEED_KEY in row.cfg_options:
+        raise StudySpecError(f'{where}: cfg_options set {SEED_KEY!r} in a '
+                             'seed sweep (`seeds` sets it for every run)')
+    default_dir = osp.join(osp.dirname(row.work_dir), row.name)
+    work_dir = (osp.join(osp.dirname(row.work_dir), f'{row.name}_seed{seed}')
+                if row.work_dir == default_dir
+                else osp.join(row.work_dir, f'seed{seed}'))
+    return StudyRow(backbone=row.backbone, variant=row.variant,
+                    config=row.config, baseline=row.baseline,
+                    cfg_options={**row.cfg_options, SEED_KEY: seed},
+                    name=f'{row.name}_seed{seed}', work_dir=work_dir,
+                    seed=seed)
+
+
 def _check_baselines(rows: Sequence[Any], where: str) -> None:
-    """Exactly one ``baseline`` row per backbone."""
-    backbones = list(dict.fromkeys(r.backbone for r in rows))
-    for backbone in backbones:
+    """Exactly one ``baseline`` variant per backbone (and seed)."""
+    backbones = list(dict.fromkeys((r.backbone, r.seed) for r in rows))
+    for backbone, seed in backbones:
         base = [r.variant for r in rows
-                if r.backbone == backbone and r.baseline]
+                if (r.backbone, r.seed) == (backbone, seed) and r.baseline]
+        what = (f'backbone {backbone!r}' if seed is None
+                else f'backbone {backbone!r} (seed {seed})')
         if not base:
             raise StudySpecError(
-                f'{where}: backbone {backbone!r} has no baseline row (set '
+                f'{where}: {what} has no baseline row (set '
                 '`baseline=True` on the row the Δ columns compare to)')
         if len(base) > 1:
-            raise StudySpecError(f'{where}: backbone {backbone!r} has '
+            raise StudySpecError(f'{where}: {what} has '
                                  f'{len(base)} baseline rows {base}; exactly '
                                  'one is allowed')
 
@@ -701,7 +764,8 @@ def collect_row(plan: RowPlan) -> StudyResult:
     row = plan.row
     res = StudyResult(backbone=row.backbone, variant=row.variant,
                       baseline=row.baseline, status='missing',
-                      work_dir=row.work_dir, config=row.config)
+                      work_dir=row.work_dir, config=row.config,
+                      seed=row.seed)
     marker = _read_marker(row.work_dir)
     if marker:
         res.log = marker.get('log')
@@ -753,18 +817,21 @@ def collect_row(plan: RowPlan) -> StudyResult:
 # --------------------------------------------------------------------------- #
 # table, CSV, chart
 def order_results(results: Sequence[StudyResult]) -> List[StudyResult]:
-    """Group by backbone (first appearance), baseline row first.
+    """Group by backbone (first appearance), then seed, baseline row first.
 
     Raises:
-        StudySpecError: a backbone has no or several baseline rows.
+        StudySpecError: a backbone has no or several baseline rows (per
+            seed).
     """
     _check_baselines(results, 'results')
     order = list(dict.fromkeys(r.backbone for r in results))
     out: List[StudyResult] = []
     for backbone in order:
         group = [r for r in results if r.backbone == backbone]
-        out += [r for r in group if r.baseline]
-        out += [r for r in group if not r.baseline]
+        for seed in dict.fromkeys(r.seed for r in group):
+            runs = [r for r in group if r.seed == seed]
+            out += [r for r in runs if r.baseline]
+            out += [r for r in runs if not r.baseline]
     return out
 
 
@@ -800,8 +867,14 @@ def format_delta(value: Optional[float], base: Optional[float]) -> str:
     return f'{diff:+.1f}' if diff != 0 else '+0.0'
 
 
-def _baselines(results: Sequence[StudyResult]) -> Dict[str, StudyResult]:
-    return {r.backbone: r for r in results if r.baseline}
+def _baselines(results: Sequence[StudyResult]
+               ) -> Dict[Tuple[str, Optional[int]], StudyResult]:
+    """``{(backbone, seed): baseline result}``."""
+    return {(r.backbone, r.seed): r for r in results if r.baseline}
+
+
+def _variant_label(r: StudyResult) -> str:
+    return r.variant if r.seed is None else f'{r.variant} (seed {r.seed})'
 
 
 def _md_cell(text: str) -> str:
@@ -842,8 +915,8 @@ def build_study_table(results: Sequence[StudyResult]) -> str:
     lines = ['| Backbone | Variant | IoU | \u0394 | mIoU | \u0394 |',
              '|:---|:---|---:|---:|---:|---:|']
     for r in ordered:
-        cells = [_md_cell(r.backbone), _md_cell(r.variant)]
-        b = base[r.backbone]
+        cells = [_md_cell(r.backbone), _md_cell(_variant_label(r))]
+        b = base[(r.backbone, r.seed)]
         for key in ('IoU', 'mIoU'):
             if not r.ok:
                 cells += [r.status, '']
@@ -856,6 +929,142 @@ def build_study_table(results: Sequence[StudyResult]) -> str:
             else:
                 cells.append(format_delta(r.metrics.get(key),
                                           b.metrics.get(key)))
+        lines.append('| ' + ' | '.join(cells) + ' |')
+    return '\n'.join(lines)
+
+
+def _mean_std(values: Sequence[float]) -> Tuple[float, float]:
+    """Mean and sample standard deviation (0 for one value)."""
+    n = len(values)
+    mean = sum(values) / n
+    var = sum((v - mean) ** 2 for v in values) / (n - 1) if n > 1 else 0.0
+    return mean, math.sqrt(var)
+
+
+def aggregate_seeds(results: Sequence[StudyResult]) -> List[StudyResult]:
+    """One result per (backbone, variant): the means over its seeds.
+
+    A group is ``ok`` when every one of its runs is; its metrics are then
+    the means of the metrics all runs have, and ``seed_values`` holds the
+    per-seed values (``'seeds'``: the seeds, then one list per metric, in
+    seed order). Otherwise the group takes the status of its first run
+    without result and says which seeds are missing. Results without seed
+    pass through unchanged.
+
+    Args:
+        results: One result per run.
+
+    Returns:
+        list[StudyResult]: In :func:`order_results` order, ``seed`` None.
+
+    Examples:
+        >>> runs = [StudyResult('B', 'baseline', True, seed=s,
+        ...                     metrics=dict(IoU=50.0 + s, mIoU=10.0 + s))
+        ...         for s in (0, 2)]
+        >>> mean = aggregate_seeds(runs)[0]
+        >>> mean.metrics['mIoU'], mean.seed_values['mIoU']
+        (11.0, [10.0, 12.0])
+    """
+    ordered = order_results(results)
+    out: List[StudyResult] = []
+    for key in dict.fromkeys((r.backbone, r.variant) for r in ordered):
+        runs = [r for r in ordered if (r.backbone, r.variant) == key]
+        if len(runs) == 1 and runs[0].seed is None:
+            out.append(runs[0])
+            continue
+        first = runs[0]
+        res = StudyResult(backbone=first.backbone, variant=first.variant,
+                          baseline=first.baseline, config=first.config)
+        bad = [r for r in runs if not r.ok]
+        if bad:
+            res.status = bad[0].status
+            res.message = (f'{len(bad)} of {len(runs)} seeds without a '
+                           'result: ' + ', '.join(
+                               f'seed {r.seed} {r.status}' for r in bad))
+            res.log = bad[0].log
+            out.append(res)
+            continue
+        keys = [k for k in runs[0].metrics
+                if all(_finite(r.metrics.get(k)) for r in runs)]
+        res.metrics = {k: _mean_std([r.metrics[k] for r in runs])[0]
+                       for k in keys}
+        res.seed_values = {'seeds': [r.seed for r in runs]}
+        res.seed_values.update(
+            {k: [r.metrics[k] for r in runs] for k in keys})
+        walls = [r.wall_s for r in runs if r.wall_s is not None]
+        res.wall_s = sum(walls) if walls else None
+        out.append(res)
+    return out
+
+
+def _paired_deltas(runs: Sequence[StudyResult], key: str
+                   ) -> List[Tuple[int, Optional[float]]]:
+    """``[(seed, run - same-seed baseline run)]`` of one variant's runs."""
+    base = _baselines(runs)
+    out = []
+    for r in runs:
+        if r.baseline or r.seed is None:
+            continue
+        b = base.get((r.backbone, r.seed))
+        v = r.metrics.get(key) if r.ok else None
+        bv = b.metrics.get(key) if b is not None and b.ok else None
+        out.append((r.seed, v - bv if _finite(v) and _finite(bv) else None))
+    return out
+
+
+def build_seed_table(results: Sequence[StudyResult]) -> str:
+    """The main table of a seed sweep: means ± std over the seeds.
+
+    ``Backbone | Variant | seeds | IoU | Δ | mIoU | Δ | Δ mIoU per seed``;
+    values ``mean ± sample std`` with one decimal, Δ = difference of the
+    shown means to the baseline's, and the paired per-seed Δ mIoU (run
+    minus the baseline run of the same seed, unrounded values).
+
+    Args:
+        results: One result per run (with ``seed`` set).
+
+    Returns:
+        str: The table (no trailing newline).
+
+    Examples:
+        >>> runs = [StudyResult('B', v, v == 'baseline', seed=s,
+        ...                     metrics=dict(IoU=50.0, mIoU=m))
+        ...         for v, s, m in (('baseline', 0, 10.0), ('baseline', 1, 12.0),
+        ...                         ('+sem', 0, 16.0), ('+sem', 1, 17.0))]
+        >>> print(build_seed_table(runs).splitlines()[-1])
+        | B | +sem | 2 | 50.0 ± 0.0 | +0.0 | 16.5 ± 0.7 | +5.5 | +6.0, +5.0 |
+    """
+    ordered = order_results(results)
+    means = aggregate_seeds(ordered)
+    base = {r.backbone: r for r in means if r.baseline}
+    lines = ['| Backbone | Variant | seeds | IoU | \u0394 | mIoU | \u0394 | '
+             '\u0394 mIoU per seed |',
+             '|:---|:---|---:|---:|---:|---:|---:|:---|']
+    for m in means:
+        runs = [r for r in ordered
+                if (r.backbone, r.variant) == (m.backbone, m.variant)]
+        cells = [_md_cell(m.backbone), _md_cell(m.variant), str(len(runs))]
+        b = base.get(m.backbone)
+        for key in ('IoU', 'mIoU'):
+            if not m.ok:
+                cells += [m.status, '']
+                continue
+            mean = m.metrics.get(key)
+            std = _mean_std(m.seed_values[key])[1] if key in \
+                m.seed_values else None
+            cells.append(format_value(mean) + (
+                f' \u00b1 {std:.1f}' if std is not None else ''))
+            if m.baseline:
+                cells.append(DASH)
+            elif b is None or not b.ok:
+                cells.append('n/a')
+            else:
+                cells.append(format_delta(mean, b.metrics.get(key)))
+        cells.append(DASH if m.baseline else ', '.join(
+            (f'{d:+.1f}' if d is not None else f'n/a (seed {s})')
+            for s, d in _paired_deltas(
+                [r for r in ordered if r.backbone == m.backbone
+                 and (r.baseline or r.variant == m.variant)], 'mIoU')))
         lines.append('| ' + ' | '.join(cells) + ' |')
     return '\n'.join(lines)
 
@@ -890,26 +1099,41 @@ def format_study_markdown(results: Sequence[StudyResult],
         str: Markdown text ending with a newline.
     """
     ordered = order_results(results)
-    out = [f'# {title}', '', build_study_table(ordered), '',
-           'IoU / mIoU in % from the last (final) validation of each run; '
-           '\u0394 = difference to the backbone\'s baseline row (of the '
-           'values shown).']
+    sweep = any(r.seed is not None for r in ordered)
+    if sweep:
+        seeds = list(dict.fromkeys(r.seed for r in ordered
+                                   if r.seed is not None))
+        out = [f'# {title}', '', build_seed_table(ordered), '',
+               f'Mean \u00b1 sample std over seeds {seeds} of IoU / mIoU '
+               'in % from the last (final) validation of each run; '
+               '\u0394 = difference of the means shown to the baseline\'s; '
+               '\u0394 mIoU per seed = each run minus the baseline run with '
+               'the same seed, in seed order.',
+               '', '## Single runs', '', build_study_table(ordered), '',
+               '\u0394 = difference to the baseline run of the same seed.']
+    else:
+        out = [f'# {title}', '', build_study_table(ordered), '',
+               'IoU / mIoU in % from the last (final) validation of each '
+               'run; \u0394 = difference to the backbone\'s baseline row '
+               '(of the values shown).']
     for note in notes:
         out += ['', note]
     bad = [r for r in ordered if not r.ok]
     if bad:
         out += ['', 'Rows without a result:', '']
         for r in bad:
-            text = f'- {r.backbone} / {r.variant}: **{r.status}**'
+            text = f'- {r.backbone} / {_variant_label(r)}: **{r.status}**'
             if r.message:
                 text += f' \u2014 {r.message}'
             if r.log:
                 text += f'; log: `{_display_path(r.log)}`'
             out.append(text)
     classes = _class_keys(ordered)
-    good = [r for r in ordered if r.ok]
+    good = [r for r in (aggregate_seeds(ordered) if sweep else ordered)
+            if r.ok]
     if classes and good:
-        out += ['', '## Per-class IoU (%)', '',
+        out += ['', '## Per-class IoU (%)' + (' (means over the seeds)'
+                                             if sweep else ''), '',
                 '| Backbone | Variant | ' + ' | '.join(
                     k[len('IoU_'):] for k in classes) + ' |',
                 '|:---|:---|' + '---:|' * len(classes)]
@@ -922,7 +1146,8 @@ def format_study_markdown(results: Sequence[StudyResult],
 
 CSV_HEAD = ('backbone', 'variant', 'baseline', 'status', 'IoU', 'delta_IoU',
             'mIoU', 'delta_mIoU', 'Precision', 'Recall')
-CSV_TAIL = ('step', 'wall_s', 'work_dir', 'log', 'config', 'message')
+CSV_TAIL = ('seed', 'step', 'wall_s', 'work_dir', 'log', 'config',
+            'message')
 
 
 def _num(value: Optional[float]) -> str:
@@ -933,8 +1158,9 @@ def write_study_csv(results: Sequence[StudyResult], path: str) -> str:
     """Write all numbers of a study as CSV (atomically).
 
     Columns: ``backbone, variant, baseline (1/0), status, IoU, delta_IoU,
-    mIoU, delta_mIoU, Precision, Recall, IoU_<class>..., step, wall_s,
-    work_dir, log, config, message``. Numbers at full precision (``repr``);
+    mIoU, delta_mIoU, Precision, Recall, IoU_<class>..., seed, step, wall_s,
+    work_dir, log, config, message`` (one line per run; in a seed sweep the
+    deltas are to the baseline run of the same seed). Numbers at full precision (``repr``);
     the deltas are those of the unrounded values (empty on baseline rows
     and where a value is missing).
 
@@ -964,10 +1190,11 @@ def write_study_csv(results: Sequence[StudyResult], path: str) -> str:
     writer = csv.writer(buf, lineterminator='\n')
     writer.writerow(header)
     for r in ordered:
-        b = base[r.backbone]
+        b = base[(r.backbone, r.seed)]
         row: Dict[str, str] = dict(
             backbone=r.backbone, variant=r.variant,
             baseline='1' if r.baseline else '0', status=r.status,
+            seed='' if r.seed is None else str(r.seed),
             step='' if r.step is None else str(r.step),
             wall_s=_num(r.wall_s), work_dir=r.work_dir or '',
             log=r.log or '', config=r.config or '', message=r.message)
@@ -1008,6 +1235,7 @@ def read_study_csv(path: str) -> List[StudyResult]:
                 metrics = {k: float(v) for k, v in rec.items()
                            if k not in fixed and v not in ('', None)}
                 step = int(rec['step']) if rec.get('step') else None
+                seed = int(rec['seed']) if rec.get('seed') else None
                 wall = float(rec['wall_s']) if rec.get('wall_s') else None
             except ValueError as e:
                 raise StudySpecError(f'{path}: line {i}: {e}') from e
@@ -1018,7 +1246,7 @@ def read_study_csv(path: str) -> List[StudyResult]:
                 work_dir=rec.get('work_dir') or None,
                 log=rec.get('log') or None,
                 config=rec.get('config') or None,
-                message=rec.get('message') or ''))
+                message=rec.get('message') or '', seed=seed))
     return out
 
 
@@ -1061,7 +1289,9 @@ def plot_teaser(results: Sequence[StudyResult], path: str,
     Matplotlib's Agg canvas is used directly (no pyplot, no global backend
     change). Each bar is annotated with its value (one decimal) and, for
     the variants, the Δ to the baseline; rows without result are marked
-    with their status on the axis.
+    with their status on the axis. The runs of a seed sweep are shown as
+    their means (:func:`aggregate_seeds`) with the sample standard
+    deviation as error bars.
 
     Args:
         results: One result per row.
@@ -1089,6 +1319,8 @@ def plot_teaser(results: Sequence[StudyResult], path: str,
     if metric not in ('mIoU', 'IoU'):
         raise StudySpecError(f"teaser metric must be 'mIoU' or 'IoU', got "
                              f'{metric!r}')
+    if any(r.seed is not None for r in results):
+        results = aggregate_seeds(results)
     groups = teaser_groups(order_results(results), variants, metric)
     labels = list(dict.fromkeys(lab for _, bars in groups
                                 for lab, _ in bars))
@@ -1106,7 +1338,9 @@ def plot_teaser(results: Sequence[StudyResult], path: str,
     FigureCanvasAgg(fig)
     ax = fig.add_subplot(1, 1, 1)
     bar_w = 0.8 / width_per
-    top = max([r.metrics.get(metric, 0.0) for _, bars in groups
+    top = max([r.metrics.get(metric, 0.0) + max(
+        r.seed_values.get(metric) or [0.0]) - min(
+        r.seed_values.get(metric) or [0.0]) for _, bars in groups
                for _, r in bars if r.ok] + [1.0])
     legend_done = set()
     for g, (backbone, bars) in enumerate(groups):
@@ -1122,9 +1356,14 @@ def plot_teaser(results: Sequence[StudyResult], path: str,
                         va='bottom', fontsize=7, color='#c44e52')
                 continue
             value = r.metrics[metric]
+            spread = r.seed_values.get(metric) or []
+            std = _mean_std(spread)[1] if len(spread) > 1 else None
             ax.bar(x, value, bar_w * 0.92, color=colors[lab],
                    label=(legend_label if legend_label not in legend_done
                           else None))
+            if std is not None:
+                ax.errorbar(x, value, yerr=std, color='#333333',
+                            capsize=3, linewidth=0.8)
             legend_done.add(legend_label)
             text = format_value(value)
             if lab != 'baseline' and base is not None and base.ok:
@@ -1132,8 +1371,9 @@ def plot_teaser(results: Sequence[StudyResult], path: str,
                          + ')')
             if variants == 'best' and lab != 'baseline':
                 text += f'\n{r.variant}'
-            ax.text(x, value + top * 0.01, text, ha='center', va='bottom',
-                    fontsize=7)
+            label_y = value + (std or 0.0)  # above the error bar
+            ax.text(x, label_y + top * 0.01, text, ha='center',
+                    va='bottom', fontsize=7)
     ax.set_xticks(range(len(groups)))
     ax.set_xticklabels([b for b, _ in groups])
     ax.set_ylabel(f'{metric} (%)')
@@ -1277,7 +1517,10 @@ def run_study(spec: StudySpec, train_script: str,
             (<= 0: none).
         dry_run: Print what would run; run nothing.
         python: Interpreter of the runs.
-        env: Environment of the runs (default: this process's).
+        env: Environment of the runs (default: this process's). With
+            ``jobs > 1`` and no ``OMP_NUM_THREADS`` in it, every run gets
+            ``OMP_NUM_THREADS = max(1, cpus // jobs)`` so that concurrent
+            runs do not oversubscribe the cores.
         log: Message sink (default: mmengine's ``print_log``).
 
     Returns:
@@ -1299,6 +1542,12 @@ def run_study(spec: StudySpec, train_script: str,
         raise StudySpecError(f'jobs must be >= 1, got {jobs}')
     plans = [plan_row(spec, row, extra_options) for row in spec.rows]
     n = len(plans)
+    run_env = dict(os.environ if env is None else env)
+    if jobs > 1 and 'OMP_NUM_THREADS' not in run_env:
+        threads = max(1, (os.cpu_count() or 1) // jobs)
+        run_env['OMP_NUM_THREADS'] = str(threads)
+        log(f'{jobs} rows at a time: OMP_NUM_THREADS={threads} for each '
+            '(set it to override)')
     results: List[Optional[StudyResult]] = [None] * n
     todo: List[int] = []
     for i, plan in enumerate(plans):
@@ -1353,8 +1602,7 @@ def run_study(spec: StudySpec, train_script: str,
                        f'{subprocess.list2cmdline(cmd)}\n'.encode())
         log_file.flush()
         proc = subprocess.Popen(cmd, stdout=log_file,
-                                stderr=subprocess.STDOUT,
-                                env=dict(env) if env is not None else None)
+                                stderr=subprocess.STDOUT, env=run_env)
         now = time.time()
         running.append(_Job(i, plan, proc, log_file, log_path, marker, now,
                             now))

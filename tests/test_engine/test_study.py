@@ -394,6 +394,7 @@ import os, shutil, sys, time
 config, work_dir = sys.argv[1], sys.argv[sys.argv.index('--work-dir') + 1]
 with open(os.environ['FAKE_CALLS'], 'a') as f:
     f.write(os.path.basename(work_dir) + '\n')
+print('threads', os.environ.get('OMP_NUM_THREADS'), flush=True)
 print('fake train', config, flush=True)
 time.sleep(float(os.environ.get('FAKE_SLEEP', '0')))
 if 'BROKEN' in open(config).read():
@@ -548,3 +549,153 @@ def test_demo_study_file_is_valid(monkeypatch):
                 assert build[0].visibility is True
         else:
             assert plan.options == {}  # the configs run as they are
+
+
+# --------------------------------------------------------------------------- #
+# seed sweeps
+def test_parse_seed_sweep_expands_rows(cfg_file, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    study = _study(cfg_file, seeds=[3, 0])
+    study['rows'][1]['cfg_options'] = {'model.x': 1}
+    study['rows'].append(dict(backbone='B', variant='+vis', config=cfg_file,
+                              work_dir='elsewhere/vis'))
+    spec = parse_study(study)
+    assert spec.seeds == [3, 0]
+    assert [(r.variant, r.seed) for r in spec.rows] == [
+        ('baseline', 3), ('baseline', 0), ('+sem', 3), ('+sem', 0),
+        ('+vis', 3), ('+vis', 0)]
+    assert [r.name for r in spec.rows[:4]] == [
+        'a_cfg_seed3', 'a_cfg_seed0', 'b_sem_seed3', 'b_sem_seed0']
+    assert spec.rows[2].work_dir == osp.join(spec.work_root, 'b_sem_seed3')
+    assert spec.rows[4].work_dir == str(tmp_path / 'elsewhere' / 'vis' /
+                                        'seed3')
+    assert spec.rows[3].cfg_options == {'model.x': 1, 'randomness.seed': 0}
+    assert spec.rows[3].label == 'B / +sem / seed 0'
+    # without seeds nothing changes
+    assert parse_study(_study(cfg_file)).rows[0].seed is None
+
+
+@pytest.mark.parametrize('change, match', [
+    (lambda s: s.update(seeds=[]), r'seeds must be a non-empty list'),
+    (lambda s: s.update(seeds=5), r'seeds must be a non-empty list'),
+    (lambda s: s.update(seeds=[0, -1]), r'non-negative ints'),
+    (lambda s: s.update(seeds=[True]), r'non-negative ints'),
+    (lambda s: s.update(seeds=[1, 2, 1]), r'repeated seeds'),
+    (lambda s: s.update(seeds=[0], cfg_options={'randomness.seed': 2}),
+     r'both set the seed'),
+    (lambda s: (s.update(seeds=[0]),
+                s['rows'][1].update(cfg_options={'randomness.seed': 2})),
+     r"rows\[1\] \(B / \+sem\): cfg_options set 'randomness.seed'"),
+])
+def test_parse_seed_sweep_errors(cfg_file, change, match):
+    study = _study(cfg_file)
+    change(study)
+    with pytest.raises(StudySpecError, match=match):
+        parse_study(study)
+
+
+def _sweep():
+    """Two seeds of a baseline and a variant; numbers chosen by hand."""
+    return [
+        R('B', 'baseline', True, seed=0, metrics=dict(
+            IoU=70.0, mIoU=14.0, IoU_car=50.0)),
+        R('B', '+sem', seed=0, metrics=dict(IoU=72.0, mIoU=21.0,
+                                            IoU_car=60.0)),
+        R('B', 'baseline', True, seed=1, metrics=dict(
+            IoU=74.0, mIoU=16.0, IoU_car=54.0)),
+        R('B', '+sem', seed=1, metrics=dict(IoU=73.0, mIoU=20.0,
+                                            IoU_car=40.0)),
+    ]
+
+
+def test_aggregate_seeds_by_hand():
+    from sscp_plugin.engine.study import aggregate_seeds
+    base, sem = aggregate_seeds(_sweep())
+    assert (base.variant, base.baseline, base.seed) == ('baseline', True,
+                                                        None)
+    assert base.metrics == dict(IoU=72.0, mIoU=15.0, IoU_car=52.0)
+    assert sem.metrics == dict(IoU=72.5, mIoU=20.5, IoU_car=50.0)
+    assert sem.seed_values == dict(seeds=[0, 1], IoU=[72.0, 73.0],
+                                   mIoU=[21.0, 20.0], IoU_car=[60.0, 40.0])
+    # a seed without result: the group has no mean, and says which seed
+    runs = _sweep()
+    runs[3] = R('B', '+sem', seed=1, status='failed')
+    _, sem = aggregate_seeds(runs)
+    assert sem.status == 'failed' and not sem.metrics
+    assert sem.message == '1 of 2 seeds without a result: seed 1 failed'
+
+
+def test_seed_table_and_markdown_by_hand():
+    from sscp_plugin.engine.study import build_seed_table
+    table = build_seed_table(_sweep()).splitlines()
+    assert table[0] == ('| Backbone | Variant | seeds | IoU | Δ | mIoU | Δ | '
+                        'Δ mIoU per seed |')
+    # sample std: IoU 70/74 -> 2.83; 72/73 -> 0.71; mIoU 14/16 -> 1.41,
+    # 21/20 -> 0.71; paired Δ mIoU: 21 - 14 = +7, 20 - 16 = +4
+    assert table[2:] == [
+        '| B | baseline | 2 | 72.0 ± 2.8 | – | 15.0 ± 1.4 | – | – |',
+        '| B | +sem | 2 | 72.5 ± 0.7 | +0.5 | 20.5 ± 0.7 | +5.5 | +7.0, '
+        '+4.0 |']
+    md = format_study_markdown(_sweep(), 'Sweep')
+    assert md.startswith('# Sweep\n\n| Backbone | Variant | seeds |')
+    assert 'over seeds [0, 1]' in md
+    single = md.split('## Single runs')[1]
+    # the single runs: Δ to the baseline run of the same seed
+    assert '| B | +sem (seed 0) | 72.0 | +2.0 | 21.0 | +7.0 |' in single
+    assert '| B | +sem (seed 1) | 73.0 | -1.0 | 20.0 | +4.0 |' in single
+    assert '| B | baseline (seed 1) | 74.0 | – | 16.0 | – |' in single
+    # per-class table of the means
+    assert '(means over the seeds)' in md
+    assert '| B | +sem | 50.0 |' in md and '| B | baseline | 52.0 |' in md
+    runs = _sweep()
+    runs[3] = R('B', '+sem', seed=1, status='unfinished')
+    table = build_seed_table(runs).splitlines()
+    assert table[3] == ('| B | +sem | 2 | unfinished |  | unfinished |  | '
+                        '+7.0, n/a (seed 1) |')
+
+
+def test_seed_sweep_csv_and_teaser(tmp_path):
+    from matplotlib.image import imread
+    runs = _sweep()
+    path = write_study_csv(runs, str(tmp_path / 'study.csv'))
+    back = read_study_csv(path)
+    assert back == order_by_seed(runs)
+    import csv
+    recs = list(csv.DictReader(open(path)))
+    assert [r['seed'] for r in recs] == ['0', '0', '1', '1']
+    # Δ to the same seed's baseline: seed 1: 20 - 16
+    assert float(recs[3]['delta_mIoU']) == pytest.approx(4.0)
+    png = plot_teaser(runs, str(tmp_path / 't.png'))
+    img = imread(png)
+    assert img[..., :3].std() > 0.05
+    groups = dict(teaser_groups(
+        __import__('sscp_plugin.engine.study', fromlist=['x'])
+        .aggregate_seeds(runs), 'each', 'mIoU'))
+    assert [r.metrics['mIoU'] for _, r in groups['B']] == [15.0, 20.5]
+
+
+def order_by_seed(runs):
+    return sorted(runs, key=lambda r: (r.seed, not r.baseline))
+
+
+def test_run_study_seed_sweep(fake_study, tmp_path):
+    spec = parse_study(dict(
+        name='fake', work_root=str(tmp_path / 'sw'), seeds=[0, 5],
+        cfg_options=TOY_OPTS,
+        rows=[dict(backbone='Toy', variant='baseline', baseline=True,
+                   config=fake_study['spec'].rows[0].config, name='base')]))
+    env = {k: v for k, v in fake_study['env'].items()
+           if k != 'OMP_NUM_THREADS'}
+    messages = []
+    results = run_study(spec, str(tmp_path / 'fake_train.py'), env=env,
+                        log=messages.append, heartbeat=0, jobs=2)
+    threads = max(1, (os.cpu_count() or 1) // 2)
+    assert f'OMP_NUM_THREADS={threads} for each' in messages[0]
+    assert sorted(fake_study['called']()) == ['base_seed0', 'base_seed5']
+    assert [(r.seed, r.status) for r in results] == [(0, 'ok'), (5, 'ok')]
+    for seed in (0, 5):
+        marker = json.load(open(tmp_path / 'sw' / f'base_seed{seed}' /
+                                MARKER_FILE))
+        assert marker['cfg_options']['randomness.seed'] == seed
+        assert f'seed={seed}' in open(marker['run_config']).read()
+        assert f'threads {threads}\n' in open(marker['log']).read()
