@@ -13,7 +13,10 @@ Usage::
 process (output in ``<work_dir>/study_train.log``); finished rows are
 collected, not rerun (``--rerun`` reruns them; ``--collect-only`` runs
 nothing). Then ``<out_dir>/study.md``, ``study.csv`` and ``teaser.png`` are
-written (``out_dir`` defaults to the work root).
+written (``out_dir`` defaults to the work root). A study with
+``seeds=[...]`` runs every row once per seed and reports mean ± std and the
+paired per-seed Δ (``configs/demo/study_demo_seeds.py``); with ``--jobs N``
+each run gets ``OMP_NUM_THREADS = cpus // N`` unless it is set.
 
 ``--cfg-options`` apply to every row's config after the study's and the
 rows' own ``cfg_options`` (e.g. a quick cut-down run:
@@ -114,7 +117,9 @@ def main(argv: Optional[List[str]] = None) -> int:
     bad = [r for r in results if not r.ok]
     if bad:
         print_log(f'{len(bad)} of {len(results)} rows have no result: '
-                  + '; '.join(f'{r.backbone} / {r.variant}: {r.status}'
+                  + '; '.join(f'{r.backbone} / {r.variant}'
+                              + ('' if r.seed is None else f' / seed {r.seed}')
+                              + f': {r.status}'
                               + (f' (log: {r.log})' if r.log else '')
                               for r in bad), logger='current',
                   level=logging.WARNING)

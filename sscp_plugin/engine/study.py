@@ -29,8 +29,9 @@ keys, list indices, lists replaced whole) but may hold any Python value
 (dicts, pipelines); the precedence is study < row < command line.
 
 **Seed sweeps.** With ``seeds=[s0, s1, ...]`` every row runs once per seed
-(``randomness.seed`` set after the row's options; setting it in
-``cfg_options`` as well is an error), in work dirs ``<name>_seed<s>``
+(seed-major: all rows of one seed, then the next seed; ``randomness.seed``
+is set after the row's options, and setting it in ``cfg_options`` as well
+is an error), in work dirs ``<name>_seed<s>``
 (``<work_dir>/seed<s>`` for rows with an explicit ``work_dir``). The main
 table of ``study.md`` then shows the mean ± sample standard deviation over
 the seeds of each variant, the Δ of the means, and the paired Δ mIoU of
@@ -452,8 +453,9 @@ def parse_study(study: Mapping, source: Optional[str] = None,
         if SEED_KEY in options:
             raise StudySpecError(f'{where}: `seeds` and cfg_options '
                                  f'{SEED_KEY!r} both set the seed; keep one')
+        # seed-major: a baseline and its variants of one seed run first
         rows = [_seeded_row(row, seed, f'{where}.rows[{i}] ({row.label})')
-                for i, row in enumerate(rows) for seed in seeds]
+                for seed in seeds for i, row in enumerate(rows)]
     return StudySpec(name=name, title=title, work_root=root, out_dir=out,
                      rows=rows, cfg_options=options, seeds=seeds,
                      train_args=list(train_args), teaser_metric=metric,

@@ -561,16 +561,16 @@ def test_parse_seed_sweep_expands_rows(cfg_file, tmp_path, monkeypatch):
                               work_dir='elsewhere/vis'))
     spec = parse_study(study)
     assert spec.seeds == [3, 0]
+    # seed-major: the runs of one seed together
     assert [(r.variant, r.seed) for r in spec.rows] == [
-        ('baseline', 3), ('baseline', 0), ('+sem', 3), ('+sem', 0),
-        ('+vis', 3), ('+vis', 0)]
-    assert [r.name for r in spec.rows[:4]] == [
-        'a_cfg_seed3', 'a_cfg_seed0', 'b_sem_seed3', 'b_sem_seed0']
-    assert spec.rows[2].work_dir == osp.join(spec.work_root, 'b_sem_seed3')
-    assert spec.rows[4].work_dir == str(tmp_path / 'elsewhere' / 'vis' /
+        ('baseline', 3), ('+sem', 3), ('+vis', 3), ('baseline', 0),
+        ('+sem', 0), ('+vis', 0)]
+    assert [r.name for r in spec.rows[:2]] == ['a_cfg_seed3', 'b_sem_seed3']
+    assert spec.rows[1].work_dir == osp.join(spec.work_root, 'b_sem_seed3')
+    assert spec.rows[2].work_dir == str(tmp_path / 'elsewhere' / 'vis' /
                                         'seed3')
-    assert spec.rows[3].cfg_options == {'model.x': 1, 'randomness.seed': 0}
-    assert spec.rows[3].label == 'B / +sem / seed 0'
+    assert spec.rows[4].cfg_options == {'model.x': 1, 'randomness.seed': 0}
+    assert spec.rows[4].label == 'B / +sem / seed 0'
     # without seeds nothing changes
     assert parse_study(_study(cfg_file)).rows[0].seed is None
 
@@ -699,3 +699,19 @@ def test_run_study_seed_sweep(fake_study, tmp_path):
         assert marker['cfg_options']['randomness.seed'] == seed
         assert f'seed={seed}' in open(marker['run_config']).read()
         assert f'threads {threads}\n' in open(marker['log']).read()
+
+
+def test_demo_seed_study_file_is_valid(monkeypatch):
+    repo = osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__))))
+    monkeypatch.chdir(repo)
+    spec = load_study(osp.join('configs', 'demo', 'study_demo_seeds.py'))
+    assert spec.seeds == [0, 1, 2] and len(spec.rows) == 6
+    for row in spec.rows:
+        plan = plan_row(spec, row)
+        # exactly the main job / its baseline, with only the seed changed
+        assert plan.options == {'randomness.seed': row.seed}
+        assert plan.cfg.randomness.seed == row.seed
+        assert (plan.cfg.model.num_states == 2) == row.baseline
+        assert row.config.endswith('lmscnet-ss_baseline_demo.py' if
+                                   row.baseline else
+                                   'lmscnet-ss_prior_demo.py')
