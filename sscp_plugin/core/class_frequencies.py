@@ -21,13 +21,14 @@ Examples:
     >>> round(float(cube_root_inverse_weights()[1]), 3)
     7.849
 """
-from typing import Optional, Sequence, Union
+from typing import Mapping, Optional, Sequence, Union
 
 import numpy as np
 
 __all__ = [
     'LMSCNET_FREQUENCIES', 'JS3C_FREQUENCIES', 'JS3C_SEG_FREQUENCIES',
-    'log_inverse_weights', 'cube_root_inverse_weights', 'class_weights'
+    'log_inverse_weights', 'cube_root_inverse_weights', 'class_weights',
+    'weights_from_counts', 'WEIGHT_SCHEMES'
 ]
 
 #: LMSCNet / SSA-SC train-split voxel counts, index 0..19 (empty .. sign).
@@ -117,6 +118,57 @@ def cube_root_inverse_weights(
     return np.power(freqs.max() / freqs, power)
 
 
+#: Weight formulas of :func:`weights_from_counts`.
+WEIGHT_SCHEMES = ('cube_root', 'log_inverse')
+
+
+def weights_from_counts(counts: Sequence[float], scheme: str = 'cube_root',
+                        power: float = 1.0 / 3.0,
+                        eps: float = 1e-3) -> np.ndarray:
+    """Class weights from a dataset's own voxel counts.
+
+    The published weights derive from SemanticKITTI's train-split counts;
+    other data (SSCBench, the demo, your own) has other frequencies, so a
+    rare class there may get a small weight. ``tools/class_frequencies.py``
+    counts a config's training split. Classes with a count of 0 never occur
+    as targets; they get the largest weight of the others (any value would
+    do for the loss, a finite one keeps the weight vector valid).
+
+    Args:
+        counts: Per-class voxel counts (index 0 = empty), >= 0, some > 0.
+        scheme: ``'cube_root'`` (``(max f / f) ** power``, JS3C-Net /
+            SemCity) or ``'log_inverse'`` (``1 / ln(f + eps)``, LMSCNet;
+            raw counts, every non-zero count > 1).
+        power: Exponent of ``'cube_root'``.
+        eps: Constant of ``'log_inverse'``.
+
+    Returns:
+        float64 array, one weight per class.
+
+    Examples:
+        >>> w = weights_from_counts([8000, 1000, 0, 8])
+        >>> [round(float(v), 3) for v in w]
+        [1.0, 2.0, 10.0, 10.0]
+    """
+    freqs = np.asarray(counts, dtype=np.float64)
+    if freqs.ndim != 1 or freqs.size == 0 or not np.all(np.isfinite(freqs)) \
+            or np.any(freqs < 0) or not np.any(freqs > 0):
+        raise ValueError('weights_from_counts: counts must be a 1-D sequence '
+                         'of finite numbers >= 0 with at least one > 0, got '
+                         f'{freqs.tolist()}')
+    present = freqs > 0
+    if scheme == 'cube_root':
+        weights = cube_root_inverse_weights(freqs[present], power)
+    elif scheme == 'log_inverse':
+        weights = log_inverse_weights(freqs[present], eps)
+    else:
+        raise ValueError(f'weights_from_counts: unknown scheme {scheme!r}; '
+                         f'use one of {WEIGHT_SCHEMES}')
+    out = np.full(freqs.shape, weights.max())
+    out[present] = weights
+    return out
+
+
 _NAMED = {
     'lmscnet': lambda: log_inverse_weights(LMSCNET_FREQUENCIES),
     'ssasc': lambda: log_inverse_weights(LMSCNET_FREQUENCIES),
@@ -125,14 +177,18 @@ _NAMED = {
 }
 
 
-def class_weights(spec: Union[None, str, Sequence[float]],
+def class_weights(spec: Union[None, str, Sequence[float], Mapping],
                   num_classes: int = 20) -> Optional[np.ndarray]:
     """Resolve a config's ``class_weights`` option to an array (or None).
 
     Args:
         spec: ``None`` (unweighted), a name (``'lmscnet'`` / ``'ssasc'`` →
             :func:`log_inverse_weights`; ``'js3c'`` / ``'semcity'`` →
-            :func:`cube_root_inverse_weights`) or explicit per-class weights.
+            :func:`cube_root_inverse_weights`), explicit per-class weights,
+            or ``dict(counts=[...], scheme='cube_root' | 'log_inverse')``
+            (optionally ``power`` / ``eps``): the weights of a dataset's own
+            voxel counts (:func:`weights_from_counts`; the counts come from
+            ``tools/class_frequencies.py``).
         num_classes: Expected number of weights.
 
     Returns:
@@ -143,10 +199,24 @@ def class_weights(spec: Union[None, str, Sequence[float]],
         (20,)
         >>> class_weights(None) is None
         True
+        >>> class_weights(dict(counts=[8, 1], scheme='cube_root'), 2)
+        array([1., 2.])
     """
     if spec is None:
         return None
-    if isinstance(spec, str):
+    if isinstance(spec, Mapping):
+        unknown = sorted(set(spec) - {'counts', 'scheme', 'power', 'eps'})
+        if unknown or 'counts' not in spec:
+            raise ValueError(
+                'class_weights: a dict needs `counts` (per-class voxel counts '
+                'of the training split, see tools/class_frequencies.py) and '
+                "may set `scheme` ('cube_root' | 'log_inverse'), `power`, "
+                f'`eps`; got keys {sorted(spec)}')
+        weights = weights_from_counts(spec['counts'],
+                                      spec.get('scheme', 'cube_root'),
+                                      spec.get('power', 1.0 / 3.0),
+                                      spec.get('eps', 1e-3))
+    elif isinstance(spec, str):
         key = spec.lower()
         if key not in _NAMED:
             raise ValueError(f'class_weights: unknown name {spec!r}; use one '

@@ -97,7 +97,9 @@ class LMSCNetSS(BaseSSCModel):
             coding, see the module docstring); False feeds the literal
             one-hot vector.
         class_weights: CE class weights: ``'lmscnet'`` (``1/ln(f+0.001)``
-            of LMSCNet's frequencies), another name, a list, or None.
+            of LMSCNet's frequencies), another name, a list, None, or
+            ``dict(counts=[...], scheme='cube_root')`` -- the weights of
+            your data's own voxel counts (``tools/class_frequencies.py``).
         loss_weight: Multiplier of the CE loss.
         ignore_index: Ignored target label (255).
         data_preprocessor: Preprocessor config (default
@@ -118,8 +120,8 @@ class LMSCNetSS(BaseSSCModel):
 
     def __init__(self, num_states: int, num_classes: int = 20,
                  height: int = 32, binary_baseline: bool = True,
-                 class_weights: Union[None, str,
-                                      Sequence[float]] = 'lmscnet',
+                 class_weights: Union[None, str, Sequence[float],
+                                      dict] = 'lmscnet',
                  loss_weight: float = 1.0,
                  ignore_index: int = IGNORE_INDEX,
                  unknown_as_zero: bool = True,

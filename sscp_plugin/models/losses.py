@@ -35,7 +35,7 @@ __all__ = [
 ]
 
 
-def class_weight_tensor(spec: Union[None, str, Sequence[float]],
+def class_weight_tensor(spec: Union[None, str, Sequence[float], dict],
                         num_classes: int = 20) -> Optional[torch.Tensor]:
     """Class weights of a loss config as a float32 tensor (or None).
 

@@ -58,3 +58,52 @@ def test_class_weights_resolution():
         class_weights([1.0] * 19)
     with pytest.raises(ValueError, match='> 0'):
         cube_root_inverse_weights([1.0, 0.0])
+
+
+# --------------------------------------------------------------------------- #
+# weights from a dataset's own counts
+def test_weights_from_counts_by_hand():
+    from sscp_plugin.core.class_frequencies import weights_from_counts
+    # cube root: (8000 / f) ** (1/3): 1, 2, 10 for f = 8000, 1000, 8
+    w = weights_from_counts([8000, 1000, 8])
+    np.testing.assert_allclose(w, [1.0, 2.0, 10.0])
+    # an absent class gets the largest weight of the present ones
+    np.testing.assert_allclose(weights_from_counts([8000, 0, 1000, 8]),
+                               [1.0, 10.0, 2.0, 10.0])
+    w = weights_from_counts([np.e ** 2 - 1e-3, 0, np.e - 1e-3],
+                            scheme='log_inverse')
+    np.testing.assert_allclose(w, [0.5, 1.0, 1.0])
+    np.testing.assert_allclose(weights_from_counts([64, 1], power=0.5),
+                               [1.0, 8.0])
+
+
+@pytest.mark.parametrize('counts, scheme, match', [
+    ([0, 0], 'cube_root', 'at least one > 0'),
+    ([5, -1], 'cube_root', '>= 0'),
+    ([5, float('nan')], 'cube_root', 'finite'),
+    ([[1, 2]], 'cube_root', '1-D'),
+    ([5, 1], 'sqrt', "unknown scheme 'sqrt'"),
+    ([5, 0.5], 'log_inverse', 'ln'),
+])
+def test_weights_from_counts_errors(counts, scheme, match):
+    from sscp_plugin.core.class_frequencies import weights_from_counts
+    with pytest.raises(ValueError, match=match):
+        weights_from_counts(counts, scheme)
+
+
+def test_class_weights_from_a_counts_dict():
+    counts = [8000, 1000] + [8] * 18
+    w = class_weights(dict(counts=counts))
+    assert w.shape == (20, ) and w[1] == pytest.approx(2.0)
+    w = class_weights(dict(counts=counts, scheme='log_inverse'))
+    assert w[0] == pytest.approx(1 / np.log(8000.001))
+    with pytest.raises(ValueError, match='needs `counts`'):
+        class_weights(dict(scheme='cube_root'))
+    with pytest.raises(ValueError, match=r"got keys \['count'"):
+        class_weights(dict(count=counts))
+    with pytest.raises(ValueError, match='expected 20 weights'):
+        class_weights(dict(counts=[8, 1]))
+    # a model takes the dict from its config
+    from sscp_plugin.models import LMSCNetSS
+    model = LMSCNetSS(num_states=2, class_weights=dict(counts=counts))
+    assert float(model.class_weight[1]) == pytest.approx(2.0)
