@@ -24,6 +24,20 @@ as the binary baseline, whose only channel is OCCUPIED. The first conv keeps
 the published ``S · 32`` input width (532,364 parameters for 21 states); the
 UNKNOWN slice of its kernel multiplies zeros and keeps its initial values.
 ``unknown_as_zero=False`` feeds the literal one-hot vector.
+
+Shared occupancy (``shared_occupancy=True``, the default with semantics):
+the UNKNOWN slot of each height bin -- zero under reference coding --
+carries "occupied by any class" (the sum of the C class channels), so an
+occupied voxel of class c activates channel c *and* the shared occupancy
+channel. This is a fixed linear re-coding of the one-hot vector, so the
+first conv computes exactly the same family of functions (weights ``W``
+here equal weights ``W_c + W_occ`` under reference coding, tested), but the
+geometry is learned through one set of weights shared by every class, as in
+the binary baseline, instead of separately for each (class, height) pair:
+a rare class's voxels no longer start as holes. Demo, same recipe, 3 seeds
+(README "Demo results"): the reference coding left the prior model's IoU
+below the baseline's in 2 of 3 runs. Without semantics (3 states) the
+OCCUPIED state is shared already and nothing changes.
 """
 from typing import Dict, List, Optional, Sequence, Union
 
@@ -96,6 +110,9 @@ class LMSCNetSS(BaseSSCModel):
         unknown_as_zero: Feed UNKNOWN as the all-zero vector (reference
             coding, see the module docstring); False feeds the literal
             one-hot vector.
+        shared_occupancy: With semantic states and ``unknown_as_zero``,
+            feed "occupied by any class" in the UNKNOWN slot (see the module
+            docstring); ignored otherwise.
         class_weights: CE class weights: ``'lmscnet'`` (``1/ln(f+0.001)``
             of LMSCNet's frequencies), another name, a list, None, or
             ``dict(counts=[...], scheme='cube_root')`` -- the weights of
@@ -125,12 +142,18 @@ class LMSCNetSS(BaseSSCModel):
                  loss_weight: float = 1.0,
                  ignore_index: int = IGNORE_INDEX,
                  unknown_as_zero: bool = True,
+                 shared_occupancy: bool = True,
                  data_preprocessor: Optional[Union[dict, nn.Module]] = None,
                  init_cfg: Optional[dict] = None) -> None:
         super().__init__(num_states, num_classes, ignore_index,
                          data_preprocessor, init_cfg)
         self.height = int(height)
         self.unknown_as_zero = bool(unknown_as_zero)
+        layout = (states_from_count(self.num_states, self.num_classes - 1)
+                  if self.num_states > 2 else None)
+        self.shared_occupancy = (bool(shared_occupancy)
+                                 and self.unknown_as_zero
+                                 and layout is not None and layout.semantic)
         self.binary_baseline = bool(binary_baseline) and self.num_states == 2
         states_in = 1 if self.binary_baseline else self.num_states
         self.backbone = LMSCNetSSBackbone(in_channels=states_in * self.height,
@@ -153,7 +176,12 @@ class LMSCNetSS(BaseSSCModel):
             return occ.permute(0, 3, 1, 2).contiguous()  # [B, Z, X, Y]
         zero = (reference_state(self.num_states, self.num_classes)
                 if self.unknown_as_zero else None)
-        return prior_to_bev(self._prior_one_hot(inputs), zero)
+        one_hot = self._prior_one_hot(inputs)
+        if self.shared_occupancy:  # classes are states 0 .. C-1
+            coded = one_hot.clone()
+            coded[:, zero] = one_hot[:, :self.num_classes - 1].sum(1)
+            return prior_to_bev(coded)
+        return prior_to_bev(one_hot, zero)
 
     def _forward(self, inputs: dict) -> torch.Tensor:
         """Logits ``[B, num_classes, X, Y, Z]``."""

@@ -160,7 +160,8 @@ def test_full_resolution_forward_backward(request):
 @pytest.mark.parametrize('num_states,unknown', [(21, 20), (3, 2)])
 def test_unknown_is_fed_as_the_zero_vector(num_states, unknown):
     torch.manual_seed(0)
-    model = LMSCNetSS(num_states=num_states, height=8).eval()
+    model = LMSCNetSS(num_states=num_states, height=8,
+                      shared_occupancy=False).eval()
     assert model.unknown_as_zero  # the default
     index = torch.randint(0, num_states, (1, 8, 8, 8))
     bev = model._bev_input(dict(prior_index=index))
@@ -183,7 +184,7 @@ def test_unknown_is_fed_as_the_zero_vector(num_states, unknown):
 
 def test_reference_coding_ignores_the_unknown_weights():
     torch.manual_seed(0)
-    model = LMSCNetSS(num_states=21, height=8).eval()
+    model = LMSCNetSS(num_states=21, height=8, shared_occupancy=False).eval()
     index = torch.randint(0, 21, (1, 8, 8, 8))
     with torch.no_grad():
         before = model(dict(prior_index=index))
@@ -194,3 +195,43 @@ def test_reference_coding_ignores_the_unknown_weights():
         moved = model(dict(prior_index=index))
     assert torch.equal(before, after)
     assert not torch.allclose(after, moved)
+
+
+def test_shared_occupancy_coding():
+    """The UNKNOWN slot carries "occupied by any class"; the rest stays
+    one-hot; UNKNOWN voxels are all zeros (the default with semantics)."""
+    torch.manual_seed(0)
+    model = LMSCNetSS(num_states=21, height=8).eval()
+    assert model.shared_occupancy
+    index = torch.randint(0, 21, (1, 8, 8, 8))
+    bev = model._bev_input(dict(prior_index=index)).view(1, 8, 21, 8, 8)
+    zyx = index[0].permute(2, 0, 1)  # [z, x, y], as the BEV channels
+    for s in range(20):  # classes 0..18 and EMPTY (19): one-hot
+        assert torch.equal(bev[0, :, s], (zyx == s).float())
+    assert torch.equal(bev[0, :, 20], (zyx < 19).float())  # any class
+    assert not bev[0].permute(1, 0, 2, 3)[:, zyx == 20].any()  # UNKNOWN: 0
+    # no semantics, no change: visibility-only and the baseline
+    assert not LMSCNetSS(num_states=3, height=8).shared_occupancy
+    assert not LMSCNetSS(num_states=2, height=8).shared_occupancy
+    assert not LMSCNetSS(num_states=21, height=8,
+                         unknown_as_zero=False).shared_occupancy
+    assert n_params(model) == n_params(LMSCNetSS(num_states=21, height=8,
+                                                 shared_occupancy=False))
+
+
+def test_shared_occupancy_is_a_reparametrisation():
+    """Same function family: a shared-occupancy model with first-conv
+    weights W equals a reference-coding model whose class weights are
+    W_c + W_occ (and whose UNKNOWN weights are irrelevant)."""
+    torch.manual_seed(0)
+    shared = LMSCNetSS(num_states=21, height=8).eval()
+    ref = LMSCNetSS(num_states=21, height=8, shared_occupancy=False).eval()
+    ref.load_state_dict(shared.state_dict())
+    with torch.no_grad():
+        w = ref.backbone.enc1[0].weight.view(8, 8, 21, 3, 3)
+        w[:, :, :19] += w[:, :, 20:21].clone()
+        w[:, :, 20] = 123.0  # multiplies zeros under reference coding
+        index = torch.randint(0, 21, (2, 8, 8, 8))
+        a = shared(dict(prior_index=index))
+        b = ref(dict(prior_index=index))
+    torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)
