@@ -11,7 +11,7 @@ train_pipeline = [
     dict(type='LoadSSCTarget'),
     dict(type='BuildPriorTensor', semantic=False, visibility=False),
     dict(type='RandomFlipSSC', flip_ratio_y=0.5),
-    dict(type='RandomCropSSC', crop_size=(64, 64, 32)),  # as the prior cfg
+    dict(type='RandomCropSSC', crop_size={{_base_.crop_size}}),  # as prior
     dict(type='PackSSCInputs', keys=('prior', )),
 ]
 val_pipeline = [

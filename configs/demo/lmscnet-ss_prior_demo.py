@@ -5,15 +5,22 @@
 # prints the SSC metric table. lmscnet-ss_baseline_demo.py inherits this
 # file (identical schedule) and only removes the priors.
 #
-# CPU budget (<= 10 min on 2 cores for generation + training + validation):
-# 60 epochs x 12 steps of batch 2 on random 64 x 64 x 32 crops (~0.5 s per
-# step on a quiet 2-core machine), validation on the 8 full-grid val frames.
+# CPU budget (<= 10 min on 2 cores for install + generation + training +
+# validation): 90 epochs x 6 steps of batch 4 on random 48 x 48 x 32 crops
+# (~0.7 s per step on a quiet 2-core machine), validation on the 8
+# full-grid val frames.
 #
-# Demo recipe (shared by the baseline): 720 steps instead of the paper's
-# ~77k, so the LMSCNet class weights 1 / ln(f) -- nearly flat, max/min < 2 --
-# leave every rare class unlearned in both models; the cube-root inverse
-# frequency weights of the JS3C-Net / SemCity recipes ('semcity') give rare
-# classes a gradient within the budget. The full configs keep the paper's.
+# Demo recipe (shared by the baseline), measured on the demo val split
+# (README "Demo results"): 540 steps instead of the paper's ~77k, so
+# * class weights: LMSCNet's 1 / ln(f) -- nearly flat, max/min < 2 -- leave
+#   every rare class unlearned in both models; the cube-root inverse
+#   frequency weights of the JS3C-Net / SemCity recipes ('semcity') give
+#   rare classes a gradient within the budget;
+# * 4 crops per step (not 2 larger ones) and lr 2e-3 (x 0.99 per epoch):
+#   with 2 crops of 64 x 64 per step the prior model's result swung from
+#   15 to 21 mIoU across seeds -- a class (fence, vegetation) is learned or
+#   not depending on the seed; more crops per step steady the gradient.
+#   The full configs keep the paper's recipe.
 _base_ = [
     '../_base_/models/lmscnet-ss.py',
     '../_base_/datasets/sscp_demo.py',
@@ -23,13 +30,13 @@ _base_ = [
 
 model = dict(num_states=21, class_weights='semcity')
 
-max_epochs = 60
+max_epochs = 90
 train_cfg = dict(max_epochs=max_epochs, val_interval=max_epochs)
+optim_wrapper = dict(optimizer=dict(lr=2e-3))
 param_scheduler = [
-    dict(type='ExponentialLR', gamma=0.98, by_epoch=True, begin=0,
+    dict(type='ExponentialLR', gamma=0.99, by_epoch=True, begin=0,
          end=max_epochs),
 ]
-train_dataloader = dict(batch_size=2)
 default_hooks = dict(
     logger=dict(interval=5),
     checkpoint=dict(interval=max_epochs, max_keep_ckpts=1))

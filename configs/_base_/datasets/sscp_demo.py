@@ -16,7 +16,7 @@ demo_data = dict(root=data_root)
 # Training on crops keeps the dense backbone within a CPU budget; the priors
 # are computed on the full grid first (the rays start at the sensor), and
 # validation/test run on the full 256 x 256 x 32 grid.
-crop_size = (64, 64, 32)  # 12.8 m x 12.8 m: ~0.5 s per batch-2 step on 2 cores
+crop_size = (48, 48, 32)  # 9.6 m x 9.6 m; 4 crops per step (batch_size)
 train_pipeline = [
     dict(type='LoadLidarScan'),
     dict(type='LoadSSCTarget'),
@@ -29,7 +29,7 @@ train_pipeline = [
 ]
 
 train_dataloader = dict(
-    batch_size=2,
+    batch_size=4,
     num_workers=0,
     persistent_workers=False,
     dataset=dict(
