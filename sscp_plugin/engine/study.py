@@ -1001,7 +1001,7 @@ def aggregate_seeds(results: Sequence[StudyResult]) -> List[StudyResult]:
 
 def _paired_deltas(runs: Sequence[StudyResult], key: str
                    ) -> List[Tuple[int, Optional[float]]]:
-    """``[(seed, run - same-seed baseline run)]`` of one variant's runs."""
+    """``[(seed, (run value, same-seed baseline value) or None)]``."""
     base = _baselines(runs)
     out = []
     for r in runs:
@@ -1010,7 +1010,8 @@ def _paired_deltas(runs: Sequence[StudyResult], key: str
         b = base.get((r.backbone, r.seed))
         v = r.metrics.get(key) if r.ok else None
         bv = b.metrics.get(key) if b is not None and b.ok else None
-        out.append((r.seed, v - bv if _finite(v) and _finite(bv) else None))
+        out.append((r.seed, (v, bv) if _finite(v) and _finite(bv)
+                    else None))
     return out
 
 
@@ -1020,7 +1021,8 @@ def build_seed_table(results: Sequence[StudyResult]) -> str:
     ``Backbone | Variant | seeds | IoU | Δ | mIoU | Δ | Δ mIoU per seed``;
     values ``mean ± sample std`` with one decimal, Δ = difference of the
     shown means to the baseline's, and the paired per-seed Δ mIoU (run
-    minus the baseline run of the same seed, unrounded values).
+    minus the baseline run of the same seed, of the shown one-decimal
+    values as in the single-run table).
 
     Args:
         results: One result per run (with ``seed`` set).
@@ -1063,7 +1065,7 @@ def build_seed_table(results: Sequence[StudyResult]) -> str:
             else:
                 cells.append(format_delta(mean, b.metrics.get(key)))
         cells.append(DASH if m.baseline else ', '.join(
-            (f'{d:+.1f}' if d is not None else f'n/a (seed {s})')
+            (format_delta(*d) if d is not None else f'n/a (seed {s})')
             for s, d in _paired_deltas(
                 [r for r in ordered if r.backbone == m.backbone
                  and (r.baseline or r.variant == m.variant)], 'mIoU')))

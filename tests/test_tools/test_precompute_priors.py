@@ -144,8 +144,9 @@ def test_precompute_then_skip_then_read_through_the_generated_config(
                      'RandomFlipSSC', 'RandomCropSSC', 'PackSSCInputs']
     assert ds_cfg['pipeline'][2]['cache_root'] == cache_root
     ds = build_in_scope(DATASETS, ds_cfg)
+    crop = tuple(ds_cfg['pipeline'][4]['crop_size'])  # the config's crop
     for i in range(len(ds)):
-        assert ds[i]['inputs']['prior'].shape == (64, 64, 32)
+        assert ds[i]['inputs']['prior'].shape == crop
     stats = ds.pipeline.transforms[2].stats
     assert stats['hit'] == 2 and stats['miss'] == 0, stats
     # and the tool recognises it
