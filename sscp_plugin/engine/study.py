@@ -82,6 +82,7 @@ import os.path as osp
 import re
 import subprocess
 import sys
+import textwrap
 import time
 from dataclasses import dataclass, field
 from typing import (Any, Callable, Dict, IO, List, Mapping, Optional,
@@ -1388,8 +1389,10 @@ def plot_teaser(results: Sequence[StudyResult], path: str,
     if legend_done:
         ax.legend(fontsize=7, frameon=False, loc='upper left',
                   ncol=min(4, len(legend_done)))
-    if title:
-        ax.set_title(title, fontsize=9)
+    if title:  # wrapped to the figure width (~11 characters per inch)
+        width = int(fig.get_figwidth() * 11)
+        ax.set_title('\n'.join(textwrap.wrap(title, max(width, 30))),
+                     fontsize=9)
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format='png')
