@@ -80,6 +80,7 @@ import math
 import os
 import os.path as osp
 import re
+import statistics
 import subprocess
 import sys
 import textwrap
@@ -938,10 +939,8 @@ def build_study_table(results: Sequence[StudyResult]) -> str:
 
 def _mean_std(values: Sequence[float]) -> Tuple[float, float]:
     """Mean and sample standard deviation (0 for one value)."""
-    n = len(values)
-    mean = sum(values) / n
-    var = sum((v - mean) ** 2 for v in values) / (n - 1) if n > 1 else 0.0
-    return mean, math.sqrt(var)
+    return (statistics.fmean(values),
+            statistics.stdev(values) if len(values) > 1 else 0.0)
 
 
 def aggregate_seeds(results: Sequence[StudyResult]) -> List[StudyResult]:
