@@ -1,0 +1,61 @@
+"""Canonical form and digest of a resolved config (the redesign's safety net).
+
+``python tests/test_configs/config_snapshot.py --write`` regenerates
+``tests/test_configs/config_digests.json`` after a *deliberate* change of what a
+config resolves to; ``--dump DIR`` writes every config's canonical JSON, so
+two trees can be compared with ``diff -r``.
+"""
+import argparse
+import glob
+import hashlib
+import json
+import os
+import os.path as osp
+
+REPO = osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__))))
+DIGESTS = osp.join(osp.dirname(osp.abspath(__file__)), 'config_digests.json')
+
+
+def leaf_configs(repo: str = REPO) -> list:
+    """Every config under ``configs/`` that is not a base, relative to repo."""
+    paths = glob.glob(osp.join(repo, 'configs', '**', '*.py'), recursive=True)
+    return sorted(
+        osp.relpath(p, repo).replace(os.sep, '/') for p in paths
+        if '_base_' not in osp.relpath(p, repo).split(os.sep))
+
+
+def canonical(path: str) -> str:
+    """``Config.fromfile(path).to_dict()`` as sorted, indented JSON."""
+    from mmengine.config import Config
+    cfg = Config.fromfile(path).to_dict()
+    return json.dumps(cfg, sort_keys=True, indent=1, default=repr)
+
+
+def digest(path: str) -> str:
+    return hashlib.sha256(canonical(path).encode('utf-8')).hexdigest()
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--write', action='store_true',
+                        help=f'rewrite {osp.relpath(DIGESTS, REPO)}')
+    parser.add_argument('--dump', metavar='DIR',
+                        help='write each config\'s canonical JSON under DIR')
+    args = parser.parse_args()
+    configs = leaf_configs()
+    if args.dump:
+        for rel in configs:
+            out = osp.join(args.dump, rel + '.json')
+            os.makedirs(osp.dirname(out), exist_ok=True)
+            with open(out, 'w', encoding='utf-8') as f:
+                f.write(canonical(osp.join(REPO, rel)) + '\n')
+    if args.write:
+        table = {rel: digest(osp.join(REPO, rel)) for rel in configs}
+        with open(DIGESTS, 'w', encoding='utf-8') as f:
+            json.dump(table, f, indent=1, sort_keys=True)
+            f.write('\n')
+    print(f'{len(configs)} configs')
+
+
+if __name__ == '__main__':
+    main()
