@@ -22,7 +22,7 @@ Examples:
     ([[0, 128, 10]], [True])
 """
 from dataclasses import dataclass, replace
-from typing import Dict, Sequence, Tuple
+from typing import Dict, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
@@ -60,6 +60,57 @@ class VoxelGrid:
         object.__setattr__(self, 'z_offset', int(self.z_offset))
 
     # ------------------------------------------------------------------ #
+    @classmethod
+    def coerce(cls, grid: Union[None, 'VoxelGrid', Dict],
+               owner: str = 'grid') -> 'VoxelGrid':
+        """A :class:`VoxelGrid` from a grid, a dict of its fields (a config)
+        or ``None`` (the SemanticKITTI grid).
+
+        Raises:
+            TypeError: for anything else, naming ``owner``.
+        """
+        if grid is None:
+            return SEMANTIC_KITTI_GRID
+        if isinstance(grid, cls):
+            return grid
+        if isinstance(grid, dict):
+            return cls(**grid)
+        raise TypeError(f'{owner}: grid must be a VoxelGrid, a dict of its '
+                        f'fields or None, got {type(grid).__name__}')
+
+    def same_geometry(self, other: 'VoxelGrid') -> bool:
+        """True if ``other`` differs from this grid at most in ``z_offset``
+        (the v1.0 / v1.1 layer shift of the data)."""
+        return self.with_z_offset(0) == other.with_z_offset(0)
+
+    def batch_grid(self, grid: Union[None, 'VoxelGrid', Dict],
+                   owner: str) -> 'VoxelGrid':
+        """The grid of a batch: this grid when ``grid`` is None, else
+        ``grid`` if it has this geometry (any ``z_offset``).
+
+        Raises:
+            ValueError: for another geometry (layers are sized for this one).
+        """
+        if grid is None:
+            return self
+        grid = VoxelGrid.coerce(grid, owner)
+        if not self.same_geometry(grid):
+            raise ValueError(f'{owner}: built for {self}, got a batch on '
+                             f'{grid}; only z_offset may differ')
+        return grid
+
+    def for_results(self, results: dict,
+                    z_offset: Optional[int] = 0) -> 'VoxelGrid':
+        """This grid with the ``z_offset`` a transform's ``results`` carry,
+        or ``z_offset`` when they carry none."""
+        z = results.get('z_offset')
+        return self.with_z_offset(z_offset if z is None else z)
+
+    def inside(self, idx: np.ndarray) -> np.ndarray:
+        """Mask of the ``[i, j, k]`` rows of ``idx`` that lie in the grid."""
+        idx = np.asarray(idx)
+        return ((idx >= 0) & (idx < np.asarray(self.dims))).all(axis=-1)
+
     @property
     def num_voxels(self) -> int:
         """Total voxel count (2,097,152 for SemanticKITTI)."""

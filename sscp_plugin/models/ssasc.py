@@ -63,14 +63,7 @@ OCCUPIED_STATE = 0  # state 0 is OCCUPIED / the first class in every layout
 
 
 def _as_grid(grid: Union[None, dict, VoxelGrid]) -> VoxelGrid:
-    if grid is None:
-        return SEMANTIC_KITTI_GRID
-    if isinstance(grid, VoxelGrid):
-        return grid
-    if isinstance(grid, dict):
-        return VoxelGrid(**grid)
-    raise TypeError(f'grid must be a VoxelGrid, a dict of its fields or '
-                    f'None, got {type(grid).__name__}')
+    return VoxelGrid.coerce(grid)
 
 
 def grid_of_batch(grid: VoxelGrid, data_samples: Optional[Sequence],

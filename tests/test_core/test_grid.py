@@ -76,3 +76,40 @@ def test_detect_z_offset_on_real_sample(real_root):
         ious = detect_z_offset(read_scan(f'{seq}/velodyne/{frame}.bin'),
                                read_voxel_mask(f'{seq}/voxels/{frame}.bin'))
         assert ious[1] > 0.99 > 0.5 > ious[0]
+
+
+def test_coerce_accepts_grid_dict_none_and_names_the_owner():
+    from sscp_plugin.core.grid import SEMANTIC_KITTI_GRID, VoxelGrid
+    g = VoxelGrid(dims=(8, 8, 4))
+    assert VoxelGrid.coerce(g) is g
+    assert VoxelGrid.coerce(None) is SEMANTIC_KITTI_GRID
+    assert VoxelGrid.coerce({'dims': (8, 8, 4)}) == g
+    with pytest.raises(TypeError, match='MyModel: grid must be'):
+        VoxelGrid.coerce([8, 8, 4], 'MyModel')
+
+
+def test_batch_grid_allows_only_a_z_offset_difference():
+    from sscp_plugin.core.grid import VoxelGrid
+    g = VoxelGrid(dims=(8, 8, 4))
+    assert g.batch_grid(None, 'M') is g
+    assert g.batch_grid({'dims': (8, 8, 4), 'z_offset': 1}, 'M').z_offset == 1
+    assert g.same_geometry(g.with_z_offset(1))
+    assert not g.same_geometry(VoxelGrid(dims=(8, 8, 8)))
+    with pytest.raises(ValueError, match='M: built for .* only z_offset'):
+        g.batch_grid(VoxelGrid(dims=(8, 8, 8)), 'M')
+
+
+def test_for_results_prefers_the_results_z_offset():
+    from sscp_plugin.core.grid import VoxelGrid
+    g = VoxelGrid()
+    assert g.for_results({'z_offset': 1}).z_offset == 1
+    assert g.for_results({'z_offset': None}, 1).z_offset == 1
+    assert g.for_results({}, 0).z_offset == 0
+
+
+def test_inside_masks_rows_outside_any_face():
+    from sscp_plugin.core.grid import VoxelGrid
+    g = VoxelGrid(dims=(4, 5, 6))
+    idx = np.array([[0, 0, 0], [3, 4, 5], [-1, 0, 0], [4, 0, 0], [0, 5, 0],
+                    [0, 0, 6], [0, 0, -1]])
+    assert g.inside(idx).tolist() == [True, True] + [False] * 5

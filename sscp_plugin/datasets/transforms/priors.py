@@ -61,17 +61,7 @@ def resolve_grid(results: dict, grid: GridLike = None,
         >>> resolve_grid({'z_offset': 1}).z_offset
         1
     """
-    if grid is None:
-        base = SEMANTIC_KITTI_GRID
-    elif isinstance(grid, VoxelGrid):
-        base = grid
-    elif isinstance(grid, dict):
-        base = VoxelGrid(**grid)
-    else:
-        raise TypeError(f'grid must be a VoxelGrid, a dict of its fields or '
-                        f'None, got {type(grid).__name__}')
-    z = results.get('z_offset')
-    return base.with_z_offset(z_offset if z is None else z)
+    return VoxelGrid.coerce(grid).for_results(results, z_offset)
 
 
 def _frame(results: dict) -> str:

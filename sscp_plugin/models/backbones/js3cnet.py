@@ -592,8 +592,7 @@ class JS3CNetBackbone(nn.Module):
                  seg_augment: bool = True,
                  knn_chunk_elems: int = 1 << 24) -> None:
         super().__init__()
-        if isinstance(grid, dict):
-            grid = VoxelGrid(**grid)
+        grid = VoxelGrid.coerce(grid, 'JS3CNetBackbone')
         if any(d % 2 for d in grid.dims):
             raise ValueError(f'JS3CNetBackbone: grid dims must be even (half-'
                              f'resolution head + x2 upsampling), got '
@@ -636,15 +635,7 @@ class JS3CNetBackbone(nn.Module):
         Raises:
             ValueError: for another geometry.
         """
-        if grid is None:
-            return self.grid
-        if isinstance(grid, dict):
-            grid = VoxelGrid(**grid)
-        if grid.with_z_offset(0) != self.grid.with_z_offset(0):
-            raise ValueError(f'{type(self).__name__}: built for {self.grid}, '
-                             f'got a batch on {grid}; only z_offset may '
-                             'differ')
-        return grid
+        return self.grid.batch_grid(grid, type(self).__name__)
 
     def _check_inputs(self, points, pseudo_labels, empty_mask) -> None:
         if len(points) == 0:

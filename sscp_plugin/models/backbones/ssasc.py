@@ -512,8 +512,7 @@ class SSASCBackbone(nn.Module):
                  point_feat_channels: int = 32, init_channels: int = 16,
                  dropout: float = 0.5, point_seg_head: bool = False) -> None:
         super().__init__()
-        if isinstance(grid, dict):
-            grid = VoxelGrid(**grid)
+        grid = VoxelGrid.coerce(grid, 'SSASCBackbone')
         nx, ny, nz = grid.dims
         if nx % 16 or ny % 16 or nz % 8:
             raise ValueError(f'SSASCBackbone: grid dims must be divisible by '
@@ -565,15 +564,7 @@ class SSASCBackbone(nn.Module):
         Raises:
             ValueError: for another geometry (the layers are sized for it).
         """
-        if grid is None:
-            return self.grid
-        if isinstance(grid, dict):
-            grid = VoxelGrid(**grid)
-        if grid.with_z_offset(0) != self.grid.with_z_offset(0):
-            raise ValueError(f'{type(self).__name__}: built for {self.grid}, '
-                             f'got a batch on {grid}; only z_offset may '
-                             'differ')
-        return grid
+        return self.grid.batch_grid(grid, type(self).__name__)
 
     def prior_to_bev(self, prior: torch.Tensor) -> torch.Tensor:
         """BEV input from a (B, X, Y, Z) prior grid (or occupancy for the
