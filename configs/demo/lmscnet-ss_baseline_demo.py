@@ -6,29 +6,14 @@ _base_ = ['./lmscnet-ss_prior_demo.py']
 
 model = dict(num_states=2)
 
-train_pipeline = [
-    dict(type='LoadLidarScan'),
-    dict(type='LoadSSCTarget'),
-    dict(type='BuildPriorTensor', semantic=False, visibility=False),
-    dict(type='RandomFlipSSC', flip_ratio_y=0.5),
-    dict(type='RandomCropSSC', crop_size={{_base_.crop_size}}),  # as prior
-    dict(type='PackSSCInputs', keys=('prior', )),
-]
-val_pipeline = [
-    dict(type='LoadLidarScan'),
-    dict(type='LoadSSCTarget'),
-    dict(type='BuildPriorTensor', semantic=False, visibility=False),
-    dict(type='PackSSCInputs', keys=('prior', )),
-]
-test_pipeline = [
-    dict(type='LoadLidarScan'),
-    dict(type='LoadSSCTarget', allow_missing=True),
-    dict(type='BuildPriorTensor', semantic=False, visibility=False),
-    dict(type='PackSSCInputs', keys=('prior', )),
-]
-train_dataloader = dict(
-    dataset=dict(pipeline=train_pipeline, pseudo_label_root=None))
-val_dataloader = dict(
-    dataset=dict(pipeline=val_pipeline, pseudo_label_root=None))
-test_dataloader = dict(
-    dataset=dict(pipeline=test_pipeline, pseudo_label_root=None))
+# prior variant (configs/README.md): the base's prior steps, each dropped
+# (None) or updated -- the crop stays as in the prior model
+__prior = dict(LoadPseudoLabels=None, RaycastVisibility=None,
+               BuildPriorTensor=dict(semantic=False, visibility=False))
+train_pipeline, val_pipeline, test_pipeline = (
+    [dict(t, **__prior.get(t.type, {})) for t in _base_[f'{s}_pipeline']
+     if __prior.get(t.type, {}) is not None]
+    for s in ('train', 'val', 'test'))
+train_dataloader, val_dataloader, test_dataloader = (
+    dict(dataset=dict(pipeline=p, pseudo_label_root=None))
+    for p in (train_pipeline, val_pipeline, test_pipeline))

@@ -6,36 +6,14 @@ _base_ = ['./ssa-sc_prior_demo.py']
 
 model = dict(num_states=2)
 
-gt_point_labels = dict(
-    type='KeyMapper',
-    mapping=dict(pts_semantic_mask='gt_pts_semantic_mask'),
-    auto_remap=True,
-    transforms=[dict(type='sscp.LoadPseudoLabels', source='gt')])
-pack_keys = ('prior', 'points', 'gt_pts_semantic_mask')
-
-train_pipeline = [
-    dict(type='LoadLidarScan'),
-    dict(type='LoadSSCTarget'),
-    gt_point_labels,
-    dict(type='BuildPriorTensor', semantic=False, visibility=False),
-    dict(type='RandomFlipSSC', flip_ratio_y=0.5),
-    dict(type='PackSSCInputs', keys=pack_keys),
-]
-val_pipeline = [
-    dict(type='LoadLidarScan'),
-    dict(type='LoadSSCTarget'),
-    dict(type='BuildPriorTensor', semantic=False, visibility=False),
-    dict(type='PackSSCInputs', keys=pack_keys),
-]
-test_pipeline = [
-    dict(type='LoadLidarScan'),
-    dict(type='LoadSSCTarget', allow_missing=True),
-    dict(type='BuildPriorTensor', semantic=False, visibility=False),
-    dict(type='PackSSCInputs', keys=pack_keys),
-]
-train_dataloader = dict(
-    dataset=dict(pipeline=train_pipeline, pseudo_label_root=None))
-val_dataloader = dict(
-    dataset=dict(pipeline=val_pipeline, pseudo_label_root=None))
-test_dataloader = dict(
-    dataset=dict(pipeline=test_pipeline, pseudo_label_root=None))
+# prior variant (configs/README.md): the base's prior steps, each dropped
+# (None) or updated
+__prior = dict(LoadPseudoLabels=None, RaycastVisibility=None,
+               BuildPriorTensor=dict(semantic=False, visibility=False))
+train_pipeline, val_pipeline, test_pipeline = (
+    [dict(t, **__prior.get(t.type, {})) for t in _base_[f'{s}_pipeline']
+     if __prior.get(t.type, {}) is not None]
+    for s in ('train', 'val', 'test'))
+train_dataloader, val_dataloader, test_dataloader = (
+    dict(dataset=dict(pipeline=p, pseudo_label_root=None))
+    for p in (train_pipeline, val_pipeline, test_pipeline))

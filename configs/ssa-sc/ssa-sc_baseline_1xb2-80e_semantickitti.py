@@ -2,9 +2,21 @@
 # 58.3 / 24.5 (the SSA-SC paper's numbers).
 _base_ = [
     '../_base_/models/ssa-sc.py',
-    '../_base_/datasets/semantickitti_ssc-pts_baseline.py',
+    '../_base_/datasets/semantickitti_ssc-pts.py',
     '../_base_/schedules/ssa-sc_adam-exp_80e.py',
     '../_base_/default_runtime.py',
 ]
 
 model = dict(num_states=2)
+
+# prior variant (configs/README.md): the base's prior steps, each dropped
+# (None) or updated
+__prior = dict(LoadPseudoLabels=None, RaycastVisibility=None,
+               BuildPriorTensor=dict(semantic=False, visibility=False))
+train_pipeline, val_pipeline, test_pipeline = (
+    [dict(t, **__prior.get(t.type, {})) for t in _base_[f'{s}_pipeline']
+     if __prior.get(t.type, {}) is not None]
+    for s in ('train', 'val', 'test'))
+train_dataloader, val_dataloader, test_dataloader = (
+    dict(dataset=dict(pipeline=p, pseudo_label_root=None))
+    for p in (train_pipeline, val_pipeline, test_pipeline))

@@ -1,7 +1,7 @@
 # SSA-SC: semantic prior, WaffleIron pseudo-labels -- beyond the paper tables.
 _base_ = [
     '../_base_/models/ssa-sc.py',
-    '../_base_/datasets/semantickitti_ssc-pts_sem.py',
+    '../_base_/datasets/semantickitti_ssc-pts.py',
     '../_base_/schedules/ssa-sc_adam-exp_80e.py',
     '../_base_/default_runtime.py',
 ]
@@ -10,6 +10,14 @@ model = dict(num_states=21)
 
 # per-point predictions of WaffleIron (sequences/XX/predictions/*.label)
 pseudo_label_root = 'data/semantickitti/pseudo_labels/waffleiron'
-train_dataloader = dict(dataset=dict(pseudo_label_root=pseudo_label_root))
-val_dataloader = dict(dataset=dict(pseudo_label_root=pseudo_label_root))
-test_dataloader = dict(dataset=dict(pseudo_label_root=pseudo_label_root))
+# prior variant (configs/README.md): the base's prior steps, each dropped
+# (None) or updated
+__prior = dict(RaycastVisibility=None,
+               BuildPriorTensor=dict(visibility=False))
+train_pipeline, val_pipeline, test_pipeline = (
+    [dict(t, **__prior.get(t.type, {})) for t in _base_[f'{s}_pipeline']
+     if __prior.get(t.type, {}) is not None]
+    for s in ('train', 'val', 'test'))
+train_dataloader, val_dataloader, test_dataloader = (
+    dict(dataset=dict(pipeline=p, pseudo_label_root=pseudo_label_root))
+    for p in (train_pipeline, val_pipeline, test_pipeline))

@@ -1,10 +1,14 @@
 # SemanticKITTI SSC (official tree layout) with the paper's full input
-# recipe: semantic pseudo-labels + visibility (ours). The variants in
-# semantickitti_ssc_*.py inherit this file and only replace the pipelines.
+# recipe: semantic pseudo-labels + visibility (ours).
 #
 #   data_root/sequences/XX/{velodyne,labels,voxels}/...
 #   pseudo_label_root/sequences/XX/predictions/NNNNNN.label  (uint32 raw ids,
 #       the format WaffleIron's eval_kitti.py / Pointcept write)
+#
+# The prior steps below are the only place the priors and their parameters
+# (delta, safety margin) are written: the other dataset bases derive their
+# pipelines from these, and a leaf config picks its prior variant by dropping
+# or overriding these steps (configs/README.md, "Prior variants").
 dataset_type = 'SemanticKittiSSCDataset'
 data_root = 'data/semantickitti/dataset'
 # Segmentor predictions (Tab. 1: WaffleIron, MinkUNet, WaffleIron+TTA). Leaf
@@ -14,34 +18,34 @@ pseudo_label_root = 'data/semantickitti/pseudo_labels/waffleiron-tta'
 # first frame (logged) -- see tools/check_dataset.py.
 z_offset = 'auto'
 
+# Semantic prior: segmentor pseudo-labels voted into the occupied voxels.
+# Visibility prior: dense markers every delta = 0.2 m along each ray, EMPTY
+# only outside the 5x5x5 safety volume around occupied voxels.
+__priors = [
+    dict(type='LoadPseudoLabels', source='label'),
+    dict(type='RaycastVisibility', delta=0.2, safety_margin=5, mode='ours'),
+    dict(type='BuildPriorTensor', semantic=True, visibility=True),
+]
+__pack = dict(type='PackSSCInputs', keys=('prior', ))
+
 train_pipeline = [
     dict(type='LoadLidarScan'),
     dict(type='LoadSSCTarget'),
-    dict(type='LoadPseudoLabels', source='label'),
-    dict(type='RaycastVisibility', delta=0.2, safety_margin=5, mode='ours'),
-    dict(type='BuildPriorTensor', semantic=True, visibility=True),
+    *__priors,
     # y-flips only: an x-flip would make the rays come from the far face.
     dict(type='RandomFlipSSC', flip_ratio_y=0.5),
-    dict(type='PackSSCInputs', keys=('prior', )),
+    __pack,
 ]
 # val: the same priors, no augmentation, labels required.
 val_pipeline = [
-    dict(type='LoadLidarScan'),
-    dict(type='LoadSSCTarget'),
-    dict(type='LoadPseudoLabels', source='label'),
-    dict(type='RaycastVisibility', delta=0.2, safety_margin=5, mode='ours'),
-    dict(type='BuildPriorTensor', semantic=True, visibility=True),
-    dict(type='PackSSCInputs', keys=('prior', )),
-]
+    dict(type='LoadLidarScan'), dict(type='LoadSSCTarget'), *__priors, __pack]
 # test: labels optional, so the same pipeline runs on the test split
 # (--cfg-options test_dataloader.dataset.split=test --submission-dir DIR).
 test_pipeline = [
     dict(type='LoadLidarScan'),
     dict(type='LoadSSCTarget', allow_missing=True),
-    dict(type='LoadPseudoLabels', source='label'),
-    dict(type='RaycastVisibility', delta=0.2, safety_margin=5, mode='ours'),
-    dict(type='BuildPriorTensor', semantic=True, visibility=True),
-    dict(type='PackSSCInputs', keys=('prior', )),
+    *__priors,
+    __pack,
 ]
 
 train_dataloader = dict(

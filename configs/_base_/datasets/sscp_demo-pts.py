@@ -1,49 +1,18 @@
 # The built-in synthetic demo dataset (sscp_demo.py: train 00, val 08, the
-# demo's own predictions/ as pseudo-labels, batch 2, no workers) with the
-# point-model pipelines of semantickitti_ssc-pts.py (SSA-SC: prior + raw scan
-# + GT point labels in training, y-flips). Unlike sscp_demo.py no crops: the
-# points must stay aligned with the full 256 x 256 x 32 grid.
-_base_ = ['./sscp_demo.py']
+# demo's own predictions/ as pseudo-labels, no workers) with the point inputs
+# of semantickitti_ssc-pts.py (SSA-SC: prior + raw scan + GT point labels in
+# training, y-flips). Unlike sscp_demo.py no crops: the points must stay
+# aligned with the full 256 x 256 x 32 grid.
+_base_ = ['./sscp_demo.py', '../point_inputs.py']
 
-# GT point labels for the loss, train pipeline only: LoadPseudoLabels(
-# source='gt') under mmcv's KeyMapper writes them to 'gt_pts_semantic_mask'
-# and leaves the pseudo-labels in 'pts_semantic_mask' alone. The inner type
-# carries the scope ('sscp.') because KeyMapper builds it from mmengine's root
-# registry.
-gt_point_labels = dict(
-    type='KeyMapper',
-    mapping=dict(pts_semantic_mask='gt_pts_semantic_mask'),
-    auto_remap=True,
-    transforms=[dict(type='sscp.LoadPseudoLabels', source='gt')])
-# keys absent from a frame are skipped (val/test load no GT point labels)
-pack_keys = ('prior', 'points', 'gt_pts_semantic_mask')
-
-train_pipeline = [
-    dict(type='LoadLidarScan'),
-    dict(type='LoadSSCTarget'),
-    gt_point_labels,
-    dict(type='LoadPseudoLabels', source='label'),
-    dict(type='RaycastVisibility', delta=0.2, safety_margin=5, mode='ours'),
-    dict(type='BuildPriorTensor', semantic=True, visibility=True),
-    dict(type='RandomFlipSSC', flip_ratio_y=0.5),
-    dict(type='PackSSCInputs', keys=pack_keys),
-]
-val_pipeline = [
-    dict(type='LoadLidarScan'),
-    dict(type='LoadSSCTarget'),
-    dict(type='LoadPseudoLabels', source='label'),
-    dict(type='RaycastVisibility', delta=0.2, safety_margin=5, mode='ours'),
-    dict(type='BuildPriorTensor', semantic=True, visibility=True),
-    dict(type='PackSSCInputs', keys=pack_keys),
-]
-test_pipeline = [
-    dict(type='LoadLidarScan'),
-    dict(type='LoadSSCTarget', allow_missing=True),
-    dict(type='LoadPseudoLabels', source='label'),
-    dict(type='RaycastVisibility', delta=0.2, safety_margin=5, mode='ours'),
-    dict(type='BuildPriorTensor', semantic=True, visibility=True),
-    dict(type='PackSSCInputs', keys=pack_keys),
-]
+# as in semantickitti_ssc-pts.py, the crop left out
+train_pipeline, val_pipeline, test_pipeline = ([
+    u for t in _base_[f'{s}_pipeline'] if t.type != 'RandomCropSSC'
+    for u in (
+        [dict(t, keys=_base_.pack_keys)] if t.type == 'PackSSCInputs' else
+        [t, _base_.gt_point_labels] if (s, t.type) == ('train',
+                                                        'LoadSSCTarget')
+        else [t])] for s in ('train', 'val', 'test'))
 
 train_dataloader = dict(dataset=dict(pipeline=train_pipeline))
 val_dataloader = dict(dataset=dict(pipeline=val_pipeline))

@@ -17,15 +17,10 @@ demo_data = dict(root=data_root)
 # are computed on the full grid first (the rays start at the sensor), and
 # validation/test run on the full 256 x 256 x 32 grid.
 crop_size = (48, 48, 32)  # 9.6 m x 9.6 m; 4 crops per step (batch_size)
-train_pipeline = [
-    dict(type='LoadLidarScan'),
-    dict(type='LoadSSCTarget'),
-    dict(type='LoadPseudoLabels', source='label'),
-    dict(type='RaycastVisibility', delta=0.2, safety_margin=5, mode='ours'),
-    dict(type='BuildPriorTensor', semantic=True, visibility=True),
-    dict(type='RandomFlipSSC', flip_ratio_y=0.5),
+train_pipeline = [  # the crop goes last, right before packing
+    *_base_.train_pipeline[:-1],
     dict(type='RandomCropSSC', crop_size=crop_size),
-    dict(type='PackSSCInputs', keys=('prior', )),
+    _base_.train_pipeline[-1],
 ]
 
 train_dataloader = dict(
@@ -47,12 +42,4 @@ val_dataloader = dict(
         sequences=['08'],
         z_offset=0,
         pseudo_label_root=data_root))
-test_dataloader = dict(
-    batch_size=1,
-    num_workers=0,
-    persistent_workers=False,
-    dataset=dict(
-        data_root=data_root,
-        sequences=['08'],
-        z_offset=0,
-        pseudo_label_root=data_root))
+test_dataloader = val_dataloader
