@@ -12,7 +12,14 @@ file                   content                                     reader
 ``voxels/*.bin``       packed bits (MSB first) 256*256*32, [x,y,z]  read_voxel_mask
 ``.invalid/.occluded`` same packing                                read_voxel_mask
 ``voxels/*.label``     uint16 raw id per voxel, [x,y,z]            read_voxel_labels
+``poses.txt``          12 floats per line (3x4 camera-0 pose)      read_poses
+``calib.txt``          ``NAME: 12 floats`` per line                read_calib
 =====================  ==========================================  ==========
+
+Callers trust what a reader returns: the checks live here, once.
+:func:`check_file_size` applies the same size rules from ``os.stat`` for
+tree checkers; where the files are is :mod:`sscp_plugin.fileio.layout`'s
+business.
 
 Examples:
     >>> import numpy as np, tempfile, os
@@ -35,7 +42,7 @@ __all__ = ['SSCDataError', 'atomic_write_bytes', 'read_scan', 'write_scan',
            'read_point_labels', 'write_point_labels', 'read_voxel_mask',
            'write_voxel_mask', 'read_voxel_labels', 'write_voxel_labels',
            'pack_bits', 'unpack_bits', 'atomic_save_npy', 'read_poses',
-           'read_calib']
+           'read_calib', 'check_file_size', 'scan_num_points']
 
 DEFAULT_DIMS: Tuple[int, int, int] = (256, 256, 32)
 
@@ -116,6 +123,98 @@ def atomic_save_npy(path: str, array: np.ndarray) -> None:
 
 
 # --------------------------------------------------------------------------- #
+# size rules: one owner, used by the readers (on the bytes they read) and by
+# check_file_size (on os.stat, for checkers that must not read every file)
+FILE_FORMATS = ('scan', 'point_labels', 'voxel_mask', 'voxel_labels')
+
+
+def _grid_voxels(path: str, dims: Sequence[int]) -> int:
+    dims = tuple(int(d) for d in dims)
+    if len(dims) != 3 or min(dims) < 1:
+        raise ValueError(f'{path}: dims must be 3 positive sizes, got {dims}')
+    return dims[0] * dims[1] * dims[2]
+
+
+def _check_size(path: str, size: int, fmt: str,
+                dims: Sequence[int] = DEFAULT_DIMS,
+                num_points: Optional[int] = None) -> None:
+    """Raise :class:`SSCDataError` if ``size`` bytes cannot be a ``fmt`` file."""
+    if fmt == 'scan':
+        if size % 16:
+            raise SSCDataError(
+                f'{path}: scan size {size} bytes is not a multiple of 16 '
+                '(4 float32 per point); the file is truncated or not a '
+                'velodyne scan')
+    elif fmt == 'point_labels':
+        if size % 4:
+            raise SSCDataError(f'{path}: label size {size} bytes is not a '
+                               'multiple of 4 (one uint32 per point)')
+        if num_points is not None and size // 4 != num_points:
+            raise SSCDataError(f'{path}: {size // 4} labels for a scan of '
+                               f'{num_points} points')
+    elif fmt == 'voxel_mask':
+        expected = _grid_voxels(path, dims) // 8
+        if size != expected:
+            raise SSCDataError(
+                f'{path}: packed voxel file has {size} bytes, expected '
+                f'{expected} for a {tuple(dims)} grid (1 bit per voxel)')
+    elif fmt == 'voxel_labels':
+        n = _grid_voxels(path, dims)
+        if size != n * 2:
+            raise SSCDataError(
+                f'{path}: voxel label file has {size} bytes, expected '
+                f'{n * 2} ({n} uint16 values for a {tuple(dims)} grid)')
+    else:
+        raise ValueError(f'unknown file format {fmt!r}; choose one of '
+                         f'{list(FILE_FORMATS)}')
+
+
+def check_file_size(path: str, fmt: str, dims: Sequence[int] = DEFAULT_DIMS,
+                    num_points: Optional[int] = None) -> int:
+    """Check a local file's size against its format without reading it.
+
+    The same rules and messages as the readers (:func:`read_scan`,
+    :func:`read_point_labels`, :func:`read_voxel_mask`,
+    :func:`read_voxel_labels`), from ``os.stat`` only: for checkers that
+    visit every file of a tree.
+
+    Args:
+        path: Local file.
+        fmt: ``'scan'``, ``'point_labels'``, ``'voxel_mask'`` or
+            ``'voxel_labels'``.
+        dims: Grid shape of the voxel formats.
+        num_points: Expected label count of ``'point_labels'``.
+
+    Returns:
+        int: The file size in bytes.
+
+    Raises:
+        SSCDataError: missing file or a size the format cannot have.
+
+    Examples:
+        >>> import os, tempfile
+        >>> p = os.path.join(tempfile.mkdtemp(), 'x.bin')
+        >>> atomic_write_bytes(p, bytes(32))
+        >>> check_file_size(p, 'scan')
+        32
+    """
+    if not osp.isfile(path):
+        raise SSCDataError(f'{path}: file not found')
+    size = osp.getsize(path)
+    _check_size(path, size, fmt, dims, num_points)
+    return size
+
+
+def scan_num_points(path: str) -> int:
+    """Point count of a local ``velodyne/*.bin`` scan, from its size.
+
+    Raises:
+        SSCDataError: missing file or a size not a multiple of 16 bytes.
+    """
+    return check_file_size(path, 'scan') // 16
+
+
+# --------------------------------------------------------------------------- #
 # scans and point labels
 def read_scan(path: str, backend_args: Optional[dict] = None) -> np.ndarray:
     """Read a ``velodyne/*.bin`` scan.
@@ -127,11 +226,7 @@ def read_scan(path: str, backend_args: Optional[dict] = None) -> np.ndarray:
         SSCDataError: missing file or size not a multiple of 16 bytes.
     """
     data = _read_bytes(path, backend_args)
-    if len(data) % 16:
-        raise SSCDataError(
-            f'{path}: scan size {len(data)} bytes is not a multiple of 16 '
-            '(4 float32 per point); the file is truncated or not a '
-            'velodyne scan')
+    _check_size(path, len(data), 'scan')
     return np.frombuffer(data, dtype=np.float32).reshape(-1, 4).copy()
 
 
@@ -159,13 +254,8 @@ def read_point_labels(path: str, num_points: Optional[int] = None,
             differs from ``num_points``.
     """
     data = _read_bytes(path, backend_args)
-    if len(data) % 4:
-        raise SSCDataError(f'{path}: label size {len(data)} bytes is not a '
-                           'multiple of 4 (one uint32 per point)')
+    _check_size(path, len(data), 'point_labels', num_points=num_points)
     labels = np.frombuffer(data, dtype=np.uint32)
-    if num_points is not None and labels.size != num_points:
-        raise SSCDataError(f'{path}: {labels.size} labels for a scan of '
-                           f'{num_points} points')
     if semantic_only:
         return (labels & 0xFFFF).astype(np.uint16)
     return labels.copy()
@@ -209,11 +299,7 @@ def read_voxel_mask(path: str, dims: Sequence[int] = DEFAULT_DIMS,
         np.ndarray: bool array of shape ``dims`` in ``[x, y, z]`` order.
     """
     data = _read_bytes(path, backend_args)
-    expected = int(np.prod(dims)) // 8
-    if len(data) != expected:
-        raise SSCDataError(
-            f'{path}: packed voxel file has {len(data)} bytes, expected '
-            f'{expected} for a {tuple(dims)} grid (1 bit per voxel)')
+    _check_size(path, len(data), 'voxel_mask', dims)
     return unpack_bits(np.frombuffer(data, dtype=np.uint8), dims)
 
 
@@ -234,12 +320,7 @@ def read_voxel_labels(path: str, dims: Sequence[int] = DEFAULT_DIMS,
         np.ndarray: uint16 array of shape ``dims`` (``[x, y, z]``).
     """
     data = _read_bytes(path, backend_args)
-    expected = int(np.prod(dims)) * 2
-    if len(data) != expected:
-        raise SSCDataError(
-            f'{path}: voxel label file has {len(data)} bytes, expected '
-            f'{expected} ({int(np.prod(dims))} uint16 values for a '
-            f'{tuple(dims)} grid)')
+    _check_size(path, len(data), 'voxel_labels', dims)
     return np.frombuffer(data, dtype=np.uint16).reshape(tuple(dims)).copy()
 
 
@@ -253,44 +334,69 @@ def write_voxel_labels(path: str, labels: np.ndarray) -> None:
 
 # --------------------------------------------------------------------------- #
 # poses and calibration
-def read_poses(path: str) -> np.ndarray:
-    """Read ``poses.txt`` (12 floats per line) as (N, 4, 4) float64."""
+def _text_lines(path: str, backend_args: Optional[dict] = None):
+    data = _read_bytes(path, backend_args)
+    try:
+        text = data.decode('utf-8')
+    except UnicodeDecodeError as e:
+        raise SSCDataError(f'{path}: not a text file ({e})') from e
+    return enumerate(text.splitlines(), 1)
+
+
+def _numbers(path: str, lineno: int, key: str, text: str) -> np.ndarray:
+    try:
+        vals = np.array([float(v) for v in text.split()], dtype=np.float64)
+    except ValueError as e:
+        raise SSCDataError(f'{path}:{lineno}: {key}{e}') from e
+    if not np.isfinite(vals).all():
+        raise SSCDataError(f'{path}:{lineno}: {key}non-finite value (NaN or '
+                           'inf) in a matrix')
+    return vals
+
+
+def read_poses(path: str, backend_args: Optional[dict] = None) -> np.ndarray:
+    """Read ``poses.txt`` (12 floats per line) as (N, 4, 4) float64.
+
+    Raises:
+        SSCDataError: missing file, a line without exactly 12 numbers, or a
+            non-finite value (file and line named).
+    """
     rows = []
-    with open(path, encoding='utf-8') as f:
-        for lineno, line in enumerate(f, 1):
-            if not line.strip():
-                continue
-            vals = line.split()
-            if len(vals) != 12:
-                raise SSCDataError(f'{path}:{lineno}: expected 12 numbers, '
-                                   f'got {len(vals)}')
-            rows.append([float(v) for v in vals])
+    for lineno, line in _text_lines(path, backend_args):
+        if not line.strip():
+            continue
+        vals = _numbers(path, lineno, '', line)
+        if vals.size != 12:
+            raise SSCDataError(f'{path}:{lineno}: expected 12 numbers, '
+                               f'got {vals.size}')
+        rows.append(vals)
     poses = np.tile(np.eye(4), (len(rows), 1, 1))
     if rows:
         poses[:, :3, :] = np.asarray(rows).reshape(-1, 3, 4)
     return poses
 
 
-def read_calib(path: str) -> dict:
+def read_calib(path: str, backend_args: Optional[dict] = None) -> dict:
     """Read ``calib.txt`` into ``{name: (3, 4) or (4, 4) array}``.
 
     ``Tr`` (velodyne → camera 0) is returned as a 4x4 matrix.
+
+    Raises:
+        SSCDataError: missing file, a matrix without exactly 12 numbers, or
+            a non-numeric / non-finite value (file and line named).
     """
     calib = {}
-    with open(path, encoding='utf-8') as f:
-        for lineno, line in enumerate(f, 1):
-            if ':' not in line:
-                continue
-            key, vals = line.split(':', 1)
-            try:
-                mat = np.array([float(v) for v in vals.split()])
-            except ValueError as e:
-                raise SSCDataError(f'{path}:{lineno}: {e}') from e
-            if mat.size != 12:
-                raise SSCDataError(f'{path}:{lineno}: {key} has {mat.size} '
-                                   'values, expected 12')
-            mat = mat.reshape(3, 4)
-            if key.strip() == 'Tr':
-                mat = np.vstack([mat, [0, 0, 0, 1]])
-            calib[key.strip()] = mat
+    for lineno, line in _text_lines(path, backend_args):
+        if ':' not in line:
+            continue
+        key, vals = line.split(':', 1)
+        key = key.strip()
+        mat = _numbers(path, lineno, f'{key}: ', vals)
+        if mat.size != 12:
+            raise SSCDataError(f'{path}:{lineno}: {key} has {mat.size} '
+                               'values, expected 12')
+        mat = mat.reshape(3, 4)
+        if key == 'Tr':
+            mat = np.vstack([mat, [0, 0, 0, 1]])
+        calib[key] = mat
     return calib

@@ -121,3 +121,65 @@ def test_poses_and_calib(tmp_path, real_root):
     bad.write_text('1 2 3\n')
     with pytest.raises(SSCDataError, match='poses.txt:1'):
         read_poses(str(bad))
+
+
+@pytest.mark.parametrize('text, msg', [
+    ('1 0 0 0 0 1 0 0 0 0 1 x\n', r'poses\.txt:1: could not convert'),
+    ('1 0 0 0 0 1 0 0 0 0 1 0\n1 0 0 0 0 1 0 0 0 0 1 nan\n',
+     r'poses\.txt:2: non-finite value'),
+    ('1 0 0 0 0 1 0 0 0 0 1\n', r'poses\.txt:1: expected 12 numbers, got 11'),
+])
+def test_poses_bad_lines_name_file_and_line(tmp_path, text, msg):
+    bad = tmp_path / 'poses.txt'
+    bad.write_text(text)
+    with pytest.raises(SSCDataError, match=msg):
+        read_poses(str(bad))
+
+
+def test_poses_and_calib_missing_or_bad(tmp_path):
+    with pytest.raises(SSCDataError, match=r'none\.txt: file not found'):
+        read_poses(str(tmp_path / 'none.txt'))
+    with pytest.raises(SSCDataError, match=r'none\.txt: file not found'):
+        read_calib(str(tmp_path / 'none.txt'))
+    bad = tmp_path / 'calib.txt'
+    bad.write_text('P0: 1 2 3\n')
+    with pytest.raises(SSCDataError, match=r'calib\.txt:1: P0 has 3 values'):
+        read_calib(str(bad))
+    bad.write_text('Tr: 1 0 0 0 0 1 0 0 0 0 1 inf\n')
+    with pytest.raises(SSCDataError, match=r'calib\.txt:1: Tr: non-finite'):
+        read_calib(str(bad))
+    bad.write_bytes(b'\xff\xfe\x00')
+    with pytest.raises(SSCDataError, match=r'calib\.txt: not a text file'):
+        read_calib(str(bad))
+
+
+def test_check_file_size_matches_the_readers(tmp_path):
+    from sscp_plugin.fileio.semantickitti import (check_file_size,
+                                                  scan_num_points)
+    scan = tmp_path / 's.bin'
+    scan.write_bytes(b'\0' * 48)
+    assert check_file_size(str(scan), 'scan') == 48
+    assert scan_num_points(str(scan)) == 3
+    lab = tmp_path / 's.label'
+    lab.write_bytes(b'\0' * 8)
+    cases = [
+        (str(scan), dict(fmt='point_labels', num_points=5), read_point_labels,
+         dict(num_points=5), '12 labels for a scan of 5 points'),
+        (str(lab), dict(fmt='voxel_mask'), read_voxel_mask, {},
+         'packed voxel file has 8 bytes, expected 262144'),
+        (str(lab), dict(fmt='voxel_labels', dims=(2, 2, 2)),
+         read_voxel_labels, dict(dims=(2, 2, 2)),
+         'voxel label file has 8 bytes, expected 16'),
+    ]
+    for path, kw, reader, rkw, msg in cases:
+        with pytest.raises(SSCDataError, match=msg):
+            check_file_size(path, **kw)
+        with pytest.raises(SSCDataError, match=msg):
+            reader(path, **rkw)
+    scan.write_bytes(b'\0' * 17)
+    with pytest.raises(SSCDataError, match='not a multiple of 16'):
+        scan_num_points(str(scan))
+    with pytest.raises(SSCDataError, match='file not found'):
+        check_file_size(str(tmp_path / 'none.bin'), 'scan')
+    with pytest.raises(ValueError, match="unknown file format 'velodyne'"):
+        check_file_size(str(lab), 'velodyne')
