@@ -12,11 +12,12 @@ import sscp_plugin  # noqa: F401
 from sscp_plugin import registry as R
 from sscp_plugin.utils import register_all_modules
 
+# tests/test_configs/<this file> -> the repository root
 REPO = osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__))))
 CONFIG_DIR = osp.join(REPO, 'configs')
+# configs/studies/ holds study specs for tools/study.py, not training configs
 CONFIGS = sorted(p for p in glob.glob(osp.join(CONFIG_DIR, '*', '*.py'))
-                 if '_base_' not in p
-                 and not osp.basename(p).startswith('study_'))  # study specs
+                 if osp.basename(osp.dirname(p)) not in ('_base_', 'studies'))
 PAPER_CONFIGS = [p for p in CONFIGS if '/demo/' not in p]
 DEMO_CONFIGS = [p for p in CONFIGS if '/demo/' in p]
 NAME_RE = re.compile(r'^(?P<model>lmscnet-ss|semcity-ae|ssa-sc|js3c-net)_'
@@ -263,3 +264,30 @@ def test_readme_maps_every_config():
         assert rel(path) in readme, f'{rel(path)} missing in configs/README.md'
     for link in re.findall(r'\]\(([^)]+\.py)\)', readme):
         assert osp.isfile(osp.join(CONFIG_DIR, link)), link
+
+
+def test_study_specs_live_in_studies():
+    """Study specs sit in configs/studies/ and name training configs."""
+    specs = glob.glob(osp.join(CONFIG_DIR, '**', 'study_*.py'), recursive=True)
+    assert specs
+    for path in specs:
+        assert osp.dirname(path) == osp.join(CONFIG_DIR, 'studies'), path
+    for path in glob.glob(osp.join(CONFIG_DIR, 'studies', '*.py')):
+        study = Config.fromfile(path).study
+        for row in study.rows:
+            assert osp.join(REPO, row.config) in CONFIGS, (rel(path), row)
+
+
+def test_prior_steps_are_written_once():
+    """One home for the priors: every config derives its prior steps (and
+    their delta / safety margin) from semantickitti_ssc.py's."""
+    text = {}
+    for path in glob.glob(osp.join(CONFIG_DIR, '**', '*.py'), recursive=True):
+        with open(path, encoding='utf-8') as f:
+            text[rel(path)] = f.read()
+    for step in ("type='LoadPseudoLabels'", "type='RaycastVisibility'",
+                 "type='BuildPriorTensor'", 'delta=', 'safety_margin='):
+        homes = [name for name, src in text.items() if step in src]
+        assert homes == ['_base_/datasets/semantickitti_ssc.py'], (step,
+                                                                   homes)
+        assert text[homes[0]].count(step) == 1, step

@@ -3,11 +3,11 @@
 # paper's Table 2 that fit a CPU budget -- on the built-in synthetic demo
 # data (data/sscp_demo), each with the main job's schedule (60 epochs x 12
 # steps, ~7 min per row on 2 CPU cores; about 21 min in all).
-#   python tools/study.py configs/demo/study_demo.py
+#   python tools/study.py configs/studies/study_demo.py
 # writes work_dirs/study_demo/{study.md,study.csv,teaser.png}. The numbers
 # are demo numbers (synthetic scenes, a few frames), NOT SemanticKITTI ones.
 # A quick end-to-end check of the machinery (minutes, not a result):
-#   python tools/study.py configs/demo/study_demo.py \
+#   python tools/study.py configs/studies/study_demo.py \
 #       --work-root /tmp/study_quick --cfg-options train_cfg.max_epochs=1 \
 #       train_dataloader.dataset.max_frames=4 \
 #       val_dataloader.dataset.max_frames=2

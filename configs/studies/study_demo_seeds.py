@@ -3,7 +3,7 @@
 # seeds each (randomness.seed = 0, 1, 2), the main job's schedule. Single
 # demo runs swing by several mIoU; the mean and the paired per-seed gap are
 # what the README reports.
-#   python tools/study.py configs/demo/study_demo_seeds.py --jobs 2
+#   python tools/study.py configs/studies/study_demo_seeds.py --jobs 2
 # (two rows at a time, one thread each: ~30 min on 2 CPU cores) writes
 # work_dirs/study_demo_seeds/{study.md,study.csv,teaser.png}. Demo numbers
 # (synthetic scenes, a few frames), NOT SemanticKITTI ones.
