@@ -1,6 +1,12 @@
 """tools/train.py and tools/test.py: arguments, config handling, and a real
 run (train -> resume -> test with submission) from another working directory
-on a toy model/dataset, so it needs none of the heavy components."""
+on a toy model/dataset, so it needs none of the heavy components.
+
+The scripts are thin wrappers of :mod:`sscp_plugin.cli.train` and
+:mod:`sscp_plugin.cli.test`; the in-process tests use those modules (their
+globals are what ``monkeypatch`` must replace), the real runs the scripts.
+"""
+import importlib
 import os
 import os.path as osp
 
@@ -15,12 +21,20 @@ from tests.test_tools.toy_plugin import load_tool, run_tool, write_toy_files
 
 @pytest.fixture(scope='module')
 def train_tool():
-    return load_tool('train')
+    return importlib.import_module('sscp_plugin.cli.train')
 
 
 @pytest.fixture(scope='module')
 def test_tool():
-    return load_tool('test')
+    return importlib.import_module('sscp_plugin.cli.test')
+
+
+@pytest.mark.parametrize('name', ['train', 'test'])
+def test_scripts_wrap_the_package_tools(name):
+    script = load_tool(name)
+    impl = importlib.import_module(f'sscp_plugin.cli.{name}')
+    for attr in ('main', 'parse_args', 'setup_cfg', 'build_runner'):
+        assert getattr(script, attr) is getattr(impl, attr)
 
 
 @pytest.fixture(autouse=True)

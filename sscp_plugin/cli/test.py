@@ -1,0 +1,177 @@
+"""Evaluate an SSC checkpoint with mmengine's Runner (and write submissions).
+
+Usage (``sscp-test`` is the installed console script; ``python
+tools/test.py`` and ``python -m sscp_plugin.cli.test`` are the same)::
+
+    sscp-test CONFIG CHECKPOINT [--work-dir DIR]
+        [--submission-dir DIR] [--show-dir DIR [--show-interval N]]
+        [--cfg-options KEY=VALUE ...]
+        [--launcher none|pytorch|slurm|mpi]
+
+``CONFIG`` resolves like ``sscp-train``'s (the current directory first,
+then the project's config tree, :mod:`sscp_plugin.cli.configs`).
+``--submission-dir DIR`` writes every prediction as
+``DIR/sequences/XX/predictions/NNNNNN.label`` (uint16 raw ids), the layout of
+the official evaluator and benchmark server. On the test split (no labels;
+``--cfg-options test_dataloader.dataset.split=test``) the metric only writes
+and says that no labels were available. ``--show-dir DIR`` saves a picture
+per sample (``DIR/08_000000.png``: scan | prior | prediction | GT; open3d
+offscreen, or the matplotlib bird's-eye view without a renderer). Multi-GPU:
+``tools/dist_test.sh CONFIG CHECKPOINT GPUS [args]``.
+"""
+import argparse
+import os
+import os.path as osp
+from typing import List, Optional
+
+from mmengine.config import Config, DictAction
+from mmengine.logging import print_log
+from mmengine.registry import RUNNERS
+from mmengine.runner import Runner
+
+from sscp_plugin.cli.configs import resolve_config
+from sscp_plugin.utils import (apply_checkpoint_cfg, prepare_demo_data,
+                               registry_hint, setup_cpu_distributed)
+
+METRIC_TYPES = ('SSCMetric', 'sscp.SSCMetric')
+VIS_HOOK_TYPES = ('SSCVisualizationHook', 'sscp.SSCVisualizationHook')
+
+
+def parse_args(argv: Optional[List[str]] = None) -> argparse.Namespace:
+    """Parse the command line (``argv`` defaults to ``sys.argv[1:]``)."""
+    parser = argparse.ArgumentParser(description='Test (and evaluate) an '
+                                     'SSC model')
+    parser.add_argument('config', help='test config file path')
+    parser.add_argument('checkpoint', help='checkpoint file')
+    parser.add_argument('--work-dir', help='the dir to save logs and metrics')
+    parser.add_argument(
+        '--submission-dir',
+        help='write predictions as DIR/sequences/XX/predictions/NNNNNN.label '
+        '(uint16 raw ids, official SemanticKITTI layout)')
+    parser.add_argument(
+        '--show-dir',
+        help='save a picture (scan | prior | prediction | GT) of every test '
+        'sample to DIR/<seq>_<frame>.png (SSCVisualizationHook)')
+    parser.add_argument('--show-interval', type=int, default=1,
+                        help='with --show-dir: draw every N-th sample')
+    parser.add_argument(
+        '--cfg-options', nargs='+', action=DictAction,
+        help='override config settings, KEY=VALUE pairs (xxx=yyy)')
+    parser.add_argument('--launcher', choices=['none', 'pytorch', 'slurm',
+                                               'mpi'], default='none',
+                        help='job launcher')
+    parser.add_argument('--local_rank', '--local-rank', type=int, default=0)
+    args = parser.parse_args(argv)
+    if 'LOCAL_RANK' not in os.environ:
+        os.environ['LOCAL_RANK'] = str(args.local_rank)
+    return args
+
+
+def default_work_dir(config: str) -> str:
+    """``./work_dirs/<config stem>`` (relative to the current directory)."""
+    return osp.join('./work_dirs', osp.splitext(osp.basename(config))[0])
+
+
+def _set_submission_dir(cfg: Config, out_dir: str) -> None:
+    """Point every SSCMetric of ``test_evaluator`` at ``out_dir`` (adding
+    one if the evaluator has none)."""
+    evaluator = cfg.get('test_evaluator', None)
+    if evaluator is None:
+        cfg.test_evaluator = dict(type='SSCMetric', submission_dir=out_dir)
+        return
+    if isinstance(evaluator, (list, tuple)):
+        metrics = list(evaluator)
+    elif 'metrics' in evaluator:  # dict(type='Evaluator', metrics=...)
+        metrics = evaluator['metrics']
+        metrics = metrics if isinstance(metrics, (list, tuple)) else [metrics]
+    else:
+        metrics = [evaluator]
+    found = False
+    for metric in metrics:
+        if metric.get('type') in METRIC_TYPES:
+            metric['submission_dir'] = out_dir
+            found = True
+    if not found:
+        extra = dict(type='SSCMetric', submission_dir=out_dir)
+        if isinstance(evaluator, (list, tuple)):
+            cfg.test_evaluator = list(evaluator) + [extra]
+        elif 'metrics' in evaluator:
+            evaluator['metrics'] = metrics + [extra]
+        else:
+            cfg.test_evaluator = [evaluator, extra]
+
+
+def _set_show_dir(cfg: Config, out_dir: str, interval: int = 1) -> None:
+    """Point the config's SSCVisualizationHook at ``out_dir`` (adding one
+    to ``custom_hooks`` if it has none)."""
+    hooks = list(cfg.get('custom_hooks', None) or [])
+    found = [h for h in hooks if h.get('type') in VIS_HOOK_TYPES]
+    for hook in found:
+        hook['out_dir'] = out_dir
+        hook['interval'] = interval
+    if not found:
+        hooks.append(dict(type='SSCVisualizationHook', out_dir=out_dir,
+                          interval=interval))
+    cfg.custom_hooks = hooks
+    print_log(f'--show-dir: SSCVisualizationHook writes pictures (every '
+              f'{interval} sample(s)) to {out_dir}', logger='current')
+
+
+def setup_cfg(args: argparse.Namespace) -> Config:
+    """Load the config and apply the command-line options.
+
+    Args:
+        args: Parsed arguments (:func:`parse_args`).
+
+    Returns:
+        Config: ready for ``Runner.from_cfg``.
+    """
+    cfg = Config.fromfile(resolve_config(args.config))
+    cfg.launcher = args.launcher
+    if args.cfg_options is not None:
+        cfg.merge_from_dict(args.cfg_options)
+
+    if args.work_dir is not None:
+        cfg.work_dir = args.work_dir
+    elif cfg.get('work_dir', None) is None:
+        cfg.work_dir = default_work_dir(args.config)
+
+    cfg.load_from = args.checkpoint
+    cfg.resume = False
+    if args.submission_dir:
+        _set_submission_dir(cfg, args.submission_dir)
+    if args.show_dir:
+        _set_show_dir(cfg, args.show_dir, args.show_interval)
+    return cfg
+
+
+def build_runner(cfg: Config) -> Runner:
+    """``Runner.from_cfg`` (or ``RUNNERS.build`` with ``runner_type``)."""
+    with registry_hint():
+        if 'runner_type' not in cfg:
+            return Runner.from_cfg(cfg)
+        return RUNNERS.build(cfg)
+
+
+def main(argv: Optional[List[str]] = None) -> dict:
+    """Entry point; returns the test metrics."""
+    args = parse_args(argv)
+    cfg = setup_cfg(args)
+    apply_checkpoint_cfg(cfg)
+    setup_cpu_distributed(cfg)  # --launcher pytorch without CUDA: gloo
+    prepare_demo_data(cfg)
+    runner = build_runner(cfg)
+    with registry_hint():  # the test loop and dataset are built lazily
+        return runner.test()
+
+
+def console_main() -> int:
+    """The ``sscp-test`` console script: :func:`main` with an exit code
+    (a console script exits with what it returns, and the metrics dict is
+    not one)."""
+    main()
+    return 0
+
+
+if __name__ == '__main__':
+    main()

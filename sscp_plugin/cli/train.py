@@ -1,0 +1,167 @@
+"""Train an SSC model with mmengine's Runner.
+
+Usage (``sscp-train`` is the installed console script; ``python
+tools/train.py`` and ``python -m sscp_plugin.cli.train`` are the same)::
+
+    sscp-train CONFIG [--work-dir DIR] [--amp] [--resume [PATH]]
+        [--auto-scale-lr] [--cfg-options KEY=VALUE ...]
+        [--launcher none|pytorch|slurm|mpi]
+
+``CONFIG`` is a path relative to the current directory, or else to the
+project's config tree (packaged with a wheel install, see
+:mod:`sscp_plugin.cli.configs`): ``configs/demo/lmscnet-ss_prior_demo.py``
+and ``demo/lmscnet-ss_prior_demo.py`` work from any directory.
+
+The work dir defaults to ``./work_dirs/<config stem>`` (CLI > config >
+default). ``--resume`` without a path resumes from the latest checkpoint of
+the work dir; with a path, from that file. A config with a top-level
+``demo_data = dict(root=...)`` generates the built-in demo dataset first if
+it is missing. Multi-GPU: ``tools/dist_train.sh CONFIG GPUS [args]``
+(torchrun; on a machine without CUDA the ranks use gloo on the CPU), or
+``torchrun --nproc_per_node GPUS -m sscp_plugin.cli.train CONFIG --launcher
+pytorch``; SLURM: ``srun ... sscp-train CONFIG --launcher slurm``.
+
+Every run gets :class:`sscp_plugin.engine.EpochSeedHook` (unless the config
+lists it or sets ``reseed_every_epoch = False``): ``random``/``np.random``/
+torch are reseeded from ``(seed, epoch, rank)`` at each epoch start, so a run
+resumed from an epoch checkpoint draws the same augmentations as an
+uninterrupted one.
+"""
+import argparse
+import logging
+import os
+import os.path as osp
+from typing import List, Optional
+
+from mmengine.config import Config, DictAction
+from mmengine.device import get_device
+from mmengine.logging import print_log
+from mmengine.registry import RUNNERS
+from mmengine.runner import Runner
+
+from sscp_plugin.cli.configs import resolve_config
+from sscp_plugin.utils import (add_epoch_seed_hook, apply_checkpoint_cfg,
+                               prepare_demo_data, registry_hint,
+                               setup_cpu_distributed)
+
+
+def parse_args(argv: Optional[List[str]] = None) -> argparse.Namespace:
+    """Parse the command line (``argv`` defaults to ``sys.argv[1:]``)."""
+    parser = argparse.ArgumentParser(description='Train an SSC model')
+    parser.add_argument('config', help='train config file path')
+    parser.add_argument('--work-dir', help='the dir to save logs and models')
+    parser.add_argument('--amp', action='store_true', default=False,
+                        help='enable automatic mixed precision training')
+    parser.add_argument('--auto-scale-lr', action='store_true',
+                        help='scale the lr by the real batch size '
+                        '(auto_scale_lr.base_batch_size in the config)')
+    parser.add_argument(
+        '--resume', nargs='?', type=str, const='auto',
+        help='resume from the given checkpoint; without a path, from the '
+        'latest checkpoint in the work dir')
+    parser.add_argument(
+        '--cfg-options', nargs='+', action=DictAction,
+        help='override config settings, KEY=VALUE pairs (xxx=yyy); lists as '
+        'KEY=[a,b] or KEY=a,b, nested lists/tuples as KEY="[(a,b),(c,d)]"')
+    parser.add_argument('--launcher', choices=['none', 'pytorch', 'slurm',
+                                               'mpi'], default='none',
+                        help='job launcher')
+    # torch.distributed.launch passes --local-rank (torchrun sets LOCAL_RANK)
+    parser.add_argument('--local_rank', '--local-rank', type=int, default=0)
+    args = parser.parse_args(argv)
+    if 'LOCAL_RANK' not in os.environ:
+        os.environ['LOCAL_RANK'] = str(args.local_rank)
+    return args
+
+
+def default_work_dir(config: str) -> str:
+    """``./work_dirs/<config stem>`` (relative to the current directory)."""
+    return osp.join('./work_dirs', osp.splitext(osp.basename(config))[0])
+
+
+def setup_cfg(args: argparse.Namespace) -> Config:
+    """Load the config and apply the command-line options.
+
+    Args:
+        args: Parsed arguments (:func:`parse_args`).
+
+    Returns:
+        Config: ready for ``Runner.from_cfg``.
+    """
+    cfg = Config.fromfile(resolve_config(args.config))
+    cfg.launcher = args.launcher
+    if args.cfg_options is not None:
+        cfg.merge_from_dict(args.cfg_options)
+
+    if args.work_dir is not None:
+        cfg.work_dir = args.work_dir
+    elif cfg.get('work_dir', None) is None:
+        cfg.work_dir = default_work_dir(args.config)
+
+    if args.amp:
+        if get_device() == 'cpu':
+            raise ValueError('--amp needs an accelerator: mmengine\'s '
+                             'AmpOptimWrapper supports CUDA/NPU/MLU/MUSA '
+                             'only; drop --amp to train on the CPU')
+        optim_wrapper = cfg.optim_wrapper.get('type', 'OptimWrapper')
+        if optim_wrapper == 'AmpOptimWrapper':
+            print_log('AMP training is already enabled in the config.',
+                      logger='current', level=logging.WARNING)
+        else:
+            if optim_wrapper != 'OptimWrapper':
+                raise ValueError('--amp only supports `OptimWrapper`, the '
+                                 f'config uses {optim_wrapper!r}')
+            cfg.optim_wrapper.type = 'AmpOptimWrapper'
+            cfg.optim_wrapper.loss_scale = 'dynamic'
+
+    if args.auto_scale_lr:
+        if ('auto_scale_lr' in cfg and 'base_batch_size' in cfg.auto_scale_lr):
+            cfg.auto_scale_lr.enable = True
+        else:
+            raise RuntimeError('--auto-scale-lr needs `auto_scale_lr = '
+                               'dict(enable=False, base_batch_size=N)` in the '
+                               'config')
+
+    if args.resume == 'auto':
+        cfg.resume = True
+        cfg.load_from = None
+    elif args.resume is not None:
+        cfg.resume = True
+        cfg.load_from = args.resume
+    # per-epoch reseeding: a resumed run draws the same augmentations as an
+    # uninterrupted one (opt out: --cfg-options reseed_every_epoch=False)
+    add_epoch_seed_hook(cfg)
+    return cfg
+
+
+def build_runner(cfg: Config) -> Runner:
+    """``Runner.from_cfg`` (or ``RUNNERS.build`` with ``runner_type``)."""
+    with registry_hint():
+        if 'runner_type' not in cfg:
+            return Runner.from_cfg(cfg)
+        return RUNNERS.build(cfg)
+
+
+def main(argv: Optional[List[str]] = None) -> Runner:
+    """Entry point; returns the runner after training."""
+    args = parse_args(argv)
+    cfg = setup_cfg(args)
+    apply_checkpoint_cfg(cfg)
+    setup_cpu_distributed(cfg)  # --launcher pytorch|slurm without CUDA: gloo
+    prepare_demo_data(cfg)
+    runner = build_runner(cfg)
+    with registry_hint():  # datasets and loops are built lazily in train()
+        runner.train()
+    return runner
+
+
+def console_main() -> int:
+    """The ``sscp-train`` console script: :func:`main` with an exit code
+    (a console script exits with what it returns, and a Runner is not
+    one)."""
+    main()
+    return 0
+
+
+if __name__ == '__main__':
+    main()
