@@ -32,8 +32,7 @@ import torch
 from mmengine.dataset import pseudo_collate
 
 from sscp_plugin.core.grid import SEMANTIC_KITTI_GRID
-from sscp_plugin.models.js3cnet import JS3CNet
-from sscp_plugin.models.ssasc import SSASC
+from sscp_plugin.models import JS3CNet, SSASC
 from sscp_plugin.structures import SSCDataSample
 
 from bench_models import time_model  # same directory (benchmarks/)

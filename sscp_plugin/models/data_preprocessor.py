@@ -15,10 +15,14 @@ batch in any of the shapes mmengine's collate functions produce:
 
 It moves the (small, uint8) prior to the model's device first and only then
 expands it, so the float one-hot volume never crosses the PCIe bus.
+
+The frames are trusted to be what :class:`PackSSCInputs` produces (that
+transform validates each field); this module checks what spans frames or
+meets the model: the number of states, state ids, and shapes that differ
+within a batch.
 """
 from typing import Any, Dict, List, Mapping, Optional, Sequence, Union
 
-import numpy as np
 import torch
 from mmengine.dataset import pseudo_collate
 from mmengine.model import BaseDataPreprocessor
@@ -63,21 +67,17 @@ def one_hot_prior(prior: torch.Tensor, num_states: int,
                 f'but num_states={num_states} (valid ids 0..'
                 f'{num_states - 1}); the prior encoding and num_states '
                 'disagree')
+    return _scatter_one_hot(index, num_states, dtype)
+
+
+def _scatter_one_hot(index: torch.Tensor, num_states: int,
+                     dtype: torch.dtype = torch.float32) -> torch.Tensor:
+    """:func:`one_hot_prior` of state ids known to lie in ``[0, S)``."""
     # scatter straight into the float result: F.one_hot would materialise
     # an int64 [B, X, Y, Z, S] volume (8x the memory) first.
     out = torch.zeros((index.shape[0], num_states) + tuple(index.shape[1:]),
                       dtype=dtype, device=index.device)
-    return out.scatter_(1, index.unsqueeze(1), 1)
-
-
-def _to_tensor(value: Any, what: str) -> torch.Tensor:
-    """A tensor or numpy array as a tensor; anything else is an error."""
-    if isinstance(value, torch.Tensor):
-        return value
-    if isinstance(value, np.ndarray):
-        return torch.from_numpy(np.ascontiguousarray(value))
-    raise TypeError(f'SSCDataPreprocessor: {what} must be a torch.Tensor or '
-                    f'numpy array, got {type(value).__name__}')
+    return out.scatter_(1, index.long().unsqueeze(1), 1)
 
 
 def _sample_name(samples: Optional[Sequence], i: int) -> str:
@@ -133,12 +133,9 @@ class SSCDataPreprocessor(BaseDataPreprocessor):
                  num_states: Optional[int] = None,
                  non_blocking: bool = False) -> None:
         super().__init__(non_blocking=non_blocking)
-        if num_states is not None and (not isinstance(num_states, int)
-                                       or num_states < 2):
-            raise ValueError(f'SSCDataPreprocessor: num_states must be an '
-                             f'int >= 2 or None, got {num_states!r}')
         self.one_hot = bool(one_hot)
-        self.num_states = num_states
+        # validated where the config enters (BaseSSCModel, which fills it in)
+        self.num_states = None if num_states is None else int(num_states)
 
     # ------------------------------------------------------------------ #
     def _normalise(self, data: Union[dict, list, tuple]) -> dict:
@@ -174,41 +171,30 @@ class SSCDataPreprocessor(BaseDataPreprocessor):
 
     def _stack_prior(self, prior: Any,
                      samples: Optional[List]) -> torch.Tensor:
-        """Per-frame ``[X, Y, Z]`` priors (or a batch) → ``[B, X, Y, Z]``."""
+        """Per-frame ``[X, Y, Z]`` priors (or a batch) → ``[B, X, Y, Z]``.
+
+        The frames are what :class:`~sscp_plugin.datasets.PackSSCInputs`
+        made (uint8 ``[X, Y, Z]`` index grids); only what spans frames is
+        checked here.
+        """
         if prior is None:
             raise KeyError("SSCDataPreprocessor: inputs have no 'prior' "
                            '(the pack transform must put the index-encoded '
                            'prior volume under inputs.prior)')
         if isinstance(prior, (list, tuple)):
-            items = []
             for i, p in enumerate(prior):
                 if p is None:
                     raise KeyError(f"SSCDataPreprocessor: "
                                    f"{_sample_name(samples, i)} has no "
                                    "'prior'")
-                t = _to_tensor(p, f'prior of {_sample_name(samples, i)}')
-                if t.dim() != 3:
-                    raise ValueError(
-                        f'SSCDataPreprocessor: prior of '
-                        f'{_sample_name(samples, i)} must be [X, Y, Z], got '
-                        f'shape {tuple(t.shape)}')
-                items.append(t)
+            items = [torch.as_tensor(p) for p in prior]
             shapes = {tuple(t.shape) for t in items}
             if len(shapes) != 1:
                 raise ValueError('SSCDataPreprocessor: priors of one batch '
                                  f'have different shapes {sorted(shapes)}')
-            prior = torch.stack(items)
-        else:
-            prior = _to_tensor(prior, 'prior')
-            if prior.dim() == 3:
-                prior = prior[None]
-            if prior.dim() != 4:
-                raise ValueError('SSCDataPreprocessor: a stacked prior must '
-                                 f'be [B, X, Y, Z], got {tuple(prior.shape)}')
-        if prior.is_floating_point() or prior.dtype == torch.bool:
-            raise TypeError('SSCDataPreprocessor: the prior must hold '
-                            f'integer state ids, got dtype {prior.dtype}')
-        return prior
+            return torch.stack(items)
+        prior = torch.as_tensor(prior)
+        return prior[None] if prior.dim() == 3 else prior
 
     def _resolve_num_states(self, samples: Optional[List],
                             prior: torch.Tensor) -> int:
@@ -269,26 +255,14 @@ class SSCDataPreprocessor(BaseDataPreprocessor):
         num_states = self._resolve_num_states(samples, prior)
         prior_index = prior.to(self.device, non_blocking=self._non_blocking)
         out_inputs = dict(prior_index=prior_index)
-        out_inputs['prior'] = (one_hot_prior(prior_index, num_states)
+        # ids were checked against num_states above
+        out_inputs['prior'] = (_scatter_one_hot(prior_index, num_states)
                                if self.one_hot else prior_index)
-        points = inputs.get('points')
-        if points is not None:
-            if isinstance(points, (list, tuple)):
-                points = [None if p is None else
-                          _to_tensor(p, 'points').to(self.device)
-                          for p in points]
-            else:
-                points = _to_tensor(points, 'points').to(self.device)
-            out_inputs['points'] = points
-        for key, value in inputs.items():  # anything else: just cast
-            if key not in ('prior', 'points'):
+        for key, value in inputs.items():  # points etc.: just cast
+            if key != 'prior':
                 out_inputs.setdefault(key, self.cast_data(value))
         if samples is not None:
             samples = [self.cast_data(s) for s in samples]
-            if len(samples) != prior.shape[0]:
-                raise ValueError(
-                    f'SSCDataPreprocessor: {prior.shape[0]} priors but '
-                    f'{len(samples)} data samples in the batch')
         return dict(inputs=out_inputs, data_samples=samples)
 
     def __repr__(self) -> str:

@@ -27,7 +27,6 @@ import torch.nn.functional as F
 
 from ..core.class_frequencies import class_weights as _resolve_weights
 from ..core.label_map import IGNORE_INDEX
-from ..registry import MODELS
 
 __all__ = [
     'weighted_cross_entropy', 'lovasz_softmax', 'lovasz_softmax_flat',
@@ -212,7 +211,6 @@ def lovasz_softmax(probs: torch.Tensor, labels: torch.Tensor,
                                empty_index)
 
 
-@MODELS.register_module()
 class SSCCrossEntropyLoss(nn.Module):
     """Class-weighted CE over SSC voxels, ignoring 255.
 
@@ -246,7 +244,6 @@ class SSCCrossEntropyLoss(nn.Module):
             logits, target, self.class_weight, self.ignore_index)
 
 
-@MODELS.register_module()
 class LovaszSoftmaxLoss(nn.Module):
     """Lovász-softmax on logits (softmax applied here).
 

@@ -5,7 +5,8 @@ prior ``[B, X, Y, Z]`` (index) or ``[B, S, X, Y, Z]`` (one-hot), the targets
 ``gt_ssc`` ``[X, Y, Z]`` per data sample, the logits ``[B, C, X, Y, Z]`` of
 ``mode='tensor'`` and the ``pred_ssc`` ``[X, Y, Z]`` of ``mode='predict'``.
 A backbone's own layout (LMSCNet's BEV with height channels, SemCity's
-queries) is dealt with inside its wrapper only.
+queries) is dealt with inside its wrapper only. :class:`GridSSCModel` adds
+the metric voxel grid of the models that read the raw scan.
 """
 from abc import abstractmethod
 from typing import Dict, List, Optional, Sequence, Union
@@ -15,12 +16,14 @@ import torch
 import torch.nn as nn
 from mmengine.model import BaseModel
 
+from ..core.grid import VoxelGrid
 from ..core.label_map import IGNORE_INDEX
 from ..registry import MODELS, build_in_scope
 from ..structures import SSCDataSample
 from .data_preprocessor import SSCDataPreprocessor, one_hot_prior
+from .utils import grid_of_batch
 
-__all__ = ['BaseSSCModel']
+__all__ = ['BaseSSCModel', 'GridSSCModel']
 
 _PREPROCESSOR_TYPES = ('SSCDataPreprocessor', 'sscp.SSCDataPreprocessor')
 
@@ -38,10 +41,12 @@ class BaseSSCModel(BaseModel):
       ``[X, Y, Z]`` (0 empty, 1..19) and its ``gt_ssc`` / metainfo kept;
     * ``'tensor'``: logits ``[B, num_classes, X, Y, Z]``.
 
-    The data preprocessor defaults to :class:`SSCDataPreprocessor` with this
-    model's ``num_states``; a config that sets a different
-    ``data_preprocessor.num_states`` is rejected here, and data encoded with
-    a different number of states is rejected by the preprocessor.
+    ``num_states`` is checked here, where the config enters, and only here:
+    the data preprocessor defaults to :class:`SSCDataPreprocessor` with this
+    model's ``num_states`` (a config that sets a different
+    ``data_preprocessor.num_states`` is rejected), and data encoded with a
+    different number of states is rejected by the preprocessor. Backbones
+    and the input helpers trust both.
 
     Args:
         num_states: Number S of prior states the input layer is built for
@@ -109,54 +114,22 @@ class BaseSSCModel(BaseModel):
         return build_in_scope(MODELS, cfg)
 
     # ------------------------------------------------------------------ #
-    # input helpers
+    # input helpers: ``inputs`` is what SSCDataPreprocessor made (it checked
+    # the states against num_states), so they are read, not re-validated.
     def _prior_index(self, inputs: dict) -> torch.Tensor:
         """The index-encoded prior ``[B, X, Y, Z]`` (long) from ``inputs``."""
-        name = type(self).__name__
-        index = inputs.get('prior_index')
-        if index is None:
-            prior = inputs.get('prior')
-            if prior is None:
-                raise KeyError(f"{name}: inputs have neither 'prior_index' "
-                               "nor 'prior'")
-            if prior.is_floating_point():
-                self._check_one_hot(prior)
-                index = prior.argmax(1)
-            else:
-                index = prior
-        if index.dim() != 4:
-            raise ValueError(f'{name}: expected a [B, X, Y, Z] prior, got '
-                             f'shape {tuple(index.shape)}')
-        index = index.long()
-        if index.numel() and int(index.max()) >= self.num_states:
-            raise ValueError(
-                f'{name}: the prior holds state id {int(index.max())} but the '
-                f'model was built with num_states={self.num_states}; set '
-                'model.num_states to the prior encoding\'s number of states')
-        return index
-
-    def _check_one_hot(self, prior: torch.Tensor) -> None:
-        if prior.dim() != 5 or prior.shape[1] != self.num_states:
-            raise ValueError(
-                f'{type(self).__name__}: expected a one-hot prior [B, '
-                f'{self.num_states}, X, Y, Z] (num_states={self.num_states}), '
-                f'got shape {tuple(prior.shape)}; set model.num_states to '
-                'the number of states the pipeline produces')
+        return inputs['prior_index'].long()
 
     def _prior_one_hot(self, inputs: dict) -> torch.Tensor:
         """The float one-hot prior ``[B, S, X, Y, Z]`` from ``inputs``."""
         prior = inputs.get('prior')
         if prior is not None and prior.is_floating_point():
-            self._check_one_hot(prior)
             return prior
-        return one_hot_prior(self._prior_index(inputs), self.num_states)
+        return one_hot_prior(inputs['prior_index'], self.num_states)
 
     @staticmethod
     def _grid_shape(inputs: dict) -> tuple:
-        t = inputs.get('prior_index')
-        if t is None:
-            t = inputs['prior']
-        return tuple(t.shape[-3:])
+        return tuple(inputs['prior_index'].shape[-3:])
 
     def _stack_targets(self, data_samples: Optional[Sequence],
                        shape: Sequence[int],
@@ -248,3 +221,55 @@ class BaseSSCModel(BaseModel):
         for sample, pred in zip(data_samples, labels):
             sample.pred_ssc = pred
         return list(data_samples)
+
+
+class GridSSCModel(BaseSSCModel):
+    """An SSC wrapper built for one metric voxel grid (SSA-SC, JS3C-Net).
+
+    These models voxelize the raw scan themselves, so they need the grid's
+    metric geometry, not only its dims. :meth:`forward` takes the batch's
+    grid from the data samples' ``z_offset`` metainfo (set by the dataset)
+    when present, else ``grid``; subclasses pass ``self._batch_grid`` to
+    their backbone.
+
+    Args:
+        num_states: See :class:`BaseSSCModel`.
+        num_classes: See :class:`BaseSSCModel`.
+        grid: Voxel grid (``VoxelGrid`` or a dict of its fields; default
+            the SemanticKITTI 256×256×32 grid at 0.2 m). Its dims must match
+            the prior's.
+        ignore_index: See :class:`BaseSSCModel`.
+        data_preprocessor: See :class:`BaseSSCModel`.
+        init_cfg: See :class:`BaseSSCModel`.
+    """
+
+    def __init__(self, num_states: int, num_classes: int = 20,
+                 grid: Union[None, dict, VoxelGrid] = None,
+                 ignore_index: int = IGNORE_INDEX,
+                 data_preprocessor: Optional[Union[dict, nn.Module]] = None,
+                 init_cfg: Optional[dict] = None) -> None:
+        super().__init__(num_states, num_classes, ignore_index,
+                         data_preprocessor, init_cfg)
+        self.grid = VoxelGrid.coerce(grid, type(self).__name__)
+        self._batch_grid: Optional[VoxelGrid] = None
+
+    def forward(self, inputs: dict,
+                data_samples: Optional[List[SSCDataSample]] = None,
+                mode: str = 'tensor'):
+        """See :meth:`BaseSSCModel.forward`; also picks the batch's grid
+        (``z_offset`` metainfo of ``data_samples``)."""
+        self._batch_grid = grid_of_batch(self.grid, data_samples,
+                                         type(self).__name__)
+        try:
+            return super().forward(inputs, data_samples, mode)
+        finally:
+            self._batch_grid = None
+
+    def _check_grid(self, inputs: dict) -> None:
+        """The prior grid must have the dims the layers were built for."""
+        shape = self._grid_shape(inputs)
+        if shape != tuple(self.grid.dims):
+            raise ValueError(
+                f'{type(self).__name__}: the model was built for a '
+                f'{self.grid.dims} grid (model.grid), but the prior grid is '
+                f'{shape}')

@@ -113,17 +113,17 @@ def test_other_bad_inputs():
         SSCDataPreprocessor()(pseudo_collate(frames))
     assert SSCDataPreprocessor(num_states=3)(pseudo_collate(frames))[
         'inputs']['prior'].shape[1] == 3
-    # missing prior / float prior / wrong rank
+    # missing prior, priors of different shapes (the per-frame dtype and
+    # rank are PackSSCInputs' contract, tested there)
     with pytest.raises(KeyError, match="no 'prior'"):
         SSCDataPreprocessor(num_states=3)(dict(inputs=dict(points=[None])))
-    with pytest.raises(TypeError, match='integer state ids'):
-        SSCDataPreprocessor(num_states=3)(
-            dict(inputs=dict(prior=[torch.zeros(DIMS)])))
-    with pytest.raises(ValueError, match=r'\[X, Y, Z\]'):
-        SSCDataPreprocessor(num_states=3)(
-            dict(inputs=dict(prior=[torch.zeros(2, 2, dtype=torch.uint8)])))
-    with pytest.raises(ValueError, match='num_states must be'):
-        SSCDataPreprocessor(num_states=1)
+    with pytest.raises(KeyError, match="sample 1 has no 'prior'"):
+        SSCDataPreprocessor(num_states=3)(dict(inputs=dict(
+            prior=[torch.zeros(DIMS, dtype=torch.uint8), None])))
+    with pytest.raises(ValueError, match='different shapes'):
+        SSCDataPreprocessor(num_states=3)(dict(inputs=dict(
+            prior=[torch.zeros(DIMS, dtype=torch.uint8),
+                   torch.zeros(2, 2, 2, dtype=torch.uint8)])))
 
 
 def test_one_hot_prior_function():

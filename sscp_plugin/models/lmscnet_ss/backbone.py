@@ -17,7 +17,6 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from ...registry import MODELS
 from ..layers.fast_conv import PhaseDilatedConv3d as Conv3d
 
 __all__ = ['LMSCNetSSBackbone', 'SegmentationHead3D']
@@ -60,14 +59,12 @@ class SegmentationHead3D(nn.Module):
         self.branches = nn.ModuleList()
         for d in dilations:
             self.branches.append(nn.Sequential(
-                Conv3d(planes, planes, 3, padding=d, dilation=d,
-                          bias=False),
+                Conv3d(planes, planes, 3, padding=d, dilation=d, bias=False),
                 nn.BatchNorm3d(planes), nn.ReLU(),
-                Conv3d(planes, planes, 3, padding=d, dilation=d,
-                          bias=False),
+                Conv3d(planes, planes, 3, padding=d, dilation=d, bias=False),
                 nn.BatchNorm3d(planes)))
         self.conv_classes = Conv3d(planes, num_classes, kernel_size=3,
-                                      padding=1)
+                                   padding=1)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """``[B, in, D0, D1, D2]`` → ``[B, num_classes, D0, D1, D2]``."""
@@ -78,7 +75,6 @@ class SegmentationHead3D(nn.Module):
         return self.conv_classes(F.relu(y + x))
 
 
-@MODELS.register_module()
 class LMSCNetSSBackbone(nn.Module):
     """LMSCNet-SS: BEV 2D U-Net + 3D segmentation head.
 

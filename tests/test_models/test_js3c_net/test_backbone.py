@@ -1,42 +1,16 @@
-"""Tests of JS3C-Net: ``sscp_plugin.models.backbones.js3cnet`` + wrapper."""
+"""JS3C-Net backbone: helpers, parameter counts, forward / backward."""
 import numpy as np
 import pytest
 import torch
-import torch.nn.functional as F
 
 pytest.importorskip('spconv.pytorch')
 
-from sscp_plugin.core.class_frequencies import (  # noqa: E402
-    JS3C_FREQUENCIES, JS3C_SEG_FREQUENCIES)
-from sscp_plugin.core.grid import VoxelGrid  # noqa: E402
-from sscp_plugin.models.backbones.js3cnet import (  # noqa: E402
-    JS3CNetBackbone, JS3CUncertaintyLoss, PixelShuffle3d, SparseUNet,
-    js3cnet_parameter_breakdown, knn_indices, pool_points_to_voxels,
-    pseudo_label_onehot)
+from sscp_plugin.models.js3c_net.backbone import (  # noqa: E402
+    JS3CNetBackbone, PixelShuffle3d, SparseUNet, js3cnet_parameter_breakdown,
+    knn_indices, pool_points_to_voxels, pseudo_label_onehot)
+from sscp_plugin.models.js3c_net.loss import JS3CUncertaintyLoss  # noqa: E402
 
-
-@pytest.fixture(autouse=True, scope='module')
-def _one_thread():
-    # the machine is shared: one intra-op thread is much faster under load
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
-
-
-def small_grid(dims=(32, 32, 16), z_offset=0) -> VoxelGrid:
-    return VoxelGrid(min_bound=(0.0, -dims[1] * 0.1, -2.0), voxel_size=0.2,
-                     dims=dims, z_offset=z_offset)
-
-
-def random_points(grid: VoxelGrid, n: int, seed: int,
-                  margin: float = 0.0) -> torch.Tensor:
-    g = torch.Generator().manual_seed(seed)
-    lo = torch.tensor(grid.min_bound) - margin
-    ext = torch.tensor(grid.dims, dtype=torch.float32) * grid.voxel_size \
-        + 2 * margin
-    xyz = lo + torch.rand(n, 3, generator=g) * ext
-    return torch.cat([xyz, torch.rand(n, 1, generator=g)], dim=1)
+from ._common import decoder_input, random_points, small_grid  # noqa: E402
 
 
 # --------------------------------------------------------------------------
@@ -215,47 +189,6 @@ def test_forward_backward_with_both_priors_and_the_loss():
     assert net.seg_net.unet.pre[6][0].conv1.weight.grad.abs().sum() > 0
 
 
-def test_uncertainty_loss_formula_and_class_weights():
-    torch.manual_seed(0)
-    loss_fn = JS3CUncertaintyLoss()
-    assert torch.all((loss_fn.sigma >= 0.2) & (loss_fn.sigma <= 1.0))
-    seg = torch.randn(30, 19)
-    seg_t = torch.randint(0, 19, (30,))
-    seg_t[:3] = 255
-    ssc = torch.randn(2, 20, 3, 3, 2)
-    ssc_t = torch.randint(0, 20, (2, 3, 3, 2))
-    ssc_t[0, 0] = 255
-    out = loss_fn(seg, seg_t, ssc, ssc_t)
-    w_seg = torch.tensor((JS3C_SEG_FREQUENCIES.max() / JS3C_SEG_FREQUENCIES)
-                         ** (1 / 3), dtype=torch.float32)
-    w_ssc = torch.tensor((JS3C_FREQUENCIES.max() / JS3C_FREQUENCIES)
-                         ** (1 / 3), dtype=torch.float32)
-    l_seg = F.cross_entropy(seg, seg_t, weight=w_seg, ignore_index=255)
-    l_ssc = F.cross_entropy(ssc, ssc_t, weight=w_ssc, ignore_index=255)
-    s1, s2 = loss_fn.sigma.detach()
-    expected = l_seg / s1 ** 2 + l_ssc / s2 ** 2 + 2 * torch.log(s1) \
-        + 2 * torch.log(s2)
-    torch.testing.assert_close(out['loss_seg'], l_seg)
-    torch.testing.assert_close(out['loss_ssc'], l_ssc)
-    torch.testing.assert_close(out['loss'].detach(), expected)
-    fixed = JS3CUncertaintyLoss(uncertainty=False)(seg, seg_t, ssc, ssc_t)
-    torch.testing.assert_close(fixed['loss'], 1.0 * l_seg + 0.8 * l_ssc)
-
-
-def _decoder_input(net, *args):
-    seen = {}
-    decoder = net.backbone.decoder if hasattr(net, 'backbone') \
-        else net.decoder
-    h = decoder.register_forward_pre_hook(
-        lambda m, a: seen.__setitem__('x', a[0].detach()))
-    try:
-        with torch.no_grad():
-            out = net(*args)
-    finally:
-        h.remove()
-    return seen['x'], out
-
-
 @pytest.mark.parametrize('z_offset', [0, 1])
 def test_point_voxel_features_land_in_the_grid_voxels(z_offset):
     """No "+1 on z" hack: the pooled features sit exactly in the voxels the
@@ -263,7 +196,7 @@ def test_point_voxel_features_land_in_the_grid_voxels(z_offset):
     grid = small_grid(z_offset=z_offset)
     net = JS3CNetBackbone(grid=grid).eval()
     pts = random_points(grid, 400, 3, margin=0.5)
-    x, _ = _decoder_input(net, [pts])
+    x, _ = decoder_input(net, [pts])
     assert x.shape == (1, 35) + grid.dims
     idx, keep = grid.points_to_voxels(pts.numpy())
     expected = np.zeros(grid.dims, dtype=bool)
@@ -280,7 +213,7 @@ def test_visibility_channel_and_pseudo_labels_reach_the_network():
     net = JS3CNetBackbone(grid=grid, pseudo_label_channels=20,
                   use_visibility=True).eval()
     pts, labs, empty = _inputs(grid, seed=4)
-    x, ref = _decoder_input(net, pts, labs, empty)
+    x, ref = decoder_input(net, pts, labs, empty)
     assert x.shape[1] == 36
     torch.testing.assert_close(x[:, 35], empty.float())
     with torch.no_grad():
@@ -333,129 +266,3 @@ def test_bad_inputs_raise_clear_errors():
         plain([torch.full((3, 4), float('nan'))])
     with pytest.raises(ValueError, match='must be even'):
         JS3CNetBackbone(grid=small_grid((16, 16, 7)))
-
-
-# --------------------------------------------------------------------------
-# the mmengine wrapper (sscp_plugin.models.js3cnet.JS3CNet)
-# --------------------------------------------------------------------------
-def make_frames(grid, num_states, n=2, seed=0, z_offset=None, n_points=500):
-    """Pipeline-like batch: PackSSCInputs outputs, pseudo-collated."""
-    from mmengine.dataset import pseudo_collate
-
-    from sscp_plugin.datasets.transforms.formatting import PackSSCInputs
-    g = np.random.default_rng(seed)
-    pack = PackSSCInputs(keys=('prior', 'points', 'pts_semantic_mask',
-                               'gt_pts_semantic_mask'))
-    frames = []
-    for i in range(n):
-        gt = np.where(g.random(grid.dims) < 0.15,
-                      g.integers(1, 20, grid.dims), 0).astype(np.uint8)
-        gt[g.random(grid.dims) < 0.1] = 255
-        res = dict(
-            prior=g.integers(0, num_states, grid.dims).astype(np.uint8),
-            points=random_points(grid, n_points, seed + i, 1.0).numpy(),
-            pts_semantic_mask=g.integers(0, 20, n_points),
-            gt_pts_semantic_mask=g.integers(0, 20, n_points),
-            gt_ssc=gt, token=f'08/{i:06d}', num_states=num_states)
-        if z_offset is not None:
-            res['z_offset'] = z_offset
-        frames.append(pack(res))
-    return pseudo_collate(frames)
-
-
-def test_wrapper_is_registered_and_trains():
-    from mmengine.optim import OptimWrapper
-
-    from sscp_plugin.models.js3cnet import JS3CNet
-    from sscp_plugin.registry import MODELS
-    grid = small_grid()
-    torch.manual_seed(0)
-    model = MODELS.build(dict(type='JS3CNet', num_states=21,
-                              grid=dict(min_bound=grid.min_bound,
-                                        dims=grid.dims)))
-    assert isinstance(model, JS3CNet)
-    assert model.semantic_prior and model.visibility_prior
-    assert model.empty_state == 19
-    optim = OptimWrapper(torch.optim.Adam(model.parameters(), lr=1e-2))
-    sigma0 = model.criterion.sigma.detach().clone()
-    log = model.train_step(make_frames(grid, 21), optim)
-    assert {'loss', 'loss_js3c', 'seg_ce', 'ssc_ce', 'sigma_seg',
-            'sigma_ssc'} <= set(log)
-    torch.testing.assert_close(log['loss'], log['loss_js3c'])
-    assert not torch.equal(sigma0, model.criterion.sigma.detach())
-    model.eval()
-    with torch.no_grad():
-        data = model.data_preprocessor(make_frames(grid, 21, seed=3))
-        preds = model(**data, mode='predict')
-        logits = model(**data, mode='tensor')
-    assert [p.pred_ssc.shape for p in preds] == [grid.dims] * 2
-    torch.testing.assert_close(preds[0].pred_ssc,
-                               logits[0].argmax(0).to(torch.uint8))
-
-
-@pytest.mark.parametrize('num_states,vis_kw,empty_state', [
-    (21, {}, 19), (3, {}, 1), (21, dict(visibility_prior=False), None),
-    (2, {}, None)])
-def test_wrapper_prior_routing(num_states, vis_kw, empty_state):
-    from sscp_plugin.models.js3cnet import JS3CNet
-    grid = small_grid((16, 16, 8))
-    model = JS3CNet(num_states=num_states, grid=grid, **vis_kw).eval()
-    assert model.empty_state == empty_state
-    assert model.backbone.seg_net.in_channels == (
-        20 if num_states == 21 else 1)
-    data = model.data_preprocessor(make_frames(grid, num_states,
-                                               n_points=200))
-    x, _ = _decoder_input(model, data['inputs'])
-    if empty_state is None:
-        assert x.shape[1] == 35
-    else:
-        assert x.shape[1] == 36
-        torch.testing.assert_close(
-            x[:, 35], (data['inputs']['prior_index'] == empty_state).float())
-    if num_states == 21:  # the pseudo-labels reach the segmentation branch
-        other = dict(data['inputs'])
-        other['pts_semantic_mask'] = [(m + 1) % 20 for m in
-                                      other['pts_semantic_mask']]
-        with torch.no_grad():
-            a = model._run(data['inputs'])['seg_logits'][0]
-            b = model._run(other)['seg_logits'][0]
-        assert (a - b).abs().max() > 1e-4
-
-
-def test_wrapper_uses_the_samples_z_offset():
-    from sscp_plugin.models.js3cnet import JS3CNet
-    grid = small_grid((16, 16, 8))
-    model = JS3CNet(num_states=2, grid=grid).eval()
-    for z in (0, 1):
-        batch = make_frames(grid, 2, n=1, z_offset=z, n_points=300)
-        data = model.data_preprocessor(batch)
-        seen = {}
-        h = model.backbone.decoder.register_forward_pre_hook(
-            lambda m, a: seen.__setitem__('x', a[0].detach()))
-        with torch.no_grad():
-            model(**data, mode='predict')
-        h.remove()
-        pts = data['inputs']['points'][0].numpy()
-        idx, keep = grid.with_z_offset(z).points_to_voxels(pts)
-        expected = np.zeros(grid.dims, dtype=bool)
-        expected[tuple(idx[keep].T)] = True
-        np.testing.assert_array_equal(
-            (seen['x'][0].abs().sum(0) > 0).numpy(), expected)
-
-
-def test_wrapper_errors_name_the_fix():
-    from sscp_plugin.models.js3cnet import JS3CNet
-    grid = small_grid((16, 16, 8))
-    model = JS3CNet(num_states=21, grid=grid)
-    data = model.data_preprocessor(make_frames(grid, 21, n=1, n_points=50))
-    for key, match in (('points', "add 'points' to PackSSCInputs"),
-                       ('pts_semantic_mask', 'feeds per-point pseudo-labels'),
-                       ('gt_pts_semantic_mask', 'needs GT point labels')):
-        inputs = dict(data['inputs'])
-        inputs.pop(key)
-        with pytest.raises(KeyError, match=match):
-            model(inputs, data['data_samples'], mode='loss')
-    with pytest.raises(ValueError, match='needs a prior with an EMPTY state'):
-        JS3CNet(num_states=2, visibility_prior=True)
-    with pytest.raises(ValueError, match='num_states must be 2'):
-        JS3CNet(num_states=5)

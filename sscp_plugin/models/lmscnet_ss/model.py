@@ -44,56 +44,16 @@ from typing import Dict, List, Optional, Sequence, Union
 import torch
 import torch.nn as nn
 
-from ..core.label_map import IGNORE_INDEX
-from ..core.prior_states import states_from_count
-from ..registry import MODELS
-from ..structures import SSCDataSample
-from .backbones.lmscnet_ss import LMSCNetSSBackbone
-from .losses import class_weight_tensor, weighted_cross_entropy
-from .ssc_model import BaseSSCModel
+from ...core.label_map import IGNORE_INDEX
+from ...core.prior_states import states_from_count
+from ...registry import MODELS
+from ...structures import SSCDataSample
+from ..losses import class_weight_tensor, weighted_cross_entropy
+from ..ssc_model import BaseSSCModel
+from ..utils import OCCUPIED_STATE, prior_to_bev, reference_state
+from .backbone import LMSCNetSSBackbone
 
-__all__ = ['LMSCNetSS', 'prior_to_bev']
-
-# State 0 is "occupied / first class" in every encoding
-# (sscp_plugin.core.prior_states: BASELINE_OCCUPIED = GEOMETRY_OCCUPIED = 0).
-OCCUPIED_STATE = 0
-
-
-def prior_to_bev(one_hot: torch.Tensor,
-                 zero_state: Optional[int] = None) -> torch.Tensor:
-    """Fold a one-hot prior ``[B, S, X, Y, Z]`` into BEV ``[B, Z·S, X, Y]``.
-
-    Channel ``z · S + s`` of the result is state ``s`` of height bin ``z``.
-
-    Args:
-        one_hot: Float one-hot prior.
-        zero_state: A state fed as zeros (the reference state of reference
-            coding: UNKNOWN, see the module docstring); None keeps all.
-
-    Returns:
-        Contiguous BEV tensor.
-
-    Examples:
-        >>> oh = torch.zeros(1, 3, 2, 2, 4)
-        >>> oh[0, 2, 1, 0, 3] = 1  # state 2 at x=1, y=0, z=3
-        >>> bev = prior_to_bev(oh)
-        >>> bev.shape, bool(bev[0, 3 * 3 + 2, 1, 0])
-        (torch.Size([1, 12, 2, 2]), True)
-        >>> bool(prior_to_bev(oh, zero_state=2).any())
-        False
-    """
-    b, s, x, y, z = one_hot.shape
-    if zero_state is not None:
-        keep = torch.ones(s, device=one_hot.device, dtype=one_hot.dtype)
-        keep[zero_state] = 0
-        one_hot = one_hot * keep.view(1, s, 1, 1, 1)
-    return one_hot.permute(0, 4, 1, 2, 3).reshape(b, z * s, x, y).contiguous()
-
-
-def reference_state(num_states: int, num_classes: int) -> int:
-    """The UNKNOWN state id of a ``num_states`` layout (``num_classes``
-    includes "empty", i.e. 20 on SemanticKITTI)."""
-    return states_from_count(num_states, num_classes - 1).unknown
+__all__ = ['LMSCNetSS']
 
 
 @MODELS.register_module()
@@ -170,10 +130,9 @@ class LMSCNetSS(BaseSSCModel):
                 f'LMSCNetSS: the model was built for Z={self.height} height '
                 f'bins (model.height), but the prior grid is {shape}; set '
                 f'model.height={shape[2]} or use a Z={self.height} grid')
-        if self.binary_baseline:
-            index = self._prior_index(inputs)
-            occ = (index == OCCUPIED_STATE).float()  # [B, X, Y, Z]
-            return occ.permute(0, 3, 1, 2).contiguous()  # [B, Z, X, Y]
+        if self.binary_baseline:  # one state: occupied, channel = height
+            occ = self._prior_index(inputs) == OCCUPIED_STATE
+            return prior_to_bev(occ[:, None].float())
         zero = (reference_state(self.num_states, self.num_classes)
                 if self.unknown_as_zero else None)
         one_hot = self._prior_one_hot(inputs)

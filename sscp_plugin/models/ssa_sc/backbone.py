@@ -3,7 +3,7 @@
 A re-implementation, written from the architecture facts in
 ``shared/reference/method_and_backbones.md`` §3.2 (the public SSA-SC code has
 no licence; nothing is copied from it). Pure ``nn.Module``\\ s; the mmengine
-wrapper lives in ``sscp_plugin/models/ssasc.py``.
+wrapper lives in ``sscp_plugin/models/ssa_sc/model.py``.
 
 The network has three branches:
 
@@ -30,9 +30,10 @@ The network has three branches:
    channels = 20 classes × 32 heights.
 
 Input priors change only the U-Net's first BN and conv: the input is the
-BEV prior / occupancy (``bev_channels``) concatenated with the 32 PointNet
-BEV channels, i.e. ``32 + 32 = 64`` for the baseline (binary occupancy, one
-channel per height) and ``num_states · 32 + 32`` with a prior
+BEV prior / occupancy (``bev_channels``, folded by
+:func:`sscp_plugin.models.utils.prior_to_bev`) concatenated with the 32
+PointNet BEV channels, i.e. ``32 + 32 = 64`` for the baseline (binary
+occupancy, one channel per height) and ``num_states · 32 + 32`` with a prior
 (``21·32 + 32 = 704`` for semantics + visibility).
 
 Parameter counts (full 256×256×32 grid, counted layer by layer, see
@@ -56,11 +57,13 @@ are read as ``[class, height]`` (channel = ``class · Z + z``).
 Examples:
     >>> import torch
     >>> from sscp_plugin.core.grid import VoxelGrid
-    >>> from sscp_plugin.models.backbones.ssasc import SSASCBackbone
+    >>> from sscp_plugin.models import one_hot_prior
+    >>> from sscp_plugin.models.ssa_sc.backbone import SSASCBackbone
+    >>> from sscp_plugin.models.utils import prior_to_bev
     >>> grid = VoxelGrid(min_bound=(0.0, -3.2, -2.0), dims=(32, 32, 32))
     >>> net = SSASCBackbone(grid=grid, num_states=21).eval()
     >>> prior = torch.randint(0, 21, (1, 32, 32, 32))
-    >>> bev = net.prior_to_bev(prior)
+    >>> bev = prior_to_bev(one_hot_prior(prior, 21))
     >>> bev.shape
     torch.Size([1, 672, 32, 32])
     >>> pts = torch.tensor([[1.0, 0.0, 0.0, 0.5], [2.0, 1.0, 1.0, 0.1]])
@@ -76,11 +79,11 @@ import torch.nn.functional as F
 
 from ...core.grid import SEMANTIC_KITTI_GRID, VoxelGrid
 from ...utils.spconv_compat import apply_spconv_cpu_fix, make_sparse_tensor
+from ..layers import batch_norm_rows
+from ..utils import points_to_voxel_coords
 
 __all__ = ['SSASCBackbone', 'PointNetFeatureNet', 'AsymmetricSparseEncoder',
-           'BEVCompletionUNet', 'points_to_voxel_coords', 'scatter_max',
-           'prior_to_bev_onehot', 'occupancy_to_bev',
-           'ssasc_parameter_breakdown']
+           'BEVCompletionUNet', 'scatter_max', 'ssasc_parameter_breakdown']
 
 #: Channel-sum group sizes of the 1/2, 1/4, 1/8 3D features (512 → 128/256/512
 #: on the SemanticKITTI grid).
@@ -90,43 +93,6 @@ SEG_GROUPS = (4, 2, 1)
 # --------------------------------------------------------------------------
 # helpers (torch ops only)
 # --------------------------------------------------------------------------
-def points_to_voxel_coords(xyz: torch.Tensor, grid: VoxelGrid
-                           ) -> Tuple[torch.Tensor, torch.Tensor]:
-    """Voxel index of every point, as :meth:`VoxelGrid.points_to_voxels`.
-
-    Computed in float64 so that it agrees with the numpy voxelization that
-    produced the occupancy and the targets.
-
-    Args:
-        xyz: (N, 3) float tensor of metric coordinates (velodyne frame).
-        grid: The voxel grid (its ``z_offset`` is added to the z index).
-
-    Returns:
-        tuple: ``(idx, keep)`` — (N, 3) int64 ``[i, j, k]`` indices and an
-        (N,) bool mask of finite points inside the grid.
-
-    Examples:
-        >>> import torch
-        >>> idx, keep = points_to_voxel_coords(torch.tensor([[0.1, 0.0, 0.0]]),
-        ...                                    SEMANTIC_KITTI_GRID)
-        >>> idx.tolist(), keep.tolist()
-        ([[0, 128, 10]], [True])
-    """
-    rel = (xyz.double() - xyz.new_tensor(grid.min_bound, dtype=torch.float64)
-           ) / grid.voxel_size
-    rel = torch.floor(rel)
-    finite = torch.isfinite(rel).all(dim=1)
-    rel = torch.where(finite[:, None], rel, torch.full_like(rel, -1.0))
-    idx = rel.long()
-    dims = torch.tensor(grid.dims, device=xyz.device)
-    # metric extent first, then the layer shift (v1.0: layer 0 stays empty,
-    # the top 0.2 m falls out), as VoxelGrid.points_to_voxels does
-    keep = finite & (idx >= 0).all(dim=1) & (idx < dims).all(dim=1)
-    idx[:, 2] += grid.z_offset
-    keep &= (idx[:, 2] >= 0) & (idx[:, 2] < dims[2])
-    return idx, keep
-
-
 def scatter_max(src: torch.Tensor, index: torch.Tensor, num_segments: int
                 ) -> torch.Tensor:
     """Per-segment maximum of rows (``torch_scatter.scatter_max`` values).
@@ -152,67 +118,6 @@ def scatter_max(src: torch.Tensor, index: torch.Tensor, num_segments: int
     out = out.scatter_reduce(0, index[:, None].expand(-1, src.shape[1]), src,
                              reduce='amax', include_self=False)
     return torch.where(torch.isfinite(out), out, torch.zeros_like(out))
-
-
-def prior_to_bev_onehot(prior: torch.Tensor, num_states: int) -> torch.Tensor:
-    """One-hot BEV layout of an index-encoded prior grid.
-
-    Args:
-        prior: (B, X, Y, Z) integer state ids in ``[0, num_states)``
-            (``sscp_plugin.core.prior_states``).
-        num_states: Number of states S.
-
-    Returns:
-        (B, Z·S, X, Y) float32 tensor, channel ``z·S + s`` — each height bin
-        carries the full one-hot vector of its voxel.
-
-    Raises:
-        ValueError: wrong rank or a state id outside ``[0, num_states)``.
-
-    Examples:
-        >>> import torch
-        >>> p = torch.zeros(1, 2, 2, 3, dtype=torch.uint8)
-        >>> p[0, 1, 0, 2] = 1
-        >>> bev = prior_to_bev_onehot(p, 2)
-        >>> bev.shape, float(bev[0, 2 * 2 + 1, 1, 0])
-        (torch.Size([1, 6, 2, 2]), 1.0)
-    """
-    if prior.ndim != 4:
-        raise ValueError(f'prior must be (B, X, Y, Z), got shape '
-                         f'{tuple(prior.shape)}')
-    if prior.dtype.is_floating_point:
-        raise ValueError(f'prior must hold integer state ids, got '
-                         f'{prior.dtype}')
-    p = prior.long()
-    if p.numel() and (int(p.min()) < 0 or int(p.max()) >= num_states):
-        raise ValueError(f'prior state ids must lie in [0, {num_states}), got '
-                         f'[{int(p.min())}, {int(p.max())}]')
-    b, x, y, z = p.shape
-    # scatter into the float result (F.one_hot would build an int64 volume)
-    out = torch.zeros((b, z, num_states, x, y), dtype=torch.float32,
-                      device=p.device)
-    out.scatter_(2, p.permute(0, 3, 1, 2).unsqueeze(2), 1.0)
-    return out.view(b, z * num_states, x, y)
-
-
-def occupancy_to_bev(occupancy: torch.Tensor) -> torch.Tensor:
-    """BEV layout of a binary occupancy grid (the baseline input).
-
-    Args:
-        occupancy: (B, X, Y, Z) bool / integer / float occupancy.
-
-    Returns:
-        (B, Z, X, Y) float32 tensor, channel = height.
-
-    Examples:
-        >>> import torch
-        >>> occupancy_to_bev(torch.zeros(2, 4, 4, 8, dtype=torch.bool)).shape
-        torch.Size([2, 8, 4, 4])
-    """
-    if occupancy.ndim != 4:
-        raise ValueError(f'occupancy must be (B, X, Y, Z), got shape '
-                         f'{tuple(occupancy.shape)}')
-    return (occupancy != 0).to(torch.float32).permute(0, 3, 1, 2)
 
 
 # --------------------------------------------------------------------------
@@ -259,16 +164,6 @@ def _subm(cin: int, cout: int, kernel: Tuple[int, int, int], key: str):
                              bias=False, indice_key=key)
 
 
-def _batch_norm(bn: nn.BatchNorm1d, feats: torch.Tensor) -> torch.Tensor:
-    """``bn(feats)``; a single active site in training mode (tiny scans at
-    the coarsest U-Net level) is normalised with the running statistics
-    instead of raising."""
-    if bn.training and feats.shape[0] < 2:
-        return F.batch_norm(feats, bn.running_mean, bn.running_var,
-                            bn.weight, bn.bias, False, 0.0, bn.eps)
-    return bn(feats)
-
-
 K133 = (1, 3, 3)
 K313 = (3, 1, 3)
 
@@ -284,7 +179,8 @@ class _ConvBNAct(nn.Module):
 
     def forward(self, x):
         x = self.conv(x)
-        return x.replace_feature(self.act(_batch_norm(self.bn, x.features)))
+        return x.replace_feature(
+            self.act(batch_norm_rows(self.bn, x.features)))
 
 
 class SparseResContextBlock(nn.Module):
@@ -487,8 +383,8 @@ class SSASCBackbone(nn.Module):
             z; defaults to the SemanticKITTI 256×256×32 grid at 0.2 m).
         num_states: Number of prior states S; the BEV input then has
             ``S · Z`` channels (one-hot per height, see
-            :func:`prior_to_bev_onehot`). ``None`` = baseline: binary
-            occupancy, ``Z`` channels (:func:`occupancy_to_bev`).
+            :func:`~sscp_plugin.models.utils.prior_to_bev`). ``None`` =
+            baseline: binary occupancy, ``Z`` channels.
         num_classes: SSC classes including empty (20).
         point_feat_channels: Width of the compressed point features (32).
         init_channels: Width of the 3D context block (16).
@@ -518,9 +414,6 @@ class SSASCBackbone(nn.Module):
             raise ValueError(f'SSASCBackbone: grid dims must be divisible by '
                              f'(16, 16, 8) (4 BEV poolings, 3 height '
                              f'poolings), got {grid.dims}')
-        if num_states is not None and int(num_states) < 2:
-            raise ValueError(f'SSASCBackbone: num_states must be >= 2 or '
-                             f'None, got {num_states}')
         apply_spconv_cpu_fix()
         self.grid = grid
         self.num_states = None if num_states is None else int(num_states)
@@ -565,14 +458,6 @@ class SSASCBackbone(nn.Module):
             ValueError: for another geometry (the layers are sized for it).
         """
         return self.grid.batch_grid(grid, type(self).__name__)
-
-    def prior_to_bev(self, prior: torch.Tensor) -> torch.Tensor:
-        """BEV input from a (B, X, Y, Z) prior grid (or occupancy for the
-        baseline); see :func:`prior_to_bev_onehot` / :func:`occupancy_to_bev`.
-        """
-        if self.num_states is None:
-            return occupancy_to_bev(prior)
-        return prior_to_bev_onehot(prior, self.num_states)
 
     def _check_inputs(self, bev: torch.Tensor,
                       points: Sequence[torch.Tensor]) -> None:
@@ -630,9 +515,9 @@ class SSASCBackbone(nn.Module):
             bev: (B, C_bev, X, Y) float BEV input. With a prior
                 (``num_states = S``): ``C_bev = S · Z``, channel ``z·S + s``
                 is 1 where voxel ``(x, y, z)`` is in state ``s``
-                (:func:`prior_to_bev_onehot`). Baseline (``num_states=None``):
-                ``C_bev = Z``, channel ``z`` is the binary occupancy of height
-                ``z`` (:func:`occupancy_to_bev`). Same ``[x, y]`` orientation
+                (:func:`~sscp_plugin.models.utils.prior_to_bev`). Baseline
+                (``num_states=None``): ``C_bev = Z``, channel ``z`` is the
+                binary occupancy of height ``z``. Same ``[x, y]`` orientation
                 as the canonical grid.
             points: B tensors (N_b, >=4) ``[x, y, z, intensity, ...]`` in the
                 velodyne frame, metres (extra columns are ignored). Points

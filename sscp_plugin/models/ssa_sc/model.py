@@ -3,12 +3,12 @@
 The prior goes **only into the BEV completion U-Net** (paper §3.1): the
 one-hot prior ``[B, S, X, Y, Z]`` is folded into ``[B, Z·S, X, Y]`` with
 channel ``z · S + state`` (the same layout as LMSCNet-SS,
-:func:`~sscp_plugin.models.lmscnet.prior_to_bev`) and concatenated with the
+:func:`~sscp_plugin.models.utils.prior_to_bev`) and concatenated with the
 32 PointNet BEV channels — 704 inputs for 21 states. The vanilla baseline
 (``num_states == 2``: OCCUPIED = 0, UNKNOWN = 1) feeds the binary occupancy
 (state 0), 32 channels + 32 = the original's 64 (``binary_baseline=True``).
 UNKNOWN is fed as the zero vector by default (``unknown_as_zero``; reference
-coding, see :mod:`sscp_plugin.models.lmscnet`).
+coding, see :mod:`sscp_plugin.models.lmscnet_ss.model`).
 The PointNet and the 3D segmentation branch are unchanged and read the raw
 scan, so the pipeline must pack ``points``.
 
@@ -30,11 +30,11 @@ Inputs (from :class:`~sscp_plugin.models.SSCDataPreprocessor`)::
 
 The grid's ``z_offset`` of a batch is taken from the data samples'
 ``z_offset`` metainfo (set by the dataset) when present, else from
-``grid``.
+``grid`` (:class:`~sscp_plugin.models.ssc_model.GridSSCModel`).
 
 Examples:
     >>> import torch
-    >>> from sscp_plugin.models.ssasc import SSASC
+    >>> from sscp_plugin.models import SSASC
     >>> model = SSASC(num_states=21, grid=dict(min_bound=(0., -3.2, -2.),
     ...                                        dims=(32, 32, 32))).eval()
     >>> inputs = dict(prior_index=torch.randint(0, 21, (1, 32, 32, 32)),
@@ -48,94 +48,22 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from ..core.grid import SEMANTIC_KITTI_GRID, VoxelGrid
-from ..core.label_map import IGNORE_INDEX
-from ..registry import MODELS
-from ..structures import SSCDataSample
-from .backbones.ssasc import SSASCBackbone, occupancy_to_bev
-from .lmscnet import prior_to_bev, reference_state
-from .losses import class_weight_tensor, lovasz_softmax, weighted_cross_entropy
-from .ssc_model import BaseSSCModel
+from ...core.grid import VoxelGrid
+from ...core.label_map import IGNORE_INDEX
+from ...registry import MODELS
+from ...structures import SSCDataSample
+from ..losses import (class_weight_tensor, lovasz_softmax,
+                      weighted_cross_entropy)
+from ..ssc_model import GridSSCModel
+from ..utils import (OCCUPIED_STATE, points_of_batch, prior_to_bev,
+                     reference_state)
+from .backbone import SSASCBackbone
 
-__all__ = ['SSASC', 'grid_of_batch', 'points_of_batch']
-
-OCCUPIED_STATE = 0  # state 0 is OCCUPIED / the first class in every layout
-
-
-def _as_grid(grid: Union[None, dict, VoxelGrid]) -> VoxelGrid:
-    return VoxelGrid.coerce(grid)
-
-
-def grid_of_batch(grid: VoxelGrid, data_samples: Optional[Sequence],
-                  owner: str) -> VoxelGrid:
-    """``grid`` with the ``z_offset`` the data samples carry (if any).
-
-    Args:
-        grid: The model's grid.
-        data_samples: The batch's samples (their ``z_offset`` metainfo).
-        owner: Model name for error messages.
-
-    Returns:
-        VoxelGrid: the grid of this batch.
-
-    Raises:
-        ValueError: if the samples of one batch disagree.
-
-    Examples:
-        >>> from sscp_plugin.structures import SSCDataSample
-        >>> s = SSCDataSample(metainfo=dict(z_offset=1))
-        >>> grid_of_batch(SEMANTIC_KITTI_GRID, [s], 'M').z_offset
-        1
-    """
-    offsets = set()
-    for s in data_samples or []:
-        z = (getattr(s, 'metainfo', None) or {}).get('z_offset')
-        if z is not None:
-            offsets.add(int(z))
-    if len(offsets) > 1:
-        raise ValueError(f'{owner}: the frames of one batch have different '
-                         f'z_offset values {sorted(offsets)} (mixed v1.0 / '
-                         'v1.1 voxel data)')
-    return grid.with_z_offset(offsets.pop()) if offsets else grid
-
-
-def points_of_batch(inputs: dict, key: str, batch_size: int, owner: str,
-                    hint: str) -> List[torch.Tensor]:
-    """Per-frame tensors ``inputs[key]`` as a list of ``batch_size`` items.
-
-    Args:
-        inputs: Preprocessed inputs.
-        key: Input key (``'points'``, ``'pts_semantic_mask'``, ...).
-        batch_size: Number of frames.
-        owner: Model name for error messages.
-        hint: How to fix a missing key.
-
-    Returns:
-        list of tensors.
-
-    Raises:
-        KeyError: the key (or a frame's entry) is missing.
-        ValueError: wrong number of frames.
-    """
-    value = inputs.get(key)
-    if value is None:
-        raise KeyError(f'{owner}: inputs have no {key!r}; {hint}')
-    if isinstance(value, torch.Tensor):
-        value = [value] if value.dim() in (1, 2) and batch_size == 1 \
-            else list(value)
-    value = list(value)
-    if len(value) != batch_size:
-        raise ValueError(f'{owner}: {len(value)} entries of {key!r} for a '
-                         f'batch of {batch_size} frames')
-    for i, v in enumerate(value):
-        if v is None:
-            raise KeyError(f'{owner}: frame {i} of the batch has no {key!r}; '
-                           f'{hint}')
-    return value
+__all__ = ['SSASC']
 
 
 @MODELS.register_module()
-class SSASC(BaseSSCModel):
+class SSASC(GridSSCModel):
     """SSA-SC with an S-state input prior in its BEV completion branch.
 
     Args:
@@ -189,9 +117,8 @@ class SSASC(BaseSSCModel):
                  unknown_as_zero: bool = True,
                  data_preprocessor: Optional[Union[dict, nn.Module]] = None,
                  init_cfg: Optional[dict] = None) -> None:
-        super().__init__(num_states, num_classes, ignore_index,
+        super().__init__(num_states, num_classes, grid, ignore_index,
                          data_preprocessor, init_cfg)
-        self.grid = _as_grid(grid)
         self.unknown_as_zero = bool(unknown_as_zero)
         self.binary_baseline = bool(binary_baseline) and self.num_states == 2
         self.point_seg_loss_weight = float(point_seg_loss_weight)
@@ -209,30 +136,13 @@ class SSASC(BaseSSCModel):
         self.ce_weight = float(ce_weight)
         self.lovasz_weight = float(lovasz_weight)
         self.point_label_key = point_label_key
-        self._batch_grid: Optional[VoxelGrid] = None
 
     # ------------------------------------------------------------------ #
-    def forward(self, inputs: dict,
-                data_samples: Optional[List[SSCDataSample]] = None,
-                mode: str = 'tensor'):
-        """See :meth:`BaseSSCModel.forward`; also picks the batch's grid
-        (``z_offset`` metainfo of ``data_samples``)."""
-        self._batch_grid = grid_of_batch(self.grid, data_samples,
-                                         type(self).__name__)
-        try:
-            return super().forward(inputs, data_samples, mode)
-        finally:
-            self._batch_grid = None
-
     def _bev_input(self, inputs: dict) -> torch.Tensor:
-        shape = self._grid_shape(inputs)
-        if tuple(shape) != tuple(self.grid.dims):
-            raise ValueError(
-                f'SSASC: the model was built for a {self.grid.dims} grid '
-                f'(model.grid), but the prior grid is {tuple(shape)}')
-        if self.binary_baseline:
+        self._check_grid(inputs)
+        if self.binary_baseline:  # one state: occupied, channel = height
             occ = self._prior_index(inputs) == OCCUPIED_STATE
-            return occupancy_to_bev(occ).contiguous()
+            return prior_to_bev(occ[:, None].float())
         zero = (reference_state(self.num_states, self.num_classes)
                 if self.unknown_as_zero else None)
         return prior_to_bev(self._prior_one_hot(inputs), zero)

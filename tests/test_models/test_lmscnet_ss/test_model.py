@@ -7,7 +7,7 @@ from sscp_plugin.models import LMSCNetSS, SSCDataPreprocessor, prior_to_bev
 from sscp_plugin.registry import MODELS
 from sscp_plugin.structures import SSCDataSample
 
-from ._helpers import make_batch, n_params, run_slow
+from .._helpers import make_batch, n_params, run_slow
 
 ANCHORS = {2: 348_044, 21: 532_364}  # method_and_backbones.md §3.1
 
@@ -63,9 +63,11 @@ def test_wrong_num_states_is_a_clear_error():
                                          num_states=3))
     with pytest.raises(ValueError, match='num_states must be an int'):
         LMSCNetSS(num_states=1)
-    # one-hot of the wrong width handed straight to the model
-    with pytest.raises(ValueError, match=r'\[B, 21, X, Y, Z\]'):
-        model(dict(prior=torch.zeros(1, 3, 16, 16, 16)))
+    # a state id beyond num_states: rejected where the data enters
+    batch = make_batch((16, 16, 16), num_states=21, n=1)
+    batch['inputs']['prior'][0][0, 0, 0] = 21
+    with pytest.raises(ValueError, match='state id 21 but num_states=21'):
+        model.data_preprocessor(batch)
     # grid height the network was not built for
     with pytest.raises(ValueError, match='model.height'):
         model(dict(prior_index=torch.zeros(1, 16, 16, 32, dtype=torch.uint8)))
@@ -154,7 +156,6 @@ def test_full_resolution_forward_backward(request):
     data = model.data_preprocessor(make_batch((256, 256, 32), 21, n=1))
     model(**data, mode='loss')['loss_ce'].backward()
     assert model.backbone.enc1[0].weight.grad.abs().sum() > 0
-
 
 
 @pytest.mark.parametrize('num_states,unknown', [(21, 20), (3, 2)])

@@ -34,7 +34,6 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from ...registry import MODELS
 
 __all__ = ['SemCityTriplaneAE', 'TriplaneEncoder', 'TriplaneGroupResBlock',
            'SkipConcatMLP', 'positional_encoding', 'normalize_voxel_coords']
@@ -245,7 +244,6 @@ class SkipConcatMLP(nn.Module):
         return self.second(torch.cat([x, self.first(x)], dim=-1))
 
 
-@MODELS.register_module()
 class SemCityTriplaneAE(nn.Module):
     """The triplane autoencoder: prior volume → planes → logits at queries.
 

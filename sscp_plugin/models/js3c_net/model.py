@@ -25,14 +25,14 @@ is ``loss_js3c``; ``seg_ce`` / ``ssc_ce`` / ``sigma_*`` are logged only.
 
 No "+1 on z": the voxel indices come from the grid with the data's
 ``z_offset`` (data samples' metainfo), see
-:mod:`sscp_plugin.models.backbones.js3cnet`.
+:mod:`sscp_plugin.models.js3c_net.backbone`.
 
 Original recipe: Adam lr 1e-3, weight decay 1e-4, lr × 0.7 every 10
 epochs, 100 epochs, batch 2 (yaml), no completion-grid flips.
 
 Examples:
     >>> import torch
-    >>> from sscp_plugin.models.js3cnet import JS3CNet
+    >>> from sscp_plugin.models import JS3CNet
     >>> model = JS3CNet(num_states=21, grid=dict(min_bound=(0., -3.2, -2.),
     ...                                          dims=(32, 32, 16))).eval()
     >>> inputs = dict(prior_index=torch.randint(0, 21, (1, 32, 32, 16)),
@@ -46,20 +46,21 @@ from typing import Dict, List, Optional, Sequence, Union
 import torch
 import torch.nn as nn
 
-from ..core.grid import VoxelGrid
-from ..core.label_map import IGNORE_INDEX
-from ..core.prior_states import PriorStates
-from ..registry import MODELS
-from ..structures import SSCDataSample
-from .backbones.js3cnet import JS3CNetBackbone, JS3CUncertaintyLoss
-from .ssasc import _as_grid, grid_of_batch, points_of_batch
-from .ssc_model import BaseSSCModel
+from ...core.grid import VoxelGrid
+from ...core.label_map import IGNORE_INDEX
+from ...core.prior_states import PriorStates
+from ...registry import MODELS
+from ...structures import SSCDataSample
+from ..ssc_model import GridSSCModel
+from ..utils import points_of_batch
+from .backbone import JS3CNetBackbone
+from .loss import JS3CUncertaintyLoss
 
 __all__ = ['JS3CNet']
 
 
 @MODELS.register_module()
-class JS3CNet(BaseSSCModel):
+class JS3CNet(GridSSCModel):
     """JS3C-Net with semantic (per-point) and visibility (channel) priors.
 
     Args:
@@ -121,7 +122,7 @@ class JS3CNet(BaseSSCModel):
                  ignore_index: int = IGNORE_INDEX,
                  data_preprocessor: Optional[Union[dict, nn.Module]] = None,
                  init_cfg: Optional[dict] = None) -> None:
-        super().__init__(num_states, num_classes, ignore_index,
+        super().__init__(num_states, num_classes, grid, ignore_index,
                          data_preprocessor, init_cfg)
         c = int(num_seg_classes)
         if self.num_states not in (2, 3, c + 2):
@@ -142,7 +143,6 @@ class JS3CNet(BaseSSCModel):
         # EMPTY state id of the data's layout (prior_states module)
         self.empty_state = PriorStates(sem_layout, True, c).empty \
             if self.visibility_prior else None
-        self.grid = _as_grid(grid)
         self.seg_label_key = seg_label_key
         self.pseudo_label_key = pseudo_label_key
         self.backbone = JS3CNetBackbone(
@@ -156,27 +156,10 @@ class JS3CNet(BaseSSCModel):
         self.criterion = JS3CUncertaintyLoss(
             seg_class_weights, ssc_class_weights, self.ignore_index,
             uncertainty_loss, loss_weights)
-        self._batch_grid: Optional[VoxelGrid] = None
 
     # ------------------------------------------------------------------ #
-    def forward(self, inputs: dict,
-                data_samples: Optional[List[SSCDataSample]] = None,
-                mode: str = 'tensor'):
-        """See :meth:`BaseSSCModel.forward`; also picks the batch's grid
-        (``z_offset`` metainfo of ``data_samples``)."""
-        self._batch_grid = grid_of_batch(self.grid, data_samples,
-                                         type(self).__name__)
-        try:
-            return super().forward(inputs, data_samples, mode)
-        finally:
-            self._batch_grid = None
-
     def _run(self, inputs: dict) -> dict:
-        shape = self._grid_shape(inputs)
-        if tuple(shape) != tuple(self.grid.dims):
-            raise ValueError(
-                f'JS3CNet: the model was built for a {self.grid.dims} grid '
-                f'(model.grid), but the prior grid is {tuple(shape)}')
+        self._check_grid(inputs)
         index = self._prior_index(inputs)
         bsz = index.shape[0]
         points = points_of_batch(

@@ -4,7 +4,7 @@ A re-implementation, written from the architecture facts in
 ``shared/reference/method_and_backbones.md`` §3.3 (the original uses FAIR's
 SparseConvNet, spconv 1.0 and a compiled nanoflann kNN; here everything is
 spconv 2 + torch ops). Pure ``nn.Module``\\ s; the mmengine wrapper lives in
-``sscp_plugin/models/js3cnet.py``.
+``sscp_plugin/models/js3c_net/model.py``, the loss in ``loss.py`` beside it.
 
 Pipeline (``B`` scans, SSC grid ``X × Y × Z``):
 
@@ -42,10 +42,11 @@ Pipeline (``B`` scans, SSC grid ``X × Y × Z``):
    ``(B, 20, X, Y, Z)``. (The ReLU before the shuffle makes the final logits
    non-negative; this is the original's design and is kept.)
 
-Loss (:class:`JS3CUncertaintyLoss`): ``L_seg / σ₁² + L_c / σ₂² + 2 log σ₁ +
-2 log σ₂`` with learnable σ's (initialised uniformly in [0.2, 1] as in the
-original); per-point CE with ``(max/f)^(1/3)`` weights over 19 classes and
-completion CE with the same formula over 20 classes, ignore 255.
+Loss (:class:`~sscp_plugin.models.js3c_net.loss.JS3CUncertaintyLoss`):
+``L_seg / σ₁² + L_c / σ₂² + 2 log σ₁ + 2 log σ₂`` with learnable σ's
+(initialised uniformly in [0.2, 1] as in the original); per-point CE with
+``(max/f)^(1/3)`` weights over 19 classes and completion CE with the same
+formula over 20 classes, ignore 255.
 
 Parameter counts (default configuration, counted layer by layer, see
 :func:`js3cnet_parameter_breakdown`): segmentation network 2,689,267 with
@@ -68,7 +69,7 @@ and ``SSCNet_Decoder.pool1`` (no parameters).
 Examples:
     >>> import torch
     >>> from sscp_plugin.core.grid import VoxelGrid
-    >>> from sscp_plugin.models.backbones.js3cnet import JS3CNetBackbone
+    >>> from sscp_plugin.models.js3c_net.backbone import JS3CNetBackbone
     >>> grid = VoxelGrid(min_bound=(0.0, -3.2, -2.0), dims=(32, 32, 16))
     >>> net = JS3CNetBackbone(grid=grid, pseudo_label_channels=19,
     ...               use_visibility=True).eval()
@@ -89,11 +90,11 @@ import torch.nn.functional as F
 
 from ...core.grid import SEMANTIC_KITTI_GRID, VoxelGrid
 from ...utils.spconv_compat import apply_spconv_cpu_fix, make_sparse_tensor
-from .ssasc import _batch_norm, points_to_voxel_coords
+from ..layers import batch_norm_rows
+from ..utils import points_to_voxel_coords
 
 __all__ = ['JS3CNetBackbone', 'JS3CSegmentationNet', 'SparseUNet',
            'SSCNetDecoder', 'PointVoxelInteraction', 'PixelShuffle3d',
-           'JS3CUncertaintyLoss',
            'knn_indices', 'pool_points_to_voxels', 'pseudo_label_onehot',
            'js3cnet_parameter_breakdown']
 
@@ -246,7 +247,7 @@ class _BNReLU(nn.Module):
         self.bn = nn.BatchNorm1d(channels)
 
     def forward(self, x):
-        return x.replace_feature(F.relu(_batch_norm(self.bn, x.features)))
+        return x.replace_feature(F.relu(batch_norm_rows(self.bn, x.features)))
 
 
 class _SparseBlock(nn.Module):
@@ -422,7 +423,7 @@ class JS3CSegmentationNet(nn.Module):
                                name='JS3C-Net segmentation voxels',
                                check_bounds=False)
         x = self.unet(self.input_conv(x))
-        pfeat = F.relu(_batch_norm(self.out_bn, x.features))[inv]
+        pfeat = F.relu(batch_norm_rows(self.out_bn, x.features))[inv]
         if self.shape_embedding is not None:
             feat = self.shape_embedding(pfeat)
             return self.classifier(feat + pfeat), feat
@@ -805,103 +806,6 @@ class JS3CNetBackbone(nn.Module):
         xyz = lo + (idx + 0.5) * grid.voxel_size
         feat = vfeat[:, self.num_seg_classes:].detach()
         return [(xyz[b == i], feat[b == i]) for i in range(bsz)]
-
-
-# --------------------------------------------------------------------------
-# loss
-# --------------------------------------------------------------------------
-class JS3CUncertaintyLoss(nn.Module):
-    """Uncertainty-weighted sum of segmentation and completion CE.
-
-    ``L = L_seg / σ_seg² + L_c / σ_c² + 2 log σ_seg + 2 log σ_c`` with two
-    learnable σ's (initialised uniformly in [0.2, 1], as the original).
-    Class weights are JS3C-Net's ``(max f / f)^(1/3)``: per-point counts for
-    the 19 segmentation classes, voxel counts for the 20 SSC classes.
-
-    Args:
-        seg_class_weights: 19 segmentation weights (default: from
-            ``JS3C_SEG_FREQUENCIES``), or None for unweighted.
-        ssc_class_weights: 20 completion weights (default: from
-            ``JS3C_FREQUENCIES``), or None.
-        ignore_index: Label ignored by both terms (255).
-        uncertainty: Learn the σ's; if False, use the fixed
-            ``loss_weights``.
-        loss_weights: ``(w_seg, w_c)`` for ``uncertainty=False`` (the
-            original's (1.0, 0.8)).
-
-    Examples:
-        >>> import torch
-        >>> loss = JS3CUncertaintyLoss()
-        >>> out = loss(torch.randn(5, 19), torch.tensor([0, 1, 2, 255, 18]),
-        ...            torch.randn(1, 20, 2, 2, 2),
-        ...            torch.zeros(1, 2, 2, 2, dtype=torch.long))
-        >>> sorted(out)
-        ['loss', 'loss_seg', 'loss_ssc']
-    """
-
-    def __init__(self, seg_class_weights: Union[str, Sequence[float], None]
-                 = 'js3c', ssc_class_weights: Union[str, Sequence[float], None]
-                 = 'js3c', ignore_index: int = 255, uncertainty: bool = True,
-                 loss_weights: Sequence[float] = (1.0, 0.8)) -> None:
-        super().__init__()
-        from ...core.class_frequencies import (JS3C_FREQUENCIES,
-                                               JS3C_SEG_FREQUENCIES,
-                                               cube_root_inverse_weights)
-        if isinstance(seg_class_weights, str):
-            seg_class_weights = cube_root_inverse_weights(
-                JS3C_SEG_FREQUENCIES)
-        if isinstance(ssc_class_weights, str):
-            ssc_class_weights = cube_root_inverse_weights(JS3C_FREQUENCIES)
-        self.register_buffer(
-            'seg_weight', None if seg_class_weights is None else
-            torch.as_tensor(np.asarray(seg_class_weights),
-                            dtype=torch.float32))
-        self.register_buffer(
-            'ssc_weight', None if ssc_class_weights is None else
-            torch.as_tensor(np.asarray(ssc_class_weights),
-                            dtype=torch.float32))
-        self.ignore_index = int(ignore_index)
-        self.uncertainty = bool(uncertainty)
-        self.loss_weights = tuple(float(w) for w in loss_weights)
-        if self.uncertainty:
-            self.sigma = nn.Parameter(torch.empty(2).uniform_(0.2, 1.0))
-
-    def forward(self, seg_logits: torch.Tensor, seg_target: torch.Tensor,
-                ssc_logits: torch.Tensor, ssc_target: torch.Tensor
-                ) -> Dict[str, torch.Tensor]:
-        """Compute the loss.
-
-        Args:
-            seg_logits: (N, 19) per-point logits.
-            seg_target: (N,) int64 targets 0..18 (= train id − 1), others
-                ``ignore_index``.
-            ssc_logits: (B, 20, X, Y, Z) completion logits.
-            ssc_target: (B, X, Y, Z) int64 targets 0..19 / ``ignore_index``.
-
-        Returns:
-            dict: ``loss`` (total), ``loss_seg``, ``loss_ssc``.
-        """
-        w_seg = None if self.seg_weight is None else \
-            self.seg_weight.to(seg_logits.dtype)
-        w_ssc = None if self.ssc_weight is None else \
-            self.ssc_weight.to(ssc_logits.dtype)
-        seg_target = seg_target.long()
-        if bool((seg_target != self.ignore_index).any()):
-            loss_seg = F.cross_entropy(seg_logits, seg_target, weight=w_seg,
-                                       ignore_index=self.ignore_index)
-        else:  # no labelled point: a zero that keeps the graph
-            loss_seg = seg_logits.sum() * 0.0
-        loss_ssc = F.cross_entropy(ssc_logits, ssc_target.long(),
-                                   weight=w_ssc,
-                                   ignore_index=self.ignore_index)
-        if self.uncertainty:
-            s_seg, s_c = self.sigma[0], self.sigma[1]
-            loss = loss_seg / s_seg ** 2 + loss_ssc / s_c ** 2 \
-                + 2 * torch.log(s_seg) + 2 * torch.log(s_c)
-        else:
-            loss = self.loss_weights[0] * loss_seg \
-                + self.loss_weights[1] * loss_ssc
-        return {'loss': loss, 'loss_seg': loss_seg, 'loss_ssc': loss_ssc}
 
 
 def js3cnet_parameter_breakdown(net: JS3CNetBackbone) -> Dict[str, int]:

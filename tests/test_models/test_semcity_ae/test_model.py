@@ -9,12 +9,12 @@ from mmengine.optim import OptimWrapper
 from sscp_plugin.models import (SemCityAE, dense_voxel_coords,
                                 near_surface_free_mask,
                                 sample_training_queries)
-from sscp_plugin.models.backbones import SemCityTriplaneAE
-from sscp_plugin.models.backbones.semcity_ae import normalize_voxel_coords
+from sscp_plugin.models.semcity_ae.backbone import (SemCityTriplaneAE,
+                                                    normalize_voxel_coords)
 from sscp_plugin.registry import MODELS
 from sscp_plugin.structures import SSCDataSample
 
-from ._helpers import make_batch, n_params, run_slow
+from .._helpers import make_batch, n_params, run_slow
 
 ANCHOR = 805_236  # 20-entry embedding, method_and_backbones.md §3.4
 
@@ -216,8 +216,10 @@ def test_wrong_num_states_and_registry_train_step():
                               num_train_queries=64))
     with pytest.raises(ValueError, match=r'num_states=21.*num_states=3'):
         model.data_preprocessor(make_batch((8, 8, 4), 21, n=1))
+    batch = make_batch((8, 8, 4), 3, n=1)
+    batch['inputs']['prior'][0][0, 0, 0] = 5
     with pytest.raises(ValueError, match='state id 5'):
-        model(dict(prior_index=torch.full((1, 8, 8, 4), 5)))
+        model.data_preprocessor(batch)
     with pytest.raises(ValueError, match='must be even'):
         model(dict(prior_index=torch.zeros(1, 7, 8, 4, dtype=torch.long)))
     wrapper = OptimWrapper(torch.optim.Adam(model.parameters(), lr=1e-3))

@@ -23,12 +23,13 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from ..core.label_map import IGNORE_INDEX
-from ..registry import MODELS
-from ..structures import SSCDataSample
-from .backbones.semcity_ae import SemCityTriplaneAE, normalize_voxel_coords
-from .losses import class_weight_tensor, lovasz_softmax, weighted_cross_entropy
-from .ssc_model import BaseSSCModel
+from ...core.label_map import IGNORE_INDEX
+from ...registry import MODELS
+from ...structures import SSCDataSample
+from ..losses import (class_weight_tensor, lovasz_softmax,
+                      weighted_cross_entropy)
+from ..ssc_model import BaseSSCModel
+from .backbone import SemCityTriplaneAE, normalize_voxel_coords
 
 __all__ = ['SemCityAE', 'sample_training_queries', 'near_surface_free_mask',
            'dense_voxel_coords']
