@@ -101,7 +101,7 @@ setup(
                  'plugin)'),
     long_description=read_readme(),
     long_description_content_type='text/markdown',
-    license='Apache-2.0',
+    license='Apache-2.0',  # SPDX; no license classifier (deprecated)
     python_requires='>=3.9',
     packages=find_packages(include=['sscp_plugin', 'sscp_plugin.*', 'sscp']),
     include_package_data=True,
@@ -112,7 +112,6 @@ setup(
     zip_safe=False,  # configs are read from the package directory
     classifiers=[
         'Programming Language :: Python :: 3',
-        'License :: OSI Approved :: Apache Software License',
         'Topic :: Scientific/Engineering :: Artificial Intelligence',
     ],
 )
