@@ -6,7 +6,6 @@ values of a few frames per sequence (label ids known to the label map,
 ``.bin``/``.invalid`` overlap) and detects the voxel z offset (v1.1 = 0,
 v1.0 = +1) by voxelizing scans and comparing with ``voxels/*.bin``.
 """
-import os
 import os.path as osp
 from dataclasses import dataclass, field
 from typing import Dict, List, Optional, Sequence
@@ -15,19 +14,19 @@ import numpy as np
 
 from ..core.grid import SEMANTIC_KITTI_GRID, VoxelGrid, detect_z_offset
 from ..core.label_map import SEMANTIC_KITTI, LabelMap
-from ..fileio import (SSCDataError, read_point_labels, read_scan,
+from ..fileio import (SSCDataError, layout, read_point_labels, read_scan,
                       read_voxel_labels, read_voxel_mask)
-from .semantickitti_ssc import SPLITS, list_frames
+from ..fileio.semantickitti import check_file_size
 
 __all__ = ['SequenceReport', 'check_dataset', 'format_report']
 
 MODALITIES = {
-    # name: (sub dir, suffix)
-    'velodyne': ('velodyne', '.bin'),
-    'labels': ('labels', '.label'),
-    'voxel_label': ('voxels', '.label'),
-    'invalid': ('voxels', '.invalid'),
-    'occluded': ('voxels', '.occluded'),
+    # report column: (layout file kind, file format of fileio's size rules)
+    'velodyne': ('velodyne', 'scan'),
+    'labels': ('labels', 'point_labels'),
+    'voxel_label': ('label', 'voxel_labels'),
+    'invalid': ('invalid', 'voxel_mask'),
+    'occluded': ('occluded', 'voxel_mask'),
 }
 
 
@@ -55,59 +54,57 @@ class SequenceReport:
         return float(np.median(vals)) if vals else float('nan')
 
 
-def _size_error(path: str, expected: Optional[int], multiple: int = 1
+def _size_error(path: str, fmt: str, dims, num_points: Optional[int] = None
                 ) -> Optional[str]:
-    size = os.path.getsize(path)
-    if expected is not None and size != expected:
-        return f'{path}: {size} bytes, expected {expected}'
-    if size % multiple:
-        return f'{path}: {size} bytes is not a multiple of {multiple}'
+    """The reader's complaint about ``path``'s size (from ``os.stat``)."""
+    try:
+        check_file_size(path, fmt, dims, num_points)
+    except SSCDataError as e:
+        return str(e)
     return None
 
 
-def _check_sequence(seq_dir: str, seq: str, grid: VoxelGrid,
+def _check_sequence(data_root: str, seq: str, grid: VoxelGrid,
                     label_map: LabelMap, deep_frames: int,
-                    pred_dir: Optional[str], progress) -> SequenceReport:
+                    pred_root: Optional[str], progress) -> SequenceReport:
     rep = SequenceReport(seq)
-    frames = list_frames(seq_dir)
+    frames = layout.list_sequence_frames(data_root, seq, 'bin')
     rep.frames = len(frames)
     if not frames:
-        rep.warnings.append(f'{seq_dir}: no voxels/*.bin (no SSC frames)')
+        rep.warnings.append(f'{layout.sequence_dir(data_root, seq)}: no '
+                            'voxels/*.bin (no SSC frames)')
         return rep
-    n_vox = grid.num_voxels
-    sizes = {'voxel_label': n_vox * 2, 'invalid': n_vox // 8,
-             'occluded': n_vox // 8}
-    mods = dict(MODALITIES)
-    if pred_dir is not None:
-        mods['predictions'] = (None, '.label')
+    dims = grid.dims
+    # column: (root, layout kind, format)
+    mods = {m: (data_root, kind, fmt)
+            for m, (kind, fmt) in MODALITIES.items()}
+    if pred_root is not None:
+        mods['predictions'] = (pred_root, 'predictions', 'point_labels')
     counts = {m: 0 for m in mods}
     # Read values of a few evenly spaced frames, preferring frames with a
     # scan (needed for the z-offset evidence).
-    with_scan = [f for f in frames
-                 if osp.isfile(osp.join(seq_dir, 'velodyne', f + '.bin'))]
+    scans = set(layout.list_sequence_frames(data_root, seq, 'velodyne'))
+    with_scan = [f for f in frames if f in scans]
     pool = with_scan or frames
     deep = set(pool[int(k)] for k in np.linspace(
         0, len(pool) - 1, min(deep_frames, len(pool)))) if deep_frames else set()
     for frame in frames:
-        bin_path = osp.join(seq_dir, 'voxels', frame + '.bin')
-        err = _size_error(bin_path, n_vox // 8)
+        bin_path = layout.voxel_path(data_root, seq, frame, 'bin')
+        err = _size_error(bin_path, 'voxel_mask', dims)
         if err:
             rep.errors.append(err)
         paths = {}
-        for m, (sub, suffix) in mods.items():
-            path = (osp.join(pred_dir, frame + suffix) if sub is None
-                    else osp.join(seq_dir, sub, frame + suffix))
+        num_points = None
+        for m, (root, kind, fmt) in mods.items():
+            path = layout.frame_path(root, seq, frame, kind)
             if osp.isfile(path):
                 counts[m] += 1
                 paths[m] = path
-                err = None
-                if m in sizes:
-                    err = _size_error(path, sizes[m])
-                elif m == 'velodyne':
-                    err = _size_error(path, None, 16)
-                elif m in ('labels', 'predictions') and 'velodyne' in paths:
-                    err = _size_error(
-                        path, os.path.getsize(paths['velodyne']) // 4)
+                # labels are checked against the scan's count (velodyne
+                # comes first in mods), else for a whole number of labels
+                err = _size_error(path, fmt, dims, num_points)
+                if m == 'velodyne' and err is None:
+                    num_points = osp.getsize(path) // 16
                 if err:
                     rep.errors.append(err)
         if frame in deep:
@@ -175,18 +172,18 @@ def check_dataset(data_root: str,
         label_map: Label maps used to validate raw ids.
         progress: Show a progress bar.
     """
-    seq_root = osp.join(data_root, 'sequences')
+    seq_root = layout.sequences_root(data_root)
     if not osp.isdir(seq_root):
         raise FileNotFoundError(f'{seq_root}: not a SemanticKITTI tree (no '
                                 'sequences/ directory)')
     if sequences is not None:
-        plan = {'custom': [f'{int(s):02d}' if str(s).isdigit() else str(s)
-                           for s in sequences]}
+        plan = {'custom': [layout.sequence_id(s) for s in sequences]}
     else:
-        plan = {s: SPLITS[s] for s in splits}
+        plan = {s: layout.SPLITS[s] for s in splits}
     todo = {seq for seqs in plan.values() for seq in seqs
-            if osp.isdir(osp.join(seq_root, seq))}
-    total = sum(len(list_frames(osp.join(seq_root, s))) for s in todo)
+            if osp.isdir(layout.sequence_dir(data_root, seq))}
+    total = sum(len(layout.list_sequence_frames(data_root, s, 'bin'))
+                for s in todo)
     bar = None
     if progress and total:
         from mmengine.utils import ProgressBar
@@ -195,17 +192,15 @@ def check_dataset(data_root: str,
     for split, seqs in plan.items():
         reports[split] = []
         for seq in seqs:
-            seq_dir = osp.join(seq_root, seq)
+            seq_dir = layout.sequence_dir(data_root, seq)
             if not osp.isdir(seq_dir):
                 rep = SequenceReport(seq)
                 rep.warnings.append(f'{seq_dir}: sequence absent')
                 reports[split].append(rep)
                 continue
-            pred_dir = (osp.join(pseudo_label_root, 'sequences', seq,
-                                 'predictions')
-                        if pseudo_label_root else None)
             reports[split].append(_check_sequence(
-                seq_dir, seq, grid, label_map, deep_frames, pred_dir, bar))
+                data_root, seq, grid, label_map, deep_frames,
+                pseudo_label_root or None, bar))
     if bar is not None:
         print()
     return reports

@@ -1,6 +1,8 @@
 """SemanticKITTI semantic scene completion dataset (official tree layout).
 
-::
+The layout (paths, ids, the official ``SPLITS``) is
+:mod:`sscp_plugin.fileio.layout`'s; ``SPLITS`` and ``list_frames`` are
+re-exported here for existing imports. ::
 
     DATA_ROOT/sequences/XX/velodyne/NNNNNN.bin
                           /labels/NNNNNN.label
@@ -8,9 +10,8 @@
                           /calib.txt, poses.txt
     PSEUDO_LABEL_ROOT/sequences/XX/predictions/NNNNNN.label   (optional)
 """
-import os
 import os.path as osp
-from typing import Callable, Dict, List, Optional, Sequence, Union
+from typing import Callable, List, Optional, Sequence, Union
 
 from mmengine.dataset import BaseDataset
 from mmengine.logging import print_log
@@ -18,16 +19,11 @@ from mmengine.logging import print_log
 from ..core.grid import SEMANTIC_KITTI_GRID, detect_z_offset
 from ..core.label_map import SEMANTIC_KITTI, LabelMap
 from ..fileio import SSCDataError, read_poses, read_scan, read_voxel_mask
+from ..fileio import layout
+from ..fileio.layout import PREDICTION_PATTERN, SPLITS, list_frames
 from ..registry import DATASETS, TRANSFORMS, build_in_scope
 
 __all__ = ['SemanticKittiSSCDataset', 'SPLITS', 'list_frames']
-
-SPLITS: Dict[str, List[str]] = {
-    'train': ['00', '01', '02', '03', '04', '05', '06', '07', '09', '10'],
-    'val': ['08'],
-    'test': [f'{i:02d}' for i in range(11, 22)],
-}
-SPLITS['trainval'] = sorted(SPLITS['train'] + SPLITS['val'])
 
 _KITTI = '/path/to/semantickitti/dataset'
 DEMO_HINT = ('Point `data_root` at a SemanticKITTI tree. Configs set it per '
@@ -42,18 +38,6 @@ DEMO_HINT = ('Point `data_root` at a SemanticKITTI tree. Configs set it per '
              '(generates data/sscp_demo when missing), or '
              '`python tools/make_demo_data.py data/sscp_demo` and '
              'data_root=data/sscp_demo.')
-
-
-def _stems(directory: str, suffix: str) -> set:
-    if not osp.isdir(directory):
-        return set()
-    return {f[:-len(suffix)] for f in os.listdir(directory)
-            if f.endswith(suffix) and not f.startswith('.')}
-
-
-def list_frames(seq_dir: str) -> List[str]:
-    """Frame ids (``'000000'``...) of a sequence that have voxel files."""
-    return sorted(_stems(osp.join(seq_dir, 'voxels'), '.bin'))
 
 
 @DATASETS.register_module()
@@ -99,8 +83,7 @@ class SemanticKittiSSCDataset(BaseDataset):
                  sequences: Optional[Sequence[Union[str, int]]] = None,
                  z_offset: Union[int, str] = 0,
                  pseudo_label_root: Optional[str] = None,
-                 pseudo_label_pattern: str =
-                 'sequences/{seq}/predictions/{frame}.label',
+                 pseudo_label_pattern: str = PREDICTION_PATTERN,
                  label_config: Optional[str] = None,
                  max_frames: Optional[int] = None,
                  pipeline: Sequence[Union[dict, Callable]] = (),
@@ -112,8 +95,7 @@ class SemanticKittiSSCDataset(BaseDataset):
                                  f'{sorted(SPLITS)} or pass `sequences`')
             sequences = SPLITS[split]
         self.split = split
-        self.sequences = [f'{int(s):02d}' if str(s).isdigit() else str(s)
-                          for s in sequences]
+        self.sequences = [layout.sequence_id(s) for s in sequences]
         if not (z_offset == 'auto' or z_offset in (0, 1, -1)):
             raise ValueError(f"z_offset must be 0, 1 or 'auto', got {z_offset!r}")
         self.z_offset = z_offset
@@ -134,7 +116,7 @@ class SemanticKittiSSCDataset(BaseDataset):
     def load_data_list(self) -> List[dict]:
         """Scan the tree and build one data info per frame with voxel files."""
         root = self.data_root
-        seq_root = osp.join(root, 'sequences')
+        seq_root = layout.sequences_root(root)
         if not osp.isdir(seq_root):
             raise FileNotFoundError(
                 f'SemanticKittiSSCDataset: {seq_root!r} does not exist. '
@@ -142,12 +124,11 @@ class SemanticKittiSSCDataset(BaseDataset):
         data_list: List[dict] = []
         missing_seqs = []
         for seq in self.sequences:
-            seq_dir = osp.join(seq_root, seq)
-            frames = list_frames(seq_dir)
+            frames = layout.list_sequence_frames(root, seq, 'bin')
             if not frames:
                 missing_seqs.append(seq)
                 continue
-            data_list.extend(self._sequence_infos(seq, seq_dir, frames))
+            data_list.extend(self._sequence_infos(seq, frames))
         if missing_seqs:
             print_log(f'sequences without voxels/*.bin under {seq_root}: '
                       f'{missing_seqs}', logger='current', level=30)
@@ -164,21 +145,20 @@ class SemanticKittiSSCDataset(BaseDataset):
             info['z_offset'] = z_offset
         return data_list
 
-    def _sequence_infos(self, seq: str, seq_dir: str,
-                        frames: List[str]) -> List[dict]:
-        vel = _stems(osp.join(seq_dir, 'velodyne'), '.bin')
-        lab = _stems(osp.join(seq_dir, 'labels'), '.label')
-        vox_dir = osp.join(seq_dir, 'voxels')
-        vox = {s: _stems(vox_dir, '.' + s)
-               for s in ('label', 'invalid', 'occluded')}
-        poses_path = osp.join(seq_dir, 'poses.txt')
+    def _sequence_infos(self, seq: str, frames: List[str]) -> List[dict]:
+        root = self.data_root
+        # one listing per kind instead of a stat per frame and file
+        present = {kind: set(layout.list_sequence_frames(root, seq, kind))
+                   for kind in ('velodyne', 'labels', 'label', 'invalid',
+                                'occluded')}
+        poses_path = layout.poses_path(root, seq)
         poses = read_poses(poses_path) if osp.isfile(poses_path) else None
-        calib_path = osp.join(seq_dir, 'calib.txt')
+        calib_path = layout.calib_path(root, seq)
         infos = []
         for frame in frames:
-            def path(sub, stem_set, suffix):
-                return (osp.join(seq_dir, sub, frame + suffix)
-                        if frame in stem_set else None)
+            def path(kind):
+                return (layout.frame_path(root, seq, frame, kind)
+                        if frame in present[kind] else None)
 
             pseudo = None
             if self.pseudo_label_root:
@@ -192,14 +172,13 @@ class SemanticKittiSSCDataset(BaseDataset):
                 sequence=seq,
                 frame_id=frame,
                 token=f'{seq}/{frame}',
-                lidar_path=path('velodyne', vel, '.bin'),
-                pts_semantic_mask_path=path('labels', lab, '.label'),
+                lidar_path=path('velodyne'),
+                pts_semantic_mask_path=path('labels'),
                 pseudo_label_path=pseudo,
-                voxel_bin_path=osp.join(vox_dir, frame + '.bin'),
-                voxel_label_path=path('voxels', vox['label'], '.label'),
-                voxel_invalid_path=path('voxels', vox['invalid'], '.invalid'),
-                voxel_occluded_path=path('voxels', vox['occluded'],
-                                         '.occluded'),
+                voxel_bin_path=layout.voxel_path(root, seq, frame, 'bin'),
+                voxel_label_path=path('label'),
+                voxel_invalid_path=path('invalid'),
+                voxel_occluded_path=path('occluded'),
                 calib_path=calib_path if osp.isfile(calib_path) else None,
                 poses_path=poses_path if poses is not None else None,
                 pose=pose,

@@ -37,7 +37,6 @@ Examples:
     >>> round(s['miou_present'], 4), round(s['acc'], 4)
     (0.5833, 0.75)
 """
-import os
 import os.path as osp
 import sys
 from dataclasses import dataclass, field
@@ -47,7 +46,7 @@ import numpy as np
 from mmengine.logging import print_log
 
 from ..core.label_map import SEMANTIC_KITTI, LabelMap
-from ..fileio import SSCDataError, read_point_labels
+from ..fileio import SSCDataError, layout, read_point_labels
 
 __all__ = ['point_confusion_matrix', 'point_scores', 'point_metrics',
            'format_point_table', 'list_point_frames',
@@ -56,7 +55,7 @@ __all__ = ['point_confusion_matrix', 'point_scores', 'point_metrics',
 
 #: Where a frame's predictions live under the prediction root (same default
 #: as ``SemanticKittiSSCDataset.pseudo_label_pattern``).
-DEFAULT_PRED_PATTERN = 'sequences/{seq}/predictions/{frame}.label'
+DEFAULT_PRED_PATTERN = layout.PREDICTION_PATTERN
 
 #: Train ids whose GT points are not scored (``learning_ignore`` of
 #: semantic-kitti.yaml is True only for train id 0).
@@ -277,17 +276,6 @@ def format_point_table(metrics: Dict[str, float], class_names: Sequence[str],
 
 # --------------------------------------------------------------------------- #
 # evaluation over a SemanticKITTI tree
-def _stems(directory: str, suffix: str) -> List[str]:
-    if not osp.isdir(directory):
-        return []
-    return sorted(f[:-len(suffix)] for f in os.listdir(directory)
-                  if f.endswith(suffix) and not f.startswith('.'))
-
-
-def _norm_seq(seq: Union[str, int]) -> str:
-    return f'{int(seq):02d}' if str(seq).isdigit() else str(seq)
-
-
 def list_point_frames(data_root: str, sequences: Sequence[Union[str, int]],
                       frames: str = 'all') -> Tuple[List[Tuple[str, str,
                                                                str]],
@@ -309,15 +297,14 @@ def list_point_frames(data_root: str, sequences: Sequence[Union[str, int]],
         raise ValueError(f"frames must be 'all' or 'ssc', got {frames!r}")
     out, without = [], []
     for seq in sequences:
-        seq = _norm_seq(seq)
-        seq_dir = osp.join(data_root, 'sequences', seq)
-        stems = _stems(osp.join(seq_dir, 'labels'), '.label')
+        seq = layout.sequence_id(seq)
+        stems = layout.list_sequence_frames(data_root, seq, 'labels')
         if frames == 'ssc':
-            vox = set(_stems(osp.join(seq_dir, 'voxels'), '.bin'))
+            vox = set(layout.list_sequence_frames(data_root, seq, 'bin'))
             stems = [s for s in stems if s in vox]
         if not stems:
             without.append(seq)
-        out.extend((seq, s, osp.join(seq_dir, 'labels', s + '.label'))
+        out.extend((seq, s, layout.point_label_path(data_root, seq, s))
                    for s in stems)
     return out, without
 
@@ -448,7 +435,7 @@ def evaluate_point_predictions(
         >>> print(res.table())  # doctest: +SKIP
     """
     label_map = label_map or SEMANTIC_KITTI
-    seqs = [_norm_seq(s) for s in sequences]
+    seqs = [layout.sequence_id(s) for s in sequences]
     listed, without = list_point_frames(data_root, seqs, frames)
     if not listed:
         raise FileNotFoundError(

@@ -21,7 +21,7 @@ from sscp_plugin.datasets.demo import (DEMO_VERSION, META_FILE, demo_params,
 from sscp_plugin.datasets.demo import generate as demo_generate
 from sscp_plugin.datasets.demo.lidar import (cast_rays, hdl64_elevations,
                                              ray_directions)
-from sscp_plugin.datasets.demo.scene import RAW, StreetWorld
+from sscp_plugin.datasets.demo.city import RAW, StreetWorld
 from sscp_plugin.datasets.demo.segmentor import (calibrate_alpha,
                                                  draw_segments, predict)
 from sscp_plugin.datasets.transforms import LoadLidarScan, LoadSSCTarget

@@ -51,7 +51,9 @@ def test_errors_give_nonzero_exit(tmp_path):
         f.write(b'\0' * 3)                     # not a multiple of 16
     res = run_tool(root, '--split', 'val')
     assert res.returncode == 1
-    assert '000005.invalid: 1000 bytes, expected 262144' in res.stdout
+    # the reader's own wording (fileio owns the size rules)
+    assert ('000005.invalid: packed voxel file has 1000 bytes, expected '
+            '262144') in res.stdout
     assert '000000.bin' in res.stdout and 'multiple of 16' in res.stdout
 
 

@@ -50,10 +50,10 @@ from mmengine.utils import ProgressBar
 
 from ...core.grid import SEMANTIC_KITTI_GRID, VoxelGrid
 from ...core.label_map import IGNORE_INDEX, SEMANTIC_KITTI
-from ...fileio import (atomic_write_bytes, write_point_labels, write_scan,
-                       write_voxel_labels, write_voxel_mask)
+from ...fileio import (atomic_write_bytes, layout, write_point_labels,
+                       write_scan, write_voxel_labels, write_voxel_mask)
+from .city import THING_RAW_IDS, build_street
 from .lidar import cast_rays, hdl64_elevations, ray_directions, remission_model
-from .scene import THING_RAW_IDS, build_street
 from .segmentor import (NUM_CLASSES, calibrate_alpha, confusion,
                         draw_segments, miou_from_confusion, predict)
 
@@ -101,9 +101,10 @@ def demo_params(*, seed: int = 0,
         raise ValueError('sequences must name at least one sequence')
     norm = {}
     for k, n in seqs.items():
-        key = f'{int(k):02d}' if str(k).isdigit() else str(k)
-        if not key or '/' in key or key.startswith('.'):
-            raise ValueError(f'bad sequence name {k!r}')
+        try:
+            key = layout.sequence_id(k)
+        except ValueError as e:
+            raise ValueError(f'bad sequence name {k!r}: {e}') from None
         if int(n) != n or n < 1:
             raise ValueError(f'sequence {key}: the number of frames with '
                              f'voxels must be a positive integer, got {n!r}')
@@ -171,7 +172,7 @@ def _prepare_root(out_root: str, overwrite: bool) -> None:
     if osp.exists(meta):
         os.remove(meta)  # from now on the tree reads as incomplete
     atomic_write_bytes(marker, b'generation in progress\n')
-    shutil.rmtree(osp.join(out_root, 'sequences'), ignore_errors=True)
+    shutil.rmtree(layout.sequences_root(out_root), ignore_errors=True)
 
 
 def _mat_line(m: np.ndarray) -> str:
@@ -299,7 +300,6 @@ def generate_demo_dataset(out_root: str, *, seed: int = 0,
     point_hist = np.zeros(256, dtype=np.int64)
     for seq, n_vox in seqs.items():
         n_frames = n_vox * stride
-        seq_dir = osp.join(out_root, 'sequences', seq)
         street = build_street(_rng(params['seed'], seq, 0), grid, n_frames,
                               max_range=params['max_range'])
         world = street.world
@@ -319,16 +319,17 @@ def generate_demo_dataset(out_root: str, *, seed: int = 0,
                 inst = world.instance.reshape(-1)[res['cell']]
             finally:
                 world.unstamp(undo)
-            fid = f'{f:06d}'
+            fid = layout.frame_id(f)
             if is_vox or params['write_all_scans']:
                 raw = res['raw']
                 pts = np.empty((raw.size, 4), dtype=np.float32)
                 pts[:, :3] = res['points']
                 pts[:, 3] = remission_model(raw, res['points'], frng)
                 thing = np.isin(raw, list(THING_RAW_IDS))
-                write_scan(osp.join(seq_dir, 'velodyne', fid + '.bin'), pts)
-                write_point_labels(osp.join(seq_dir, 'labels', fid + '.label'),
-                                   raw, np.where(thing, inst, 0))
+                write_scan(layout.scan_path(out_root, seq, fid), pts)
+                write_point_labels(
+                    layout.point_label_path(out_root, seq, fid), raw,
+                    np.where(thing, inst, 0))
                 gt_train = lm.raw_to_train(raw).astype(np.int64)
                 point_hist += np.bincount(gt_train, minlength=256)
                 frames.append(dict(
@@ -337,10 +338,11 @@ def generate_demo_dataset(out_root: str, *, seed: int = 0,
                                         _rng(params['seed'], seq, 2, f))))
             if is_vox:
                 occ = grid.voxelize(pts)
-                write_voxel_mask(osp.join(seq_dir, 'voxels', fid + '.bin'),
+                write_voxel_mask(layout.voxel_path(out_root, seq, fid, 'bin'),
                                  occ)
-                write_voxel_mask(osp.join(seq_dir, 'voxels',
-                                          fid + '.occluded'), local == 0)
+                write_voxel_mask(
+                    layout.voxel_path(out_root, seq, fid, 'occluded'),
+                    local == 0)
                 vox_frames.append((f, fid, pts, raw, occ,
                                    float((local == 0).mean())))
             bar.update()
@@ -357,10 +359,10 @@ def generate_demo_dataset(out_root: str, *, seed: int = 0,
             if overlap:
                 raise RuntimeError(f'{seq}/{fid}: {overlap} voxels are both '
                                    'occupied and invalid (generator bug)')
-            write_voxel_labels(osp.join(seq_dir, 'voxels', fid + '.label'),
-                               gt_raw)
-            write_voxel_mask(osp.join(seq_dir, 'voxels', fid + '.invalid'),
-                             invalid)
+            write_voxel_labels(
+                layout.voxel_path(out_root, seq, fid, 'label'), gt_raw)
+            write_voxel_mask(
+                layout.voxel_path(out_root, seq, fid, 'invalid'), invalid)
             target = lm.raw_to_ssc(gt_raw)
             valid = ~invalid
             voxel_hist += np.bincount(target[valid], minlength=256)
@@ -377,11 +379,12 @@ def generate_demo_dataset(out_root: str, *, seed: int = 0,
                 returns_in_grid=int(keep.sum())))
             bar.update()
         velo_xyz = np.stack([world.lattice_point(c) for c in street.ego_cells])
-        atomic_write_bytes(osp.join(seq_dir, 'poses.txt'),
+        atomic_write_bytes(layout.poses_path(out_root, seq),
                            _poses_text(velo_xyz).encode())
-        atomic_write_bytes(osp.join(seq_dir, 'calib.txt'),
+        atomic_write_bytes(layout.calib_path(out_root, seq),
                            _calib_text().encode())
-        atomic_write_bytes(osp.join(seq_dir, 'times.txt'), ''.join(
+        atomic_write_bytes(osp.join(layout.sequence_dir(out_root, seq),
+                                    'times.txt'), ''.join(
             f'{0.1 * i:.6e}\n' for i in range(n_frames)).encode())
         seq_stats[seq] = dict(frames_with_voxels=n_vox,
                               frames_simulated=n_frames, layout=street.layout)
@@ -400,8 +403,7 @@ def generate_demo_dataset(out_root: str, *, seed: int = 0,
         conf_all += conf
         conf_seq[fr['seq']] += conf
         atomic_write_bytes(
-            osp.join(out_root, 'sequences', fr['seq'], 'predictions',
-                     fr['fid'] + '.label'),
+            layout.prediction_path(out_root, fr['seq'], fr['fid']),
             train_to_raw[pred].astype(np.uint32).tobytes())
     miou, iou = miou_from_confusion(conf_all)
     if abs(miou - params['segmentor_miou']) > 0.03:

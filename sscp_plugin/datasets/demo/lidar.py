@@ -1,7 +1,7 @@
 """Simulated HDL-64E-like spinning lidar for the synthetic demo dataset.
 
 The sensor casts one ray per (beam, azimuth step) against a
-:class:`~sscp_plugin.datasets.demo.scene.StreetWorld` with a 3D DDA
+:class:`~sscp_plugin.datasets.demo.city.StreetWorld` with a 3D DDA
 (Amanatides-Woo traversal) compiled with numba. The traversal also records
 every world cell a ray passes through or hits (the "seen" masks behind the
 ``.invalid`` and ``.occluded`` voxel files).
@@ -204,7 +204,7 @@ def cast_rays(world, origin_cell: Sequence[int], dirs: np.ndarray,
     """Cast rays from a lattice point of the world and collect the returns.
 
     Args:
-        world: A :class:`~sscp_plugin.datasets.demo.scene.StreetWorld`
+        world: A :class:`~sscp_plugin.datasets.demo.city.StreetWorld`
             (movers stamped as wanted).
         origin_cell: World cell ``(i, j)`` of the sensor; the sensor sits
             at the lower x/y corner of that column at z = 0 (a lattice point,

@@ -26,7 +26,7 @@ Raw ids are looked up by name in
 Examples:
     >>> import numpy as np
     >>> from sscp_plugin.core.grid import SEMANTIC_KITTI_GRID
-    >>> from sscp_plugin.datasets.demo.scene import build_street
+    >>> from sscp_plugin.datasets.demo.city import build_street
     >>> street = build_street(np.random.default_rng(0), SEMANTIC_KITTI_GRID,
     ...                       n_frames=5)  # doctest: +SKIP
     >>> gt = street.world.crop_labels(street.ego_cells[0],
