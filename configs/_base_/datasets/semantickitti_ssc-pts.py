@@ -8,14 +8,21 @@
 # (no crops: the points must stay aligned with the grid).
 _base_ = ['./semantickitti_ssc.py', '../point_inputs.py']
 
-# each grid pipeline packing the point inputs; the GT point labels right
-# after the target, in training only
-train_pipeline, val_pipeline, test_pipeline = ([
-    u for t in _base_[f'{s}_pipeline'] for u in (
-        [dict(t, keys=_base_.pack_keys)] if t.type == 'PackSSCInputs' else
-        [t, _base_.gt_point_labels] if (s, t.type) == ('train',
-                                                        'LoadSSCTarget')
-        else [t])] for s in ('train', 'val', 'test'))
+
+def __point_inputs(pipeline, train=False):
+    """``pipeline`` packing the point inputs; in training with the
+    GT point labels loaded right after the target."""
+    steps = [dict(t, keys=_base_.pack_keys) if t.type == 'PackSSCInputs' else t
+             for t in pipeline]
+    if train:
+        at = [t['type'] for t in steps].index('LoadSSCTarget') + 1
+        steps.insert(at, _base_.gt_point_labels)
+    return steps
+
+
+train_pipeline = __point_inputs(_base_.train_pipeline, train=True)
+val_pipeline = __point_inputs(_base_.val_pipeline)
+test_pipeline = __point_inputs(_base_.test_pipeline)
 
 train_dataloader = dict(
     batch_size=2,

@@ -5,14 +5,21 @@
 # aligned with the full 256 x 256 x 32 grid.
 _base_ = ['./sscp_demo.py', '../point_inputs.py']
 
-# as in semantickitti_ssc-pts.py, the crop left out
-train_pipeline, val_pipeline, test_pipeline = ([
-    u for t in _base_[f'{s}_pipeline'] if t.type != 'RandomCropSSC'
-    for u in (
-        [dict(t, keys=_base_.pack_keys)] if t.type == 'PackSSCInputs' else
-        [t, _base_.gt_point_labels] if (s, t.type) == ('train',
-                                                        'LoadSSCTarget')
-        else [t])] for s in ('train', 'val', 'test'))
+
+def __point_inputs(pipeline, train=False):
+    """``pipeline`` packing the point inputs, without the crop; in
+    training with the GT point labels loaded right after the target."""
+    steps = [dict(t, keys=_base_.pack_keys) if t.type == 'PackSSCInputs' else t
+             for t in pipeline if t.type != 'RandomCropSSC']
+    if train:
+        at = [t['type'] for t in steps].index('LoadSSCTarget') + 1
+        steps.insert(at, _base_.gt_point_labels)
+    return steps
+
+
+train_pipeline = __point_inputs(_base_.train_pipeline, train=True)
+val_pipeline = __point_inputs(_base_.val_pipeline)
+test_pipeline = __point_inputs(_base_.test_pipeline)
 
 train_dataloader = dict(dataset=dict(pipeline=train_pipeline))
 val_dataloader = dict(dataset=dict(pipeline=val_pipeline))
