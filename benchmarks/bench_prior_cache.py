@@ -35,6 +35,7 @@ Usage::
         --real-root /path/to/semantickitti_mini
 """
 import argparse
+import importlib.util
 import os
 import os.path as osp
 import shutil
@@ -47,6 +48,15 @@ from typing import Dict, List
 REPO = osp.dirname(osp.dirname(osp.abspath(__file__)))
 DEFAULT_REAL = osp.normpath(osp.join(REPO, '..', 'shared', 'data',
                                      'semantickitti_mini'))
+
+
+def load_precompute_tool():
+    """``tools/precompute_priors.py`` as a module (its pipeline surgery)."""
+    path = osp.join(REPO, 'tools', 'precompute_priors.py')
+    spec = importlib.util.spec_from_file_location('precompute_priors', path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
 
 
 def parse_args() -> argparse.Namespace:
@@ -82,12 +92,12 @@ def time_epochs(datasets, epochs: int) -> List[List[float]]:
 
 def bench(name: str, ds_cfg: dict, cache_root: str, epochs: int) -> Dict:
     import numpy as np
-    from sscp_plugin.datasets.prior_cache import wrap_prior_transforms
     from sscp_plugin.registry import DATASETS, TRANSFORMS, build_in_scope
 
     pipeline = list(ds_cfg['pipeline'])
     plain = build_in_scope(DATASETS, dict(ds_cfg))
-    wrapped = wrap_prior_transforms(pipeline, cache_root)
+    wrapped = load_precompute_tool().wrap_prior_transforms(pipeline,
+                                                           cache_root)
     cached = build_in_scope(DATASETS, dict(ds_cfg, pipeline=wrapped))
     idx = next(i for i, t in enumerate(wrapped) if t['type'] == 'CachedPriors')
     cp = build_in_scope(TRANSFORMS, dict(wrapped[idx], write=True))
@@ -156,6 +166,7 @@ def main() -> None:
 
     import sscp_plugin  # noqa: F401
     from sscp_plugin.ops.raycast import set_threads
+    from sscp_plugin.utils import to_plain
     torch.set_num_threads(args.threads)
     set_threads(args.threads)
 
@@ -165,7 +176,7 @@ def main() -> None:
         if osp.isdir(osp.join(args.demo_root, 'sequences', '00')):
             cfg = Config.fromfile(osp.join(REPO, 'configs', 'demo',
                                            'lmscnet-ss_prior_demo.py'))
-            ds = cfg.train_dataloader.dataset.to_dict()
+            ds = to_plain(cfg.train_dataloader.dataset)
             ds.update(data_root=args.demo_root,
                       pseudo_label_root=args.demo_root)
             rows.append(bench('demo train (seq 00)', ds,

@@ -65,7 +65,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     from sscp_plugin.core.class_frequencies import weights_from_counts
     from sscp_plugin.core.label_map import SEMANTIC_KITTI
     from sscp_plugin.datasets.class_counts import count_ssc_classes
-    from sscp_plugin.datasets.prior_cache import to_plain_config
+    from sscp_plugin.utils import to_plain
     from sscp_plugin.fileio import SSCDataError, atomic_write_bytes
     from sscp_plugin.registry import DATASETS, build_in_scope
     from sscp_plugin.utils import prepare_demo_data
@@ -86,7 +86,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     if not dl or not dl.get('dataset'):
         return fail(f'{args.config} has no {args.split}_dataloader.dataset')
     prepare_demo_data(cfg)
-    ds_cfg = to_plain_config(dl['dataset'])
+    ds_cfg = to_plain(dl['dataset'])
     while 'pipeline' not in ds_cfg and isinstance(ds_cfg.get('dataset'),
                                                   dict):
         ds_cfg = ds_cfg['dataset']  # through dataset wrappers

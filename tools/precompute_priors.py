@@ -14,9 +14,9 @@ existing ``CachedPriors``) are located, and every frame's prior is computed
 once in worker processes (with a progress bar) and written atomically to
 ``DIR/<settings key>/sequences/XX/NNNNNN-<source key>.npz``. Valid entries
 are skipped, stale or corrupt ones rewritten (see
-:mod:`sscp_plugin.datasets.prior_cache` for the keys). Frames shared by
-several dataloaders (val and test are often the same sequence) are computed
-once.
+:mod:`sscp_plugin.datasets.transforms.cached_priors` for the keys). Frames
+shared by several dataloaders (val and test are often the same sequence)
+are computed once.
 
 The cache lives beside the data (``<data_root>/priors_cache``) unless
 ``--cache-dir`` is given or the config's ``CachedPriors`` names one. To read
@@ -29,19 +29,15 @@ transforms in the selected pipelines) or some frames failed, 2 for a config
 that cannot be cached.
 """
 import argparse
-import importlib.util
 import os
 import os.path as osp
 import signal
 import sys
 import time
-from typing import Any, Dict, List, Optional, Tuple
+from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 from mmengine.config import Config, DictAction
 
-if importlib.util.find_spec('sscp_plugin') is None:
-    # not installed: fall back to the repository checkout
-    sys.path.insert(0, osp.dirname(osp.dirname(osp.abspath(__file__))))
 # sscp_plugin itself (torch, numba: seconds) is imported in main(), after
 # the arguments are parsed, so that --help answers at once.
 
@@ -121,6 +117,127 @@ def _run_task(task: Tuple[int, int]) -> Dict[str, Any]:
                     error=f'{type(e).__name__}: {e}')
 
 
+# --------------------------------------------------------------------------- #
+# pipeline surgery: locate the prior transforms, wrap them in CachedPriors
+# (sscp_plugin is imported inside the functions: see the note on --help)
+def _cfg_type(entry: Any) -> Optional[str]:
+    """Type name of a transform config or instance (``sscp.`` dropped)."""
+    if isinstance(entry, dict) or hasattr(entry, 'get'):
+        t = entry.get('type')
+        if isinstance(t, str):
+            return t.split('.', 1)[1] if t.startswith('sscp.') else t
+        return getattr(t, '__name__', None)
+    return type(entry).__name__
+
+
+def find_prior_transforms(pipeline: Sequence[Any]
+                          ) -> Optional[Tuple[int, int]]:
+    """Locate the prior transforms in a pipeline config.
+
+    Args:
+        pipeline: A list of transform configs (or instances).
+
+    Returns:
+        tuple or None: ``(start, stop)`` slice of the contiguous run of
+        prior transforms — or of a single ``CachedPriors`` entry — or
+        ``None`` when the pipeline has none.
+
+    Raises:
+        ValueError: the prior transforms are not adjacent, or a random
+            transform (``Random*``) runs before them (its output would
+            differ every epoch, so a cache cannot hold it).
+
+    Examples:
+        >>> find_prior_transforms([dict(type='LoadLidarScan'),
+        ...     dict(type='RaycastVisibility'), dict(type='BuildPriorTensor'),
+        ...     dict(type='PackSSCInputs')])
+        (1, 3)
+    """
+    from sscp_plugin.datasets.transforms.cached_priors import PRIOR_TRANSFORMS
+    types = [_cfg_type(e) for e in pipeline]
+    idx = [i for i, t in enumerate(types)
+           if t in PRIOR_TRANSFORMS or t == 'CachedPriors']
+    if not idx:
+        return None
+    start, stop = idx[0], idx[-1] + 1
+    if idx != list(range(start, stop)):
+        gap = [types[i] for i in range(start, stop) if i not in idx]
+        raise ValueError(f'the prior transforms (positions {idx}) are not '
+                         f'adjacent in the pipeline: move {gap} before or '
+                         'after them to cache them')
+    if 'CachedPriors' in types[start:stop] and stop - start > 1:
+        raise ValueError('the pipeline mixes CachedPriors with unwrapped '
+                         'prior transforms')
+    rnd = [t for t in types[:start] if t and t.startswith('Random')]
+    if rnd:
+        raise ValueError(f'random transform(s) {rnd} run before the priors: '
+                         'their prior changes every epoch and cannot be '
+                         'cached; move them after BuildPriorTensor')
+    return start, stop
+
+
+def _needed_keys(rest: Sequence[Any]) -> Tuple[str, ...]:
+    """The extra CachedPriors keys that a later ``PackSSCInputs`` packs."""
+    from sscp_plugin.datasets.transforms.cached_priors import EXTRA_KEYS
+    extra = []
+    for e in rest:
+        if _cfg_type(e) == 'PackSSCInputs' and hasattr(e, 'get'):
+            for k in e.get('keys', ('prior', )):
+                if k in EXTRA_KEYS and k not in extra:
+                    extra.append(k)
+    return tuple(extra)
+
+
+def wrap_prior_transforms(pipeline: Sequence[Any], cache_root: str,
+                          **kwargs) -> List[Any]:
+    """Return ``pipeline`` with its prior transforms wrapped in CachedPriors.
+
+    ``keys`` defaults to what a later ``PackSSCInputs`` packs of
+    ``visibility`` / ``pts_semantic_mask`` / ``pts_semantic_prob``. An
+    existing ``CachedPriors`` entry gets ``cache_root`` and ``kwargs``.
+
+    Args:
+        pipeline: Transform configs.
+        cache_root: The cache directory.
+        **kwargs: Further :class:`CachedPriors` arguments (``write``, ...).
+
+    Returns:
+        list: a new list of configs (the input is not modified).
+
+    Raises:
+        ValueError: see :func:`find_prior_transforms`; also when the
+            pipeline has no prior transforms.
+
+    Examples:
+        >>> p = wrap_prior_transforms([dict(type='LoadLidarScan'),
+        ...     dict(type='BuildPriorTensor'), dict(type='PackSSCInputs')],
+        ...     'cache')
+        >>> [e['type'] for e in p]
+        ['LoadLidarScan', 'CachedPriors', 'PackSSCInputs']
+    """
+    from sscp_plugin.datasets.transforms.cached_priors import PRIOR_TRANSFORMS
+    from sscp_plugin.utils import to_plain
+    loc = find_prior_transforms(pipeline)
+    if loc is None:
+        raise ValueError('the pipeline has no prior transforms '
+                         f'({PRIOR_TRANSFORMS}) to cache')
+    start, stop = loc
+    plain = [to_plain(e) for e in pipeline]
+    if _cfg_type(plain[start]) == 'CachedPriors':
+        wrapped = dict(plain[start], cache_root=cache_root, **kwargs)
+    else:
+        wrapped = dict(type='CachedPriors', cache_root=cache_root,
+                       transforms=plain[start:stop])
+        keys = _needed_keys(plain[stop:])
+        if keys:
+            wrapped['keys'] = ('prior', 'num_states') + keys
+        wrapped.update(kwargs)
+    if isinstance(pipeline[start], dict) and str(
+            pipeline[start].get('type', '')).startswith('sscp.'):
+        wrapped['type'] = 'sscp.CachedPriors'
+    return plain[:start] + [wrapped] + plain[stop:]
+
+
 def _dataset_cfg(dl_cfg) -> Tuple[dict, Tuple[str, ...]]:
     """The dataset config holding the pipeline (through dataset wrappers)."""
     ds, path = dl_cfg['dataset'], ('dataset', )
@@ -136,10 +253,8 @@ def build_jobs(cfg: Config, splits: List[str], cache_dir: Optional[str],
     Raises:
         ValueError: a pipeline whose priors cannot be cached.
     """
-    from sscp_plugin.datasets.prior_cache import (find_prior_transforms,
-                                                  to_plain_config,
-                                                  wrap_prior_transforms)
     from sscp_plugin.registry import DATASETS, TRANSFORMS, build_in_scope
+    from sscp_plugin.utils import to_plain
     jobs = []
     for split in splits:
         dl = cfg.get(f'{split}_dataloader')
@@ -148,7 +263,7 @@ def build_jobs(cfg: Config, splits: List[str], cache_dir: Optional[str],
                 'skipped')
             continue
         ds_cfg, path = _dataset_cfg(dl)
-        pipeline = to_plain_config(list(ds_cfg.get('pipeline', [])))
+        pipeline = to_plain(list(ds_cfg.get('pipeline', [])))
         try:
             loc = find_prior_transforms(pipeline)
         except ValueError as e:
@@ -161,7 +276,7 @@ def build_jobs(cfg: Config, splits: List[str], cache_dir: Optional[str],
             pipeline[start].get('type', '')).split('.')[-1] == \
             'CachedPriors' else None
         dataset = build_in_scope(DATASETS,
-                                 dict(to_plain_config(ds_cfg), pipeline=[]))
+                                 dict(to_plain(ds_cfg), pipeline=[]))
         root = cache_dir or (own or {}).get('cache_root') or osp.join(
             dataset.data_root, 'priors_cache')
         wrapped = wrap_prior_transforms(pipeline, root)

@@ -19,10 +19,10 @@ import os.path as osp
 from typing import Any, Mapping, Optional, Sequence, Tuple, Union
 
 import numpy as np
-import torch
 
 from ..core.label_map import SEMANTIC_KITTI, LabelMap
 from ..fileio import SSCDataError, write_voxel_labels
+from ..utils.arrays import to_numpy
 
 __all__ = ['SubmissionWriter', 'submission_path', 'write_ssc_prediction',
            'sample_token', 'sample_sequence_frame']
@@ -78,12 +78,6 @@ def submission_path(root: str, sequence: Union[str, int],
     return osp.join(root, 'sequences', seq, 'predictions', f'{frame}.label')
 
 
-def _to_numpy(pred: Any) -> np.ndarray:
-    if isinstance(pred, torch.Tensor):
-        return pred.detach().cpu().numpy()
-    return np.asarray(pred)
-
-
 def write_ssc_prediction(path: str, pred: Any,
                          label_map: LabelMap = SEMANTIC_KITTI,
                          dims: Optional[Sequence[int]] = None) -> None:
@@ -98,7 +92,7 @@ def write_ssc_prediction(path: str, pred: Any,
     Raises:
         SSCDataError: wrong rank/shape, or values outside the train ids.
     """
-    arr = _to_numpy(pred)
+    arr = to_numpy(pred)
     if arr.ndim != 3:
         raise SSCDataError(f'{path}: a prediction must be a 3-D [x, y, z] '
                            f'grid, got shape {arr.shape}')
@@ -157,7 +151,7 @@ class SubmissionWriter:
         if 'pred_ssc' not in sample:
             raise KeyError(f'{sample_token(sample)}: no `pred_ssc` to write')
         seq, frame = sample_sequence_frame(sample)
-        pred = _to_numpy(sample['pred_ssc'])
+        pred = to_numpy(sample['pred_ssc'])
         if sample.get('flip_x'):
             pred = pred[::-1]
         if sample.get('flip_y'):

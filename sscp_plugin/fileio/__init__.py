@@ -2,6 +2,10 @@
 from .converters import (ConversionReport, convert_mmdet3d, convert_openpcseg,
                          convert_pointcept, parse_sequence_frame,
                          prediction_label_path, to_raw_ids)
+from .prior_cache import (CACHE_META_FILE, PRIOR_CACHE_VERSION,
+                          PriorCacheError, canonical_json, diff_specs,
+                          read_cache_entry, spec_key,
+                          write_cache_entry)
 from .semantickitti import (SSCDataError, atomic_save_npy, atomic_write_bytes,
                             pack_bits, read_calib, read_point_labels,
                             read_poses, read_scan, read_voxel_labels,
@@ -15,3 +19,6 @@ __all__ = ['SSCDataError', 'atomic_save_npy', 'atomic_write_bytes',
            'write_voxel_mask', 'ConversionReport', 'convert_mmdet3d',
            'convert_openpcseg', 'convert_pointcept', 'parse_sequence_frame',
            'prediction_label_path', 'to_raw_ids']
+__all__ += ['CACHE_META_FILE', 'PRIOR_CACHE_VERSION', 'PriorCacheError',
+            'canonical_json', 'diff_specs', 'read_cache_entry', 'spec_key',
+            'write_cache_entry']

@@ -13,13 +13,10 @@ import pytest
 import torch
 
 from sscp_plugin.core.label_map import SEMANTIC_KITTI
-from sscp_plugin.datasets import prior_cache as pc
-from sscp_plugin.datasets.prior_cache import (CachedPriors, PriorCacheError,
-                                              diff_specs,
-                                              find_prior_transforms,
-                                              read_cache_entry,
-                                              wrap_prior_transforms,
-                                              write_cache_entry)
+from sscp_plugin.datasets.transforms import CachedPriors, cached_priors
+from sscp_plugin.fileio.prior_cache import (CACHE_META_FILE, PriorCacheError,
+                                            diff_specs, read_cache_entry,
+                                            write_cache_entry)
 from sscp_plugin.fileio import write_point_labels
 from sscp_plugin.registry import TRANSFORMS, build_in_scope
 
@@ -77,7 +74,7 @@ def fresh(cfgs, results):
 def logs(monkeypatch):
     """Messages CachedPriors logs (through print_log)."""
     seen = []
-    monkeypatch.setattr(pc, 'print_log',
+    monkeypatch.setattr(cached_priors, 'print_log',
                         lambda msg, *a, **k: seen.append(str(msg)))
     return seen
 
@@ -238,21 +235,6 @@ def test_oracle_ignore_matters_in_oracle_mode(tmp_path):
     a = cached(tmp_path, prior_cfgs(mode='oracle'))
     b = cached(tmp_path, prior_cfgs(mode='oracle', oracle_ignore='keep'))
     assert a.settings_key != b.settings_key
-
-
-def test_crop_size_and_other_pipeline_steps_do_not_change_the_key(tmp_path):
-    def pipeline(crop):
-        return ([dict(type='LoadLidarScan'), dict(type='LoadSSCTarget')]
-                + prior_cfgs()
-                + [dict(type='RandomFlipSSC', flip_ratio_y=0.5),
-                   dict(type='RandomCropSSC', crop_size=crop),
-                   dict(type='PackSSCInputs', keys=('prior', ))])
-    keys = set()
-    for crop in ((16, 16, 8), (32, 32, 8)):
-        wrapped = wrap_prior_transforms(pipeline(crop), str(tmp_path))
-        entry = next(e for e in wrapped if e['type'] == 'CachedPriors')
-        keys.add(build_in_scope(TRANSFORMS, entry).settings_key)
-    assert len(keys) == 1
 
 
 def test_two_label_sources_live_side_by_side(tmp_path, frame):
@@ -437,7 +419,7 @@ def test_precompute_statuses(tmp_path, frame):
     assert t.precompute(copy.deepcopy(frame))[0] == 'refreshed'
     meta = read_cache_entry(path)['meta']
     assert meta['token'] == '00/000000' and meta['num_states'] == 21
-    assert osp.isfile(osp.join(t.key_dir, pc.CACHE_META_FILE))
+    assert osp.isfile(osp.join(t.key_dir, CACHE_META_FILE))
 
 
 # --------------------------------------------------------------------------- #
@@ -518,32 +500,6 @@ def test_missing_points_are_named(tmp_path, frame):
     t = cached(tmp_path)
     with pytest.raises(KeyError, match="no 'points'"):
         t({k: v for k, v in frame.items() if k != 'points'})
-
-
-def test_find_and_wrap_prior_transforms(tmp_path):
-    pipe = ([dict(type='LoadLidarScan'), dict(type='LoadSSCTarget')]
-            + prior_cfgs()
-            + [dict(type='PackSSCInputs',
-                    keys=('prior', 'points', 'pts_semantic_mask'))])
-    assert find_prior_transforms(pipe) == (2, 5)
-    wrapped = wrap_prior_transforms(pipe, 'C', write=True)
-    assert [e['type'] for e in wrapped] == [
-        'LoadLidarScan', 'LoadSSCTarget', 'CachedPriors', 'PackSSCInputs']
-    assert wrapped[2]['keys'] == ('prior', 'num_states', 'pts_semantic_mask')
-    assert wrapped[2]['transforms'] == prior_cfgs()
-    assert wrapped[2]['write'] is True and wrapped[2]['cache_root'] == 'C'
-    assert pipe[2]['type'] == 'LoadPseudoLabels'  # input untouched
-    # already wrapped: found as one entry, cache_root replaced
-    assert find_prior_transforms(wrapped) == (2, 3)
-    assert wrap_prior_transforms(wrapped, 'D')[2]['cache_root'] == 'D'
-    assert find_prior_transforms([dict(type='LoadLidarScan')]) is None
-    with pytest.raises(ValueError, match='not adjacent'):
-        find_prior_transforms(prior_cfgs()[:1] + [dict(type='LoadSSCTarget')]
-                              + prior_cfgs()[1:])
-    with pytest.raises(ValueError, match='RandomFlipSSC'):
-        find_prior_transforms([dict(type='RandomFlipSSC')] + prior_cfgs())
-    with pytest.raises(ValueError, match='no prior transforms'):
-        wrap_prior_transforms([dict(type='LoadLidarScan')], 'C')
 
 
 def test_diff_specs_names_nested_fields():

@@ -103,7 +103,7 @@ def run(argv, capsys):
 # --------------------------------------------------------------------------- #
 def test_precompute_then_skip_then_read_through_the_generated_config(
         tree, tmp_path, capsys):
-    from sscp_plugin.datasets.prior_cache import read_cache_entry
+    from sscp_plugin.fileio import read_cache_entry
     from sscp_plugin.registry import DATASETS, build_in_scope
     cfg = write_cfg(tmp_path, tree)
     out_cfg = str(tmp_path / 'configs' / 'cached.py')
@@ -254,15 +254,71 @@ def test_interrupt_removes_the_temp_files_of_the_run(tree, tmp_path,
     assert leftovers(cache) == [] and entries(cache) == []
 
 
+# --------------------------------------------------------------------------- #
+# pipeline surgery (find_prior_transforms / wrap_prior_transforms)
+GRID = dict(min_bound=(0.0, -3.2, -0.8), voxel_size=0.2, dims=(32, 32, 8))
+
+
+def _prior_cfgs():
+    return [dict(type='LoadPseudoLabels', source='label'),
+            dict(type='RaycastVisibility', delta=0.2, safety_margin=3,
+                 mode='ours', grid=GRID),
+            dict(type='BuildPriorTensor', semantic=True, visibility=True,
+                 grid=GRID)]
+
+
+def test_crop_size_and_other_pipeline_steps_do_not_change_the_key(tmp_path):
+    def pipeline(crop):
+        return ([dict(type='LoadLidarScan'), dict(type='LoadSSCTarget')]
+                + _prior_cfgs()
+                + [dict(type='RandomFlipSSC', flip_ratio_y=0.5),
+                   dict(type='RandomCropSSC', crop_size=crop),
+                   dict(type='PackSSCInputs', keys=('prior', ))])
+    from sscp_plugin.registry import TRANSFORMS, build_in_scope
+    keys = set()
+    for crop in ((16, 16, 8), (32, 32, 8)):
+        wrapped = tool.wrap_prior_transforms(pipeline(crop), str(tmp_path))
+        entry = next(e for e in wrapped if e['type'] == 'CachedPriors')
+        keys.add(build_in_scope(TRANSFORMS, entry).settings_key)
+    assert len(keys) == 1
+
+
+def test_find_and_wrap_prior_transforms():
+    pipe = ([dict(type='LoadLidarScan'), dict(type='LoadSSCTarget')]
+            + _prior_cfgs()
+            + [dict(type='PackSSCInputs',
+                    keys=('prior', 'points', 'pts_semantic_mask'))])
+    assert tool.find_prior_transforms(pipe) == (2, 5)
+    wrapped = tool.wrap_prior_transforms(pipe, 'C', write=True)
+    assert [e['type'] for e in wrapped] == [
+        'LoadLidarScan', 'LoadSSCTarget', 'CachedPriors', 'PackSSCInputs']
+    assert wrapped[2]['keys'] == ('prior', 'num_states', 'pts_semantic_mask')
+    assert wrapped[2]['transforms'] == _prior_cfgs()
+    assert wrapped[2]['write'] is True and wrapped[2]['cache_root'] == 'C'
+    assert pipe[2]['type'] == 'LoadPseudoLabels'  # input untouched
+    # already wrapped: found as one entry, cache_root replaced
+    assert tool.find_prior_transforms(wrapped) == (2, 3)
+    assert tool.wrap_prior_transforms(wrapped, 'D')[2]['cache_root'] == 'D'
+    assert tool.find_prior_transforms([dict(type='LoadLidarScan')]) is None
+    with pytest.raises(ValueError, match='not adjacent'):
+        tool.find_prior_transforms(_prior_cfgs()[:1]
+                                   + [dict(type='LoadSSCTarget')]
+                                   + _prior_cfgs()[1:])
+    with pytest.raises(ValueError, match='RandomFlipSSC'):
+        tool.find_prior_transforms([dict(type='RandomFlipSSC')]
+                                   + _prior_cfgs())
+    with pytest.raises(ValueError, match='no prior transforms'):
+        tool.wrap_prior_transforms([dict(type='LoadLidarScan')], 'C')
+
+
 def test_child_config_text_parses_and_nests_dataset_wrappers(tmp_path):
-    from sscp_plugin.datasets.prior_cache import wrap_prior_transforms
     pipeline = [dict(type='LoadLidarScan'),
                 dict(type='BuildPriorTensor', semantic=False,
                      visibility=False),
                 dict(type='RandomCropSSC', crop_size=(64, 64, 32)),
                 dict(type='PackSSCInputs', keys=('prior', ))]
     job = tool.Job('train', None, [], None, ('dataset', 'dataset'),
-                   pipeline, wrap_prior_transforms(pipeline, 'C'))
+                   pipeline, tool.wrap_prior_transforms(pipeline, 'C'))
     text = tool.format_child_config(DEMO_PRIOR, [job])
     path = tmp_path / 'child.py'
     path.write_text(text)

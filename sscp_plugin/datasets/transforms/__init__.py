@@ -1,5 +1,6 @@
 """Data transforms (registered in ``sscp_plugin.registry.TRANSFORMS``)."""
 from .augment import RandomFlipSSC
+from .cached_priors import CachedPriors
 from .crop import RandomCropSSC
 from .formatting import PackSSCInputs
 from .loading import LoadLidarScan, LoadSSCTarget, LoadVoxelOccupancy
@@ -7,4 +8,4 @@ from .priors import BuildPriorTensor, LoadPseudoLabels, RaycastVisibility
 
 __all__ = ['LoadLidarScan', 'LoadSSCTarget', 'LoadVoxelOccupancy',
            'LoadPseudoLabels', 'RaycastVisibility', 'BuildPriorTensor',
-           'RandomFlipSSC', 'RandomCropSSC', 'PackSSCInputs']
+           'RandomFlipSSC', 'RandomCropSSC', 'PackSSCInputs', 'CachedPriors']

@@ -36,6 +36,7 @@ from ...ops.raycast import (ORACLE_IGNORE_MODES, check_raycast_args,
                             set_threads)
 from ...ops.voxel_vote import build_prior, prior_to_onehot
 from ...registry import TRANSFORMS
+from ...utils.arrays import to_numpy
 
 __all__ = ['LoadPseudoLabels', 'RaycastVisibility', 'BuildPriorTensor',
            'resolve_grid']
@@ -73,12 +74,6 @@ def _get_points(results: dict, owner: str):
         raise KeyError(f"{owner}: results of frame {_frame(results)} have no "
                        "'points' (add LoadLidarScan before it)")
     return results['points']
-
-
-def _to_numpy(x) -> np.ndarray:
-    if isinstance(x, torch.Tensor):
-        return x.detach().cpu().numpy()
-    return np.asarray(x)
 
 
 OUT_OF_GRID_MODES = ('raise', 'warn')
@@ -128,7 +123,7 @@ def _in_grid_counts(points, grid: VoxelGrid, origin: Sequence[float]):
         kz = rel[:, 2] + grid.z_offset
         inside &= (kz >= 0) & (kz < grid.dims[2])
         return bool(inside.any()), int(valid.sum())
-    xyz = np.ascontiguousarray(_to_numpy(points))  # (N, >=3), no copy
+    xyz = np.ascontiguousarray(to_numpy(points))  # (N, >=3), no copy
     return _scan_in_grid(
         xyz, np.asarray(grid.min_bound, np.float64), float(grid.voxel_size),
         np.asarray(grid.dims, np.int64), int(grid.z_offset),
@@ -136,7 +131,7 @@ def _in_grid_counts(points, grid: VoxelGrid, origin: Sequence[float]):
 
 
 def _span(points) -> str:
-    xyz = _to_numpy(points)[:, :3].astype(np.float64)
+    xyz = to_numpy(points)[:, :3].astype(np.float64)
     xyz = xyz[np.isfinite(xyz).all(axis=1)]
     return ' '.join(f'{a} [{lo:.1f}, {hi:.1f}]' for a, lo, hi in
                     zip('xyz', xyz.min(axis=0), xyz.max(axis=0)))
@@ -518,7 +513,7 @@ class RaycastVisibility(BaseTransform):
                     vis = vis.numpy()
             else:
                 set_threads(self.num_threads)
-                vis = raycast_visibility(_to_numpy(points),
+                vis = raycast_visibility(to_numpy(points),
                                          parallel=self.parallel, **kw)
                 if is_tensor:
                     vis = torch.from_numpy(vis)
@@ -633,7 +628,7 @@ class BuildPriorTensor(BaseTransform):
                            'before BuildPriorTensor)')
         points = labels = None
         if self.semantic or vis is None:
-            points = _to_numpy(_get_points(results, name))
+            points = to_numpy(_get_points(results, name))
         if vis is None:
             _check_in_grid(results, points, grid, self.origin, name,
                            self.out_of_grid)
@@ -642,11 +637,11 @@ class BuildPriorTensor(BaseTransform):
                 raise KeyError(f"{name}(semantic=True): frame "
                                f"{_frame(results)} has no 'pts_semantic_mask'"
                                ' (add LoadPseudoLabels before it)')
-            labels = _to_numpy(results['pts_semantic_mask'])
+            labels = to_numpy(results['pts_semantic_mask'])
         try:
             prior = build_prior(
                 grid, points, labels,
-                visibility=None if vis is None else _to_numpy(vis),
+                visibility=None if vis is None else to_numpy(vis),
                 semantic=self.semantic, num_classes=num_classes,
                 origin=self.origin, use_empty=self.visibility)
         except ValueError as e:

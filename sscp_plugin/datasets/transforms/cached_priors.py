@@ -8,12 +8,9 @@ transforms: it reads a frame's grid from the cache when the entry is valid
 and runs the wrapped transforms otherwise. ``tools/precompute_priors.py``
 fills the cache for whole splits in worker processes.
 
-Layout (``K`` = the first 12 hex digits of the *settings key*, ``S`` = the
-first 8 of the frame's *source key*)::
-
-    CACHE_ROOT/K/cache_meta.json            settings of this key (JSON)
-    CACHE_ROOT/K/sequences/XX/NNNNNN-S.npz  prior (+ visibility) + meta JSON
-
+Entries live in ``CACHE_ROOT/K/sequences/XX/NNNNNN-S.npz`` (``K``: the
+settings key, ``S``: the frame's source key; layout and entry format:
+:mod:`sscp_plugin.fileio.prior_cache`; user guide: docs/priors_cache.md).
 What a key covers (everything that changes the grid, nothing else):
 
 * **settings** (directory ``K``): the cache format version and, per wrapped
@@ -63,9 +60,6 @@ Examples:
     ...                      dict(type='BuildPriorTensor')]),
     ...     dict(type='PackSSCInputs', keys=('prior', ))]
 """
-import copy
-import hashlib
-import io
 import json
 import logging
 import os
@@ -76,27 +70,24 @@ from typing import (Any, Dict, List, NamedTuple, Optional, Sequence, Tuple,
                     Union)
 
 import numpy as np
-import torch
 from mmcv.transforms import BaseTransform
-from mmengine.fileio import get as fileio_get
 from mmengine.logging import print_log
 
-from ..core.label_map import SEMANTIC_KITTI, LabelMap
-from ..fileio import SSCDataError, atomic_write_bytes
-from ..registry import TRANSFORMS, build_in_scope
-from .transforms.priors import (BuildPriorTensor, LoadPseudoLabels,
-                                RaycastVisibility, resolve_grid)
+from ...core.label_map import SEMANTIC_KITTI, LabelMap
+from ...fileio import atomic_write_bytes
+from ...fileio.prior_cache import (CACHE_META_FILE, DIGEST_CHARS,
+                                   PRIOR_CACHE_VERSION, PriorCacheError,
+                                   array_digest, diff_specs, file_identity,
+                                   read_cache_entry, spec_key,
+                                   write_cache_entry)
+from ...registry import TRANSFORMS, build_in_scope
+from ...utils.arrays import to_numpy
+from .priors import (BuildPriorTensor, LoadPseudoLabels, RaycastVisibility,
+                     resolve_grid)
 
-__all__ = ['PRIOR_CACHE_VERSION', 'CACHE_META_FILE', 'PRIOR_TRANSFORMS',
-           'PriorCacheError', 'CacheLookup', 'CachedPriors', 'canonical_json',
-           'spec_key', 'diff_specs', 'transform_spec', 'prior_settings_spec',
-           'find_prior_transforms', 'wrap_prior_transforms',
-           'read_cache_entry', 'write_cache_entry', 'to_plain_config']
+__all__ = ['PRIOR_TRANSFORMS', 'EXTRA_KEYS', 'CacheLookup', 'CachedPriors',
+           'transform_spec', 'prior_settings_spec']
 
-#: Bumped whenever the entry format or the meaning of a key field changes.
-PRIOR_CACHE_VERSION = 1
-#: Per settings-key directory: the settings spec as JSON.
-CACHE_META_FILE = 'cache_meta.json'
 #: Transform types a :class:`CachedPriors` may wrap (in pipeline order).
 PRIOR_TRANSFORMS = ('LoadPseudoLabels', 'RaycastVisibility',
                     'BuildPriorTensor')
@@ -105,15 +96,10 @@ EXTRA_KEYS = ('visibility', 'pts_semantic_mask', 'pts_semantic_prob')
 _ADDED_KEYS = ('prior', 'num_states') + EXTRA_KEYS
 _POLICIES = ('recompute', 'error')
 _MAX_LOGS = 5  # full warnings per kind and process, then one notice
-_DIGEST_CHARS = 16
 
 _TYPES = {'LoadPseudoLabels': LoadPseudoLabels,
           'RaycastVisibility': RaycastVisibility,
           'BuildPriorTensor': BuildPriorTensor}
-
-
-class PriorCacheError(SSCDataError):
-    """A priors cache entry is stale or corrupt (message names the file)."""
 
 
 class CacheLookup(NamedTuple):
@@ -127,82 +113,9 @@ class CacheLookup(NamedTuple):
     inputs: dict
 
 
+
 # --------------------------------------------------------------------------- #
-# keys
-def canonical_json(obj: Any) -> str:
-    """Stable JSON text of ``obj`` (sorted keys, no spaces, tuples as lists).
-
-    Args:
-        obj: JSON-serialisable data (tuples become lists).
-
-    Returns:
-        str: the canonical text; equal data give equal text.
-
-    Examples:
-        >>> canonical_json({'b': (1, 2), 'a': 0.2})
-        '{"a":0.2,"b":[1,2]}'
-    """
-    return json.dumps(obj, sort_keys=True, separators=(',', ':'),
-                      allow_nan=False)
-
-
-def spec_key(spec: Any) -> str:
-    """SHA-1 hex digest of :func:`canonical_json` of ``spec``.
-
-    Examples:
-        >>> spec_key({'a': 1, 'b': 2}) == spec_key({'b': 2, 'a': 1})
-        True
-        >>> len(spec_key({}))
-        40
-    """
-    return hashlib.sha1(canonical_json(spec).encode()).hexdigest()
-
-
-def _fmt(value: Any) -> str:
-    return json.dumps(value) if not isinstance(value, str) else value
-
-
-def diff_specs(old: Any, new: Any, prefix: str = '') -> List[str]:
-    """The fields in which two specs differ, as ``'field: old -> new'``.
-
-    Dicts are compared key by key, lists of equal length element by element
-    (``transforms[1].delta``); anything else as a whole.
-
-    Args:
-        old: The stored spec.
-        new: The current spec.
-        prefix: Name of the spec's root field.
-
-    Returns:
-        list[str]: one line per differing leaf field; empty when equal.
-
-    Examples:
-        >>> diff_specs({'a': 1, 'l': [{'d': 0.2}]},
-        ...            {'a': 1, 'l': [{'d': 0.3}]})
-        ['l[0].d: 0.2 -> 0.3']
-    """
-    if isinstance(old, dict) and isinstance(new, dict):
-        out = []
-        for k in sorted(set(old) | set(new), key=str):
-            name = f'{prefix}.{k}' if prefix else str(k)
-            if k not in old:
-                out.append(f'{name}: (absent) -> {_fmt(new[k])}')
-            elif k not in new:
-                out.append(f'{name}: {_fmt(old[k])} -> (absent)')
-            else:
-                out.extend(diff_specs(old[k], new[k], name))
-        return out
-    if (isinstance(old, (list, tuple)) and isinstance(new, (list, tuple))
-            and len(old) == len(new)):
-        out = []
-        for i, (a, b) in enumerate(zip(old, new)):
-            out.extend(diff_specs(a, b, f'{prefix}[{i}]'))
-        return out
-    if json.loads(canonical_json(old)) == json.loads(canonical_json(new)):
-        return []
-    return [f'{prefix or "value"}: {_fmt(old)} -> {_fmt(new)}']
-
-
+# settings and source keys
 def _grid_spec(grid_arg) -> dict:
     g = resolve_grid({}, grid_arg, 0)
     return dict(min_bound=list(g.min_bound), voxel_size=float(g.voxel_size),
@@ -282,121 +195,10 @@ def _label_map_digest(label_map: LabelMap) -> str:
                             for k, v in label_map.learning_map.items()),
         learning_map_inv=sorted((int(k), int(v)) for k, v in
                                 label_map.learning_map_inv.items())))
-    digest = digest[:_DIGEST_CHARS]
+    digest = digest[:DIGEST_CHARS]
     _LABEL_MAP_DIGESTS[id(label_map)] = (label_map, digest)
     return digest
 
-
-def _to_numpy(x) -> np.ndarray:
-    if isinstance(x, torch.Tensor):
-        return x.detach().cpu().numpy()
-    return np.asarray(x)
-
-
-def _array_digest(arr: np.ndarray) -> str:
-    arr = np.ascontiguousarray(arr)
-    h = hashlib.sha1(f'{arr.dtype.str}{arr.shape}'.encode())
-    h.update(memoryview(arr).cast('B'))
-    return h.hexdigest()[:_DIGEST_CHARS]
-
-
-def _file_identity(path: Optional[str]) -> Tuple[Optional[str], dict]:
-    """(real path, volatile identity) of a label file."""
-    if path is None:
-        return None, dict(exists=False)
-    path = str(path)
-    if '://' in path:  # remote backend: no cheap stat, hash the content
-        try:
-            data = fileio_get(path)
-        except Exception:  # noqa: BLE001 - reported as "absent"
-            return path, dict(exists=False)
-        return path, dict(exists=True, sha1=hashlib.sha1(
-            data).hexdigest()[:_DIGEST_CHARS])
-    real = osp.realpath(path)
-    try:
-        st = os.stat(real)
-    except OSError:
-        return real, dict(exists=False)
-    return real, dict(exists=True, size=int(st.st_size),
-                      mtime_ns=int(st.st_mtime_ns))
-
-
-# --------------------------------------------------------------------------- #
-# entries
-def write_cache_entry(path: str, prior: np.ndarray, meta: dict,
-                      visibility: Optional[np.ndarray] = None) -> int:
-    """Write one cache entry atomically (``np.savez_compressed``).
-
-    Args:
-        path: Final ``.npz`` path (parents are created).
-        prior: uint8 ``[x, y, z]`` state-id grid.
-        meta: JSON-serialisable meta data (the entry's keys).
-        visibility: Optional uint8 visibility grid stored beside it.
-
-    Returns:
-        int: bytes written.
-
-    Examples:
-        >>> import tempfile, numpy as np
-        >>> p = osp.join(tempfile.mkdtemp(), 'a', '000000-0.npz')
-        >>> n = write_cache_entry(p, np.zeros((4, 4, 2), np.uint8), {})
-        >>> read_cache_entry(p)['prior'].shape
-        (4, 4, 2)
-    """
-    arrays = dict(prior=np.ascontiguousarray(prior, dtype=np.uint8),
-                  meta=np.frombuffer(canonical_json(meta).encode(),
-                                     dtype=np.uint8))
-    if visibility is not None:
-        arrays['visibility'] = np.ascontiguousarray(visibility,
-                                                    dtype=np.uint8)
-    buf = io.BytesIO()
-    np.savez_compressed(buf, **arrays)
-    data = buf.getvalue()
-    atomic_write_bytes(path, data)
-    return len(data)
-
-
-def read_cache_entry(path: str) -> dict:
-    """Read a cache entry written by :func:`write_cache_entry`.
-
-    Args:
-        path: The ``.npz`` file.
-
-    Returns:
-        dict: ``prior`` (and ``visibility`` when stored) arrays and ``meta``.
-
-    Raises:
-        FileNotFoundError: no such file.
-        PriorCacheError: the file is not a complete entry (truncated, not a
-            zip, missing arrays, unreadable meta) — the message names it.
-    """
-    if not osp.isfile(path):
-        raise FileNotFoundError(path)
-    try:
-        with np.load(path, allow_pickle=False) as npz:
-            names = set(npz.files)
-            missing = {'prior', 'meta'} - names
-            if missing:
-                raise PriorCacheError(
-                    f'{path}: corrupt priors cache entry: no array(s) '
-                    f'{sorted(missing)} (it holds {sorted(names)})')
-            out = {k: npz[k] for k in ('prior', 'visibility') if k in names}
-            meta_raw = npz['meta']
-    except PriorCacheError:
-        raise
-    except Exception as e:  # noqa: BLE001 - zipfile/zlib/numpy errors
-        raise PriorCacheError(
-            f'{path}: corrupt priors cache entry, cannot be read '
-            f'({type(e).__name__}: {e}); delete it or recompute') from e
-    try:
-        meta = json.loads(meta_raw.tobytes().decode())
-        if not isinstance(meta, dict):
-            raise ValueError('meta is not a JSON object')
-    except (ValueError, UnicodeDecodeError) as e:
-        raise PriorCacheError(f'{path}: corrupt priors cache entry: its meta '
-                              f'data is not valid JSON ({e})') from e
-    out['meta'] = meta
-    return out
 
 
 _SAFE = re.compile(r'^[A-Za-z0-9_.\-]+$')
@@ -419,9 +221,10 @@ class CachedPriors(BaseTransform):
     the optional ``keys``) come from the cache and the wrapped transforms do
     not run; otherwise they run as usual (and the result is written when
     ``write=True``). Keys, layout and validity rules: see
-    :mod:`sscp_plugin.datasets.prior_cache`. Hit and miss give the same
-    output keys: keys the wrapped transforms add that are not in ``keys``
-    are dropped, so a pipeline never depends on whether a frame was cached.
+    :mod:`sscp_plugin.datasets.transforms.cached_priors` and
+    :mod:`sscp_plugin.fileio.prior_cache`. Hit and miss give the same output
+    keys: keys the wrapped transforms add that are not in ``keys`` are
+    dropped, so a pipeline never depends on whether a frame was cached.
 
     Works in DataLoader worker processes (each has its own counters and log
     limits; concurrent writers of one entry are safe, the last atomic rename
@@ -581,7 +384,7 @@ class CachedPriors(BaseTransform):
                 results.get('label_map', SEMANTIC_KITTI)))
         lp = self._find(LoadPseudoLabels)
         if lp is not None:
-            spec['pseudo_labels'] = _file_identity(
+            spec['pseudo_labels'] = file_identity(
                 results.get(lp.path_key))[0]
         return spec
 
@@ -596,10 +399,10 @@ class CachedPriors(BaseTransform):
                            f"{results.get('token', '?')} have no 'points' "
                            '(add LoadLidarScan before it)')
         spec: Dict[str, Any] = dict(
-            points=_array_digest(_to_numpy(results['points'])))
+            points=array_digest(to_numpy(results['points'])))
         lp = self._find(LoadPseudoLabels)
         if lp is not None:
-            spec['pseudo_labels'] = _file_identity(
+            spec['pseudo_labels'] = file_identity(
                 results.get(lp.path_key))[1]
         rv = self._find(RaycastVisibility)
         if rv is not None and rv.mode == 'oracle':
@@ -607,7 +410,7 @@ class CachedPriors(BaseTransform):
                 raise KeyError(f"CachedPriors(mode='oracle'): frame "
                                f"{results.get('token', '?')} has no 'gt_ssc'"
                                ' (add LoadSSCTarget before it)')
-            spec['gt_ssc'] = _array_digest(_to_numpy(results['gt_ssc']))
+            spec['gt_ssc'] = array_digest(to_numpy(results['gt_ssc']))
         return spec
 
     def entry_path(self, results: dict,
@@ -724,10 +527,10 @@ class CachedPriors(BaseTransform):
 
     def _store(self, path: str, results: dict, source: dict,
                inputs: dict) -> int:
-        prior = _to_numpy(results['prior'])
+        prior = to_numpy(results['prior'])
         vis = None
         if 'visibility' in self.keys and results.get('visibility') is not None:
-            vis = _to_numpy(results['visibility'])
+            vis = to_numpy(results['visibility'])
         meta = dict(version=PRIOR_CACHE_VERSION, settings=self.settings,
                     source=source, inputs=inputs,
                     token=str(results.get('token', '?')),
@@ -871,132 +674,3 @@ class CachedPriors(BaseTransform):
                 f'key={self.settings_key[:12]}, write={self.write}, '
                 f'keys={self.keys}, transforms=[{inner}])')
 
-
-# --------------------------------------------------------------------------- #
-# pipeline configs
-def _cfg_type(entry: Any) -> Optional[str]:
-    if isinstance(entry, dict) or hasattr(entry, 'get'):
-        t = entry.get('type')
-        if isinstance(t, str):
-            return t.split('.', 1)[1] if t.startswith('sscp.') else t
-        return getattr(t, '__name__', None)
-    return type(entry).__name__
-
-
-def find_prior_transforms(pipeline: Sequence[Any]
-                          ) -> Optional[Tuple[int, int]]:
-    """Locate the prior transforms in a pipeline config.
-
-    Args:
-        pipeline: A list of transform configs (or instances).
-
-    Returns:
-        tuple or None: ``(start, stop)`` slice of the contiguous run of
-        prior transforms — or of a single ``CachedPriors`` entry — or
-        ``None`` when the pipeline has none.
-
-    Raises:
-        ValueError: the prior transforms are not adjacent, or a random
-            transform (``Random*``) runs before them (its output would
-            differ every epoch, so a cache cannot hold it).
-
-    Examples:
-        >>> find_prior_transforms([dict(type='LoadLidarScan'),
-        ...     dict(type='RaycastVisibility'), dict(type='BuildPriorTensor'),
-        ...     dict(type='PackSSCInputs')])
-        (1, 3)
-    """
-    types = [_cfg_type(e) for e in pipeline]
-    idx = [i for i, t in enumerate(types)
-           if t in PRIOR_TRANSFORMS or t == 'CachedPriors']
-    if not idx:
-        return None
-    start, stop = idx[0], idx[-1] + 1
-    if idx != list(range(start, stop)):
-        gap = [types[i] for i in range(start, stop) if i not in idx]
-        raise ValueError(f'the prior transforms (positions {idx}) are not '
-                         f'adjacent in the pipeline: move {gap} before or '
-                         'after them to cache them')
-    if 'CachedPriors' in types[start:stop] and stop - start > 1:
-        raise ValueError('the pipeline mixes CachedPriors with unwrapped '
-                         'prior transforms')
-    rnd = [t for t in types[:start] if t and t.startswith('Random')]
-    if rnd:
-        raise ValueError(f'random transform(s) {rnd} run before the priors: '
-                         'their prior changes every epoch and cannot be '
-                         'cached; move them after BuildPriorTensor')
-    return start, stop
-
-
-def _needed_keys(rest: Sequence[Any]) -> Tuple[str, ...]:
-    extra = []
-    for e in rest:
-        if _cfg_type(e) == 'PackSSCInputs' and hasattr(e, 'get'):
-            for k in e.get('keys', ('prior', )):
-                if k in EXTRA_KEYS and k not in extra:
-                    extra.append(k)
-    return tuple(extra)
-
-
-def wrap_prior_transforms(pipeline: Sequence[Any], cache_root: str,
-                          **kwargs) -> List[Any]:
-    """Return ``pipeline`` with its prior transforms wrapped in CachedPriors.
-
-    ``keys`` defaults to what a later ``PackSSCInputs`` packs of
-    ``visibility`` / ``pts_semantic_mask`` / ``pts_semantic_prob``. An
-    existing ``CachedPriors`` entry gets ``cache_root`` and ``kwargs``.
-
-    Args:
-        pipeline: Transform configs.
-        cache_root: The cache directory.
-        **kwargs: Further :class:`CachedPriors` arguments (``write``, ...).
-
-    Returns:
-        list: a new list of configs (the input is not modified).
-
-    Raises:
-        ValueError: see :func:`find_prior_transforms`; also when the
-            pipeline has no prior transforms.
-
-    Examples:
-        >>> p = wrap_prior_transforms([dict(type='LoadLidarScan'),
-        ...     dict(type='BuildPriorTensor'), dict(type='PackSSCInputs')],
-        ...     'cache')
-        >>> [e['type'] for e in p]
-        ['LoadLidarScan', 'CachedPriors', 'PackSSCInputs']
-    """
-    loc = find_prior_transforms(pipeline)
-    if loc is None:
-        raise ValueError('the pipeline has no prior transforms '
-                         f'({PRIOR_TRANSFORMS}) to cache')
-    start, stop = loc
-    plain = [to_plain_config(e) for e in pipeline]
-    if _cfg_type(plain[start]) == 'CachedPriors':
-        wrapped = dict(plain[start], cache_root=cache_root, **kwargs)
-    else:
-        wrapped = dict(type='CachedPriors', cache_root=cache_root,
-                       transforms=plain[start:stop])
-        keys = _needed_keys(plain[stop:])
-        if keys:
-            wrapped['keys'] = ('prior', 'num_states') + keys
-        wrapped.update(kwargs)
-    if isinstance(pipeline[start], dict) and str(
-            pipeline[start].get('type', '')).startswith('sscp.'):
-        wrapped['type'] = 'sscp.CachedPriors'
-    return plain[:start] + [wrapped] + plain[stop:]
-
-
-def to_plain_config(entry: Any) -> Any:
-    """Deep copy of a config entry with ConfigDicts turned into dicts.
-
-    Examples:
-        >>> to_plain_config([dict(type='A', keys=('prior', ))])
-        [{'type': 'A', 'keys': ('prior',)}]
-    """
-    if hasattr(entry, 'to_dict'):
-        return entry.to_dict()
-    if isinstance(entry, dict):
-        return {k: to_plain_config(v) for k, v in entry.items()}
-    if isinstance(entry, list):
-        return [to_plain_config(v) for v in entry]
-    return copy.deepcopy(entry)
