@@ -7,15 +7,15 @@ Usage::
         [--heartbeat SECONDS] [--dry-run]
 
 ``STUDY_CFG`` is a Python file with ``study = dict(name=..., rows=[...])``
-(format: :mod:`sscp_plugin.engine.study`; example:
-``configs/demo/study_demo.py``). Every row that is not finished yet runs as
+(format: docs/study.md; code: :mod:`sscp_plugin.study`; example:
+``configs/studies/study_demo.py``). Every row that is not finished yet runs as
 ``python tools/train.py CONFIG --work-dir <work_root>/<name>`` in its own
 process (output in ``<work_dir>/study_train.log``); finished rows are
 collected, not rerun (``--rerun`` reruns them; ``--collect-only`` runs
 nothing). Then ``<out_dir>/study.md``, ``study.csv`` and ``teaser.png`` are
 written (``out_dir`` defaults to the work root). A study with
 ``seeds=[...]`` runs every row once per seed and reports mean ± std and the
-paired per-seed Δ (``configs/demo/study_demo_seeds.py``); with ``--jobs N``
+paired per-seed Δ (``configs/studies/study_demo_seeds.py``); with ``--jobs N``
 each run gets ``OMP_NUM_THREADS = cpus // N`` unless it is set.
 
 ``--cfg-options`` apply to every row's config after the study's and the
@@ -33,17 +33,11 @@ import os.path as osp
 import sys
 from typing import List, Optional
 
-try:
-    import sscp_plugin  # noqa: F401
-except ImportError:  # not installed: fall back to the repository checkout
-    sys.path.insert(0, osp.dirname(osp.dirname(osp.abspath(__file__))))
-    import sscp_plugin  # noqa: F401
-
 from mmengine.config import DictAction
 from mmengine.logging import print_log
 
-from sscp_plugin.engine.study import (StudySpecError, load_study, run_study,
-                                      write_study_outputs)
+from sscp_plugin.study import (StudySpecError, load_study, run_study,
+                               write_study_outputs)
 
 TRAIN_SCRIPT = osp.join(osp.dirname(osp.abspath(__file__)), 'train.py')
 
