@@ -27,17 +27,20 @@ import sys
 import time
 from typing import Callable, Dict, List
 
+# the repository root locates the sample data and tests/reference_priors.py
+# only (sscp_plugin itself is installed)
 REPO = osp.dirname(osp.dirname(osp.abspath(__file__)))
-DEFAULT_ROOT = osp.normpath(osp.join(REPO, '..', 'shared', 'data',
-                                     'semantickitti_mini', 'sequences', '00'))
+DATA_ROOT = osp.normpath(osp.join(REPO, '..', 'shared', 'data',
+                                  'semantickitti_mini'))
 
 
 def parse_args() -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split('\n')[0])
-    p.add_argument('--scan', default=osp.join(DEFAULT_ROOT, 'velodyne',
-                                              '000000.bin'))
-    p.add_argument('--labels', default=osp.join(DEFAULT_ROOT, 'labels',
-                                                '000000.label'))
+    # defaults resolved in main(): importing sscp_plugin here would load
+    # numba before NUMBA_NUM_THREADS is set
+    p.add_argument('--scan', help='scan (default: sequence 00, frame 0 of '
+                   f'{DATA_ROOT})')
+    p.add_argument('--labels', help='its point labels (default: same frame)')
     p.add_argument('--z-offset', type=int, default=1,
                    help='voxel layer shift of the data (1 for the v1.0 '
                         'sample, 0 for v1.1)')
@@ -71,10 +74,20 @@ def timeit(fn: Callable[[], object], iters: int, sync: Callable = None
                 cpu=statistics.median(cpu), n=iters)
 
 
+def _reference_module():
+    """``tests/reference_priors.py``, loaded from its file (the tests are no
+    installed package, and sys.path stays as it is)."""
+    import importlib.util
+    path = osp.join(REPO, 'tests', 'reference_priors.py')
+    spec = importlib.util.spec_from_file_location('reference_priors', path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 def main() -> None:
     args = parse_args()
     os.environ.setdefault('NUMBA_NUM_THREADS', str(max(args.threads, 1)))
-    sys.path.insert(0, REPO)
     import numba
     import numpy as np
     import torch
@@ -86,12 +99,17 @@ def main() -> None:
     from mmcv.transforms import Compose
 
     from sscp_plugin.core.grid import SEMANTIC_KITTI_GRID
+    from sscp_plugin.fileio import layout
+    args.scan = args.scan or layout.scan_path(DATA_ROOT, 0, 0)
+    args.labels = args.labels or layout.point_label_path(DATA_ROOT, 0, 0)
     from sscp_plugin.datasets.transforms import (BuildPriorTensor,
                                                  LoadPseudoLabels,
                                                  RaycastVisibility)
     from sscp_plugin.fileio import read_scan
     from sscp_plugin.ops import raycast_visibility_torch
-    from tests.reference_priors import reference_prior, reference_visibility
+    ref = _reference_module()
+    reference_prior, reference_visibility = (ref.reference_prior,
+                                             ref.reference_visibility)
 
     if not osp.isfile(args.scan):
         sys.exit(f'{args.scan}: scan not found (pass --scan / --labels)')

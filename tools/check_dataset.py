@@ -10,12 +10,6 @@ import argparse
 import json
 import sys
 
-try:
-    import sscp_plugin  # noqa: F401
-except ImportError:  # running from a source checkout without install
-    import os.path as osp
-    sys.path.insert(0, osp.dirname(osp.dirname(osp.abspath(__file__))))
-
 from sscp_plugin.datasets.check import check_dataset, format_report
 
 

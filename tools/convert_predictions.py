@@ -35,15 +35,10 @@ Exit status: 0 on success, 2 on a data error (message on stderr).
 import argparse
 import sys
 
-try:
-    import sscp_plugin  # noqa: F401
-except ImportError:  # running from a source checkout without install
-    import os.path as osp
-    sys.path.insert(0, osp.dirname(osp.dirname(osp.abspath(__file__))))
-
 from sscp_plugin.fileio.converters import (DEFAULT_ID_SPACE, ID_SPACES,
                                            convert_mmdet3d, convert_openpcseg,
                                            convert_pointcept)
+from sscp_plugin.fileio.layout import SPLITS
 
 
 def _common(p: argparse.ArgumentParser, fmt: str) -> None:
@@ -77,7 +72,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     op.add_argument('--frame-list', help='text file: the frame of each '
                     'running index, one per line ("08 000005")')
     op.add_argument('--split', default=None,
-                    choices=['train', 'val', 'test', 'trainval'],
+                    choices=sorted(SPLITS),
                     help='split the inference ran on (index order from '
                     '--data-root); default val')
     op.add_argument('--sequences', nargs='+',
@@ -104,7 +99,6 @@ def main(argv=None) -> int:
         if args.format == 'pointcept':
             report = convert_pointcept(args.src, args.out, **common)
         elif args.format == 'openpcseg':
-            from sscp_plugin.datasets.semantickitti_ssc import SPLITS
             sequences = args.sequences or SPLITS[args.split or 'val']
             report = convert_openpcseg(args.src, args.out,
                                        sequences=sequences,

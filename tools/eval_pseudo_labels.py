@@ -23,15 +23,9 @@ import argparse
 import json
 import sys
 
-try:
-    import sscp_plugin  # noqa: F401
-except ImportError:  # running from a source checkout without install
-    import os.path as osp
-    sys.path.insert(0, osp.dirname(osp.dirname(osp.abspath(__file__))))
-
-from sscp_plugin.datasets.semantickitti_ssc import SPLITS
 from sscp_plugin.evaluation.point_metric import (DEFAULT_PRED_PATTERN,
                                                  evaluate_point_predictions)
+from sscp_plugin.fileio.layout import SPLITS
 
 
 def parse_args(argv=None) -> argparse.Namespace:

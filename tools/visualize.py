@@ -27,12 +27,6 @@ import os.path as osp
 import sys
 from typing import List, Optional
 
-try:
-    import sscp_plugin  # noqa: F401
-except ImportError:  # running from a source checkout without install
-    sys.path.insert(0, osp.dirname(osp.dirname(osp.abspath(__file__))))
-    import sscp_plugin  # noqa: F401
-
 import numpy as np
 from mmengine.config import Config, DictAction
 from mmengine.logging import print_log
