@@ -22,12 +22,6 @@ import json
 import sys
 from typing import List, Optional
 
-try:
-    import sscp_plugin  # noqa: F401
-except ImportError:  # running from a source checkout without install
-    import os.path as osp
-    sys.path.insert(0, osp.dirname(osp.dirname(osp.abspath(__file__))))
-
 from mmengine.config import Config, DictAction
 
 

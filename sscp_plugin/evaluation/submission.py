@@ -15,13 +15,12 @@ Examples:
     >>> path.endswith('sequences/11/predictions/000005.label')
     True
 """
-import os.path as osp
 from typing import Any, Mapping, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
 from ..core.label_map import SEMANTIC_KITTI, LabelMap
-from ..fileio import SSCDataError, write_voxel_labels
+from ..fileio import SSCDataError, layout, write_voxel_labels
 from ..utils.arrays import to_numpy
 
 __all__ = ['SubmissionWriter', 'submission_path', 'write_ssc_prediction',
@@ -57,25 +56,30 @@ def sample_sequence_frame(sample: Mapping) -> Tuple[str, str]:
             f'{sample_token(sample)}: the data sample has no `sequence`/'
             '`frame_id` (or `token`) metainfo, so its submission path is '
             "unknown; keep them in PackSSCInputs' meta_keys")
-    seq, frame = str(seq), str(frame)
-    if seq.isdigit():
-        seq = f'{int(seq):02d}'
-    if frame.isdigit():
-        frame = f'{int(frame):06d}'
-    return seq, frame
+    return (_padded(str(seq), layout.sequence_id),
+            _padded(str(frame), layout.frame_id))
+
+
+def _padded(value: str, pad) -> str:
+    # also names pictures of other data: non-KITTI ids stay as given
+    try:
+        return pad(value)
+    except ValueError:
+        return value
 
 
 def submission_path(root: str, sequence: Union[str, int],
                     frame_id: Union[str, int]) -> str:
     """``root/sequences/XX/predictions/NNNNNN.label``.
 
+    Raises:
+        ValueError: ``sequence`` or ``frame_id`` is not a SemanticKITTI id.
+
     Examples:
         >>> submission_path('out', 8, 5)
         'out/sequences/08/predictions/000005.label'
     """
-    seq, frame = sample_sequence_frame(dict(sequence=sequence,
-                                            frame_id=frame_id))
-    return osp.join(root, 'sequences', seq, 'predictions', f'{frame}.label')
+    return layout.prediction_path(root, sequence, frame_id)
 
 
 def write_ssc_prediction(path: str, pred: Any,
