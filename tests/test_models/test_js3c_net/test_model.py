@@ -6,19 +6,21 @@ import torch
 pytest.importorskip('spconv.pytorch')
 
 from sscp_plugin.models import JS3CNet  # noqa: E402
-
 from ._common import decoder_input, make_frames, small_grid  # noqa: E402
 
 
 def test_wrapper_is_registered_and_trains():
     from mmengine.optim import OptimWrapper
 
-    from sscp_plugin.registry import MODELS
+    from sscp_plugin.registry import MODELS, build_in_scope
     grid = small_grid()
     torch.manual_seed(0)
-    model = MODELS.build(dict(type='JS3CNet', num_states=21,
-                              grid=dict(min_bound=grid.min_bound,
-                                        dims=grid.dims)))
+    model = build_in_scope(
+        MODELS,
+        dict(
+            type='JS3CNet',
+            num_states=21,
+            grid=dict(min_bound=grid.min_bound, dims=grid.dims)))
     assert isinstance(model, JS3CNet)
     assert model.semantic_prior and model.visibility_prior
     assert model.empty_state == 19
@@ -39,17 +41,17 @@ def test_wrapper_is_registered_and_trains():
                                logits[0].argmax(0).to(torch.uint8))
 
 
-@pytest.mark.parametrize('num_states,vis_kw,empty_state', [
-    (21, {}, 19), (3, {}, 1), (21, dict(visibility_prior=False), None),
-    (2, {}, None)])
+@pytest.mark.parametrize('num_states,vis_kw,empty_state',
+                         [(21, {}, 19), (3, {}, 1),
+                          (21, dict(visibility_prior=False), None),
+                          (2, {}, None)])
 def test_wrapper_prior_routing(num_states, vis_kw, empty_state):
     grid = small_grid((16, 16, 8))
     model = JS3CNet(num_states=num_states, grid=grid, **vis_kw).eval()
     assert model.empty_state == empty_state
-    assert model.backbone.seg_net.in_channels == (
-        20 if num_states == 21 else 1)
-    data = model.data_preprocessor(make_frames(grid, num_states,
-                                               n_points=200))
+    assert model.backbone.seg_net.in_channels == (20
+                                                  if num_states == 21 else 1)
+    data = model.data_preprocessor(make_frames(grid, num_states, n_points=200))
     x, _ = decoder_input(model, data['inputs'])
     if empty_state is None:
         assert x.shape[1] == 35
@@ -59,8 +61,8 @@ def test_wrapper_prior_routing(num_states, vis_kw, empty_state):
             x[:, 35], (data['inputs']['prior_index'] == empty_state).float())
     if num_states == 21:  # the pseudo-labels reach the segmentation branch
         other = dict(data['inputs'])
-        other['pts_semantic_mask'] = [(m + 1) % 20 for m in
-                                      other['pts_semantic_mask']]
+        other['pts_semantic_mask'] = [(m + 1) % 20
+                                      for m in other['pts_semantic_mask']]
         with torch.no_grad():
             a = model._run(data['inputs'])['seg_logits'][0]
             b = model._run(other)['seg_logits'][0]
@@ -83,8 +85,8 @@ def test_wrapper_uses_the_samples_z_offset():
         idx, keep = grid.with_z_offset(z).points_to_voxels(pts)
         expected = np.zeros(grid.dims, dtype=bool)
         expected[tuple(idx[keep].T)] = True
-        np.testing.assert_array_equal(
-            (seen['x'][0].abs().sum(0) > 0).numpy(), expected)
+        np.testing.assert_array_equal((seen['x'][0].abs().sum(0) > 0).numpy(),
+                                      expected)
 
 
 def test_wrapper_errors_name_the_fix():

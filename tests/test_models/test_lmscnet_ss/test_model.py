@@ -4,9 +4,8 @@ import torch
 from mmengine.optim import OptimWrapper
 
 from sscp_plugin.models import LMSCNetSS, SSCDataPreprocessor, prior_to_bev
-from sscp_plugin.registry import MODELS
+from sscp_plugin.registry import MODELS, build_in_scope
 from sscp_plugin.structures import SSCDataSample
-
 from .._helpers import make_batch, n_params, run_slow
 
 ANCHORS = {2: 348_044, 21: 532_364}  # method_and_backbones.md §3.1
@@ -58,9 +57,9 @@ def test_wrong_num_states_is_a_clear_error():
     with pytest.raises(ValueError, match=r'num_states=3.*num_states=21'):
         model.data_preprocessor(batch)
     with pytest.raises(ValueError, match='data_preprocessor.num_states=3'):
-        LMSCNetSS(num_states=21,
-                  data_preprocessor=dict(type='SSCDataPreprocessor',
-                                         num_states=3))
+        LMSCNetSS(
+            num_states=21,
+            data_preprocessor=dict(type='SSCDataPreprocessor', num_states=3))
     with pytest.raises(ValueError, match='num_states must be an int'):
         LMSCNetSS(num_states=1)
     # a state id beyond num_states: rejected where the data enters
@@ -73,8 +72,9 @@ def test_wrong_num_states_is_a_clear_error():
         model(dict(prior_index=torch.zeros(1, 16, 16, 32, dtype=torch.uint8)))
 
 
-@pytest.mark.parametrize('num_states,dims,height', [
-    (21, (16, 16, 32), 32), (2, (16, 24, 16), 16), (3, (24, 16, 8), 8)])
+@pytest.mark.parametrize('num_states,dims,height', [(21, (16, 16, 32), 32),
+                                                    (2, (16, 24, 16), 16),
+                                                    (3, (24, 16, 8), 8)])
 def test_loss_predict_tensor_reduced_grid(num_states, dims, height):
     torch.manual_seed(0)
     model = LMSCNetSS(num_states=num_states, height=height)
@@ -113,8 +113,8 @@ def test_loss_predict_tensor_reduced_grid(num_states, dims, height):
 
 def test_predict_without_samples_and_loss_without_gt():
     model = LMSCNetSS(num_states=2, height=8).eval()
-    data = model.data_preprocessor(make_batch((8, 8, 8), 2, n=1,
-                                              with_gt=False))
+    data = model.data_preprocessor(
+        make_batch((8, 8, 8), 2, n=1, with_gt=False))
     with torch.no_grad():
         out = model(data['inputs'], None, mode='predict')
     assert out[0].pred_ssc.shape == (8, 8, 8)
@@ -126,7 +126,8 @@ def test_predict_without_samples_and_loss_without_gt():
 
 def test_registry_and_train_step():
     torch.manual_seed(0)
-    model = MODELS.build(dict(type='LMSCNetSS', num_states=3, height=8))
+    model = build_in_scope(MODELS,
+                           dict(type='LMSCNetSS', num_states=3, height=8))
     assert isinstance(model.data_preprocessor, SSCDataPreprocessor)
     assert model.data_preprocessor.one_hot and \
         model.data_preprocessor.num_states == 3
@@ -142,8 +143,8 @@ def test_registry_and_train_step():
 def test_full_resolution_forward():
     """One (256, 256, 32) forward, 21 states (~2-3 s on 2 CPU cores)."""
     model = LMSCNetSS(num_states=21).eval()
-    data = model.data_preprocessor(make_batch((256, 256, 32), 21, n=1,
-                                              with_gt=False))
+    data = model.data_preprocessor(
+        make_batch((256, 256, 32), 21, n=1, with_gt=False))
     with torch.no_grad():
         out = model(**data, mode='predict')
     assert out[0].pred_ssc.shape == (256, 256, 32)
@@ -161,8 +162,8 @@ def test_full_resolution_forward_backward(request):
 @pytest.mark.parametrize('num_states,unknown', [(21, 20), (3, 2)])
 def test_unknown_is_fed_as_the_zero_vector(num_states, unknown):
     torch.manual_seed(0)
-    model = LMSCNetSS(num_states=num_states, height=8,
-                      shared_occupancy=False).eval()
+    model = LMSCNetSS(
+        num_states=num_states, height=8, shared_occupancy=False).eval()
     assert model.unknown_as_zero  # the default
     index = torch.randint(0, num_states, (1, 8, 8, 8))
     bev = model._bev_input(dict(prior_index=index))
@@ -175,8 +176,7 @@ def test_unknown_is_fed_as_the_zero_vector(num_states, unknown):
         if s != unknown:
             expected[0, :, s] = (index[0] == s).permute(2, 0, 1).float()
     assert torch.equal(bev, expected)
-    literal = LMSCNetSS(num_states=num_states, height=8,
-                        unknown_as_zero=False)
+    literal = LMSCNetSS(num_states=num_states, height=8, unknown_as_zero=False)
     full = literal._bev_input(dict(prior_index=index)).view(1, z, state, 8, 8)
     assert torch.equal(full.sum(2), torch.ones(1, z, 8, 8))
     # same parameter count either way (the published first-conv width)
@@ -214,10 +214,10 @@ def test_shared_occupancy_coding():
     # no semantics, no change: visibility-only and the baseline
     assert not LMSCNetSS(num_states=3, height=8).shared_occupancy
     assert not LMSCNetSS(num_states=2, height=8).shared_occupancy
-    assert not LMSCNetSS(num_states=21, height=8,
-                         unknown_as_zero=False).shared_occupancy
-    assert n_params(model) == n_params(LMSCNetSS(num_states=21, height=8,
-                                                 shared_occupancy=False))
+    assert not LMSCNetSS(
+        num_states=21, height=8, unknown_as_zero=False).shared_occupancy
+    assert n_params(model) == n_params(
+        LMSCNetSS(num_states=21, height=8, shared_occupancy=False))
 
 
 def test_shared_occupancy_is_a_reparametrisation():

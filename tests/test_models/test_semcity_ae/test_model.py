@@ -11,9 +11,8 @@ from sscp_plugin.models import (SemCityAE, dense_voxel_coords,
                                 sample_training_queries)
 from sscp_plugin.models.semcity_ae.backbone import (SemCityTriplaneAE,
                                                     normalize_voxel_coords)
-from sscp_plugin.registry import MODELS
+from sscp_plugin.registry import MODELS, build_in_scope
 from sscp_plugin.structures import SSCDataSample
-
 from .._helpers import make_batch, n_params, run_slow
 
 ANCHOR = 805_236  # 20-entry embedding, method_and_backbones.md §3.4
@@ -36,7 +35,7 @@ def _brute_near_free(t, trunc=2.0):
     out = np.zeros(t.shape, bool)
     for p in np.argwhere(t == 0):
         if len(nonfree):
-            d = np.sqrt(((nonfree - p) ** 2).sum(1)).min()
+            d = np.sqrt(((nonfree - p)**2).sum(1)).min()
             out[tuple(p)] = d <= trunc
     return out
 
@@ -45,7 +44,7 @@ def _target(dims=(10, 9, 6), seed=0):
     g = torch.Generator().manual_seed(seed)
     t = torch.zeros(dims, dtype=torch.uint8)
     occ = torch.rand(dims, generator=g) < 0.04
-    t[occ] = torch.randint(1, 20, (int(occ.sum()),), generator=g).to(t.dtype)
+    t[occ] = torch.randint(1, 20, (int(occ.sum()), ), generator=g).to(t.dtype)
     t[7:, 6:, 4:] = 255
     return t
 
@@ -55,8 +54,9 @@ def test_near_surface_mask_matches_brute_force_edt():
     got = near_surface_free_mask(t, 2.0).numpy()
     np.testing.assert_array_equal(got, _brute_near_free(t.numpy(), 2.0))
     # radius 1.5 includes the 18-neighbourhood only
-    np.testing.assert_array_equal(near_surface_free_mask(t, 1.5).numpy(),
-                                  _brute_near_free(t.numpy(), 1.5))
+    np.testing.assert_array_equal(
+        near_surface_free_mask(t, 1.5).numpy(),
+        _brute_near_free(t.numpy(), 1.5))
 
 
 def _as_set(coords):
@@ -70,15 +70,15 @@ def test_training_queries_content():
     cap = len(occ) + len(near) + 30
     coords, labels, n_unique = sample_training_queries(
         t, cap, generator=torch.Generator().manual_seed(1))
-    assert coords.shape == (cap, 3) and labels.shape == (cap,)
+    assert coords.shape == (cap, 3) and labels.shape == (cap, )
     assert n_unique == cap
     got = _as_set(coords)
-    assert len(got) == cap                     # distinct
-    assert occ <= got                          # every occupied voxel
-    assert near <= got                         # every near-surface free one
+    assert len(got) == cap  # distinct
+    assert occ <= got  # every occupied voxel
+    assert near <= got  # every near-surface free one
     x, y, z = coords.t()
-    assert torch.equal(labels, t[x, y, z].long())   # labels = target there
-    assert not (labels == 255).any()           # ignored never queried
+    assert torch.equal(labels, t[x, y, z].long())  # labels = target there
+    assert not (labels == 255).any()  # ignored never queried
     far = got - occ - near
     assert len(far) == 30 and all(t[c] == 0 for c in far)
 
@@ -100,18 +100,19 @@ def test_training_queries_caps_and_padding():
     coords, _, n = sample_training_queries(t, None)
     assert n == valid == coords.shape[0] == len(_as_set(coords))
     with pytest.raises(ValueError, match='labels'):
-        sample_training_queries(torch.full((2, 2, 2), 30, dtype=torch.uint8),
-                                10)
+        sample_training_queries(
+            torch.full((2, 2, 2), 30, dtype=torch.uint8), 10)
 
 
 def test_dense_coords_cover_every_voxel_once():
     dims = (3, 4, 5)
-    chunks = [dense_voxel_coords(dims, s, min(s + 7, 60))
-              for s in range(0, 60, 7)]
+    chunks = [
+        dense_voxel_coords(dims, s, min(s + 7, 60)) for s in range(0, 60, 7)
+    ]
     allc = torch.cat(chunks).tolist()
     assert len(allc) == 60
-    assert sorted(map(tuple, allc)) == list(itertools.product(
-        range(3), range(4), range(5)))
+    assert sorted(map(tuple, allc)) == list(
+        itertools.product(range(3), range(4), range(5)))
 
 
 def test_normalised_coords_are_voxel_centres():
@@ -122,19 +123,20 @@ def test_normalised_coords_are_voxel_centres():
 
 def test_plane_sampling_axes():
     """xy/xz/yz planes are indexed by (x, y), (x, z), (y, z) of the query."""
-    dims = (8, 6, 4)                      # planes are 4x3 (xy), 4x4, 3x4
-    hx = torch.arange(4.0)[:, None]        # plane row coordinates
+    dims = (8, 6, 4)  # planes are 4x3 (xy), 4x4, 3x4
+    hx = torch.arange(4.0)[:, None]  # plane row coordinates
     planes = (
-        (hx + 100 * torch.arange(3.0)[None]).expand(1, 1, 4, 3),       # xy
+        (hx + 100 * torch.arange(3.0)[None]).expand(1, 1, 4, 3),  # xy
         (1e4 * hx + 0 * torch.arange(4.0)[None]).expand(1, 1, 4, 4),  # xz
-        (1e6 * torch.arange(4.0)[None]).expand(1, 1, 3, 4))           # yz: z
+        (1e6 * torch.arange(4.0)[None]).expand(1, 1, 3, 4))  # yz: z
     coords = torch.tensor([[3, 2, 1], [4, 3, 2], [5, 2, 3]])
     feat = SemCityTriplaneAE.sample_planes(
-        planes, normalize_voxel_coords(coords, dims)[None])[0, :, 0]
+        planes,
+        normalize_voxel_coords(coords, dims)[None])[0, :, 0]
     for (x, y, z), f in zip(coords.tolist(), feat.tolist()):
-        px = (x + 0.5) / 2 - 0.5            # x, y at half resolution
+        px = (x + 0.5) / 2 - 0.5  # x, y at half resolution
         py = (y + 0.5) / 2 - 0.5
-        ref = (px + 100 * py) + 1e4 * px + 1e6 * z   # z at full resolution
+        ref = (px + 100 * py) + 1e4 * px + 1e6 * z  # z at full resolution
         assert f == pytest.approx(ref, rel=1e-5)
 
 
@@ -159,15 +161,15 @@ def test_dense_inference_covers_every_voxel(monkeypatch):
     idx = torch.round((q + 1) * size / 2 - 0.5).long()
     for b in range(2):
         part = idx[b * n:(b + 1) * n].tolist()
-        assert sorted(map(tuple, part)) == list(itertools.product(
-            *(range(d) for d in dims)))
+        assert sorted(map(tuple, part)) == list(
+            itertools.product(*(range(d) for d in dims)))
     monkeypatch.undo()
     with torch.no_grad():
         logits = model(**data, mode='tensor')
     assert logits.shape == (2, 20) + dims
     assert torch.equal(labels, logits.argmax(1).to(torch.uint8))
     # the same as decoding all voxels at once
-    model.inference_chunk = 10 ** 6
+    model.inference_chunk = 10**6
     with torch.no_grad():
         assert torch.equal(labels, model.predict_labels(data['inputs']))
 
@@ -212,8 +214,8 @@ def test_loss_options_and_ignore():
 
 
 def test_wrong_num_states_and_registry_train_step():
-    model = MODELS.build(dict(type='SemCityAE', num_states=3,
-                              num_train_queries=64))
+    model = build_in_scope(
+        MODELS, dict(type='SemCityAE', num_states=3, num_train_queries=64))
     with pytest.raises(ValueError, match=r'num_states=21.*num_states=3'):
         model.data_preprocessor(make_batch((8, 8, 4), 21, n=1))
     batch = make_batch((8, 8, 4), 3, n=1)
@@ -234,8 +236,8 @@ def test_full_resolution_dense_predict(request):
     """~30 s on 2 CPU cores: dense decoding of 2.1 M voxels."""
     run_slow(request)
     model = SemCityAE(num_states=21).eval()
-    data = model.data_preprocessor(make_batch((256, 256, 32), 21, n=1,
-                                              with_gt=False))
+    data = model.data_preprocessor(
+        make_batch((256, 256, 32), 21, n=1, with_gt=False))
     with torch.no_grad():
         out = model(**data, mode='predict')
     assert out[0].pred_ssc.shape == (256, 256, 32)

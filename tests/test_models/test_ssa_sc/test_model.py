@@ -5,20 +5,22 @@ import torch
 pytest.importorskip('spconv.pytorch')
 
 from sscp_plugin.models import SSASC  # noqa: E402
-
 from ._common import make_frames, small_grid  # noqa: E402
 
 
 def test_wrapper_is_registered_and_trains():
     from mmengine.optim import OptimWrapper
 
-    from sscp_plugin.registry import MODELS
+    from sscp_plugin.registry import MODELS, build_in_scope
     grid = small_grid((32, 32, 32))
     torch.manual_seed(0)
-    model = MODELS.build(dict(type='SSASC', num_states=21,
-                              grid=dict(min_bound=grid.min_bound,
-                                        dims=grid.dims),
-                              point_seg_loss_weight=0.5))
+    model = build_in_scope(
+        MODELS,
+        dict(
+            type='SSASC',
+            num_states=21,
+            grid=dict(min_bound=grid.min_bound, dims=grid.dims),
+            point_seg_loss_weight=0.5))
     assert isinstance(model, SSASC)
     assert model.backbone.unet.in_channels == 704
     optim = OptimWrapper(torch.optim.Adam(model.parameters(), lr=1e-3))
@@ -60,13 +62,13 @@ def test_wrapper_takes_z_offset_from_the_samples():
     seen = []
     model.backbone.register_forward_pre_hook(
         lambda m, a, kw: seen.append(kw['grid']), with_kwargs=True)
-    data = model.data_preprocessor(make_frames(grid, 3, z_offset=1,
-                                               n_points=100))
+    data = model.data_preprocessor(
+        make_frames(grid, 3, z_offset=1, n_points=100))
     with torch.no_grad():
         model(**data, mode='predict')
     assert seen[-1].z_offset == 1 and seen[-1].dims == grid.dims
-    mixed = model.data_preprocessor(make_frames(grid, 3, z_offset=[0, 1],
-                                                n_points=100))
+    mixed = model.data_preprocessor(
+        make_frames(grid, 3, z_offset=[0, 1], n_points=100))
     with pytest.raises(ValueError, match='different z_offset'):
         model(**mixed, mode='predict')
 
@@ -83,8 +85,10 @@ def test_wrapper_errors_name_the_fix():
     no_gt.pop('gt_pts_semantic_mask')
     with pytest.raises(KeyError, match='needs GT point labels'):
         model(no_gt, data['data_samples'], mode='loss')
-    with pytest.raises(ValueError, match=r'built for a \(32, 32, 8\) grid'
-                                         r'.*prior grid is \(16, 16, 8\)'):
+    with pytest.raises(
+            ValueError,
+            match=r'built for a \(32, 32, 8\) grid'
+            r'.*prior grid is \(16, 16, 8\)'):
         SSASC(num_states=3, grid=small_grid((32, 32, 8)))(data['inputs'])
 
 
@@ -97,5 +101,5 @@ def test_ssasc_feeds_unknown_as_zero():
     full = lit._bev_input(dict(prior_index=index)).view(1, 32, 21, 32, 32)
     assert not bev[:, :, 20].any()
     assert torch.equal(bev[:, :, :20], full[:, :, :20])
-    assert torch.equal(full[:, :, 20], (index == 20).permute(0, 3, 1, 2)
-                       .float())
+    assert torch.equal(full[:, :, 20], (index == 20).permute(0, 3, 1,
+                                                             2).float())
