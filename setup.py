@@ -59,8 +59,11 @@ class BuildPyWithMim(build_py):
             # in a reused build/ directory
             if osp.isdir(dst):
                 shutil.rmtree(dst)
-            shutil.copytree(src, dst, ignore=shutil.ignore_patterns(
-                '__pycache__', '*.py[cod]', '.*'))
+            shutil.copytree(
+                src,
+                dst,
+                ignore=shutil.ignore_patterns('__pycache__', '*.py[cod]',
+                                              '.*'))
 
 
 INSTALL_REQUIRES = [
@@ -76,8 +79,10 @@ INSTALL_REQUIRES = [
 ]
 
 EXTRAS = {
-    'vis': ['open3d-cpu>=0.18; platform_system == "Linux" '
-            'and platform_machine == "x86_64"'],
+    'vis': [
+        'open3d-cpu>=0.18; platform_system == "Linux" '
+        'and platform_machine == "x86_64"'
+    ],
     'tests': ['pytest>=7', 'pytest-xdist', 'hypothesis'],
     # linters pinned like .pre-commit-config.yaml
     'dev': ['flake8==7.3.0', 'isort==6.0.1', 'yapf==0.43.0', 'pre-commit'],

@@ -36,11 +36,11 @@ def make_batch(num_states: int, seed: int = 0) -> dict:
     occ = torch.rand(DIMS, generator=g) < 0.08
     gt = torch.where(occ, torch.randint(1, 20, DIMS, generator=g), 0)
     gt[torch.rand(DIMS, generator=g) < 0.05] = 255
-    sample = SSCDataSample(metainfo=dict(num_states=num_states,
-                                         token='08/000000'))
+    sample = SSCDataSample(
+        metainfo=dict(num_states=num_states, token='08/000000'))
     sample.gt_ssc = gt.to(torch.uint8)
-    return pseudo_collate([dict(inputs=dict(prior=prior),
-                                data_samples=sample)])
+    return pseudo_collate(
+        [dict(inputs=dict(prior=prior), data_samples=sample)])
 
 
 def _sync(device: torch.device) -> None:
@@ -111,15 +111,24 @@ def main() -> None:
     """Parse the options and print one timing row per case."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--device', default='cpu')
-    parser.add_argument('--models', nargs='+', default=['lmscnet', 'semcity'],
-                        choices=['lmscnet', 'semcity'])
+    parser.add_argument(
+        '--models',
+        nargs='+',
+        default=['lmscnet', 'semcity'],
+        choices=['lmscnet', 'semcity'])
     parser.add_argument('--states', nargs='+', type=int, default=[2, 21])
     parser.add_argument('--warmup', type=int, default=1)
     parser.add_argument('--iters', type=int, default=2)
-    parser.add_argument('--queries', type=int, default=400_000,
-                        help='SemCity training queries per frame')
-    parser.add_argument('--threads', type=int, default=0,
-                        help='torch threads (0: leave the default)')
+    parser.add_argument(
+        '--queries',
+        type=int,
+        default=400_000,
+        help='SemCity training queries per frame')
+    parser.add_argument(
+        '--threads',
+        type=int,
+        default=0,
+        help='torch threads (0: leave the default)')
     parser.add_argument('--no-infer', action='store_true')
     parser.add_argument('--no-train', action='store_true')
     args = parser.parse_args()

@@ -46,8 +46,8 @@ import time
 from typing import Dict, List
 
 REPO = osp.dirname(osp.dirname(osp.abspath(__file__)))
-DEFAULT_REAL = osp.normpath(osp.join(REPO, '..', 'shared', 'data',
-                                     'semantickitti_mini'))
+DEFAULT_REAL = osp.normpath(
+    osp.join(REPO, '..', 'shared', 'data', 'semantickitti_mini'))
 
 
 def load_precompute_tool():
@@ -63,12 +63,17 @@ def parse_args() -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     p.add_argument('--demo-root', default=osp.join(REPO, 'data', 'sscp_demo'))
     p.add_argument('--real-root', default=DEFAULT_REAL)
-    p.add_argument('--epochs', type=int, default=3,
-                   help='timed epochs per variant (after one warm-up epoch)')
-    p.add_argument('--threads', type=int, default=2,
-                   help='numba / torch threads')
-    p.add_argument('--cache-dir', help='cache root (default: a temp dir, '
-                   'removed afterwards)')
+    p.add_argument(
+        '--epochs',
+        type=int,
+        default=3,
+        help='timed epochs per variant (after one warm-up epoch)')
+    p.add_argument(
+        '--threads', type=int, default=2, help='numba / torch threads')
+    p.add_argument(
+        '--cache-dir',
+        help='cache root (default: a temp dir, '
+        'removed afterwards)')
     return p.parse_args()
 
 
@@ -85,19 +90,19 @@ def time_epochs(datasets, epochs: int) -> List[List[float]]:
             for i in range(len(dataset)):
                 dataset[i]
             if e:
-                out[k].append((time.perf_counter() - t0) * 1e3
-                              / len(dataset))
+                out[k].append((time.perf_counter() - t0) * 1e3 / len(dataset))
     return out
 
 
 def bench(name: str, ds_cfg: dict, cache_root: str, epochs: int) -> Dict:
     import numpy as np
+
     from sscp_plugin.registry import DATASETS, TRANSFORMS, build_in_scope
 
     pipeline = list(ds_cfg['pipeline'])
     plain = build_in_scope(DATASETS, dict(ds_cfg))
-    wrapped = load_precompute_tool().wrap_prior_transforms(pipeline,
-                                                           cache_root)
+    wrapped = load_precompute_tool().wrap_prior_transforms(
+        pipeline, cache_root)
     cached = build_in_scope(DATASETS, dict(ds_cfg, pipeline=wrapped))
     idx = next(i for i, t in enumerate(wrapped) if t['type'] == 'CachedPriors')
     cp = build_in_scope(TRANSFORMS, dict(wrapped[idx], write=True))
@@ -124,8 +129,9 @@ def bench(name: str, ds_cfg: dict, cache_root: str, epochs: int) -> Dict:
     # the prior step alone: the three transforms vs a CachedPriors hit, on
     # the same prepared inputs, alternating frame by frame
     n_prior = len(wrapped[idx]['transforms'])
-    prior_steps = [build_in_scope(TRANSFORMS, t)
-                   for t in pipeline[idx:idx + n_prior]]
+    prior_steps = [
+        build_in_scope(TRANSFORMS, t) for t in pipeline[idx:idx + n_prior]
+    ]
     reader = build_in_scope(TRANSFORMS, wrapped[idx])
     step_plain, step_cached = [], []
     for i in range(len(plain)):
@@ -149,12 +155,18 @@ def bench(name: str, ds_cfg: dict, cache_root: str, epochs: int) -> Dict:
     stats = cached.pipeline.transforms[idx].stats
     assert stats['hit'] >= len(cached) * (epochs + 1), stats
     med_p, med_c = statistics.median(t_plain), statistics.median(t_cached)
-    return dict(name=name, frames=len(plain), plain=med_p,
-                plain_min=min(t_plain), cached=med_c,
-                cached_min=min(t_cached), speedup=med_p / med_c,
-                precompute=pre_s, kib=statistics.mean(nbytes) / 1024,
-                step_plain=statistics.median(step_plain),
-                step_cached=statistics.median(step_cached))
+    return dict(
+        name=name,
+        frames=len(plain),
+        plain=med_p,
+        plain_min=min(t_plain),
+        cached=med_c,
+        cached_min=min(t_cached),
+        speedup=med_p / med_c,
+        precompute=pre_s,
+        kib=statistics.mean(nbytes) / 1024,
+        step_plain=statistics.median(step_plain),
+        step_cached=statistics.median(step_cached))
 
 
 def main() -> None:
@@ -174,32 +186,42 @@ def main() -> None:
     rows = []
     try:
         if osp.isdir(osp.join(args.demo_root, 'sequences', '00')):
-            cfg = Config.fromfile(osp.join(REPO, 'configs', 'demo',
-                                           'lmscnet-ss_prior_demo.py'))
+            cfg = Config.fromfile(
+                osp.join(REPO, 'configs', 'demo', 'lmscnet-ss_prior_demo.py'))
             ds = to_plain(cfg.train_dataloader.dataset)
-            ds.update(data_root=args.demo_root,
-                      pseudo_label_root=args.demo_root)
-            rows.append(bench('demo train (seq 00)', ds,
-                              osp.join(tmp, 'demo'), args.epochs))
+            ds.update(
+                data_root=args.demo_root, pseudo_label_root=args.demo_root)
+            rows.append(
+                bench('demo train (seq 00)', ds, osp.join(tmp, 'demo'),
+                      args.epochs))
         else:
             print(f'demo tree not found at {args.demo_root} (python '
                   'tools/make_demo_data.py data/sscp_demo); skipped')
         if osp.isdir(osp.join(args.real_root, 'sequences', '00')):
             ds = dict(
-                type='SemanticKittiSSCDataset', data_root=args.real_root,
-                sequences=['00'], z_offset=1, max_frames=2,
+                type='SemanticKittiSSCDataset',
+                data_root=args.real_root,
+                sequences=['00'],
+                z_offset=1,
+                max_frames=2,
                 pipeline=[
                     dict(type='LoadLidarScan'),
                     dict(type='LoadPseudoLabels', source='gt'),
-                    dict(type='RaycastVisibility', delta=0.2,
-                         safety_margin=5, mode='ours'),
-                    dict(type='BuildPriorTensor', semantic=True,
-                         visibility=True),
+                    dict(
+                        type='RaycastVisibility',
+                        delta=0.2,
+                        safety_margin=5,
+                        mode='ours'),
+                    dict(
+                        type='BuildPriorTensor',
+                        semantic=True,
+                        visibility=True),
                     dict(type='RandomFlipSSC', flip_ratio_y=0.5),
                     dict(type='PackSSCInputs', keys=('prior', )),
                 ])
-            rows.append(bench('real sample (seq 00)', ds,
-                              osp.join(tmp, 'real'), args.epochs))
+            rows.append(
+                bench('real sample (seq 00)', ds, osp.join(tmp, 'real'),
+                      args.epochs))
         else:
             print(f'real sample not found at {args.real_root}; skipped')
     finally:

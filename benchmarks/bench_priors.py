@@ -30,31 +30,37 @@ from typing import Callable, Dict, List
 # the repository root locates the sample data and tests/reference_priors.py
 # only (sscp_plugin itself is installed)
 REPO = osp.dirname(osp.dirname(osp.abspath(__file__)))
-DATA_ROOT = osp.normpath(osp.join(REPO, '..', 'shared', 'data',
-                                  'semantickitti_mini'))
+DATA_ROOT = osp.normpath(
+    osp.join(REPO, '..', 'shared', 'data', 'semantickitti_mini'))
 
 
 def parse_args() -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     # defaults resolved in main(): importing sscp_plugin here would load
     # numba before NUMBA_NUM_THREADS is set
-    p.add_argument('--scan', help='scan (default: sequence 00, frame 0 of '
-                   f'{DATA_ROOT})')
+    p.add_argument(
+        '--scan',
+        help='scan (default: sequence 00, frame 0 of '
+        f'{DATA_ROOT})')
     p.add_argument('--labels', help='its point labels (default: same frame)')
-    p.add_argument('--z-offset', type=int, default=1,
-                   help='voxel layer shift of the data (1 for the v1.0 '
-                        'sample, 0 for v1.1)')
+    p.add_argument(
+        '--z-offset',
+        type=int,
+        default=1,
+        help='voxel layer shift of the data (1 for the v1.0 '
+        'sample, 0 for v1.1)')
     p.add_argument('--threads', type=int, default=2)
     p.add_argument('--iters', type=int, default=30)
     p.add_argument('--ref-iters', type=int, default=3)
     p.add_argument('--safety-margin', type=int, default=5)
-    p.add_argument('--no-torch', action='store_true',
-                   help='skip the torch paths')
+    p.add_argument(
+        '--no-torch', action='store_true', help='skip the torch paths')
     return p.parse_args()
 
 
-def timeit(fn: Callable[[], object], iters: int, sync: Callable = None
-           ) -> Dict[str, float]:
+def timeit(fn: Callable[[], object],
+           iters: int,
+           sync: Callable = None) -> Dict[str, float]:
     """Wall-clock statistics (ms) of ``iters`` calls after one warm-up."""
     fn()
     if sync:
@@ -69,9 +75,12 @@ def timeit(fn: Callable[[], object], iters: int, sync: Callable = None
         wall.append((time.perf_counter() - t0) * 1e3)
         cpu.append((time.process_time() - c0) * 1e3)
     wall.sort()
-    return dict(median=statistics.median(wall),
-                p10=wall[max(0, int(0.1 * len(wall)) - 1)],
-                cpu=statistics.median(cpu), n=iters)
+    return dict(
+        median=statistics.median(wall),
+        p10=wall[max(0,
+                     int(0.1 * len(wall)) - 1)],
+        cpu=statistics.median(cpu),
+        n=iters)
 
 
 def _reference_module():
@@ -115,16 +124,22 @@ def main() -> None:
         sys.exit(f'{args.scan}: scan not found (pass --scan / --labels)')
     load0 = os.getloadavg()
     grid = SEMANTIC_KITTI_GRID.with_z_offset(args.z_offset)
-    info = dict(lidar_path=args.scan, pts_semantic_mask_path=args.labels,
-                z_offset=args.z_offset, token=osp.basename(args.scan))
+    info = dict(
+        lidar_path=args.scan,
+        pts_semantic_mask_path=args.labels,
+        z_offset=args.z_offset,
+        token=osp.basename(args.scan))
     t0 = time.perf_counter()
     ray = RaycastVisibility(safety_margin=args.safety_margin)
-    ray_1t = RaycastVisibility(safety_margin=args.safety_margin,
-                               parallel=False)
-    first = ray(dict(points=read_scan(args.scan), z_offset=args.z_offset))
+    ray_1t = RaycastVisibility(
+        safety_margin=args.safety_margin, parallel=False)
+    ray(dict(points=read_scan(args.scan), z_offset=args.z_offset))  # JIT
     first_ms = (time.perf_counter() - t0) * 1e3
-    path = Compose([dict(type='sscp.LoadLidarScan'),
-                    LoadPseudoLabels(source='gt'), ray, BuildPriorTensor()])
+    path = Compose([
+        dict(type='sscp.LoadLidarScan'),
+        LoadPseudoLabels(source='gt'), ray,
+        BuildPriorTensor()
+    ])
     frame = path(dict(info))
     points, labels = frame['points'], frame['pts_semantic_mask']
 
@@ -137,30 +152,38 @@ def main() -> None:
                  args.iters)
     rows.append(('RaycastVisibility, numba, 1 thread', res))
     build = BuildPriorTensor()
-    res = timeit(lambda: build(dict(points=points, pts_semantic_mask=labels,
-                                    visibility=frame['visibility'],
-                                    z_offset=args.z_offset)), args.iters)
+    res = timeit(
+        lambda: build(
+            dict(
+                points=points,
+                pts_semantic_mask=labels,
+                visibility=frame['visibility'],
+                z_offset=args.z_offset)), args.iters)
     rows.append(('BuildPriorTensor (21 states)', res))
     res = timeit(lambda: path(dict(info)), args.iters)
     rows.append(('whole path: read scan + labels -> 3 transforms', res))
     path_ms = res['median']
     if not args.no_torch:
         tp = torch.from_numpy(points)
-        res = timeit(lambda: raycast_visibility_torch(
-            tp, grid, safety_margin=args.safety_margin),
+        res = timeit(
+            lambda: raycast_visibility_torch(
+                tp, grid, safety_margin=args.safety_margin),
             max(3, args.iters // 6))
         rows.append((f'raycast torch path, CPU, {args.threads} threads', res))
         if torch.cuda.is_available():
             tc = tp.cuda()
-            res = timeit(lambda: raycast_visibility_torch(
-                tc, grid, safety_margin=args.safety_margin), args.iters,
+            res = timeit(
+                lambda: raycast_visibility_torch(
+                    tc, grid, safety_margin=args.safety_margin),
+                args.iters,
                 sync=torch.cuda.synchronize)
             rows.append((f'raycast torch path, CUDA '
                          f'({torch.cuda.get_device_name()})', res))
-    ref_vis = reference_visibility(points, grid,
-                                   safety_margin=args.safety_margin)
-    res = timeit(lambda: reference_visibility(
-        points, grid, safety_margin=args.safety_margin),
+    ref_vis = reference_visibility(
+        points, grid, safety_margin=args.safety_margin)
+    res = timeit(
+        lambda: reference_visibility(
+            points, grid, safety_margin=args.safety_margin),
         max(1, args.ref_iters - 1))
     rows.append(('reference numpy visibility', res))
     ref_ms = res['median']
@@ -173,8 +196,8 @@ def main() -> None:
     if not args.no_torch:
         torch_same = float((raycast_visibility_torch(
             torch.from_numpy(points), grid,
-            safety_margin=args.safety_margin).numpy()
-            == frame['visibility']).mean())
+            safety_margin=args.safety_margin).numpy() == frame['visibility']
+                            ).mean())
 
     print(f'\nscan {args.scan}: {len(points):,} points, z_offset '
           f'{args.z_offset}, delta 0.2 m, safety margin {args.safety_margin}; '

@@ -10,9 +10,10 @@ _CANDIDATES = [
     osp.join(_HERE, '..', '..', 'shared', 'data', 'semantickitti_mini'),
     '/work/shared/data/semantickitti_mini',
 ]
-REAL_ROOT = next((osp.normpath(c) for c in _CANDIDATES
-                  if c and osp.isdir(osp.join(c, 'sequences', '00'))),
-                 osp.normpath(_CANDIDATES[1]))
+REAL_ROOT = next(
+    (osp.normpath(c)
+     for c in _CANDIDATES if c and osp.isdir(osp.join(c, 'sequences', '00'))),
+    osp.normpath(_CANDIDATES[1]))
 
 
 @pytest.fixture(scope='session')

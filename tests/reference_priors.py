@@ -39,15 +39,18 @@ def _valid(points: np.ndarray, origin: Sequence[float]):
     return xyz, d, r, keep
 
 
-def reference_occupancy(points: np.ndarray, grid: VoxelGrid,
-                        origin: Sequence[float] = (0, 0, 0)) -> np.ndarray:
+def reference_occupancy(
+    points: np.ndarray, grid: VoxelGrid,
+    origin: Sequence[float] = (0, 0, 0)) -> np.ndarray:
     """Boolean occupancy of the valid returns."""
     xyz, _, _, keep = _valid(points, origin)
     return grid.voxelize(xyz[keep])
 
 
-def reference_visibility(points: np.ndarray, grid: VoxelGrid,
-                         delta: float = 0.2, safety_margin: int = 5,
+def reference_visibility(points: np.ndarray,
+                         grid: VoxelGrid,
+                         delta: float = 0.2,
+                         safety_margin: int = 5,
                          origin: Sequence[float] = (0, 0, 0),
                          gt_ssc: Optional[np.ndarray] = None,
                          oracle_ignore: str = 'unknown',
@@ -63,9 +66,9 @@ def reference_visibility(points: np.ndarray, grid: VoxelGrid,
         k_max = int(np.ceil(r.max() / delta))
         for k_start in range(1, k_max + 1, steps_per_chunk):
             k = np.arange(k_start, min(k_start + steps_per_chunk, k_max + 1))
-            t = k * delta                                   # (K,)
-            q = o + t[None, :, None] * u[:, None, :]        # (N, K, 3)
-            q = q[t[None, :] < r[:, None]]                  # drop past return
+            t = k * delta  # (K,)
+            q = o + t[None, :, None] * u[:, None, :]  # (N, K, 3)
+            q = q[t[None, :] < r[:, None]]  # drop past return
             idx, inb = grid.points_to_voxels(q)
             marked[grid.flat_index(idx[inb])] = True
     marked = marked.reshape(grid.dims)
@@ -91,10 +94,14 @@ def reference_visibility(points: np.ndarray, grid: VoxelGrid,
     return vis
 
 
-def reference_prior(points: np.ndarray, labels: Optional[np.ndarray],
-                    grid: VoxelGrid, visibility: Optional[np.ndarray],
-                    semantic: bool = True, num_classes: int = 19,
-                    origin: Sequence[float] = (0, 0, 0)) -> np.ndarray:
+def reference_prior(
+    points: np.ndarray,
+    labels: Optional[np.ndarray],
+    grid: VoxelGrid,
+    visibility: Optional[np.ndarray],
+    semantic: bool = True,
+    num_classes: int = 19,
+    origin: Sequence[float] = (0, 0, 0)) -> np.ndarray:
     """uint8 prior state grid, state ids as in the package contract.
 
     semantic: class c -> c-1, EMPTY = C, UNKNOWN = C+1; geometry only:
@@ -123,6 +130,6 @@ def reference_prior(points: np.ndarray, labels: Optional[np.ndarray],
         uniq, inv = np.unique(flat, return_inverse=True)
         counts = np.zeros((uniq.size, num_classes + 1), dtype=np.int64)
         np.add.at(counts, (inv, lab), 1)
-        winner = np.argmax(counts[:, 1:], axis=1)           # first max
-        out.reshape(-1)[uniq] = winner.astype(np.uint8)     # class c -> c-1
+        winner = np.argmax(counts[:, 1:], axis=1)  # first max
+        out.reshape(-1)[uniq] = winner.astype(np.uint8)  # class c -> c-1
     return out

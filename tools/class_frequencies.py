@@ -27,19 +27,29 @@ from mmengine.config import Config, DictAction
 
 def parse_args(argv: Optional[List[str]] = None) -> argparse.Namespace:
     """Command-line arguments."""
-    p = argparse.ArgumentParser(description=__doc__,
-                                formatter_class=argparse.RawTextHelpFormatter)
+    p = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument('config', help='training config (its dataset is counted)')
-    p.add_argument('--split', default='train', choices=('train', 'val',
-                                                          'test'),
-                   help='which dataloader\'s dataset to count (train)')
-    p.add_argument('--max-frames', type=int, default=None,
-                   help='count only the first N frames')
-    p.add_argument('--out', default=None,
-                   help='also write the counts and weights as JSON')
+    p.add_argument(
+        '--split',
+        default='train',
+        choices=('train', 'val', 'test'),
+        help='which dataloader\'s dataset to count (train)')
+    p.add_argument(
+        '--max-frames',
+        type=int,
+        default=None,
+        help='count only the first N frames')
+    p.add_argument(
+        '--out',
+        default=None,
+        help='also write the counts and weights as JSON')
     p.add_argument('--no-progress', action='store_true')
-    p.add_argument('--cfg-options', nargs='+', action=DictAction,
-                   help='override config keys (as tools/train.py)')
+    p.add_argument(
+        '--cfg-options',
+        nargs='+',
+        action=DictAction,
+        help='override config keys (as tools/train.py)')
     return p.parse_args(argv)
 
 
@@ -59,10 +69,9 @@ def main(argv: Optional[List[str]] = None) -> int:
     from sscp_plugin.core.class_frequencies import weights_from_counts
     from sscp_plugin.core.label_map import SEMANTIC_KITTI
     from sscp_plugin.datasets.class_counts import count_ssc_classes
-    from sscp_plugin.utils import to_plain
     from sscp_plugin.fileio import SSCDataError, atomic_write_bytes
     from sscp_plugin.registry import DATASETS, build_in_scope
-    from sscp_plugin.utils import prepare_demo_data
+    from sscp_plugin.utils import prepare_demo_data, to_plain
 
     def fail(msg: str) -> int:
         print(f'class_frequencies: error: {msg}', file=sys.stderr)
@@ -81,16 +90,17 @@ def main(argv: Optional[List[str]] = None) -> int:
         return fail(f'{args.config} has no {args.split}_dataloader.dataset')
     prepare_demo_data(cfg)
     ds_cfg = to_plain(dl['dataset'])
-    while 'pipeline' not in ds_cfg and isinstance(ds_cfg.get('dataset'),
-                                                  dict):
+    while 'pipeline' not in ds_cfg and isinstance(ds_cfg.get('dataset'), dict):
         ds_cfg = ds_cfg['dataset']  # through dataset wrappers
     ds_cfg = dict(ds_cfg, pipeline=[_target_loader(ds_cfg.get('pipeline'))])
     try:
         dataset = build_in_scope(DATASETS, ds_cfg)
         num_classes = SEMANTIC_KITTI.num_classes
-        counts = count_ssc_classes(dataset, num_classes,
-                                   progress=not args.no_progress,
-                                   max_frames=args.max_frames)
+        counts = count_ssc_classes(
+            dataset,
+            num_classes,
+            progress=not args.no_progress,
+            max_frames=args.max_frames)
     except (SSCDataError, FileNotFoundError, KeyError, ValueError) as e:
         return fail(str(e).strip('"\''))
     names = SEMANTIC_KITTI.class_names
@@ -114,12 +124,16 @@ def main(argv: Optional[List[str]] = None) -> int:
     print('\nIn a config (cube-root weights of these counts; '
           "scheme='log_inverse' for LMSCNet's formula):\n" + line)
     if args.out:
-        atomic_write_bytes(args.out, (json.dumps(dict(
-            config=args.config, split=args.split, frames=frames,
-            class_names=list(names), counts=[int(c) for c in counts],
-            weights_cube_root=[float(w) for w in cube],
-            weights_log_inverse=[float(w) for w in log]), indent=2)
-            + '\n').encode('utf-8'))
+        atomic_write_bytes(args.out, (json.dumps(
+            dict(
+                config=args.config,
+                split=args.split,
+                frames=frames,
+                class_names=list(names),
+                counts=[int(c) for c in counts],
+                weights_cube_root=[float(w) for w in cube],
+                weights_log_inverse=[float(w) for w in log]),
+            indent=2) + '\n').encode('utf-8'))
         print(f'wrote {args.out}')
     return 0
 

@@ -43,45 +43,63 @@ from sscp_plugin.fileio.layout import SPLITS
 
 def _common(p: argparse.ArgumentParser, fmt: str) -> None:
     p.add_argument('src', help='source file or directory')
-    p.add_argument('out', help='root of the prediction tree to write '
-                   '(OUT/sequences/XX/predictions/)')
-    p.add_argument('--data-root', help='SemanticKITTI root: check lengths '
-                   'against the scans and the id space against GT labels')
-    p.add_argument('--id-space', choices=sorted(ID_SPACES),
-                   default=DEFAULT_ID_SPACE[fmt],
-                   help='ids the source stores (default: %(default)s): '
-                   + '; '.join(f'{k}: {v}' for k, v in ID_SPACES.items()))
-    p.add_argument('--no-id-check', action='store_true',
-                   help='do not check the id space against GT labels')
-    p.add_argument('--label-config', help='semantic-kitti.yaml-format label '
-                   'config (default: SemanticKITTI)')
-    p.add_argument('--no-progress', action='store_true',
-                   help='no progress bar')
+    p.add_argument(
+        'out',
+        help='root of the prediction tree to write '
+        '(OUT/sequences/XX/predictions/)')
+    p.add_argument(
+        '--data-root',
+        help='SemanticKITTI root: check lengths '
+        'against the scans and the id space against GT labels')
+    p.add_argument(
+        '--id-space',
+        choices=sorted(ID_SPACES),
+        default=DEFAULT_ID_SPACE[fmt],
+        help='ids the source stores (default: %(default)s): ' +
+        '; '.join(f'{k}: {v}' for k, v in ID_SPACES.items()))
+    p.add_argument(
+        '--no-id-check',
+        action='store_true',
+        help='do not check the id space against GT labels')
+    p.add_argument(
+        '--label-config',
+        help='semantic-kitti.yaml-format label '
+        'config (default: SemanticKITTI)')
+    p.add_argument(
+        '--no-progress', action='store_true', help='no progress bar')
 
 
 def parse_args(argv=None) -> argparse.Namespace:
     """Command-line arguments."""
-    p = argparse.ArgumentParser(description=__doc__,
-                                formatter_class=argparse.RawTextHelpFormatter)
-    sub = p.add_subparsers(dest='format', required=True,
-                           metavar='{pointcept,openpcseg,mmdet3d}')
+    p = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    sub = p.add_subparsers(
+        dest='format', required=True, metavar='{pointcept,openpcseg,mmdet3d}')
     pc = sub.add_parser('pointcept', help='Pointcept <seq>_<frame>_pred.npy')
     _common(pc, 'pointcept')
     op = sub.add_parser('openpcseg', help='OpenPCSeg <index>.npy')
     _common(op, 'openpcseg')
-    op.add_argument('--frame-list', help='text file: the frame of each '
-                    'running index, one per line ("08 000005")')
-    op.add_argument('--split', default=None,
-                    choices=sorted(SPLITS),
-                    help='split the inference ran on (index order from '
-                    '--data-root); default val')
-    op.add_argument('--sequences', nargs='+',
-                    help='sequences the inference ran on (overrides --split)')
+    op.add_argument(
+        '--frame-list',
+        help='text file: the frame of each '
+        'running index, one per line ("08 000005")')
+    op.add_argument(
+        '--split',
+        default=None,
+        choices=sorted(SPLITS),
+        help='split the inference ran on (index order from '
+        '--data-root); default val')
+    op.add_argument(
+        '--sequences',
+        nargs='+',
+        help='sequences the inference ran on (overrides --split)')
     op.add_argument('--sequence', help='sequence of bare <frame>.npy names')
     md = sub.add_parser('mmdet3d', help='mmdet3d JSON segmentation outputs')
     _common(md, 'mmdet3d')
-    md.add_argument('--sequence', help='sequence of bare <frame>.json names '
-                    '(the inferencer names files after the scan only)')
+    md.add_argument(
+        '--sequence',
+        help='sequence of bare <frame>.json names '
+        '(the inferencer names files after the scan only)')
     return p.parse_args(argv)
 
 
@@ -90,23 +108,29 @@ def main(argv=None) -> int:
     args = parse_args(argv)
     from sscp_plugin.core.label_map import SEMANTIC_KITTI, LabelMap
     from sscp_plugin.fileio import SSCDataError
-    common = dict(data_root=args.data_root, id_space=args.id_space,
-                  check_ids=not args.no_id_check,
-                  progress=not args.no_progress)
+    common = dict(
+        data_root=args.data_root,
+        id_space=args.id_space,
+        check_ids=not args.no_id_check,
+        progress=not args.no_progress)
     try:
-        common['label_map'] = (LabelMap.from_yaml(args.label_config)
-                               if args.label_config else SEMANTIC_KITTI)
+        common['label_map'] = (
+            LabelMap.from_yaml(args.label_config)
+            if args.label_config else SEMANTIC_KITTI)
         if args.format == 'pointcept':
             report = convert_pointcept(args.src, args.out, **common)
         elif args.format == 'openpcseg':
             sequences = args.sequences or SPLITS[args.split or 'val']
-            report = convert_openpcseg(args.src, args.out,
-                                       sequences=sequences,
-                                       frame_list=args.frame_list,
-                                       sequence=args.sequence, **common)
+            report = convert_openpcseg(
+                args.src,
+                args.out,
+                sequences=sequences,
+                frame_list=args.frame_list,
+                sequence=args.sequence,
+                **common)
         else:
-            report = convert_mmdet3d(args.src, args.out,
-                                     sequence=args.sequence, **common)
+            report = convert_mmdet3d(
+                args.src, args.out, sequence=args.sequence, **common)
     except (SSCDataError, ValueError, OSError) as e:
         print(f'error: {e}', file=sys.stderr)
         return 2

@@ -20,28 +20,48 @@ def parse_args(argv: Optional[List[str]] = None) -> argparse.Namespace:
     """Command-line arguments."""
     p = argparse.ArgumentParser(
         description='Generate the synthetic SemanticKITTI-format demo data.')
-    p.add_argument('out_root', help='output root (gets sequences/ and '
-                   'demo_meta.json)')
+    p.add_argument(
+        'out_root', help='output root (gets sequences/ and '
+        'demo_meta.json)')
     p.add_argument('--seed', type=int, default=0, help='master seed')
-    p.add_argument('--frames-train', type=int, default=24,
-                   help='frames with voxel files in train sequence 00')
-    p.add_argument('--frames-val', type=int, default=8,
-                   help='frames with voxel files in val sequence 08 '
-                   '(0: no val sequence)')
-    p.add_argument('--frame-stride', type=int, default=5,
-                   help='voxel files every N frames (5 like the release)')
-    p.add_argument('--azimuth-steps', type=int, default=2048,
-                   help='lidar firings per revolution (2048 = full '
-                   'resolution, ~120k points; lower is faster)')
-    p.add_argument('--segmentor-miou', type=float, default=0.70,
-                   help='target point mIoU of the emulated segmentor')
-    p.add_argument('--write-all-scans', action='store_true',
-                   help='also write scans of frames without voxel files')
-    p.add_argument('--overwrite', action='store_true',
-                   help='write into a non-empty directory that is not a '
-                   'demo tree (its sequences/ is replaced)')
-    p.add_argument('--no-progress', action='store_true',
-                   help='no progress bar')
+    p.add_argument(
+        '--frames-train',
+        type=int,
+        default=24,
+        help='frames with voxel files in train sequence 00')
+    p.add_argument(
+        '--frames-val',
+        type=int,
+        default=8,
+        help='frames with voxel files in val sequence 08 '
+        '(0: no val sequence)')
+    p.add_argument(
+        '--frame-stride',
+        type=int,
+        default=5,
+        help='voxel files every N frames (5 like the release)')
+    p.add_argument(
+        '--azimuth-steps',
+        type=int,
+        default=2048,
+        help='lidar firings per revolution (2048 = full '
+        'resolution, ~120k points; lower is faster)')
+    p.add_argument(
+        '--segmentor-miou',
+        type=float,
+        default=0.70,
+        help='target point mIoU of the emulated segmentor')
+    p.add_argument(
+        '--write-all-scans',
+        action='store_true',
+        help='also write scans of frames without voxel files')
+    p.add_argument(
+        '--overwrite',
+        action='store_true',
+        help='write into a non-empty directory that is not a '
+        'demo tree (its sequences/ is replaced)')
+    p.add_argument(
+        '--no-progress', action='store_true', help='no progress bar')
     return p.parse_args(argv)
 
 
@@ -60,12 +80,12 @@ def format_stats(stats: dict) -> str:
         f'voxels invalid          : {stats["invalid_fraction"]:.4f}',
         f'voxels occluded         : {stats["occluded_fraction"]:.4f}',
         f'return/voxel agreement  : {stats["return_voxel_agreement"]:.4f}',
-        f'GT classes ({stats["num_gt_classes"]:2d})         : '
-        + ', '.join(stats['gt_classes']),
+        f'GT classes ({stats["num_gt_classes"]:2d})         : ' +
+        ', '.join(stats['gt_classes']),
         f'segmentor point mIoU    : {seg["miou"]:.4f} (target '
-        f'{seg["target_miou"]:.2f}; per sequence '
-        + ', '.join(f'{k}: {v:.3f}' for k, v in
-                    seg['miou_per_sequence'].items()) + ')',
+        f'{seg["target_miou"]:.2f}; per sequence ' +
+        ', '.join(f'{k}: {v:.3f}'
+                  for k, v in seg['miou_per_sequence'].items()) + ')',
         'class histogram (valid voxels | points):',
     ]
     vox, pts = stats['voxel_class_hist'], stats['point_class_hist']
@@ -86,12 +106,15 @@ def main(argv: Optional[List[str]] = None) -> int:
         sequences['08'] = args.frames_val
     try:
         stats = generate_demo_dataset(
-            args.out_root, seed=args.seed, sequences=sequences,
+            args.out_root,
+            seed=args.seed,
+            sequences=sequences,
             frame_stride=args.frame_stride,
             azimuth_steps=args.azimuth_steps,
             segmentor_miou=args.segmentor_miou,
             write_all_scans=args.write_all_scans,
-            progress=not args.no_progress, overwrite=args.overwrite)
+            progress=not args.no_progress,
+            overwrite=args.overwrite)
     except (ValueError, FileExistsError) as e:
         print(f'error: {e}', file=sys.stderr)
         return 2

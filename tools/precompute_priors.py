@@ -50,19 +50,32 @@ def parse_args(argv: Optional[List[str]] = None) -> argparse.Namespace:
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument('config', help='config file path')
-    p.add_argument('--split', nargs='+', default=['all'],
-                   choices=list(SPLITS) + ['all'],
-                   help='dataloaders to precompute (default: all)')
-    p.add_argument('--cache-dir', help='cache root (default: the config\'s '
-                   'CachedPriors cache_root, else <data_root>/priors_cache)')
-    p.add_argument('--workers', type=int, default=None,
-                   help='worker processes (default: CPU count, at most 8)')
-    p.add_argument('--out-config', help='write a child config of CONFIG '
-                   'that reads the cache to this path')
-    p.add_argument('--no-progress', action='store_true',
-                   help='no progress bar')
-    p.add_argument('--cfg-options', nargs='+', action=DictAction,
-                   help='override config settings, KEY=VALUE pairs')
+    p.add_argument(
+        '--split',
+        nargs='+',
+        default=['all'],
+        choices=list(SPLITS) + ['all'],
+        help='dataloaders to precompute (default: all)')
+    p.add_argument(
+        '--cache-dir',
+        help='cache root (default: the config\'s '
+        'CachedPriors cache_root, else <data_root>/priors_cache)')
+    p.add_argument(
+        '--workers',
+        type=int,
+        default=None,
+        help='worker processes (default: CPU count, at most 8)')
+    p.add_argument(
+        '--out-config',
+        help='write a child config of CONFIG '
+        'that reads the cache to this path')
+    p.add_argument(
+        '--no-progress', action='store_true', help='no progress bar')
+    p.add_argument(
+        '--cfg-options',
+        nargs='+',
+        action=DictAction,
+        help='override config settings, KEY=VALUE pairs')
     return p.parse_args(argv)
 
 
@@ -71,8 +84,8 @@ class Job:
     """One dataloader's dataset, pre-prior transforms and cache transform."""
 
     def __init__(self, split: str, dataset, prefix: List, cached,
-                 cfg_path: Tuple[str, ...], pipeline: List,
-                 wrapped: List) -> None:
+                 cfg_path: Tuple[str,
+                                 ...], pipeline: List, wrapped: List) -> None:
         self.split = split
         self.dataset = dataset
         self.prefix = prefix
@@ -88,6 +101,7 @@ _JOBS: List[Job] = []  # inherited by forked workers
 def _init_worker() -> None:
     """Worker setup: one compute thread each; SIGTERM -> clean exit."""
     import torch
+
     from sscp_plugin.ops.raycast import set_threads
     torch.set_num_threads(1)
     set_threads(1)
@@ -110,11 +124,18 @@ def _run_task(task: Tuple[int, int]) -> Dict[str, Any]:
             if results is None:
                 raise RuntimeError(f'{type(t).__name__} returned None')
         status, path, nbytes = job.cached.precompute(results)
-        return dict(split=job.split, token=token, status=status, path=path,
-                    nbytes=nbytes)
+        return dict(
+            split=job.split,
+            token=token,
+            status=status,
+            path=path,
+            nbytes=nbytes)
     except Exception as e:  # noqa: BLE001 - reported per frame
-        return dict(split=job.split, token=token, status='error',
-                    error=f'{type(e).__name__}: {e}')
+        return dict(
+            split=job.split,
+            token=token,
+            status='error',
+            error=f'{type(e).__name__}: {e}')
 
 
 # --------------------------------------------------------------------------- #
@@ -130,8 +151,8 @@ def _cfg_type(entry: Any) -> Optional[str]:
     return type(entry).__name__
 
 
-def find_prior_transforms(pipeline: Sequence[Any]
-                          ) -> Optional[Tuple[int, int]]:
+def find_prior_transforms(
+        pipeline: Sequence[Any]) -> Optional[Tuple[int, int]]:
     """Locate the prior transforms in a pipeline config.
 
     Args:
@@ -155,8 +176,10 @@ def find_prior_transforms(pipeline: Sequence[Any]
     """
     from sscp_plugin.datasets.transforms.cached_priors import PRIOR_TRANSFORMS
     types = [_cfg_type(e) for e in pipeline]
-    idx = [i for i, t in enumerate(types)
-           if t in PRIOR_TRANSFORMS or t == 'CachedPriors']
+    idx = [
+        i for i, t in enumerate(types)
+        if t in PRIOR_TRANSFORMS or t == 'CachedPriors'
+    ]
     if not idx:
         return None
     start, stop = idx[0], idx[-1] + 1
@@ -226,14 +249,16 @@ def wrap_prior_transforms(pipeline: Sequence[Any], cache_root: str,
     if _cfg_type(plain[start]) == 'CachedPriors':
         wrapped = dict(plain[start], cache_root=cache_root, **kwargs)
     else:
-        wrapped = dict(type='CachedPriors', cache_root=cache_root,
-                       transforms=plain[start:stop])
+        wrapped = dict(
+            type='CachedPriors',
+            cache_root=cache_root,
+            transforms=plain[start:stop])
         keys = _needed_keys(plain[stop:])
         if keys:
             wrapped['keys'] = ('prior', 'num_states') + keys
         wrapped.update(kwargs)
-    if isinstance(pipeline[start], dict) and str(
-            pipeline[start].get('type', '')).startswith('sscp.'):
+    if isinstance(pipeline[start], dict) and str(pipeline[start].get(
+            'type', '')).startswith('sscp.'):
         wrapped['type'] = 'sscp.CachedPriors'
     return plain[:start] + [wrapped] + plain[stop:]
 
@@ -275,16 +300,15 @@ def build_jobs(cfg: Config, splits: List[str], cache_dir: Optional[str],
         own = pipeline[start] if stop - start == 1 and str(
             pipeline[start].get('type', '')).split('.')[-1] == \
             'CachedPriors' else None
-        dataset = build_in_scope(DATASETS,
-                                 dict(to_plain(ds_cfg), pipeline=[]))
+        dataset = build_in_scope(DATASETS, dict(to_plain(ds_cfg), pipeline=[]))
         root = cache_dir or (own or {}).get('cache_root') or osp.join(
             dataset.data_root, 'priors_cache')
         wrapped = wrap_prior_transforms(pipeline, root)
         entry = dict(wrapped[start], write=True)
         cached = build_in_scope(TRANSFORMS, entry)
         prefix = [build_in_scope(TRANSFORMS, t) for t in pipeline[:start]]
-        jobs.append(Job(split, dataset, prefix, cached, path, pipeline,
-                        wrapped))
+        jobs.append(
+            Job(split, dataset, prefix, cached, path, pipeline, wrapped))
     return jobs
 
 
@@ -294,8 +318,8 @@ def _py(value: Any, indent: int) -> str:
     pad = ' ' * indent
     if isinstance(value, dict):
         keys = sorted(value, key=lambda k: (k != 'type', k != 'transforms'))
-        keys = [k for k in keys if k != 'transforms'] + (
-            ['transforms'] if 'transforms' in value else [])
+        keys = [k for k in keys if k != 'transforms'
+                ] + (['transforms'] if 'transforms' in value else [])
         if all(isinstance(k, str) and k.isidentifier() for k in keys):
             parts = [f'{k}={_py(value[k], indent)}' for k in keys]
             return 'dict(' + ', '.join(parts) + ')'
@@ -303,8 +327,7 @@ def _py(value: Any, indent: int) -> str:
                                for k, v in value.items()) + '}'
     if isinstance(value, list):
         if any(isinstance(v, dict) for v in value):
-            inner = ''.join(f'{pad}    {_py(v, indent + 4)},\n'
-                            for v in value)
+            inner = ''.join(f'{pad}    {_py(v, indent + 4)},\n' for v in value)
             return '[\n' + inner + pad + ']'
         return '[' + ', '.join(_py(v, indent) for v in value) + ']'
     if isinstance(value, tuple):
@@ -313,7 +336,8 @@ def _py(value: Any, indent: int) -> str:
     return repr(value)
 
 
-def format_child_config(base: str, jobs: List[Job],
+def format_child_config(base: str,
+                        jobs: List[Job],
                         cfg_options: Optional[dict] = None) -> str:
     """Text of a config inheriting ``base`` whose pipelines read the cache.
 
@@ -326,9 +350,11 @@ def format_child_config(base: str, jobs: List[Job],
     Returns:
         str: the config file text.
     """
-    lines = ['# Reads the priors cache filled by tools/precompute_priors.py; '
-             'generated', f'# from {osp.basename(base)}. A changed '
-             'setting or input is detected (logged, recomputed).']
+    lines = [
+        '# Reads the priors cache filled by tools/precompute_priors.py; '
+        'generated', f'# from {osp.basename(base)}. A changed '
+        'setting or input is detected (logged, recomputed).'
+    ]
     if cfg_options:
         opts = ' '.join(f'{k}={v}' for k, v in cfg_options.items())
         lines.append(f'# The cache was filled with --cfg-options {opts}: '
@@ -364,8 +390,9 @@ def _sweep_temp_files(dirs, since: float) -> int:
 def run_tasks(tasks: List[Tuple[int, int]], workers: int,
               progress: bool) -> List[Dict[str, Any]]:
     """Run the frame tasks (in a fork pool when ``workers > 1``)."""
-    from mmengine.utils import ProgressBar
     import multiprocessing as mp
+
+    from mmengine.utils import ProgressBar
     bar = ProgressBar(len(tasks)) if progress and tasks else None
     out: List[Dict[str, Any]] = []
     if workers <= 1 or len(tasks) <= 1:
@@ -403,8 +430,9 @@ def main(argv: Optional[List[str]] = None) -> int:
         print(f'precompute_priors: error: {msg}', file=sys.stderr, flush=True)
         return code
 
-    import sscp_plugin  # noqa: F401  (registries)
     from mmengine.utils import import_modules_from_strings
+
+    import sscp_plugin  # noqa: F401  (registries)
     from sscp_plugin.utils import prepare_demo_data
     cfg = Config.fromfile(args.config)
     if args.cfg_options:
@@ -419,10 +447,11 @@ def main(argv: Optional[List[str]] = None) -> int:
     except (ValueError, TypeError, KeyError, FileNotFoundError) as e:
         return fail(str(e), 2)
     if not jobs:
-        return fail(f'nothing to precompute: no prior transforms '
-                    f'(LoadPseudoLabels/RaycastVisibility/BuildPriorTensor) '
-                    f'in the {"/".join(splits)} pipeline(s) of '
-                    f'{args.config}', 1)
+        return fail(
+            f'nothing to precompute: no prior transforms '
+            f'(LoadPseudoLabels/RaycastVisibility/BuildPriorTensor) '
+            f'in the {"/".join(splits)} pipeline(s) of '
+            f'{args.config}', 1)
 
     # one task per distinct cache entry (val and test often share frames)
     tasks, seen, dirs = [], {}, set()
@@ -437,16 +466,17 @@ def main(argv: Optional[List[str]] = None) -> int:
             dirs.add(osp.dirname(path))
             tasks.append((j, i))
         log(f'{job.split}: {len(job.dataset)} frames -> '
-            f'{job.cached.key_dir}'
-            + (f' ({n_dup} shared with an earlier split)' if n_dup else ''))
+            f'{job.cached.key_dir}' +
+            (f' ({n_dup} shared with an earlier split)' if n_dup else ''))
     for job in jobs:
         try:
             os.makedirs(job.cached.key_dir, exist_ok=True)
             job.cached.ensure_meta()
         except OSError as e:
-            return fail(f'cannot write the cache under '
-                        f'{job.cached.cache_root} ({e}); choose another '
-                        'location with --cache-dir', 2)
+            return fail(
+                f'cannot write the cache under '
+                f'{job.cached.cache_root} ({e}); choose another '
+                'location with --cache-dir', 2)
 
     workers = args.workers or min(8, os.cpu_count() or 1)
     _JOBS[:] = jobs
@@ -455,8 +485,10 @@ def main(argv: Optional[List[str]] = None) -> int:
         results = run_tasks(tasks, workers, not args.no_progress)
     except BaseException:
         n = _sweep_temp_files(dirs, t0)
-        print(f'precompute_priors: interrupted; removed {n} temp file(s), '
-              'finished entries are kept', file=sys.stderr)
+        print(
+            f'precompute_priors: interrupted; removed {n} temp file(s), '
+            'finished entries are kept',
+            file=sys.stderr)
         raise
     finally:
         _JOBS[:] = []
@@ -473,18 +505,21 @@ def main(argv: Optional[List[str]] = None) -> int:
         f'{counts.get("refreshed", 0)} refreshed (stale/corrupt), '
         f'{counts.get("skipped", 0)} skipped (valid), '
         f'{counts.get("error", 0)} failed; {seconds:.1f} s with {workers} '
-        f'worker(s)' + (f', {seconds / computed:.3f} s per computed frame'
-                        if computed else ''))
+        f'worker(s)' +
+        (f', {seconds / computed:.3f} s per computed frame' if computed else ''
+         ))
     if ok:
         log(f'cache size: {nbytes / 2**20:.2f} MiB for {len(ok)} frames, '
             f'{nbytes / len(ok) / 1024:.1f} KiB per frame')
     errors = [r for r in results if r['status'] == 'error']
     for r in errors[:10]:
-        print(f'precompute_priors: {r["split"]} {r["token"]}: {r["error"]}',
-              file=sys.stderr)
+        print(
+            f'precompute_priors: {r["split"]} {r["token"]}: {r["error"]}',
+            file=sys.stderr)
     if len(errors) > 10:
-        print(f'precompute_priors: ... and {len(errors) - 10} more failures',
-              file=sys.stderr)
+        print(
+            f'precompute_priors: ... and {len(errors) - 10} more failures',
+            file=sys.stderr)
 
     changed = [job for job in jobs if job.wrapped != job.pipeline]
     if not changed:
@@ -493,16 +528,18 @@ def main(argv: Optional[List[str]] = None) -> int:
         from sscp_plugin.fileio import atomic_write_bytes
         src = osp.abspath(args.config)
         out_dir = osp.dirname(osp.abspath(args.out_config))
-        base = (osp.relpath(src, out_dir)
-                if osp.commonpath([src, out_dir]) != os.sep else src)
-        atomic_write_bytes(args.out_config, format_child_config(
-            base, changed, args.cfg_options).encode())
+        base = (
+            osp.relpath(src, out_dir)
+            if osp.commonpath([src, out_dir]) != os.sep else src)
+        atomic_write_bytes(
+            args.out_config,
+            format_child_config(base, changed, args.cfg_options).encode())
         log(f'wrote {args.out_config}; train with the cache: python '
             f'tools/train.py {args.out_config}')
     else:
         log('to read the cache, save these lines as a config (or rerun with '
-            '--out-config PATH):\n\n'
-            + format_child_config(args.config, changed, args.cfg_options))
+            '--out-config PATH):\n\n' +
+            format_child_config(args.config, changed, args.cfg_options))
     return 1 if errors else 0
 
 

@@ -49,25 +49,39 @@ def parse_args(argv: Optional[List[str]] = None) -> argparse.Namespace:
         'write study.md / study.csv / teaser.png')
     parser.add_argument('study', help='study file (study = dict(...))')
     mode = parser.add_mutually_exclusive_group()
-    mode.add_argument('--collect-only', action='store_true',
-                      help='run nothing; collect the finished work dirs')
-    mode.add_argument('--rerun', action='store_true',
-                      help='run finished rows again (their work dirs are '
-                      'moved aside to <work_dir>.prev-<time>)')
-    mode.add_argument('--dry-run', action='store_true',
-                      help='only say which rows would run')
-    parser.add_argument('--jobs', type=int, default=1,
-                        help='rows run at the same time (default 1)')
-    parser.add_argument('--work-root', help='override study.work_root')
-    parser.add_argument('--out-dir', help='where study.md/.csv and '
-                        'teaser.png go (default: the work root)')
+    mode.add_argument(
+        '--collect-only',
+        action='store_true',
+        help='run nothing; collect the finished work dirs')
+    mode.add_argument(
+        '--rerun',
+        action='store_true',
+        help='run finished rows again (their work dirs are '
+        'moved aside to <work_dir>.prev-<time>)')
+    mode.add_argument(
+        '--dry-run', action='store_true', help='only say which rows would run')
     parser.add_argument(
-        '--cfg-options', nargs='+', action=DictAction,
+        '--jobs',
+        type=int,
+        default=1,
+        help='rows run at the same time (default 1)')
+    parser.add_argument('--work-root', help='override study.work_root')
+    parser.add_argument(
+        '--out-dir',
+        help='where study.md/.csv and '
+        'teaser.png go (default: the work root)')
+    parser.add_argument(
+        '--cfg-options',
+        nargs='+',
+        action=DictAction,
         help='KEY=VALUE options for every row config (after the study\'s '
         'and the row\'s cfg_options)')
-    parser.add_argument('--heartbeat', type=float, default=60.0,
-                        help='seconds between progress lines of a running '
-                        'row (0: none; default 60)')
+    parser.add_argument(
+        '--heartbeat',
+        type=float,
+        default=60.0,
+        help='seconds between progress lines of a running '
+        'row (0: none; default 60)')
     return parser.parse_args(argv)
 
 
@@ -76,24 +90,30 @@ def main(argv: Optional[List[str]] = None) -> int:
     invalid study, 130 interrupted)."""
     args = parse_args(argv)
     try:
-        spec = load_study(args.study, work_root=args.work_root,
-                          out_dir=args.out_dir)
+        spec = load_study(
+            args.study, work_root=args.work_root, out_dir=args.out_dir)
         if args.jobs < 1:
             raise StudySpecError(f'--jobs must be >= 1, got {args.jobs}')
-        results = run_study(spec, TRAIN_SCRIPT,
-                            extra_options=args.cfg_options,
-                            collect_only=args.collect_only, rerun=args.rerun,
-                            jobs=args.jobs, heartbeat=args.heartbeat,
-                            dry_run=args.dry_run)
+        results = run_study(
+            spec,
+            TRAIN_SCRIPT,
+            extra_options=args.cfg_options,
+            collect_only=args.collect_only,
+            rerun=args.rerun,
+            jobs=args.jobs,
+            heartbeat=args.heartbeat,
+            dry_run=args.dry_run)
     except StudySpecError as e:
-        print_log(f'invalid study: {e}', logger='current',
-                  level=logging.WARNING)
+        print_log(
+            f'invalid study: {e}', logger='current', level=logging.WARNING)
         return 2
     except KeyboardInterrupt:
-        print_log('interrupted: the running rows were stopped and are '
-                  'recorded as failed; finished rows are kept (run the same '
-                  'command again to continue)', logger='current',
-                  level=logging.WARNING)
+        print_log(
+            'interrupted: the running rows were stopped and are '
+            'recorded as failed; finished rows are kept (run the same '
+            'command again to continue)',
+            logger='current',
+            level=logging.WARNING)
         return 130
     if args.dry_run:
         return 0
@@ -101,22 +121,28 @@ def main(argv: Optional[List[str]] = None) -> int:
     if args.cfg_options:
         notes.append(f'Command-line cfg_options for every row: '
                      f'`{dict(args.cfg_options)}`.')
-    paths = write_study_outputs(results, spec.out_dir, title=spec.title,
-                                metric=spec.teaser_metric,
-                                variants=spec.teaser_variants, notes=notes)
+    paths = write_study_outputs(
+        results,
+        spec.out_dir,
+        title=spec.title,
+        metric=spec.teaser_metric,
+        variants=spec.teaser_variants,
+        notes=notes)
     with open(paths['md'], encoding='utf-8') as f:
         print_log('\n' + f.read(), logger='current')
-    print_log(f'wrote {paths["md"]}, {paths["csv"]}, {paths["png"]}',
-              logger='current')
+    print_log(
+        f'wrote {paths["md"]}, {paths["csv"]}, {paths["png"]}',
+        logger='current')
     bad = [r for r in results if not r.ok]
     if bad:
-        print_log(f'{len(bad)} of {len(results)} rows have no result: '
-                  + '; '.join(f'{r.backbone} / {r.variant}'
-                              + ('' if r.seed is None else f' / seed {r.seed}')
-                              + f': {r.status}'
-                              + (f' (log: {r.log})' if r.log else '')
-                              for r in bad), logger='current',
-                  level=logging.WARNING)
+        print_log(
+            f'{len(bad)} of {len(results)} rows have no result: ' +
+            '; '.join(f'{r.backbone} / {r.variant}' +
+                      ('' if r.seed is None else f' / seed {r.seed}') +
+                      f': {r.status}' + (f' (log: {r.log})' if r.log else '')
+                      for r in bad),
+            logger='current',
+            level=logging.WARNING)
         return 1
     return 0
 

@@ -9,9 +9,10 @@ from sscp_plugin.cli.test import (_set_show_dir, _set_submission_dir,
                                   build_runner, console_main, default_work_dir,
                                   main, parse_args, setup_cfg)
 
-__all__ = ['_set_show_dir', '_set_submission_dir', 'build_runner',
-           'console_main', 'default_work_dir', 'main', 'parse_args',
-           'setup_cfg']
+__all__ = [
+    '_set_show_dir', '_set_submission_dir', 'build_runner', 'console_main',
+    'default_work_dir', 'main', 'parse_args', 'setup_cfg'
+]
 
 if __name__ == '__main__':
     main()

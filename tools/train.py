@@ -8,8 +8,10 @@ from sscp_plugin.cli.train import (build_runner, console_main,
                                    default_work_dir, main, parse_args,
                                    setup_cfg)
 
-__all__ = ['build_runner', 'console_main', 'default_work_dir', 'main',
-           'parse_args', 'setup_cfg']
+__all__ = [
+    'build_runner', 'console_main', 'default_work_dir', 'main', 'parse_args',
+    'setup_cfg'
+]
 
 if __name__ == '__main__':
     main()

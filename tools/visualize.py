@@ -39,8 +39,7 @@ from sscp_plugin.fileio import SSCDataError, read_voxel_labels
 from sscp_plugin.registry import DATASETS, MODELS, build_in_scope
 from sscp_plugin.utils import (apply_checkpoint_cfg, prepare_demo_data,
                                registry_hint)
-from sscp_plugin.visualization import (BACKENDS, PANEL_NAMES,
-                                       SSCLocalVisualizer)
+from sscp_plugin.visualization import BACKENDS, PANEL_NAMES, SSCLocalVisualizer
 from sscp_plugin.visualization.ply import PLY_MODES
 
 
@@ -48,40 +47,70 @@ def parse_args(argv: Optional[List[str]] = None) -> argparse.Namespace:
     """Parse the command line (``argv`` defaults to ``sys.argv[1:]``)."""
     p = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    p.add_argument('config', help='config file (its <split>_dataloader '
-                   'dataset and pipeline are used)')
-    p.add_argument('--split', default='val', choices=['train', 'val', 'test'],
-                   help='which <split>_dataloader of the config to load '
-                   '(default: val)')
+    p.add_argument(
+        'config',
+        help='config file (its <split>_dataloader '
+        'dataset and pipeline are used)')
+    p.add_argument(
+        '--split',
+        default='val',
+        choices=['train', 'val', 'test'],
+        help='which <split>_dataloader of the config to load '
+        '(default: val)')
     sel = p.add_mutually_exclusive_group()
-    sel.add_argument('--index', type=int, nargs='+',
-                     help='dataset indices (default: 0)')
-    sel.add_argument('--token', nargs='+',
-                     help="frame tokens such as '08/000000'")
+    sel.add_argument(
+        '--index', type=int, nargs='+', help='dataset indices (default: 0)')
+    sel.add_argument(
+        '--token', nargs='+', help="frame tokens such as '08/000000'")
     src = p.add_mutually_exclusive_group()
-    src.add_argument('--pred', help='prediction: a voxel .label file (uint16 '
-                     'raw ids, as tools/test.py --submission-dir writes), a '
-                     '.npy of train ids, or a root holding sequences/XX/'
-                     'predictions/NNNNNN.label')
-    src.add_argument('--checkpoint', help='predict with this checkpoint '
-                     '(the config\'s model, on CPU)')
-    p.add_argument('--out', default='work_dirs/vis',
-                   help='output .png (one frame) or directory')
+    src.add_argument(
+        '--pred',
+        help='prediction: a voxel .label file (uint16 '
+        'raw ids, as tools/test.py --submission-dir writes), a '
+        '.npy of train ids, or a root holding sequences/XX/'
+        'predictions/NNNNNN.label')
+    src.add_argument(
+        '--checkpoint',
+        help='predict with this checkpoint '
+        '(the config\'s model, on CPU)')
+    p.add_argument(
+        '--out',
+        default='work_dirs/vis',
+        help='output .png (one frame) or directory')
     p.add_argument('--ply', help='also export .ply files into this directory')
-    p.add_argument('--ply-mode', default='points', choices=PLY_MODES,
-                   help='voxel centres (points) or cube surfaces (cubes)')
+    p.add_argument(
+        '--ply-mode',
+        default='points',
+        choices=PLY_MODES,
+        help='voxel centres (points) or cube surfaces (cubes)')
     p.add_argument('--backend', default='auto', choices=BACKENDS)
-    p.add_argument('--panels', nargs='+', default=list(PANEL_NAMES),
-                   choices=PANEL_NAMES, help='panels to draw')
-    p.add_argument('--panel-size', type=int, nargs=2, default=(480, 400),
-                   metavar=('W', 'H'), help='pixels per panel')
-    p.add_argument('--show-unscored', action='store_true',
-                   help='also draw predicted voxels where the GT is 255 '
-                   '(hidden by default: the metric does not score them)')
-    p.add_argument('--no-side-view', action='store_true',
-                   help='matplotlib backend: BEV only, no x-z slice')
-    p.add_argument('--cfg-options', nargs='+', action=DictAction,
-                   help='override config settings, KEY=VALUE pairs')
+    p.add_argument(
+        '--panels',
+        nargs='+',
+        default=list(PANEL_NAMES),
+        choices=PANEL_NAMES,
+        help='panels to draw')
+    p.add_argument(
+        '--panel-size',
+        type=int,
+        nargs=2,
+        default=(480, 400),
+        metavar=('W', 'H'),
+        help='pixels per panel')
+    p.add_argument(
+        '--show-unscored',
+        action='store_true',
+        help='also draw predicted voxels where the GT is 255 '
+        '(hidden by default: the metric does not score them)')
+    p.add_argument(
+        '--no-side-view',
+        action='store_true',
+        help='matplotlib backend: BEV only, no x-z slice')
+    p.add_argument(
+        '--cfg-options',
+        nargs='+',
+        action=DictAction,
+        help='override config settings, KEY=VALUE pairs')
     return p.parse_args(argv)
 
 
@@ -117,8 +146,10 @@ def find_indices(dataset, indices: Optional[List[int]],
     return [i % n for i in indices]
 
 
-def read_prediction(path: str, sample, dims, label_map=SEMANTIC_KITTI
-                    ) -> np.ndarray:
+def read_prediction(path: str,
+                    sample,
+                    dims,
+                    label_map=SEMANTIC_KITTI) -> np.ndarray:
     """Train-id grid of ``sample`` from ``--pred`` (file or tree).
 
     Files are in the scan's own frame (SubmissionWriter un-flips); a sample
@@ -165,8 +196,8 @@ def build_model(cfg: Config, checkpoint: str):
     apply_checkpoint_cfg(cfg)
     with registry_hint():
         model = build_in_scope(MODELS, cfg.model)
-    load_checkpoint(model, checkpoint, map_location='cpu', strict=True,
-                    logger='current')
+    load_checkpoint(
+        model, checkpoint, map_location='cpu', strict=True, logger='current')
     return model.eval()
 
 
@@ -199,12 +230,14 @@ def main(argv: Optional[List[str]] = None) -> List[str]:
     indices = find_indices(dataset, args.index, args.token)
     model = build_model(cfg, args.checkpoint) if args.checkpoint else None
     label_map = getattr(dataset, 'label_map', SEMANTIC_KITTI)
-    vis = SSCLocalVisualizer(name=f'sscp_visualize_tool_{id(args)}',
-                             backend=args.backend,
-                             panel_size=args.panel_size,
-                             side_view=not args.no_side_view,
-                             panels=args.panels, ply_mode=args.ply_mode,
-                             hide_unscored=not args.show_unscored)
+    vis = SSCLocalVisualizer(
+        name=f'sscp_visualize_tool_{id(args)}',
+        backend=args.backend,
+        panel_size=args.panel_size,
+        side_view=not args.no_side_view,
+        panels=args.panels,
+        ply_mode=args.ply_mode,
+        hide_unscored=not args.show_unscored)
     vis.dataset_meta = dict(dataset.metainfo)
     written = []
     bar = ProgressBar(len(indices)) if len(indices) > 1 else None
@@ -219,8 +252,8 @@ def main(argv: Optional[List[str]] = None) -> List[str]:
             sample.pred_ssc = read_prediction(args.pred, sample, dims,
                                               label_map)
         path = output_path(args.out, sample, len(indices))
-        vis.draw_sample(item['inputs'], sample, out_file=path,
-                        ply_dir=args.ply)
+        vis.draw_sample(
+            item['inputs'], sample, out_file=path, ply_dir=args.ply)
         written.append(path)
         if bar is not None:
             bar.update()
@@ -236,7 +269,6 @@ def main(argv: Optional[List[str]] = None) -> List[str]:
 if __name__ == '__main__':
     try:
         main()
-    except (SSCDataError, KeyError, IndexError, ValueError,
-            RuntimeError) as e:
+    except (SSCDataError, KeyError, IndexError, ValueError, RuntimeError) as e:
         print(f'error: {e}', file=sys.stderr)
         sys.exit(2)

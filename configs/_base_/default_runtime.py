@@ -8,8 +8,13 @@ default_hooks = dict(
     param_scheduler=dict(type='ParamSchedulerHook'),
     # one checkpoint per epoch, the 3 newest kept, plus the best val mIoU
     # (SSCMetric reports plain names: 'mIoU', 'IoU', ...).
-    checkpoint=dict(type='CheckpointHook', interval=1, by_epoch=True,
-                    max_keep_ckpts=3, save_best='mIoU', rule='greater'),
+    checkpoint=dict(
+        type='CheckpointHook',
+        interval=1,
+        by_epoch=True,
+        max_keep_ckpts=3,
+        save_best='mIoU',
+        rule='greater'),
     sampler_seed=dict(type='DistSamplerSeedHook'),
 )
 
@@ -20,8 +25,8 @@ env_cfg = dict(
 )
 
 vis_backends = [dict(type='LocalVisBackend')]
-visualizer = dict(type='Visualizer', vis_backends=vis_backends,
-                  name='visualizer')
+visualizer = dict(
+    type='Visualizer', vis_backends=vis_backends, name='visualizer')
 log_processor = dict(type='LogProcessor', window_size=50, by_epoch=True)
 log_level = 'INFO'
 

@@ -34,8 +34,12 @@ max_epochs = 90
 train_cfg = dict(max_epochs=max_epochs, val_interval=max_epochs)
 optim_wrapper = dict(optimizer=dict(lr=2e-3))
 param_scheduler = [
-    dict(type='ExponentialLR', gamma=0.99, by_epoch=True, begin=0,
-         end=max_epochs),
+    dict(
+        type='ExponentialLR',
+        gamma=0.99,
+        by_epoch=True,
+        begin=0,
+        end=max_epochs),
 ]
 default_hooks = dict(
     logger=dict(interval=5),

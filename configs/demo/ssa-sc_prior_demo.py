@@ -21,8 +21,12 @@ model = dict(num_states=21)
 max_epochs = 1
 train_cfg = dict(max_epochs=max_epochs, val_interval=max_epochs)
 param_scheduler = [
-    dict(type='ExponentialLR', gamma=0.98, by_epoch=True, begin=0,
-         end=max_epochs),
+    dict(
+        type='ExponentialLR',
+        gamma=0.98,
+        by_epoch=True,
+        begin=0,
+        end=max_epochs),
 ]
 train_dataloader = dict(batch_size=2, dataset=dict(max_frames=4))
 val_dataloader = dict(dataset=dict(max_frames=2))

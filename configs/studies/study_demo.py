@@ -28,12 +28,20 @@ study = dict(
     cfg_options=dict(),  # applied to every row, e.g. {'randomness.seed': 1}
     teaser=dict(metric='mIoU', variants='each'),
     rows=[
-        dict(backbone='LMSCNet-SS', variant='baseline', baseline=True,
-             config='configs/demo/lmscnet-ss_baseline_demo.py'),
-        dict(backbone='LMSCNet-SS', variant='+vis',
-             config='configs/demo/lmscnet-ss_prior_demo.py',
-             name='lmscnet-ss_vis_demo', cfg_options=_vis_only),
-        dict(backbone='LMSCNet-SS', variant='+sem+vis',
-             config='configs/demo/lmscnet-ss_prior_demo.py'),
+        dict(
+            backbone='LMSCNet-SS',
+            variant='baseline',
+            baseline=True,
+            config='configs/demo/lmscnet-ss_baseline_demo.py'),
+        dict(
+            backbone='LMSCNet-SS',
+            variant='+vis',
+            config='configs/demo/lmscnet-ss_prior_demo.py',
+            name='lmscnet-ss_vis_demo',
+            cfg_options=_vis_only),
+        dict(
+            backbone='LMSCNet-SS',
+            variant='+sem+vis',
+            config='configs/demo/lmscnet-ss_prior_demo.py'),
     ],
 )

@@ -15,9 +15,14 @@ study = dict(
     seeds=[0, 1, 2],
     teaser=dict(metric='mIoU', variants='each'),
     rows=[
-        dict(backbone='LMSCNet-SS', variant='baseline', baseline=True,
-             config='configs/demo/lmscnet-ss_baseline_demo.py'),
-        dict(backbone='LMSCNet-SS', variant='+sem+vis',
-             config='configs/demo/lmscnet-ss_prior_demo.py'),
+        dict(
+            backbone='LMSCNet-SS',
+            variant='baseline',
+            baseline=True,
+            config='configs/demo/lmscnet-ss_baseline_demo.py'),
+        dict(
+            backbone='LMSCNet-SS',
+            variant='+sem+vis',
+            config='configs/demo/lmscnet-ss_prior_demo.py'),
     ],
 )

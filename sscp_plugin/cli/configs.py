@@ -79,13 +79,14 @@ def resolve_config(config: str, log: bool = True) -> str:
         for candidate in _candidates(config, root):
             if osp.isfile(candidate):
                 if log:
-                    print_log(f'config {config!r} is not in {os.getcwd()}; '
-                              f'using the packaged config {candidate}',
-                              logger='current')
+                    print_log(
+                        f'config {config!r} is not in {os.getcwd()}; '
+                        f'using the packaged config {candidate}',
+                        logger='current')
                 return candidate
             tried.append(candidate)
-    raise FileNotFoundError(f'config {config!r} not found; looked for '
-                            + ', '.join(dict.fromkeys(tried)))
+    raise FileNotFoundError(f'config {config!r} not found; looked for ' +
+                            ', '.join(dict.fromkeys(tried)))
 
 
 def main(argv: Optional[List[str]] = None) -> int:
@@ -101,8 +102,8 @@ def main(argv: Optional[List[str]] = None) -> int:
     parser = argparse.ArgumentParser(
         description='Print where the sscp_plugin configs are installed, or '
         'the full path of the given configs')
-    parser.add_argument('names', nargs='*',
-                        help='configs, e.g. demo/lmscnet-ss_prior_demo.py')
+    parser.add_argument(
+        'names', nargs='*', help='configs, e.g. demo/lmscnet-ss_prior_demo.py')
     args = parser.parse_args(argv)
     if not args.names:
         root = config_root()

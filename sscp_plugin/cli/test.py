@@ -52,14 +52,21 @@ def parse_args(argv: Optional[List[str]] = None) -> argparse.Namespace:
         '--show-dir',
         help='save a picture (scan | prior | prediction | GT) of every test '
         'sample to DIR/<seq>_<frame>.png (SSCVisualizationHook)')
-    parser.add_argument('--show-interval', type=int, default=1,
-                        help='with --show-dir: draw every N-th sample')
     parser.add_argument(
-        '--cfg-options', nargs='+', action=DictAction,
+        '--show-interval',
+        type=int,
+        default=1,
+        help='with --show-dir: draw every N-th sample')
+    parser.add_argument(
+        '--cfg-options',
+        nargs='+',
+        action=DictAction,
         help='override config settings, KEY=VALUE pairs (xxx=yyy)')
-    parser.add_argument('--launcher', choices=['none', 'pytorch', 'slurm',
-                                               'mpi'], default='none',
-                        help='job launcher')
+    parser.add_argument(
+        '--launcher',
+        choices=['none', 'pytorch', 'slurm', 'mpi'],
+        default='none',
+        help='job launcher')
     parser.add_argument('--local_rank', '--local-rank', type=int, default=0)
     args = parser.parse_args(argv)
     if 'LOCAL_RANK' not in os.environ:
@@ -110,11 +117,16 @@ def _set_show_dir(cfg: Config, out_dir: str, interval: int = 1) -> None:
         hook['out_dir'] = out_dir
         hook['interval'] = interval
     if not found:
-        hooks.append(dict(type='SSCVisualizationHook', out_dir=out_dir,
-                          interval=interval))
+        hooks.append(
+            dict(
+                type='SSCVisualizationHook',
+                out_dir=out_dir,
+                interval=interval))
     cfg.custom_hooks = hooks
-    print_log(f'--show-dir: SSCVisualizationHook writes pictures (every '
-              f'{interval} sample(s)) to {out_dir}', logger='current')
+    print_log(
+        f'--show-dir: SSCVisualizationHook writes pictures (every '
+        f'{interval} sample(s)) to {out_dir}',
+        logger='current')
 
 
 def setup_cfg(args: argparse.Namespace) -> Config:

@@ -37,7 +37,8 @@ LMSCNET_FREQUENCIES = np.array([
     2.62978e5, 2.83696e5, 2.04750e5, 6.16887030e7, 4.502961e6, 4.488365e7,
     2.269923e6, 5.68402180e7, 1.57196520e7, 1.58442623e8, 2.061623e6,
     3.69705220e7, 1.151988e6, 3.34146e5
-], dtype=np.float64)
+],
+                               dtype=np.float64)
 LMSCNET_FREQUENCIES.flags.writeable = False
 
 #: JS3C-Net / SemCity ``complt_num_per_class`` (only ``empty`` differs).
@@ -45,15 +46,17 @@ JS3C_FREQUENCIES = np.array([
     7632350044, 15783539, 125136, 118809, 646799, 821951, 262978, 283696,
     204750, 61688703, 4502961, 44883650, 2269923, 56840218, 15719652,
     158442623, 2061623, 36970522, 1151988, 334146
-], dtype=np.float64)
+],
+                            dtype=np.float64)
 JS3C_FREQUENCIES.flags.writeable = False
 
 #: JS3C-Net ``seg_num_per_class``: per-point counts of car .. traffic-sign.
 JS3C_SEG_FREQUENCIES = np.array([
     55437630, 320797, 541736, 2578735, 3274484, 552662, 184064, 78858,
-    240942562, 17294618, 170599734, 6369672, 230413074, 101130274,
-    476491114, 9833174, 129609852, 4506626, 1168181
-], dtype=np.float64)
+    240942562, 17294618, 170599734, 6369672, 230413074, 101130274, 476491114,
+    9833174, 129609852, 4506626, 1168181
+],
+                                dtype=np.float64)
 JS3C_SEG_FREQUENCIES.flags.writeable = False
 
 
@@ -94,9 +97,8 @@ def log_inverse_weights(frequencies: Sequence[float] = LMSCNET_FREQUENCIES,
     return 1.0 / np.log(freqs + eps)
 
 
-def cube_root_inverse_weights(
-        frequencies: Sequence[float] = JS3C_FREQUENCIES,
-        power: float = 1.0 / 3.0) -> np.ndarray:
+def cube_root_inverse_weights(frequencies: Sequence[float] = JS3C_FREQUENCIES,
+                              power: float = 1.0 / 3.0) -> np.ndarray:
     """JS3C-Net / SemCity class weights ``(max f / f) ** power``.
 
     The most frequent class (``empty``) gets weight 1. The formula is scale
@@ -122,7 +124,8 @@ def cube_root_inverse_weights(
 WEIGHT_SCHEMES = ('cube_root', 'log_inverse')
 
 
-def weights_from_counts(counts: Sequence[float], scheme: str = 'cube_root',
+def weights_from_counts(counts: Sequence[float],
+                        scheme: str = 'cube_root',
                         power: float = 1.0 / 3.0,
                         eps: float = 1e-3) -> np.ndarray:
     """Class weights from a dataset's own voxel counts.
@@ -225,7 +228,7 @@ def class_weights(spec: Union[None, str, Sequence[float], Mapping],
         weights = _NAMED[key]()
     else:
         weights = np.asarray(spec, dtype=np.float64)
-    if weights.shape != (num_classes,):
+    if weights.shape != (num_classes, ):
         raise ValueError(f'class_weights: expected {num_classes} weights, got '
                          f'shape {weights.shape}')
     if not np.all(np.isfinite(weights)) or np.any(weights < 0):

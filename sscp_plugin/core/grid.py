@@ -26,8 +26,9 @@ from typing import Dict, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
-__all__ = ['VoxelGrid', 'SEMANTIC_KITTI_GRID', 'occupancy_iou',
-           'detect_z_offset']
+__all__ = [
+    'VoxelGrid', 'SEMANTIC_KITTI_GRID', 'occupancy_iou', 'detect_z_offset'
+]
 
 
 @dataclass(frozen=True)
@@ -53,7 +54,8 @@ class VoxelGrid:
         if len(self.dims) != 3 or min(self.dims) <= 0:
             raise ValueError(f'dims must be 3 positive ints, got {self.dims}')
         if int(self.z_offset) != self.z_offset:
-            raise ValueError(f'z_offset must be an integer, got {self.z_offset}')
+            raise ValueError(
+                f'z_offset must be an integer, got {self.z_offset}')
         object.__setattr__(self, 'min_bound',
                            tuple(float(v) for v in self.min_bound))
         object.__setattr__(self, 'dims', tuple(int(v) for v in self.dims))
@@ -61,7 +63,8 @@ class VoxelGrid:
 
     # ------------------------------------------------------------------ #
     @classmethod
-    def coerce(cls, grid: Union[None, 'VoxelGrid', Dict],
+    def coerce(cls,
+               grid: Union[None, 'VoxelGrid', Dict],
                owner: str = 'grid') -> 'VoxelGrid':
         """A :class:`VoxelGrid` from a grid, a dict of its fields (a config)
         or ``None`` (the SemanticKITTI grid).
@@ -99,7 +102,8 @@ class VoxelGrid:
                              f'{grid}; only z_offset may differ')
         return grid
 
-    def for_results(self, results: dict,
+    def for_results(self,
+                    results: dict,
                     z_offset: Optional[int] = 0) -> 'VoxelGrid':
         """This grid with the ``z_offset`` a transform's ``results`` carry,
         or ``z_offset`` when they carry none."""
@@ -131,8 +135,8 @@ class VoxelGrid:
         return (self.min_bound, self.voxel_size, self.dims, self.z_offset)
 
     # ------------------------------------------------------------------ #
-    def points_to_voxels(self, points: np.ndarray
-                         ) -> Tuple[np.ndarray, np.ndarray]:
+    def points_to_voxels(self,
+                         points: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
         """Voxel index of every point.
 
         Args:
@@ -146,7 +150,8 @@ class VoxelGrid:
         """
         xyz = np.asarray(points)[:, :3].astype(np.float64, copy=False)
         with np.errstate(invalid='ignore'):
-            rel = np.floor((xyz - np.asarray(self.min_bound)) / self.voxel_size)
+            rel = np.floor(
+                (xyz - np.asarray(self.min_bound)) / self.voxel_size)
         finite = np.isfinite(rel).all(axis=1)
         rel[~finite] = -1
         idx = rel.astype(np.int64)
@@ -172,21 +177,21 @@ class VoxelGrid:
         return np.asarray(self.min_bound) + (idx + 0.5) * self.voxel_size
 
     def voxelize(self, points: np.ndarray) -> np.ndarray:
-        """Boolean occupancy grid ``[x, y, z]`` of the points inside the grid."""
+        """Boolean occupancy grid ``[x, y, z]`` of the points inside it."""
         idx, keep = self.points_to_voxels(points)
         occ = np.zeros(self.num_voxels, dtype=bool)
         occ[self.flat_index(idx[keep])] = True
         return occ.reshape(self.dims)
 
-    def sensor_voxel(self, origin: Sequence[float] = (0.0, 0.0, 0.0)
-                     ) -> np.ndarray:
+    def sensor_voxel(
+        self, origin: Sequence[float] = (0.0, 0.0, 0.0)) -> np.ndarray:
         """Continuous voxel coordinates of a sensor origin.
 
         For SemanticKITTI the lidar at (0, 0, 0) sits at (0, 128, 10) for v1.1
         grids and (0, 128, 11) for v1.0 grids.
         """
-        rel = (np.asarray(origin, dtype=np.float64)
-               - np.asarray(self.min_bound)) / self.voxel_size
+        rel = (np.asarray(origin, dtype=np.float64) -
+               np.asarray(self.min_bound)) / self.voxel_size
         rel[2] += self.z_offset
         return rel
 
@@ -204,9 +209,12 @@ def occupancy_iou(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.logical_and(a, b).sum() / union)
 
 
-def detect_z_offset(points: np.ndarray, occupancy: np.ndarray,
-                    grid: VoxelGrid = SEMANTIC_KITTI_GRID,
-                    candidates: Sequence[int] = (0, 1)) -> Dict[int, float]:
+def detect_z_offset(
+    points: np.ndarray,
+    occupancy: np.ndarray,
+    grid: VoxelGrid = SEMANTIC_KITTI_GRID,
+    candidates: Sequence[int] = (0, 1)
+) -> Dict[int, float]:
     """IoU between a scan's voxelization and a voxel occupancy per z offset.
 
     The official ``voxels/*.bin`` holds the frame's own scan voxelized, so the
@@ -222,6 +230,8 @@ def detect_z_offset(points: np.ndarray, occupancy: np.ndarray,
     Returns:
         dict: ``{offset: iou}`` for every candidate.
     """
-    return {int(c): occupancy_iou(grid.with_z_offset(c).voxelize(points),
-                                  occupancy)
-            for c in candidates}
+    return {
+        int(c):
+        occupancy_iou(grid.with_z_offset(c).voxelize(points), occupancy)
+        for c in candidates
+    }

@@ -18,7 +18,8 @@ Examples:
     >>> from sscp_plugin.core.label_map import SEMANTIC_KITTI
     >>> SEMANTIC_KITTI.class_names[1], SEMANTIC_KITTI.num_classes
     ('car', 20)
-    >>> int(SEMANTIC_KITTI.raw_to_train(252)), int(SEMANTIC_KITTI.train_to_raw(1))
+    >>> lm = SEMANTIC_KITTI
+    >>> int(lm.raw_to_train(252)), int(lm.train_to_raw(1))
     (1, 10)
 """
 from dataclasses import dataclass, field
@@ -34,43 +35,138 @@ IGNORE_INDEX = 255
 UNKNOWN_RAW = 254
 
 RAW_LABELS: Dict[int, str] = {
-    0: 'unlabeled', 1: 'outlier', 10: 'car', 11: 'bicycle', 13: 'bus',
-    15: 'motorcycle', 16: 'on-rails', 18: 'truck', 20: 'other-vehicle',
-    30: 'person', 31: 'bicyclist', 32: 'motorcyclist', 40: 'road',
-    44: 'parking', 48: 'sidewalk', 49: 'other-ground', 50: 'building',
-    51: 'fence', 52: 'other-structure', 60: 'lane-marking', 70: 'vegetation',
-    71: 'trunk', 72: 'terrain', 80: 'pole', 81: 'traffic-sign',
-    99: 'other-object', 252: 'moving-car', 253: 'moving-bicyclist',
-    254: 'moving-person', 255: 'moving-motorcyclist', 256: 'moving-on-rails',
-    257: 'moving-bus', 258: 'moving-truck', 259: 'moving-other-vehicle',
+    0: 'unlabeled',
+    1: 'outlier',
+    10: 'car',
+    11: 'bicycle',
+    13: 'bus',
+    15: 'motorcycle',
+    16: 'on-rails',
+    18: 'truck',
+    20: 'other-vehicle',
+    30: 'person',
+    31: 'bicyclist',
+    32: 'motorcyclist',
+    40: 'road',
+    44: 'parking',
+    48: 'sidewalk',
+    49: 'other-ground',
+    50: 'building',
+    51: 'fence',
+    52: 'other-structure',
+    60: 'lane-marking',
+    70: 'vegetation',
+    71: 'trunk',
+    72: 'terrain',
+    80: 'pole',
+    81: 'traffic-sign',
+    99: 'other-object',
+    252: 'moving-car',
+    253: 'moving-bicyclist',
+    254: 'moving-person',
+    255: 'moving-motorcyclist',
+    256: 'moving-on-rails',
+    257: 'moving-bus',
+    258: 'moving-truck',
+    259: 'moving-other-vehicle',
 }
 
 LEARNING_MAP: Dict[int, int] = {
-    0: 0, 1: 0, 10: 1, 11: 2, 13: 5, 15: 3, 16: 5, 18: 4, 20: 5, 30: 6,
-    31: 7, 32: 8, 40: 9, 44: 10, 48: 11, 49: 12, 50: 13, 51: 14, 52: 0,
-    60: 9, 70: 15, 71: 16, 72: 17, 80: 18, 81: 19, 99: 0, 252: 1, 253: 7,
-    254: 6, 255: 8, 256: 5, 257: 5, 258: 4, 259: 5,
+    0: 0,
+    1: 0,
+    10: 1,
+    11: 2,
+    13: 5,
+    15: 3,
+    16: 5,
+    18: 4,
+    20: 5,
+    30: 6,
+    31: 7,
+    32: 8,
+    40: 9,
+    44: 10,
+    48: 11,
+    49: 12,
+    50: 13,
+    51: 14,
+    52: 0,
+    60: 9,
+    70: 15,
+    71: 16,
+    72: 17,
+    80: 18,
+    81: 19,
+    99: 0,
+    252: 1,
+    253: 7,
+    254: 6,
+    255: 8,
+    256: 5,
+    257: 5,
+    258: 4,
+    259: 5,
 }
 
 LEARNING_MAP_INV: Dict[int, int] = {
-    0: 0, 1: 10, 2: 11, 3: 15, 4: 18, 5: 20, 6: 30, 7: 31, 8: 32, 9: 40,
-    10: 44, 11: 48, 12: 49, 13: 50, 14: 51, 15: 70, 16: 71, 17: 72, 18: 80,
+    0: 0,
+    1: 10,
+    2: 11,
+    3: 15,
+    4: 18,
+    5: 20,
+    6: 30,
+    7: 31,
+    8: 32,
+    9: 40,
+    10: 44,
+    11: 48,
+    12: 49,
+    13: 50,
+    14: 51,
+    15: 70,
+    16: 71,
+    17: 72,
+    18: 80,
     19: 81,
 }
 
 # BGR, keyed by raw id, as in the yaml's ``color_map``.
 COLOR_MAP_BGR: Dict[int, Tuple[int, int, int]] = {
-    0: (0, 0, 0), 1: (0, 0, 255), 10: (245, 150, 100), 11: (245, 230, 100),
-    13: (250, 80, 100), 15: (150, 60, 30), 16: (255, 0, 0),
-    18: (180, 30, 80), 20: (255, 0, 0), 30: (30, 30, 255),
-    31: (200, 40, 255), 32: (90, 30, 150), 40: (255, 0, 255),
-    44: (255, 150, 255), 48: (75, 0, 75), 49: (75, 0, 175),
-    50: (0, 200, 255), 51: (50, 120, 255), 52: (0, 150, 255),
-    60: (170, 255, 150), 70: (0, 175, 0), 71: (0, 60, 135),
-    72: (80, 240, 150), 80: (150, 240, 255), 81: (0, 0, 255),
-    99: (255, 255, 50), 252: (245, 150, 100), 253: (200, 40, 255),
-    254: (30, 30, 255), 255: (90, 30, 150), 256: (255, 0, 0),
-    257: (250, 80, 100), 258: (180, 30, 80), 259: (255, 0, 0),
+    0: (0, 0, 0),
+    1: (0, 0, 255),
+    10: (245, 150, 100),
+    11: (245, 230, 100),
+    13: (250, 80, 100),
+    15: (150, 60, 30),
+    16: (255, 0, 0),
+    18: (180, 30, 80),
+    20: (255, 0, 0),
+    30: (30, 30, 255),
+    31: (200, 40, 255),
+    32: (90, 30, 150),
+    40: (255, 0, 255),
+    44: (255, 150, 255),
+    48: (75, 0, 75),
+    49: (75, 0, 175),
+    50: (0, 200, 255),
+    51: (50, 120, 255),
+    52: (0, 150, 255),
+    60: (170, 255, 150),
+    70: (0, 175, 0),
+    71: (0, 60, 135),
+    72: (80, 240, 150),
+    80: (150, 240, 255),
+    81: (0, 0, 255),
+    99: (255, 255, 50),
+    252: (245, 150, 100),
+    253: (200, 40, 255),
+    254: (30, 30, 255),
+    255: (90, 30, 150),
+    256: (255, 0, 0),
+    257: (250, 80, 100),
+    258: (180, 30, 80),
+    259: (255, 0, 0),
 }
 
 
@@ -99,8 +195,10 @@ class LabelMap:
         bad = [r for r in self.learning_map if not 0 <= r < 2**16]
         if bad:
             raise ValueError(f'raw ids must fit in 16 bits, got {bad}')
-        missing = [t for t in set(self.learning_map.values())
-                   if t not in self.learning_map_inv]
+        missing = [
+            t for t in set(self.learning_map.values())
+            if t not in self.learning_map_inv
+        ]
         if missing:
             raise ValueError(f'learning_map targets {missing} have no entry '
                              'in learning_map_inv')
@@ -114,13 +212,22 @@ class LabelMap:
         cfg = yaml.safe_load(get_text(path))
         try:
             return cls(
-                raw_labels={int(k): str(v) for k, v in cfg['labels'].items()},
-                learning_map={int(k): int(v)
-                              for k, v in cfg['learning_map'].items()},
-                learning_map_inv={int(k): int(v)
-                                  for k, v in cfg['learning_map_inv'].items()},
-                color_map_bgr={int(k): tuple(int(c) for c in v)
-                               for k, v in cfg['color_map'].items()})
+                raw_labels={
+                    int(k): str(v)
+                    for k, v in cfg['labels'].items()
+                },
+                learning_map={
+                    int(k): int(v)
+                    for k, v in cfg['learning_map'].items()
+                },
+                learning_map_inv={
+                    int(k): int(v)
+                    for k, v in cfg['learning_map_inv'].items()
+                },
+                color_map_bgr={
+                    int(k): tuple(int(c) for c in v)
+                    for k, v in cfg['color_map'].items()
+                })
         except KeyError as e:
             raise ValueError(f'{path}: label config lacks the key {e}') from e
 
@@ -133,16 +240,20 @@ class LabelMap:
     @property
     def class_names(self) -> List[str]:
         """Train-id class names; index 0 is ``'empty'`` (SSC convention)."""
-        names = [self.raw_labels[self.learning_map_inv[t]]
-                 for t in range(self.num_classes)]
+        names = [
+            self.raw_labels[self.learning_map_inv[t]]
+            for t in range(self.num_classes)
+        ]
         names[0] = 'empty'
         return names
 
     @property
     def palette(self) -> np.ndarray:
         """(num_classes, 3) uint8 RGB colour of each train id."""
-        rgb = [self.color_map_bgr[self.learning_map_inv[t]][::-1]
-               for t in range(self.num_classes)]
+        rgb = [
+            self.color_map_bgr[self.learning_map_inv[t]][::-1]
+            for t in range(self.num_classes)
+        ]
         return np.asarray(rgb, dtype=np.uint8)
 
     def _lut(self, name: str) -> np.ndarray:
@@ -151,8 +262,10 @@ class LabelMap:
             for raw, train in self.learning_map.items():
                 lut[raw] = train
             if name == 'ssc':
-                ignored = [r for r, t in self.learning_map.items()
-                           if t == 0 and r != 0]
+                ignored = [
+                    r for r, t in self.learning_map.items()
+                    if t == 0 and r != 0
+                ]
                 lut[ignored] = IGNORE_INDEX
             elif name != 'train':
                 raise KeyError(name)
@@ -162,19 +275,21 @@ class LabelMap:
 
     @property
     def raw_to_train_lut(self) -> np.ndarray:
-        """(65536,) uint8 LUT raw id → train id (``UNKNOWN_RAW`` if unmapped)."""
+        """(65536,) uint8 LUT raw → train id (``UNKNOWN_RAW`` if unmapped)."""
         return self._lut('train')
 
     @property
     def raw_to_ssc_lut(self) -> np.ndarray:
-        """(65536,) uint8 LUT raw id → SSC target (0 empty, 1..C, 255 ignore)."""
+        """(65536,) uint8 LUT raw id → SSC target (0 empty, 1..C, 255 =
+        ignore)."""
         return self._lut('ssc')
 
     @property
     def train_to_raw_lut(self) -> np.ndarray:
-        """(num_classes,) uint16 LUT train id → raw id (``learning_map_inv``)."""
-        return np.asarray([self.learning_map_inv[t]
-                           for t in range(self.num_classes)], dtype=np.uint16)
+        """(num_classes,) uint16 LUT train → raw id (``learning_map_inv``)."""
+        return np.asarray(
+            [self.learning_map_inv[t] for t in range(self.num_classes)],
+            dtype=np.uint16)
 
     # ------------------------------------------------------------------ #
     def _apply(self, lut: np.ndarray, raw: Union[np.ndarray, int],
@@ -190,7 +305,8 @@ class LabelMap:
                 'right label config for the data?')
         return out
 
-    def raw_to_train(self, raw: Union[np.ndarray, int],
+    def raw_to_train(self,
+                     raw: Union[np.ndarray, int],
                      source: Optional[str] = None) -> np.ndarray:
         """Map raw ids (upper 16 instance bits are dropped) to train ids.
 
@@ -200,7 +316,8 @@ class LabelMap:
         """
         return self._apply(self.raw_to_train_lut, raw, source)
 
-    def raw_to_ssc(self, raw: Union[np.ndarray, int],
+    def raw_to_ssc(self,
+                   raw: Union[np.ndarray, int],
                    source: Optional[str] = None) -> np.ndarray:
         """Map raw ids to SSC targets (official evaluator rule)."""
         return self._apply(self.raw_to_ssc_lut, raw, source)
@@ -219,9 +336,10 @@ class LabelMap:
 
     def metainfo(self) -> Dict:
         """Dataset ``metainfo`` dict (``classes``, ``palette``, ...)."""
-        return dict(classes=tuple(self.class_names),
-                    palette=[tuple(int(c) for c in p) for p in self.palette],
-                    ignore_index=IGNORE_INDEX)
+        return dict(
+            classes=tuple(self.class_names),
+            palette=[tuple(int(c) for c in p) for p in self.palette],
+            ignore_index=IGNORE_INDEX)
 
 
 SEMANTIC_KITTI = LabelMap(RAW_LABELS, LEARNING_MAP, LEARNING_MAP_INV,

@@ -40,11 +40,13 @@ Examples:
 from dataclasses import dataclass
 from typing import List, Optional, Sequence
 
-__all__ = ['VISIBILITY_UNKNOWN', 'VISIBILITY_EMPTY', 'VISIBILITY_OCCUPIED',
-           'SEMANTIC_EMPTY', 'SEMANTIC_UNKNOWN', 'GEOMETRY_OCCUPIED',
-           'GEOMETRY_EMPTY', 'GEOMETRY_UNKNOWN', 'BASELINE_OCCUPIED',
-           'BASELINE_UNKNOWN', 'PriorStates', 'prior_states',
-           'num_prior_states', 'states_from_count']
+__all__ = [
+    'VISIBILITY_UNKNOWN', 'VISIBILITY_EMPTY', 'VISIBILITY_OCCUPIED',
+    'SEMANTIC_EMPTY', 'SEMANTIC_UNKNOWN', 'GEOMETRY_OCCUPIED',
+    'GEOMETRY_EMPTY', 'GEOMETRY_UNKNOWN', 'BASELINE_OCCUPIED',
+    'BASELINE_UNKNOWN', 'PriorStates', 'prior_states', 'num_prior_states',
+    'states_from_count'
+]
 
 #: Visibility grid codes (``results['visibility']``).
 VISIBILITY_UNKNOWN = 0
@@ -140,18 +142,20 @@ class PriorStates:
                 ``'class_<c>'``.
         """
         if not self.semantic:
-            return (['occupied', 'empty', 'unknown'] if self.visibility
-                    else ['occupied', 'unknown'])
+            return (['occupied', 'empty', 'unknown']
+                    if self.visibility else ['occupied', 'unknown'])
         if class_names is None:
-            class_names = [f'class_{c}'
-                           for c in range(1, self.num_classes + 1)]
+            class_names = [
+                f'class_{c}' for c in range(1, self.num_classes + 1)
+            ]
         if len(class_names) != self.num_classes:
             raise ValueError(f'expected {self.num_classes} class names, got '
                              f'{len(class_names)}')
         return list(class_names) + ['empty', 'unknown']
 
 
-def prior_states(semantic: bool = True, visibility: bool = True,
+def prior_states(semantic: bool = True,
+                 visibility: bool = True,
                  num_classes: int = 19) -> PriorStates:
     """State layout of a prior configuration (see the module table).
 
@@ -170,7 +174,8 @@ def prior_states(semantic: bool = True, visibility: bool = True,
     return PriorStates(semantic, visibility, num_classes)
 
 
-def num_prior_states(semantic: bool = True, visibility: bool = True,
+def num_prior_states(semantic: bool = True,
+                     visibility: bool = True,
                      num_classes: int = 19) -> int:
     """Number of prior states (one-hot channels) of a configuration.
 

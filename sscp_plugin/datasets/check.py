@@ -1,4 +1,4 @@
-"""Validate a SemanticKITTI-format SSC tree (used by ``tools/check_dataset.py``).
+"""Validate a SemanticKITTI-format SSC tree (``tools/check_dataset.py``).
 
 Per sequence it counts the frames (``voxels/*.bin``) and which modalities
 each frame has, checks every file's size without reading it, reads the
@@ -46,16 +46,18 @@ class SequenceReport:
         """Offset with the best median IoU, or None without evidence."""
         if not self.z_offset_iou or not any(self.z_offset_iou.values()):
             return None
-        return max(self.z_offset_iou,
-                   key=lambda k: np.median(self.z_offset_iou[k]))
+        return max(
+            self.z_offset_iou, key=lambda k: np.median(self.z_offset_iou[k]))
 
     def median_iou(self, offset: int) -> float:
         vals = self.z_offset_iou.get(offset, [])
         return float(np.median(vals)) if vals else float('nan')
 
 
-def _size_error(path: str, fmt: str, dims, num_points: Optional[int] = None
-                ) -> Optional[str]:
+def _size_error(path: str,
+                fmt: str,
+                dims,
+                num_points: Optional[int] = None) -> Optional[str]:
     """The reader's complaint about ``path``'s size (from ``os.stat``)."""
     try:
         check_file_size(path, fmt, dims, num_points)
@@ -76,8 +78,7 @@ def _check_sequence(data_root: str, seq: str, grid: VoxelGrid,
         return rep
     dims = grid.dims
     # column: (root, layout kind, format)
-    mods = {m: (data_root, kind, fmt)
-            for m, (kind, fmt) in MODALITIES.items()}
+    mods = {m: (data_root, kind, fmt) for m, (kind, fmt) in MODALITIES.items()}
     if pred_root is not None:
         mods['predictions'] = (pred_root, 'predictions', 'point_labels')
     counts = {m: 0 for m in mods}
@@ -87,7 +88,8 @@ def _check_sequence(data_root: str, seq: str, grid: VoxelGrid,
     with_scan = [f for f in frames if f in scans]
     pool = with_scan or frames
     deep = set(pool[int(k)] for k in np.linspace(
-        0, len(pool) - 1, min(deep_frames, len(pool)))) if deep_frames else set()
+        0,
+        len(pool) - 1, min(deep_frames, len(pool)))) if deep_frames else set()
     for frame in frames:
         bin_path = layout.voxel_path(data_root, seq, frame, 'bin')
         err = _size_error(bin_path, 'voxel_mask', dims)
@@ -130,20 +132,20 @@ def _deep_check(rep: SequenceReport, bin_path: str, paths: Dict[str, str],
                 rep.warnings.append(f'{bin_path}: {both} voxels are both '
                                     'occupied (.bin) and invalid')
         if 'voxel_label' in paths:
-            label_map.raw_to_ssc(read_voxel_labels(paths['voxel_label'],
-                                                   grid.dims),
-                                 source=paths['voxel_label'])
+            label_map.raw_to_ssc(
+                read_voxel_labels(paths['voxel_label'], grid.dims),
+                source=paths['voxel_label'])
         if 'velodyne' in paths:
             pts = read_scan(paths['velodyne'])
             for m in ('labels', 'predictions'):
                 if m in paths:
                     label_map.raw_to_train(
-                        read_point_labels(paths[m], len(pts)),
-                        source=paths[m])
+                        read_point_labels(paths[m], len(pts)), source=paths[m])
             finite = np.isfinite(pts).all(axis=1)
             if not finite.all():
-                rep.warnings.append(f'{paths["velodyne"]}: '
-                                    f'{int((~finite).sum())} non-finite points')
+                rep.warnings.append(
+                    f'{paths["velodyne"]}: '
+                    f'{int((~finite).sum())} non-finite points')
             for off, iou in detect_z_offset(pts[finite], occ, grid).items():
                 rep.z_offset_iou.setdefault(off, []).append(iou)
     except (SSCDataError, ValueError) as e:
@@ -180,10 +182,13 @@ def check_dataset(data_root: str,
         plan = {'custom': [layout.sequence_id(s) for s in sequences]}
     else:
         plan = {s: layout.SPLITS[s] for s in splits}
-    todo = {seq for seqs in plan.values() for seq in seqs
-            if osp.isdir(layout.sequence_dir(data_root, seq))}
-    total = sum(len(layout.list_sequence_frames(data_root, s, 'bin'))
-                for s in todo)
+    todo = {
+        seq
+        for seqs in plan.values()
+        for seq in seqs if osp.isdir(layout.sequence_dir(data_root, seq))
+    }
+    total = sum(
+        len(layout.list_sequence_frames(data_root, s, 'bin')) for s in todo)
     bar = None
     if progress and total:
         from mmengine.utils import ProgressBar
@@ -198,9 +203,9 @@ def check_dataset(data_root: str,
                 rep.warnings.append(f'{seq_dir}: sequence absent')
                 reports[split].append(rep)
                 continue
-            reports[split].append(_check_sequence(
-                data_root, seq, grid, label_map, deep_frames,
-                pseudo_label_root or None, bar))
+            reports[split].append(
+                _check_sequence(data_root, seq, grid, label_map, deep_frames,
+                                pseudo_label_root or None, bar))
     if bar is not None:
         print()
     return reports
@@ -211,10 +216,9 @@ def format_report(reports: Dict[str, List[SequenceReport]]) -> str:
     mods = ['velodyne', 'labels', 'voxel_label', 'invalid', 'occluded']
     if any('predictions' in r.present for rs in reports.values() for r in rs):
         mods.append('predictions')
-    head = (['split', 'seq', 'frames'] + mods
-            + ['errors', 'z-off IoU(0)', 'z-off IoU(+1)', 'z_offset'])
-    lines = ['| ' + ' | '.join(head) + ' |',
-             '|' + '---|' * len(head)]
+    head = (['split', 'seq', 'frames'] + mods +
+            ['errors', 'z-off IoU(0)', 'z-off IoU(+1)', 'z_offset'])
+    lines = ['| ' + ' | '.join(head) + ' |', '|' + '---|' * len(head)]
     errors, warnings = [], []
     for split, reps in reports.items():
         for r in reps:
@@ -224,18 +228,24 @@ def format_report(reports: Dict[str, List[SequenceReport]]) -> str:
             z = r.z_offset
             row = [split, r.sequence, str(r.frames)]
             row += [str(r.present.get(m, 0)) for m in mods]
-            row += [str(len(r.errors)), f'{r.median_iou(0):.3f}',
-                    f'{r.median_iou(1):.3f}',
-                    '?' if z is None else f'{z:+d}']
+            row += [
+                str(len(r.errors)), f'{r.median_iou(0):.3f}',
+                f'{r.median_iou(1):.3f}', '?' if z is None else f'{z:+d}'
+            ]
             lines.append('| ' + ' | '.join(row) + ' |')
             errors += r.errors
             warnings += r.warnings
-    offsets = {r.z_offset for rs in reports.values() for r in rs
-               if r.z_offset is not None}
+    offsets = {
+        r.z_offset
+        for rs in reports.values()
+        for r in rs if r.z_offset is not None
+    }
     if len(offsets) == 1:
         off = offsets.pop()
-        kind = {0: 'v1.1 (re-generated)', 1: 'v1.0 (one-layer upward shift)'
-                }.get(off, 'unusual')
+        kind = {
+            0: 'v1.1 (re-generated)',
+            1: 'v1.0 (one-layer upward shift)'
+        }.get(off, 'unusual')
         lines.append(f'\nDetected voxel z_offset: {off:+d} -> {kind} data; '
                      f'set `z_offset={off}` in the dataset config.')
     elif offsets:

@@ -19,7 +19,8 @@ from ..core.label_map import IGNORE_INDEX
 __all__ = ['count_ssc_classes']
 
 
-def count_ssc_classes(dataset, num_classes: int = 20,
+def count_ssc_classes(dataset,
+                      num_classes: int = 20,
                       progress: bool = True,
                       max_frames: Optional[int] = None) -> np.ndarray:
     """Count the SSC target classes of every frame of a dataset.
@@ -42,8 +43,8 @@ def count_ssc_classes(dataset, num_classes: int = 20,
         ValueError: a target holds a class id >= ``num_classes`` (other than
             255), or the dataset is empty.
     """
-    n = len(dataset) if max_frames is None else min(len(dataset),
-                                                    int(max_frames))
+    n = len(dataset) if max_frames is None else min(
+        len(dataset), int(max_frames))
     if n == 0:
         raise ValueError('count_ssc_classes: the dataset has no frames')
     counts = np.zeros(num_classes, dtype=np.int64)

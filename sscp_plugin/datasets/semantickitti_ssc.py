@@ -18,8 +18,8 @@ from mmengine.logging import print_log
 
 from ..core.grid import SEMANTIC_KITTI_GRID, detect_z_offset
 from ..core.label_map import SEMANTIC_KITTI, LabelMap
-from ..fileio import SSCDataError, read_poses, read_scan, read_voxel_mask
-from ..fileio import layout
+from ..fileio import (SSCDataError, layout, read_poses, read_scan,
+                      read_voxel_mask)
 from ..fileio.layout import PREDICTION_PATTERN, SPLITS, list_frames
 from ..registry import DATASETS, TRANSFORMS, build_in_scope
 
@@ -97,20 +97,29 @@ class SemanticKittiSSCDataset(BaseDataset):
         self.split = split
         self.sequences = [layout.sequence_id(s) for s in sequences]
         if not (z_offset == 'auto' or z_offset in (0, 1, -1)):
-            raise ValueError(f"z_offset must be 0, 1 or 'auto', got {z_offset!r}")
+            raise ValueError(
+                f"z_offset must be 0, 1 or 'auto', got {z_offset!r}")
         self.z_offset = z_offset
         self.pseudo_label_root = pseudo_label_root
         self.pseudo_label_pattern = pseudo_label_pattern
         self.max_frames = max_frames
-        self.label_map: LabelMap = (LabelMap.from_yaml(label_config)
-                                    if label_config else SEMANTIC_KITTI)
+        self.label_map: LabelMap = (
+            LabelMap.from_yaml(label_config)
+            if label_config else SEMANTIC_KITTI)
         metainfo = kwargs.pop('metainfo', None) or self.label_map.metainfo()
         # Build through our registry so the dataset works without a default
         # scope too (other scopes stay reachable as 'mmcv.X', 'mmdet3d.X').
-        pipeline = [build_in_scope(TRANSFORMS, t) if isinstance(t, dict) else t
-                    for t in pipeline]
-        super().__init__(ann_file='', data_root=data_root, metainfo=metainfo,
-                         pipeline=pipeline, test_mode=test_mode, **kwargs)
+        pipeline = [
+            build_in_scope(TRANSFORMS, t) if isinstance(t, dict) else t
+            for t in pipeline
+        ]
+        super().__init__(
+            ann_file='',
+            data_root=data_root,
+            metainfo=metainfo,
+            pipeline=pipeline,
+            test_mode=test_mode,
+            **kwargs)
 
     # ------------------------------------------------------------------ #
     def load_data_list(self) -> List[dict]:
@@ -119,8 +128,8 @@ class SemanticKittiSSCDataset(BaseDataset):
         seq_root = layout.sequences_root(root)
         if not osp.isdir(seq_root):
             raise FileNotFoundError(
-                f'SemanticKittiSSCDataset: {seq_root!r} does not exist. '
-                + DEMO_HINT)
+                f'SemanticKittiSSCDataset: {seq_root!r} does not exist. ' +
+                DEMO_HINT)
         data_list: List[dict] = []
         missing_seqs = []
         for seq in self.sequences:
@@ -130,16 +139,20 @@ class SemanticKittiSSCDataset(BaseDataset):
                 continue
             data_list.extend(self._sequence_infos(seq, frames))
         if missing_seqs:
-            print_log(f'sequences without voxels/*.bin under {seq_root}: '
-                      f'{missing_seqs}', logger='current', level=30)
+            print_log(
+                f'sequences without voxels/*.bin under {seq_root}: '
+                f'{missing_seqs}',
+                logger='current',
+                level=30)
         if not data_list:
             raise FileNotFoundError(
                 f'SemanticKittiSSCDataset: no frame with voxels/*.bin in '
                 f'sequences {self.sequences} under {seq_root}. ' + DEMO_HINT)
         if self.max_frames is not None:
             data_list = data_list[:int(self.max_frames)]
-        z_offset = (self._detect_z_offset(data_list)
-                    if self.z_offset == 'auto' else int(self.z_offset))
+        z_offset = (
+            self._detect_z_offset(data_list)
+            if self.z_offset == 'auto' else int(self.z_offset))
         for i, info in enumerate(data_list):
             info['sample_idx'] = i
             info['z_offset'] = z_offset
@@ -148,54 +161,59 @@ class SemanticKittiSSCDataset(BaseDataset):
     def _sequence_infos(self, seq: str, frames: List[str]) -> List[dict]:
         root = self.data_root
         # one listing per kind instead of a stat per frame and file
-        present = {kind: set(layout.list_sequence_frames(root, seq, kind))
-                   for kind in ('velodyne', 'labels', 'label', 'invalid',
-                                'occluded')}
+        present = {
+            kind: set(layout.list_sequence_frames(root, seq, kind))
+            for kind in ('velodyne', 'labels', 'label', 'invalid', 'occluded')
+        }
         poses_path = layout.poses_path(root, seq)
         poses = read_poses(poses_path) if osp.isfile(poses_path) else None
         calib_path = layout.calib_path(root, seq)
         infos = []
         for frame in frames:
+
             def path(kind):
                 return (layout.frame_path(root, seq, frame, kind)
                         if frame in present[kind] else None)
 
             pseudo = None
             if self.pseudo_label_root:
-                pseudo = osp.join(self.pseudo_label_root,
-                                  self.pseudo_label_pattern.format(
-                                      seq=seq, frame=frame))
+                pseudo = osp.join(
+                    self.pseudo_label_root,
+                    self.pseudo_label_pattern.format(seq=seq, frame=frame))
             pose = None
             if poses is not None and int(frame) < len(poses):
                 pose = poses[int(frame)]
-            infos.append(dict(
-                sequence=seq,
-                frame_id=frame,
-                token=f'{seq}/{frame}',
-                lidar_path=path('velodyne'),
-                pts_semantic_mask_path=path('labels'),
-                pseudo_label_path=pseudo,
-                voxel_bin_path=layout.voxel_path(root, seq, frame, 'bin'),
-                voxel_label_path=path('label'),
-                voxel_invalid_path=path('invalid'),
-                voxel_occluded_path=path('occluded'),
-                calib_path=calib_path if osp.isfile(calib_path) else None,
-                poses_path=poses_path if poses is not None else None,
-                pose=pose,
-            ))
+            infos.append(
+                dict(
+                    sequence=seq,
+                    frame_id=frame,
+                    token=f'{seq}/{frame}',
+                    lidar_path=path('velodyne'),
+                    pts_semantic_mask_path=path('labels'),
+                    pseudo_label_path=pseudo,
+                    voxel_bin_path=layout.voxel_path(root, seq, frame, 'bin'),
+                    voxel_label_path=path('label'),
+                    voxel_invalid_path=path('invalid'),
+                    voxel_occluded_path=path('occluded'),
+                    calib_path=calib_path if osp.isfile(calib_path) else None,
+                    poses_path=poses_path if poses is not None else None,
+                    pose=pose,
+                ))
         return infos
 
     def _detect_z_offset(self, data_list: List[dict]) -> int:
         for info in data_list:
             if info['lidar_path'] is None:
                 continue
-            ious = detect_z_offset(read_scan(info['lidar_path']),
-                                   read_voxel_mask(info['voxel_bin_path']),
-                                   SEMANTIC_KITTI_GRID)
+            ious = detect_z_offset(
+                read_scan(info['lidar_path']),
+                read_voxel_mask(info['voxel_bin_path']), SEMANTIC_KITTI_GRID)
             best = max(ious, key=ious.get)
-            print_log(f'z_offset=auto: {info["token"]} IoU per offset '
-                      f'{ {k: round(v, 3) for k, v in ious.items()} } -> '
-                      f'{best}', logger='current')
+            print_log(
+                f'z_offset=auto: {info["token"]} IoU per offset '
+                f'{ {k: round(v, 3) for k, v in ious.items()} } -> '
+                f'{best}',
+                logger='current')
             return best
         raise SSCDataError("z_offset='auto' needs at least one frame with "
                            'both velodyne/*.bin and voxels/*.bin under '

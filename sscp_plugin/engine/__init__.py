@@ -10,5 +10,6 @@ here (studies, which run whole trainings, are :mod:`sscp_plugin.study`).
 from .hooks import SSCVisualizationHook
 from .seed_hook import EpochSeedHook, epoch_seed, seed_everything
 
-__all__ = ['EpochSeedHook', 'epoch_seed', 'seed_everything',
-           'SSCVisualizationHook']
+__all__ = [
+    'EpochSeedHook', 'epoch_seed', 'seed_everything', 'SSCVisualizationHook'
+]

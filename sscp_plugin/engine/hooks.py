@@ -72,13 +72,17 @@ class SSCVisualizationHook(Hook):
 
     priority = 'LOW'
 
-    def __init__(self, out_dir: Optional[str] = None, interval: int = 1,
-                 max_samples: Optional[int] = None, backend: str = 'auto',
+    def __init__(self,
+                 out_dir: Optional[str] = None,
+                 interval: int = 1,
+                 max_samples: Optional[int] = None,
+                 backend: str = 'auto',
                  panels: Sequence[str] = ('scan', 'prior', 'pred', 'gt'),
                  panel_size: Sequence[int] = (480, 400),
-                 side_view: bool = True, ply: bool = False,
-                 ply_mode: str = 'points', hide_unscored: bool = True
-                 ) -> None:
+                 side_view: bool = True,
+                 ply: bool = False,
+                 ply_mode: str = 'points',
+                 hide_unscored: bool = True) -> None:
         if int(interval) < 1:
             raise ValueError(f'SSCVisualizationHook: interval must be >= 1, '
                              f'got {interval}')
@@ -92,9 +96,13 @@ class SSCVisualizationHook(Hook):
         self.ply = bool(ply)
         # validates backend, panels and ply_mode now, not at the first sample
         self._visualizer = SSCLocalVisualizer(
-            name=f'sscp_visualization_hook_{id(self)}', backend=backend,
-            panel_size=panel_size, side_view=side_view, panels=panels,
-            ply_mode=ply_mode, hide_unscored=hide_unscored)
+            name=f'sscp_visualization_hook_{id(self)}',
+            backend=backend,
+            panel_size=panel_size,
+            side_view=side_view,
+            panels=panels,
+            ply_mode=ply_mode,
+            hide_unscored=hide_unscored)
         self._seen = 0
         self._written = 0
 
@@ -112,11 +120,15 @@ class SSCVisualizationHook(Hook):
             pass
         used = resolve_backend(vis.backend)
         vis.backend = used  # probe once; all samples use the same backend
-        print_log(f'SSCVisualizationHook: rank {get_rank()} writes pictures '
-                  f'({used} backend) to {osp.abspath(self.out_dir)}',
-                  logger='current')
+        print_log(
+            f'SSCVisualizationHook: rank {get_rank()} writes pictures '
+            f'({used} backend) to {osp.abspath(self.out_dir)}',
+            logger='current')
 
-    def after_test_iter(self, runner, batch_idx: int, data_batch: Any = None,
+    def after_test_iter(self,
+                        runner,
+                        batch_idx: int,
+                        data_batch: Any = None,
                         outputs: Optional[Sequence] = None) -> None:
         """Draw the batch's samples that fall on the interval."""
         if not outputs:
@@ -136,20 +148,26 @@ class SSCVisualizationHook(Hook):
             out_file = osp.join(self.out_dir, f'{stem}.png')
             try:
                 self._visualizer.draw_sample(
-                    frame_inputs, sample, out_file=out_file,
-                    ply_dir=osp.join(self.out_dir, 'ply') if self.ply
-                    else None)
+                    frame_inputs,
+                    sample,
+                    out_file=out_file,
+                    ply_dir=osp.join(self.out_dir, 'ply')
+                    if self.ply else None)
             except (ValueError, KeyError, OSError) as e:
-                print_log(f'SSCVisualizationHook: could not draw {stem}: {e}',
-                          logger='current', level=logging.WARNING)
+                print_log(
+                    f'SSCVisualizationHook: could not draw {stem}: {e}',
+                    logger='current',
+                    level=logging.WARNING)
                 continue
             self._written += 1
 
     def after_test(self, runner) -> None:
         """Log how many pictures were written."""
-        print_log(f'SSCVisualizationHook: rank {get_rank()} wrote '
-                  f'{self._written} picture(s) to '
-                  f'{osp.abspath(self.out_dir)}', logger='current')
+        print_log(
+            f'SSCVisualizationHook: rank {get_rank()} wrote '
+            f'{self._written} picture(s) to '
+            f'{osp.abspath(self.out_dir)}',
+            logger='current')
 
     @staticmethod
     def _stem(sample: Any, batch_idx: int, i: int) -> str:

@@ -148,4 +148,5 @@ class EpochSeedHook(Hook):
                 'augmentations than an uninterrupted one. Set '
                 'train_dataloader.persistent_workers=False (or '
                 'num_workers=0) for bit-identical resumes.',
-                logger='current', level=logging.WARNING)
+                logger='current',
+                level=logging.WARNING)

@@ -7,9 +7,10 @@ from .ssc_metric import (SSCMetric, format_ssc_table, ssc_confusion_matrix,
 from .submission import (SubmissionWriter, sample_sequence_frame,
                          submission_path, write_ssc_prediction)
 
-__all__ = ['SSCMetric', 'ssc_confusion_matrix', 'ssc_scores',
-           'format_ssc_table', 'SubmissionWriter', 'submission_path',
-           'write_ssc_prediction', 'sample_sequence_frame',
-           'point_confusion_matrix', 'point_scores', 'point_metrics',
-           'format_point_table', 'evaluate_point_predictions',
-           'PointEvalResult']
+__all__ = [
+    'SSCMetric', 'ssc_confusion_matrix', 'ssc_scores', 'format_ssc_table',
+    'SubmissionWriter', 'submission_path', 'write_ssc_prediction',
+    'sample_sequence_frame', 'point_confusion_matrix', 'point_scores',
+    'point_metrics', 'format_point_table', 'evaluate_point_predictions',
+    'PointEvalResult'
+]

@@ -48,10 +48,11 @@ from mmengine.logging import print_log
 from ..core.label_map import SEMANTIC_KITTI, LabelMap
 from ..fileio import SSCDataError, layout, read_point_labels
 
-__all__ = ['point_confusion_matrix', 'point_scores', 'point_metrics',
-           'format_point_table', 'list_point_frames',
-           'evaluate_point_predictions', 'PointEvalResult',
-           'DEFAULT_PRED_PATTERN']
+__all__ = [
+    'point_confusion_matrix', 'point_scores', 'point_metrics',
+    'format_point_table', 'list_point_frames', 'evaluate_point_predictions',
+    'PointEvalResult', 'DEFAULT_PRED_PATTERN'
+]
 
 #: Where a frame's predictions live under the prediction root (same default
 #: as ``SemanticKittiSSCDataset.pseudo_label_pattern``).
@@ -59,7 +60,7 @@ DEFAULT_PRED_PATTERN = layout.PREDICTION_PATTERN
 
 #: Train ids whose GT points are not scored (``learning_ignore`` of
 #: semantic-kitti.yaml is True only for train id 0).
-IGNORED_TRAIN_IDS: Tuple[int, ...] = (0,)
+IGNORED_TRAIN_IDS: Tuple[int, ...] = (0, )
 
 FrameTask = Tuple[str, str, str, str]  # seq, frame, gt path, pred path
 
@@ -68,9 +69,10 @@ def _where(where: Optional[str]) -> str:
     return f'{where}: ' if where else ''
 
 
-def point_confusion_matrix(pred: np.ndarray, gt: np.ndarray,
+def point_confusion_matrix(pred: np.ndarray,
+                           gt: np.ndarray,
                            num_classes: int = 20,
-                           ignore: Sequence[int] = (0,),
+                           ignore: Sequence[int] = (0, ),
                            where: Optional[str] = None) -> np.ndarray:
     """Confusion matrix of one scan's points (rows = prediction, cols = GT).
 
@@ -109,20 +111,20 @@ def point_confusion_matrix(pred: np.ndarray, gt: np.ndarray,
         if not np.issubdtype(arr.dtype, np.integer):
             raise ValueError(f'{_where(where)}{name} must hold integer train '
                              f'ids, got dtype {arr.dtype}')
-        if arr.size and (int(arr.min()) < 0
-                         or int(arr.max()) >= num_classes):
+        if arr.size and (int(arr.min()) < 0 or int(arr.max()) >= num_classes):
             raise ValueError(
                 f'{_where(where)}{name} train ids must lie in '
                 f'[0, {num_classes}), got range [{int(arr.min())}, '
                 f'{int(arr.max())}]; map raw ids with learning_map first')
     keep = ~np.isin(gt, np.asarray(list(ignore), dtype=np.int64))
     idx = pred[keep].astype(np.int64) * num_classes + gt[keep]
-    return np.bincount(idx, minlength=num_classes * num_classes).astype(
-        np.int64).reshape(num_classes, num_classes)
+    return np.bincount(
+        idx, minlength=num_classes * num_classes).astype(np.int64).reshape(
+            num_classes, num_classes)
 
 
-def point_scores(conf: np.ndarray,
-                 ignore: Sequence[int] = (0,)) -> Dict[str, Any]:
+def point_scores(
+    conf: np.ndarray, ignore: Sequence[int] = (0, )) -> Dict[str, Any]:
     """Official point-level scores of a summed confusion matrix (fractions).
 
     Args:
@@ -154,7 +156,7 @@ def point_scores(conf: np.ndarray,
         raise ValueError(f'confusion matrix must be square, got {conf.shape}')
     num_classes = conf.shape[0]
     ignore = [int(i) for i in ignore]
-    conf[:, ignore] = 0                    # points with ignored GT
+    conf[:, ignore] = 0  # points with ignored GT
     include = np.ones(num_classes, dtype=bool)
     include[ignore] = False
     conf_f = conf.astype(np.float64)
@@ -169,16 +171,18 @@ def point_scores(conf: np.ndarray,
     return dict(
         class_iou=class_iou,
         miou=float(class_iou[include].mean()) if include.any() else np.nan,
-        miou_present=(float(class_iou[present].mean()) if present.any()
-                      else float('nan')),
+        miou_present=(float(class_iou[present].mean())
+                      if present.any() else float('nan')),
         acc=float(acc),
         gt_counts=gt_counts,
         present=present,
         num_points=int(gt_counts.sum()))
 
 
-def point_metrics(conf: np.ndarray, class_names: Sequence[str],
-                  ignore: Sequence[int] = (0,)) -> Dict[str, float]:
+def point_metrics(
+    conf: np.ndarray,
+    class_names: Sequence[str],
+    ignore: Sequence[int] = (0, )) -> Dict[str, float]:
     """Flat metric dict in percent: ``mIoU``, ``mIoU_present``, ``Acc`` and
     ``IoU_<class>`` for every non-ignored class.
 
@@ -191,18 +195,22 @@ def point_metrics(conf: np.ndarray, class_names: Sequence[str],
         dict: Metric name -> percent.
     """
     s = point_scores(conf, ignore)
-    out = dict(mIoU=100.0 * s['miou'],
-               mIoU_present=100.0 * s['miou_present'],
-               Acc=100.0 * s['acc'])
+    out = dict(
+        mIoU=100.0 * s['miou'],
+        mIoU_present=100.0 * s['miou_present'],
+        Acc=100.0 * s['acc'])
     for i, name in enumerate(class_names):
         if i not in ignore:
             out[f'IoU_{name}'] = 100.0 * float(s['class_iou'][i])
     return out
 
 
-def format_point_table(metrics: Dict[str, float], class_names: Sequence[str],
-                       gt_counts: Optional[Sequence[int]] = None,
-                       ignore: Sequence[int] = (0,)) -> str:
+def format_point_table(
+    metrics: Dict[str, float],
+    class_names: Sequence[str],
+    gt_counts: Optional[Sequence[int]] = None,
+    ignore: Sequence[int] = (0, )
+) -> str:
     """Plain-text per-class table, the point-level sibling of
     :func:`~sscp_plugin.evaluation.format_ssc_table`.
 
@@ -253,20 +261,21 @@ def format_point_table(metrics: Dict[str, float], class_names: Sequence[str],
         rows.append((name, f'{value:.2f}', count))
     total = ''
     if gt_counts is not None:
-        scored = sum(int(c) for i, c in enumerate(gt_counts)
-                     if i not in ignore)
+        scored = sum(
+            int(c) for i, c in enumerate(gt_counts) if i not in ignore)
         total = f'{scored:,} points total'
     summary = [
         ('mIoU', f'{metrics.get("mIoU", float("nan")):.2f}',
          f'{n_incl} classes'),
         ('mIoU (present)', f'{metrics.get("mIoU_present", float("nan")):.2f}',
          f'{n_present} classes' if gt_counts is not None else ''),
-        ('Acc', f'{metrics.get("Acc", float("nan")):.2f}', total)]
+        ('Acc', f'{metrics.get("Acc", float("nan")):.2f}', total)
+    ]
     widths = [max(len(r[c]) for r in rows + summary) for c in range(3)]
 
     def line(r):
-        return ('| ' + r[0].ljust(widths[0]) + ' | ' + r[1].rjust(widths[1])
-                + ' | ' + r[2].rjust(widths[2]) + ' |')
+        return ('| ' + r[0].ljust(widths[0]) + ' | ' + r[1].rjust(widths[1]) +
+                ' | ' + r[2].rjust(widths[2]) + ' |')
 
     sep = '+' + '+'.join('-' * (w + 2) for w in widths) + '+'
     out = [sep, line(rows[0]), sep] + [line(r) for r in rows[1:]]
@@ -276,10 +285,10 @@ def format_point_table(metrics: Dict[str, float], class_names: Sequence[str],
 
 # --------------------------------------------------------------------------- #
 # evaluation over a SemanticKITTI tree
-def list_point_frames(data_root: str, sequences: Sequence[Union[str, int]],
-                      frames: str = 'all') -> Tuple[List[Tuple[str, str,
-                                                               str]],
-                                                    List[str]]:
+def list_point_frames(
+        data_root: str,
+        sequences: Sequence[Union[str, int]],
+        frames: str = 'all') -> Tuple[List[Tuple[str, str, str]], List[str]]:
     """Frames with ground-truth point labels, in sequence/frame order.
 
     Args:
@@ -321,8 +330,12 @@ def _frame_confusion(task: FrameTask, label_map: LabelMap) -> np.ndarray:
             'cover every point of the scan in file order')
     gt = label_map.raw_to_train(gt_raw, source=gt_path)
     pred = label_map.raw_to_train(pred_raw, source=pred_path)
-    return point_confusion_matrix(pred, gt, label_map.num_classes,
-                                  ignore=IGNORED_TRAIN_IDS, where=pred_path)
+    return point_confusion_matrix(
+        pred,
+        gt,
+        label_map.num_classes,
+        ignore=IGNORED_TRAIN_IDS,
+        where=pred_path)
 
 
 _WORKER_MAP: Optional[LabelMap] = None
@@ -376,13 +389,17 @@ class PointEvalResult:
         counts = self.gt_counts
         return dict(
             # NaN (nothing scored) is not valid JSON: report it as null
-            metrics={k: (None if np.isnan(v) else v)
-                     for k, v in self.metrics.items()},
+            metrics={
+                k: (None if np.isnan(v) else v)
+                for k, v in self.metrics.items()
+            },
             class_names=self.class_names,
-            gt_points=dict(zip(self.class_names[1:],
-                               (int(c) for c in counts[1:]))),
-            absent_classes=[n for i, n in enumerate(self.class_names)
-                            if i and counts[i] == 0],
+            gt_points=dict(
+                zip(self.class_names[1:], (int(c) for c in counts[1:]))),
+            absent_classes=[
+                n for i, n in enumerate(self.class_names)
+                if i and counts[i] == 0
+            ],
             num_frames=self.num_frames,
             num_points=int(counts.sum()),
             sequences=self.sequences,
@@ -390,19 +407,18 @@ class PointEvalResult:
             sequences_without_labels=self.sequences_without_labels,
             confusion_matrix=self.conf.tolist(),
             confusion_layout='rows = prediction, columns = ground truth '
-                             '(train ids); GT unlabeled (0) not scored')
+            '(train ids); GT unlabeled (0) not scored')
 
 
-def evaluate_point_predictions(
-        data_root: str,
-        pred_root: str,
-        sequences: Sequence[Union[str, int]],
-        pred_pattern: str = DEFAULT_PRED_PATTERN,
-        label_map: Optional[LabelMap] = None,
-        frames: str = 'all',
-        allow_missing: bool = False,
-        nproc: int = 1,
-        progress: bool = True) -> PointEvalResult:
+def evaluate_point_predictions(data_root: str,
+                               pred_root: str,
+                               sequences: Sequence[Union[str, int]],
+                               pred_pattern: str = DEFAULT_PRED_PATTERN,
+                               label_map: Optional[LabelMap] = None,
+                               frames: str = 'all',
+                               allow_missing: bool = False,
+                               nproc: int = 1,
+                               progress: bool = True) -> PointEvalResult:
     """Point mIoU of a prediction tree against a SemanticKITTI label tree.
 
     Args:
@@ -444,8 +460,11 @@ def evaluate_point_predictions(
             f'{" and voxels/*.bin" if frames == "ssc" else ""}) in sequences '
             f'{seqs} under {data_root}')
     if without:
-        print_log(f'sequences without labelled frames under {data_root}: '
-                  f'{without}', logger='current', level=30)
+        print_log(
+            f'sequences without labelled frames under {data_root}: '
+            f'{without}',
+            logger='current',
+            level=30)
     tasks: List[FrameTask] = []
     missing: List[str] = []
     for seq, frame, gt_path in listed:
@@ -471,8 +490,11 @@ def evaluate_point_predictions(
         raise FileNotFoundError(f'none of the {len(listed)} labelled frames '
                                 f'has a prediction under {pred_root}')
     if missing:
-        print_log(f'{len(missing)} of {len(listed)} frames have no prediction'
-                  ' file and are not scored', logger='current', level=30)
+        print_log(
+            f'{len(missing)} of {len(listed)} frames have no prediction'
+            ' file and are not scored',
+            logger='current',
+            level=30)
 
     num_classes = label_map.num_classes
     conf = np.zeros((num_classes, num_classes), dtype=np.int64)
@@ -482,7 +504,7 @@ def evaluate_point_predictions(
         bar = ProgressBar(len(tasks), file=sys.stderr)
     if nproc > 1 and len(tasks) > 1:
         from multiprocessing import Pool
-        with Pool(min(nproc, len(tasks)), _init_worker, (label_map,)) as pool:
+        with Pool(min(nproc, len(tasks)), _init_worker, (label_map, )) as pool:
             for c in pool.imap_unordered(_worker, tasks, chunksize=4):
                 conf += c
                 if bar is not None:
@@ -500,7 +522,8 @@ def evaluate_point_predictions(
         conf=conf,
         metrics=point_metrics(conf, names, IGNORED_TRAIN_IDS),
         class_names=names,
-        sequences=sorted({t[0] for t in tasks}),
+        sequences=sorted({t[0]
+                          for t in tasks}),
         num_frames=len(tasks),
         missing=missing,
         sequences_without_labels=without)

@@ -31,8 +31,9 @@ from ..core.label_map import IGNORE_INDEX, SEMANTIC_KITTI, LabelMap
 from ..registry import METRICS
 from .submission import SubmissionWriter, sample_token
 
-__all__ = ['SSCMetric', 'ssc_confusion_matrix', 'ssc_scores',
-           'format_ssc_table']
+__all__ = [
+    'SSCMetric', 'ssc_confusion_matrix', 'ssc_scores', 'format_ssc_table'
+]
 
 ArrayLike = Union[np.ndarray, torch.Tensor]
 
@@ -41,7 +42,8 @@ def _describe(where: Optional[str]) -> str:
     return f'{where}: ' if where else ''
 
 
-def ssc_confusion_matrix(pred: ArrayLike, gt: ArrayLike,
+def ssc_confusion_matrix(pred: ArrayLike,
+                         gt: ArrayLike,
                          num_classes: int = 20,
                          ignore_index: int = IGNORE_INDEX,
                          where: Optional[str] = None) -> np.ndarray:
@@ -77,8 +79,9 @@ def ssc_confusion_matrix(pred: ArrayLike, gt: ArrayLike,
                          f'{tuple(pred.shape)} but gt_ssc has shape '
                          f'{tuple(gt.shape)}; both must be the same [x, y, z]'
                          ' grid')
-    on_device = any(isinstance(a, torch.Tensor) and a.device.type != 'cpu'
-                    for a in (pred, gt))
+    on_device = any(
+        isinstance(a, torch.Tensor) and a.device.type != 'cpu'
+        for a in (pred, gt))
     if on_device:  # count where the tensors live (GPU), copy 400 numbers
         return _confusion_torch(pred, gt, num_classes, ignore_index, where)
     if isinstance(pred, torch.Tensor):
@@ -88,8 +91,7 @@ def ssc_confusion_matrix(pred: ArrayLike, gt: ArrayLike,
     pred_a = np.asarray(pred)
     gt_a = np.asarray(gt)
     for name, arr in (('pred_ssc', pred_a), ('gt_ssc', gt_a)):
-        if not (np.issubdtype(arr.dtype, np.integer)
-                or arr.dtype == np.bool_):
+        if not (np.issubdtype(arr.dtype, np.integer) or arr.dtype == np.bool_):
             raise ValueError(f'{_describe(where)}{name} must be an integer '
                              f'label grid, got dtype {arr.dtype}')
     pred_a = pred_a.reshape(-1)
@@ -97,8 +99,9 @@ def ssc_confusion_matrix(pred: ArrayLike, gt: ArrayLike,
     _check_range_numpy(pred_a, gt_a, num_classes, ignore_index, where)
     keep = gt_a != ignore_index
     idx = pred_a[keep].astype(np.int64) * num_classes + gt_a[keep]
-    return np.bincount(idx, minlength=num_classes * num_classes).astype(
-        np.int64).reshape(num_classes, num_classes)
+    return np.bincount(
+        idx, minlength=num_classes * num_classes).astype(np.int64).reshape(
+            num_classes, num_classes)
 
 
 def _confusion_torch(pred: ArrayLike, gt: ArrayLike, num_classes: int,
@@ -118,7 +121,7 @@ def _confusion_torch(pred: ArrayLike, gt: ArrayLike, num_classes: int,
     idx = pred_t[keep] * num_classes + gt_t[keep]
     conf = torch.bincount(idx, minlength=num_classes * num_classes)
     return conf.cpu().numpy().astype(np.int64).reshape(num_classes,
-                                                        num_classes)
+                                                       num_classes)
 
 
 def _check_range_numpy(pred: np.ndarray, gt: np.ndarray, num_classes: int,
@@ -139,9 +142,8 @@ def _check_range_numpy(pred: np.ndarray, gt: np.ndarray, num_classes: int,
             f'[0, {num_classes}) or {ignore_index} (ignore), found {vals}')
 
 
-def _check_range_torch(pred: torch.Tensor, gt: torch.Tensor,
-                       num_classes: int, ignore_index: int,
-                       where: Optional[str]) -> None:
+def _check_range_torch(pred: torch.Tensor, gt: torch.Tensor, num_classes: int,
+                       ignore_index: int, where: Optional[str]) -> None:
     if pred.numel() == 0:
         return
     lo, hi = int(pred.min()), int(pred.max())
@@ -193,7 +195,8 @@ def ssc_scores(conf: np.ndarray) -> Dict[str, Any]:
         miou=float(class_iou[1:].mean()))
 
 
-def format_ssc_table(metrics: Dict[str, float], class_names: Sequence[str],
+def format_ssc_table(metrics: Dict[str, float],
+                     class_names: Sequence[str],
                      gt_counts: Optional[Sequence[int]] = None) -> str:
     """Plain-text table of SSC metrics (no third-party table library).
 
@@ -220,8 +223,8 @@ def format_ssc_table(metrics: Dict[str, float], class_names: Sequence[str],
     widths = [max(len(r[c]) for r in rows + summary) for c in range(3)]
 
     def line(r):
-        return ('| ' + r[0].ljust(widths[0]) + ' | ' + r[1].rjust(widths[1])
-                + ' | ' + r[2].rjust(widths[2]) + ' |')
+        return ('| ' + r[0].ljust(widths[0]) + ' | ' + r[1].rjust(widths[1]) +
+                ' | ' + r[2].rjust(widths[2]) + ' |')
 
     sep = '+' + '+'.join('-' * (w + 2) for w in widths) + '+'
     out = [sep, line(rows[0]), sep] + [line(r) for r in rows[1:]]
@@ -287,8 +290,10 @@ class SSCMetric(BaseMetric):
                  collect_device: str = 'cpu',
                  prefix: Optional[str] = None,
                  collect_dir: Optional[str] = None) -> None:
-        super().__init__(collect_device=collect_device, prefix=prefix,
-                         collect_dir=collect_dir)
+        super().__init__(
+            collect_device=collect_device,
+            prefix=prefix,
+            collect_dir=collect_dir)
         if isinstance(label_map, str):
             label_map = LabelMap.from_yaml(label_map)
         self.label_map: LabelMap = label_map or SEMANTIC_KITTI
@@ -344,8 +349,8 @@ class SSCMetric(BaseMetric):
             gt = sample.get('gt_ssc')
             conf = None
             if gt is not None:
-                conf = ssc_confusion_matrix(pred, gt, self.num_classes,
-                                            self.ignore_index, where=token)
+                conf = ssc_confusion_matrix(
+                    pred, gt, self.num_classes, self.ignore_index, where=token)
             # One entry per sample keeps mmengine's truncation to the dataset
             # size (which drops DDP padding) correct. Never None: mmengine's
             # collect_results drops None entries.
@@ -370,15 +375,19 @@ class SSCMetric(BaseMetric):
                  ' Set `submission_dir` (tools/test.py --submission-dir DIR) '
                  'to write them.')
         if not confs:
-            print_log(f'SSCMetric: no ground-truth labels were available for '
-                      f'the {len(results)} evaluated samples (test split?); '
-                      f'no scores computed.{where}', logger='current',
-                      level=logging.WARNING)
+            print_log(
+                f'SSCMetric: no ground-truth labels were available for '
+                f'the {len(results)} evaluated samples (test split?); '
+                f'no scores computed.{where}',
+                logger='current',
+                level=logging.WARNING)
             return {}
         if n_no_gt:
-            print_log(f'SSCMetric: {n_no_gt} of {len(results)} samples had no '
-                      'ground truth and are not scored.', logger='current',
-                      level=logging.WARNING)
+            print_log(
+                f'SSCMetric: {n_no_gt} of {len(results)} samples had no '
+                'ground truth and are not scored.',
+                logger='current',
+                level=logging.WARNING)
         conf = np.sum(np.stack(confs), axis=0)
         scores = ssc_scores(conf)
         names = self.class_names
@@ -390,10 +399,13 @@ class SSCMetric(BaseMetric):
         for i, name in enumerate(names[1:], 1):
             metrics[f'IoU_{name}'] = 100.0 * float(scores['class_iou'][i])
         if self.log_table:
-            print_log(f'SSC results over {len(confs)} samples:\n'
-                      + format_ssc_table(metrics, names, conf.sum(axis=0)),
-                      logger='current')
+            print_log(
+                f'SSC results over {len(confs)} samples:\n' +
+                format_ssc_table(metrics, names, conf.sum(axis=0)),
+                logger='current')
         if self.writer is not None:
-            print_log(f'SSCMetric: wrote predictions under '
-                      f'{osp.abspath(self.submission_dir)}', logger='current')
+            print_log(
+                f'SSCMetric: wrote predictions under '
+                f'{osp.abspath(self.submission_dir)}',
+                logger='current')
         return metrics

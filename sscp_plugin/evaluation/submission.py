@@ -23,8 +23,10 @@ from ..core.label_map import SEMANTIC_KITTI, LabelMap
 from ..fileio import SSCDataError, layout, write_voxel_labels
 from ..utils.arrays import to_numpy
 
-__all__ = ['SubmissionWriter', 'submission_path', 'write_ssc_prediction',
-           'sample_token', 'sample_sequence_frame']
+__all__ = [
+    'SubmissionWriter', 'submission_path', 'write_ssc_prediction',
+    'sample_token', 'sample_sequence_frame'
+]
 
 
 def sample_token(sample: Mapping) -> str:
@@ -56,8 +58,8 @@ def sample_sequence_frame(sample: Mapping) -> Tuple[str, str]:
             f'{sample_token(sample)}: the data sample has no `sequence`/'
             '`frame_id` (or `token`) metainfo, so its submission path is '
             "unknown; keep them in PackSSCInputs' meta_keys")
-    return (_padded(str(seq), layout.sequence_id),
-            _padded(str(frame), layout.frame_id))
+    return (_padded(str(seq),
+                    layout.sequence_id), _padded(str(frame), layout.frame_id))
 
 
 def _padded(value: str, pad) -> str:
@@ -82,7 +84,8 @@ def submission_path(root: str, sequence: Union[str, int],
     return layout.prediction_path(root, sequence, frame_id)
 
 
-def write_ssc_prediction(path: str, pred: Any,
+def write_ssc_prediction(path: str,
+                         pred: Any,
                          label_map: LabelMap = SEMANTIC_KITTI,
                          dims: Optional[Sequence[int]] = None) -> None:
     """Write one ``[x, y, z]`` grid of train ids as uint16 raw ids.
@@ -131,7 +134,9 @@ class SubmissionWriter:
         >>> writer.write(data_sample)  # doctest: +SKIP
     """
 
-    def __init__(self, out_dir: str, label_map: Optional[LabelMap] = None,
+    def __init__(self,
+                 out_dir: str,
+                 label_map: Optional[LabelMap] = None,
                  dims: Optional[Sequence[int]] = None) -> None:
         if not out_dir:
             raise ValueError('SubmissionWriter needs an output directory')

@@ -32,12 +32,13 @@ from typing import Dict, List, Optional, Tuple, Union
 
 from .semantickitti import SSCDataError
 
-__all__ = ['SPLITS', 'FRAME_FILES', 'VOXEL_KINDS', 'PREDICTION_PATTERN',
-           'sequence_id', 'frame_id', 'sequences_root', 'sequence_dir',
-           'frame_path', 'scan_path', 'point_label_path', 'voxel_path',
-           'prediction_path', 'prediction_label_path', 'poses_path',
-           'calib_path', 'list_frames', 'list_sequence_frames',
-           'parse_sequence_frame']
+__all__ = [
+    'SPLITS', 'FRAME_FILES', 'VOXEL_KINDS', 'PREDICTION_PATTERN',
+    'sequence_id', 'frame_id', 'sequences_root', 'sequence_dir', 'frame_path',
+    'scan_path', 'point_label_path', 'voxel_path', 'prediction_path',
+    'prediction_label_path', 'poses_path', 'calib_path', 'list_frames',
+    'list_sequence_frames', 'parse_sequence_frame'
+]
 
 Id = Union[str, int]
 
@@ -88,7 +89,7 @@ def _digits(value: Id, width: int, what: str) -> str:
     if not text.isdigit() or not text.isascii():
         raise ValueError(f'{what} {value!r} is not a number (a SemanticKITTI '
                          f'{what} has {width} digits)')
-    if int(text) >= 10 ** width:
+    if int(text) >= 10**width:
         raise ValueError(f'{what} {value!r} has more than {width} digits '
                          f'(at most {10 ** width - 1})')
     return f'{int(text):0{width}d}'
@@ -237,9 +238,9 @@ def list_frames(seq_dir: str, kind: str = 'bin') -> List[str]:
     directory = osp.join(seq_dir, sub)
     if not osp.isdir(directory):
         return []
-    return sorted(f[:-len(suffix)] for f in os.listdir(directory)
-                  if f.endswith(suffix)
-                  and _FRAME_STEM.match(f[:-len(suffix)]))
+    return sorted(
+        f[:-len(suffix)] for f in os.listdir(directory)
+        if f.endswith(suffix) and _FRAME_STEM.match(f[:-len(suffix)]))
 
 
 def list_sequence_frames(root: str, seq: Id, kind: str = 'bin') -> List[str]:
@@ -247,8 +248,8 @@ def list_sequence_frames(root: str, seq: Id, kind: str = 'bin') -> List[str]:
     return list_frames(sequence_dir(root, seq), kind)
 
 
-def parse_sequence_frame(name: str, sequence: Optional[Id] = None
-                         ) -> Tuple[str, str]:
+def parse_sequence_frame(name: str,
+                         sequence: Optional[Id] = None) -> Tuple[str, str]:
     """Recover ``(sequence, frame)`` from a file name or path.
 
     Recognised, in order: a ``XX_NNNNNN`` stem (``08_000005_pred.npy``,

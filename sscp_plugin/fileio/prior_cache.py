@@ -28,10 +28,11 @@ from mmengine.fileio import get as fileio_get
 
 from .semantickitti import SSCDataError, atomic_write_bytes
 
-__all__ = ['PRIOR_CACHE_VERSION', 'CACHE_META_FILE', 'DIGEST_CHARS',
-           'PriorCacheError', 'canonical_json', 'spec_key', 'diff_specs',
-           'array_digest', 'file_identity', 'write_cache_entry',
-           'read_cache_entry']
+__all__ = [
+    'PRIOR_CACHE_VERSION', 'CACHE_META_FILE', 'DIGEST_CHARS',
+    'PriorCacheError', 'canonical_json', 'spec_key', 'diff_specs',
+    'array_digest', 'file_identity', 'write_cache_entry', 'read_cache_entry'
+]
 
 #: Bumped whenever the entry format or the meaning of a key field changes.
 PRIOR_CACHE_VERSION = 1
@@ -60,8 +61,8 @@ def canonical_json(obj: Any) -> str:
         >>> canonical_json({'b': (1, 2), 'a': 0.2})
         '{"a":0.2,"b":[1,2]}'
     """
-    return json.dumps(obj, sort_keys=True, separators=(',', ':'),
-                      allow_nan=False)
+    return json.dumps(
+        obj, sort_keys=True, separators=(',', ':'), allow_nan=False)
 
 
 def spec_key(spec: Any) -> str:
@@ -153,20 +154,22 @@ def file_identity(path: Optional[str]) -> Tuple[Optional[str], dict]:
             data = fileio_get(path)
         except Exception:  # noqa: BLE001 - reported as "absent"
             return path, dict(exists=False)
-        return path, dict(exists=True, sha1=hashlib.sha1(
-            data).hexdigest()[:DIGEST_CHARS])
+        return path, dict(
+            exists=True, sha1=hashlib.sha1(data).hexdigest()[:DIGEST_CHARS])
     real = osp.realpath(path)
     try:
         st = os.stat(real)
     except OSError:
         return real, dict(exists=False)
-    return real, dict(exists=True, size=int(st.st_size),
-                      mtime_ns=int(st.st_mtime_ns))
+    return real, dict(
+        exists=True, size=int(st.st_size), mtime_ns=int(st.st_mtime_ns))
 
 
 # --------------------------------------------------------------------------- #
 # entries
-def write_cache_entry(path: str, prior: np.ndarray, meta: dict,
+def write_cache_entry(path: str,
+                      prior: np.ndarray,
+                      meta: dict,
                       visibility: Optional[np.ndarray] = None) -> int:
     """Write one cache entry atomically (``np.savez_compressed``).
 
@@ -186,12 +189,11 @@ def write_cache_entry(path: str, prior: np.ndarray, meta: dict,
         >>> read_cache_entry(p)['prior'].shape
         (4, 4, 2)
     """
-    arrays = dict(prior=np.ascontiguousarray(prior, dtype=np.uint8),
-                  meta=np.frombuffer(canonical_json(meta).encode(),
-                                     dtype=np.uint8))
+    arrays = dict(
+        prior=np.ascontiguousarray(prior, dtype=np.uint8),
+        meta=np.frombuffer(canonical_json(meta).encode(), dtype=np.uint8))
     if visibility is not None:
-        arrays['visibility'] = np.ascontiguousarray(visibility,
-                                                    dtype=np.uint8)
+        arrays['visibility'] = np.ascontiguousarray(visibility, dtype=np.uint8)
     buf = io.BytesIO()
     np.savez_compressed(buf, **arrays)
     data = buf.getvalue()
@@ -240,4 +242,3 @@ def read_cache_entry(path: str) -> dict:
                               f'data is not valid JSON ({e})') from e
     out['meta'] = meta
     return out
-

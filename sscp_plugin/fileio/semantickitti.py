@@ -4,17 +4,17 @@ Every reader checks size and dtype and raises :class:`SSCDataError` naming
 the file; every writer is atomic (temp file in the same directory, then
 ``os.replace``), so a crash never leaves a half-written file behind.
 
-=====================  ==========================================  ==========
-file                   content                                     reader
-=====================  ==========================================  ==========
-``velodyne/*.bin``     float32 x, y, z, remission per point        read_scan
-``labels/*.label``     uint32 per point, lower 16 bits = raw id    read_point_labels
-``voxels/*.bin``       packed bits (MSB first) 256*256*32, [x,y,z]  read_voxel_mask
-``.invalid/.occluded`` same packing                                read_voxel_mask
-``voxels/*.label``     uint16 raw id per voxel, [x,y,z]            read_voxel_labels
-``poses.txt``          12 floats per line (3x4 camera-0 pose)      read_poses
-``calib.txt``          ``NAME: 12 floats`` per line                read_calib
-=====================  ==========================================  ==========
+=====================  =====================================  ==========
+file                   content                                reader
+=====================  =====================================  ==========
+``velodyne/*.bin``     float32 x, y, z, remission per point   read_scan
+``labels/*.label``     uint32 per point, low 16 bits: raw id  read_point_labels
+``voxels/*.bin``       bits (MSB first) 256*256*32, [x,y,z]   read_voxel_mask
+``.invalid/.occluded`` same packing                           read_voxel_mask
+``voxels/*.label``     uint16 raw id per voxel, [x,y,z]       read_voxel_labels
+``poses.txt``          12 floats per line (3x4 camera pose)   read_poses
+``calib.txt``          ``NAME: 12 floats`` per line           read_calib
+=====================  =====================================  ==========
 
 Callers trust what a reader returns: the checks live here, once.
 :func:`check_file_size` applies the same size rules from ``os.stat`` for
@@ -38,11 +38,13 @@ from typing import Optional, Sequence, Tuple
 import numpy as np
 from mmengine.fileio import get as fileio_get
 
-__all__ = ['SSCDataError', 'atomic_write_bytes', 'read_scan', 'write_scan',
-           'read_point_labels', 'write_point_labels', 'read_voxel_mask',
-           'write_voxel_mask', 'read_voxel_labels', 'write_voxel_labels',
-           'pack_bits', 'unpack_bits', 'atomic_save_npy', 'read_poses',
-           'read_calib', 'check_file_size', 'scan_num_points']
+__all__ = [
+    'SSCDataError', 'atomic_write_bytes', 'read_scan', 'write_scan',
+    'read_point_labels', 'write_point_labels', 'read_voxel_mask',
+    'write_voxel_mask', 'read_voxel_labels', 'write_voxel_labels', 'pack_bits',
+    'unpack_bits', 'atomic_save_npy', 'read_poses', 'read_calib',
+    'check_file_size', 'scan_num_points'
+]
 
 DEFAULT_DIMS: Tuple[int, int, int] = (256, 256, 32)
 
@@ -93,8 +95,9 @@ def atomic_write_bytes(path: str, data: bytes) -> None:
                        f'.{osp.basename(path)}.{secrets.token_hex(4)}.tmp')
         try:
             # 0o666 & ~umask, exactly like open(); O_EXCL as mkstemp does
-            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL
-                         | getattr(os, 'O_BINARY', 0), 0o666)
+            fd = os.open(
+                tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL
+                | getattr(os, 'O_BINARY', 0), 0o666)
             break
         except FileExistsError:
             continue
@@ -135,10 +138,13 @@ def _grid_voxels(path: str, dims: Sequence[int]) -> int:
     return dims[0] * dims[1] * dims[2]
 
 
-def _check_size(path: str, size: int, fmt: str,
+def _check_size(path: str,
+                size: int,
+                fmt: str,
                 dims: Sequence[int] = DEFAULT_DIMS,
                 num_points: Optional[int] = None) -> None:
-    """Raise :class:`SSCDataError` if ``size`` bytes cannot be a ``fmt`` file."""
+    """Raise :class:`SSCDataError` if ``size`` bytes cannot be a ``fmt``
+    file."""
     if fmt == 'scan':
         if size % 16:
             raise SSCDataError(
@@ -169,7 +175,9 @@ def _check_size(path: str, size: int, fmt: str,
                          f'{list(FILE_FORMATS)}')
 
 
-def check_file_size(path: str, fmt: str, dims: Sequence[int] = DEFAULT_DIMS,
+def check_file_size(path: str,
+                    fmt: str,
+                    dims: Sequence[int] = DEFAULT_DIMS,
                     num_points: Optional[int] = None) -> int:
     """Check a local file's size against its format without reading it.
 
@@ -234,11 +242,13 @@ def write_scan(path: str, points: np.ndarray) -> None:
     """Write an (N, 4) float32 scan atomically."""
     points = np.asarray(points)
     if points.ndim != 2 or points.shape[1] != 4:
-        raise SSCDataError(f'{path}: a scan must be (N, 4), got {points.shape}')
+        raise SSCDataError(
+            f'{path}: a scan must be (N, 4), got {points.shape}')
     atomic_write_bytes(path, points.astype(np.float32).tobytes())
 
 
-def read_point_labels(path: str, num_points: Optional[int] = None,
+def read_point_labels(path: str,
+                      num_points: Optional[int] = None,
                       backend_args: Optional[dict] = None,
                       semantic_only: bool = True) -> np.ndarray:
     """Read a per-point ``.label`` file (uint32).
@@ -261,7 +271,8 @@ def read_point_labels(path: str, num_points: Optional[int] = None,
     return labels.copy()
 
 
-def write_point_labels(path: str, raw_labels: np.ndarray,
+def write_point_labels(path: str,
+                       raw_labels: np.ndarray,
                        instance: Optional[np.ndarray] = None) -> None:
     """Write per-point raw ids (and optional instance ids) as uint32."""
     raw = np.asarray(raw_labels)
@@ -278,20 +289,22 @@ def write_point_labels(path: str, raw_labels: np.ndarray,
 # --------------------------------------------------------------------------- #
 # voxel files
 def pack_bits(mask: np.ndarray) -> np.ndarray:
-    """Pack a boolean ``[x, y, z]`` grid MSB-first into uint8 (official format)."""
-    return np.packbits(np.asarray(mask, dtype=bool).reshape(-1),
-                       bitorder='big')
+    """Pack a boolean ``[x, y, z]`` grid MSB-first into uint8 (the official
+    format)."""
+    return np.packbits(
+        np.asarray(mask, dtype=bool).reshape(-1), bitorder='big')
 
 
-def unpack_bits(packed: np.ndarray, dims: Sequence[int] = DEFAULT_DIMS
-                ) -> np.ndarray:
+def unpack_bits(packed: np.ndarray,
+                dims: Sequence[int] = DEFAULT_DIMS) -> np.ndarray:
     """Inverse of :func:`pack_bits`."""
     n = int(np.prod(dims))
-    return np.unpackbits(packed, bitorder='big', count=n).astype(
-        bool).reshape(tuple(dims))
+    return np.unpackbits(
+        packed, bitorder='big', count=n).astype(bool).reshape(tuple(dims))
 
 
-def read_voxel_mask(path: str, dims: Sequence[int] = DEFAULT_DIMS,
+def read_voxel_mask(path: str,
+                    dims: Sequence[int] = DEFAULT_DIMS,
                     backend_args: Optional[dict] = None) -> np.ndarray:
     """Read a packed voxel file (``.bin``, ``.invalid``, ``.occluded``).
 
@@ -312,7 +325,8 @@ def write_voxel_mask(path: str, mask: np.ndarray) -> None:
     atomic_write_bytes(path, pack_bits(mask).tobytes())
 
 
-def read_voxel_labels(path: str, dims: Sequence[int] = DEFAULT_DIMS,
+def read_voxel_labels(path: str,
+                      dims: Sequence[int] = DEFAULT_DIMS,
                       backend_args: Optional[dict] = None) -> np.ndarray:
     """Read a voxel ``.label`` file (uint16 raw id per voxel).
 

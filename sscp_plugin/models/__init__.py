@@ -18,8 +18,8 @@ from .lmscnet_ss import LMSCNetSS
 from .losses import (LovaszSoftmaxLoss, SSCCrossEntropyLoss,
                      class_weight_tensor, lovasz_softmax, lovasz_softmax_flat,
                      weighted_cross_entropy)
-from .semcity_ae import (SemCityAE, dense_voxel_coords,
-                         near_surface_free_mask, sample_training_queries)
+from .semcity_ae import (SemCityAE, dense_voxel_coords, near_surface_free_mask,
+                         sample_training_queries)
 from .ssa_sc import SSASC
 from .ssc_model import BaseSSCModel, GridSSCModel
 from .utils import prior_to_bev

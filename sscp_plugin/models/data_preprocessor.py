@@ -33,7 +33,8 @@ from ..structures import SSCDataSample
 __all__ = ['SSCDataPreprocessor', 'one_hot_prior']
 
 
-def one_hot_prior(prior: torch.Tensor, num_states: int,
+def one_hot_prior(prior: torch.Tensor,
+                  num_states: int,
                   dtype: torch.dtype = torch.float32) -> torch.Tensor:
     """Expand an index-encoded prior ``[B, X, Y, Z]`` to ``[B, S, X, Y, Z]``.
 
@@ -70,13 +71,16 @@ def one_hot_prior(prior: torch.Tensor, num_states: int,
     return _scatter_one_hot(index, num_states, dtype)
 
 
-def _scatter_one_hot(index: torch.Tensor, num_states: int,
+def _scatter_one_hot(index: torch.Tensor,
+                     num_states: int,
                      dtype: torch.dtype = torch.float32) -> torch.Tensor:
     """:func:`one_hot_prior` of state ids known to lie in ``[0, S)``."""
     # scatter straight into the float result: F.one_hot would materialise
     # an int64 [B, X, Y, Z, S] volume (8x the memory) first.
-    out = torch.zeros((index.shape[0], num_states) + tuple(index.shape[1:]),
-                      dtype=dtype, device=index.device)
+    out = torch.zeros(
+        (index.shape[0], num_states) + tuple(index.shape[1:]),
+        dtype=dtype,
+        device=index.device)
     return out.scatter_(1, index.long().unsqueeze(1), 1)
 
 
@@ -129,7 +133,8 @@ class SSCDataPreprocessor(BaseDataPreprocessor):
         (1, 3, 8, 8, 4)
     """
 
-    def __init__(self, one_hot: bool = True,
+    def __init__(self,
+                 one_hot: bool = True,
                  num_states: Optional[int] = None,
                  non_blocking: bool = False) -> None:
         super().__init__(non_blocking=non_blocking)
@@ -143,8 +148,7 @@ class SSCDataPreprocessor(BaseDataPreprocessor):
         if isinstance(data, (list, tuple)):
             if not data:
                 raise ValueError('SSCDataPreprocessor: empty batch')
-            if not all(isinstance(d, Mapping) and 'inputs' in d
-                       for d in data):
+            if not all(isinstance(d, Mapping) and 'inputs' in d for d in data):
                 raise TypeError(
                     'SSCDataPreprocessor: a list batch must hold dict(inputs='
                     '..., data_samples=...) items (one per frame)')
@@ -157,8 +161,10 @@ class SSCDataPreprocessor(BaseDataPreprocessor):
             if not all(isinstance(i, Mapping) for i in inputs):
                 raise TypeError('SSCDataPreprocessor: inputs must be a dict '
                                 'or a list of per-frame dicts')
-            inputs = {k: [i.get(k) for i in inputs]
-                      for k in dict.fromkeys(k for i in inputs for k in i)}
+            inputs = {
+                k: [i.get(k) for i in inputs]
+                for k in dict.fromkeys(k for i in inputs for k in i)
+            }
         elif not isinstance(inputs, Mapping):
             raise TypeError("SSCDataPreprocessor: 'inputs' must be a dict "
                             f'(prior=..., points=...), got '
@@ -166,8 +172,9 @@ class SSCDataPreprocessor(BaseDataPreprocessor):
         samples = data.get('data_samples')
         if isinstance(samples, SSCDataSample):
             samples = [samples]
-        return dict(inputs=dict(inputs),
-                    data_samples=None if samples is None else list(samples))
+        return dict(
+            inputs=dict(inputs),
+            data_samples=None if samples is None else list(samples))
 
     def _stack_prior(self, prior: Any,
                      samples: Optional[List]) -> torch.Tensor:
@@ -237,7 +244,8 @@ class SSCDataPreprocessor(BaseDataPreprocessor):
         return num_states
 
     # ------------------------------------------------------------------ #
-    def forward(self, data: Union[dict, list, tuple],
+    def forward(self,
+                data: Union[dict, list, tuple],
                 training: bool = False) -> Dict[str, Any]:
         """Collate, cast to the device and (optionally) one-hot the prior.
 
@@ -256,8 +264,9 @@ class SSCDataPreprocessor(BaseDataPreprocessor):
         prior_index = prior.to(self.device, non_blocking=self._non_blocking)
         out_inputs = dict(prior_index=prior_index)
         # ids were checked against num_states above
-        out_inputs['prior'] = (_scatter_one_hot(prior_index, num_states)
-                               if self.one_hot else prior_index)
+        out_inputs['prior'] = (
+            _scatter_one_hot(prior_index, num_states)
+            if self.one_hot else prior_index)
         for key, value in inputs.items():  # points etc.: just cast
             if key != 'prior':
                 out_inputs.setdefault(key, self.cast_data(value))

@@ -52,11 +52,12 @@ def class_weight_tensor(spec: Union[None, str, Sequence[float], dict],
         torch.Size([20])
     """
     weights = _resolve_weights(spec, num_classes)
-    return None if weights is None else torch.as_tensor(weights,
-                                                        dtype=torch.float32)
+    return None if weights is None else torch.as_tensor(
+        weights, dtype=torch.float32)
 
 
-def weighted_cross_entropy(logits: torch.Tensor, target: torch.Tensor,
+def weighted_cross_entropy(logits: torch.Tensor,
+                           target: torch.Tensor,
                            weight: Optional[torch.Tensor] = None,
                            ignore_index: int = IGNORE_INDEX) -> torch.Tensor:
     """Class-weighted cross-entropy that ignores ``ignore_index``.
@@ -99,11 +100,12 @@ def weighted_cross_entropy(logits: torch.Tensor, target: torch.Tensor,
             f'{logits.shape[1] - 1} (and not ignore_index={ignore_index})')
     if weight is not None:
         weight = weight.to(device=logits.device, dtype=logits.dtype)
-    return F.cross_entropy(logits, target, weight=weight,
-                           ignore_index=ignore_index)
+    return F.cross_entropy(
+        logits, target, weight=weight, ignore_index=ignore_index)
 
 
-def lovasz_softmax_flat(probs: torch.Tensor, labels: torch.Tensor,
+def lovasz_softmax_flat(probs: torch.Tensor,
+                        labels: torch.Tensor,
                         classes: Union[str, Sequence[int]] = 'present',
                         num_unqueried_empty: int = 0,
                         empty_index: int = 0) -> torch.Tensor:
@@ -157,8 +159,8 @@ def lovasz_softmax_flat(probs: torch.Tensor, labels: torch.Tensor,
     # J before the first real entry: M virtual errors -> M / |F|.
     j_prev0 = torch.where(gts > 0, offset / gts.clamp(min=1e-12),
                           torch.zeros_like(gts))
-    grad = torch.cat([jaccard[:1] - j_prev0[None], jaccard[1:] - jaccard[:-1]],
-                     0) if jaccard.shape[0] else jaccard
+    grad = torch.cat([jaccard[:1] - j_prev0[None], jaccard[1:] -
+                      jaccard[:-1]], 0) if jaccard.shape[0] else jaccard
     per_class = (errors_sorted * grad).sum(0) + j_prev0  # virtual errors = 1
     if classes == 'present':
         mask = gts > 0
@@ -172,7 +174,8 @@ def lovasz_softmax_flat(probs: torch.Tensor, labels: torch.Tensor,
     return per_class[mask].mean()
 
 
-def lovasz_softmax(probs: torch.Tensor, labels: torch.Tensor,
+def lovasz_softmax(probs: torch.Tensor,
+                   labels: torch.Tensor,
                    classes: Union[str, Sequence[int]] = 'present',
                    ignore_index: Optional[int] = IGNORE_INDEX,
                    num_unqueried_empty: int = 0,
@@ -227,9 +230,10 @@ class SSCCrossEntropyLoss(nn.Module):
         0.0
     """
 
-    def __init__(self, class_weights: Union[None, str,
-                                            Sequence[float]] = None,
-                 num_classes: int = 20, ignore_index: int = IGNORE_INDEX,
+    def __init__(self,
+                 class_weights: Union[None, str, Sequence[float]] = None,
+                 num_classes: int = 20,
+                 ignore_index: int = IGNORE_INDEX,
                  loss_weight: float = 1.0) -> None:
         super().__init__()
         weight = class_weight_tensor(class_weights, num_classes)
@@ -259,7 +263,8 @@ class LovaszSoftmaxLoss(nn.Module):
         True
     """
 
-    def __init__(self, classes: Union[str, Sequence[int]] = 'present',
+    def __init__(self,
+                 classes: Union[str, Sequence[int]] = 'present',
                  ignore_index: Optional[int] = IGNORE_INDEX,
                  loss_weight: float = 1.0) -> None:
         super().__init__()
@@ -267,10 +272,12 @@ class LovaszSoftmaxLoss(nn.Module):
         self.ignore_index = ignore_index
         self.loss_weight = float(loss_weight)
 
-    def forward(self, logits: torch.Tensor, target: torch.Tensor,
+    def forward(self,
+                logits: torch.Tensor,
+                target: torch.Tensor,
                 num_unqueried_empty: int = 0) -> torch.Tensor:
         """Loss of ``logits [N, C, ...]`` (or ``[P, C]``) vs ``target``."""
         probs = F.softmax(logits.float(), dim=1)
-        return self.loss_weight * lovasz_softmax(
-            probs, target, self.classes, self.ignore_index,
-            num_unqueried_empty)
+        return self.loss_weight * lovasz_softmax(probs, target, self.classes,
+                                                 self.ignore_index,
+                                                 num_unqueried_empty)

@@ -60,7 +60,9 @@ class BaseSSCModel(BaseModel):
     #: Whether the default preprocessor expands the prior to one-hot.
     default_one_hot: bool = True
 
-    def __init__(self, num_states: int, num_classes: int = 20,
+    def __init__(self,
+                 num_states: int,
+                 num_classes: int = 20,
                  ignore_index: int = IGNORE_INDEX,
                  data_preprocessor: Optional[Union[dict, nn.Module]] = None,
                  init_cfg: Optional[dict] = None) -> None:
@@ -157,10 +159,12 @@ class BaseSSCModel(BaseModel):
         return torch.stack(targets)
 
     # ------------------------------------------------------------------ #
-    def forward(self, inputs: dict,
-                data_samples: Optional[List[SSCDataSample]] = None,
-                mode: str = 'tensor'
-                ) -> Union[Dict[str, torch.Tensor], list, torch.Tensor]:
+    def forward(
+        self,
+        inputs: dict,
+        data_samples: Optional[List[SSCDataSample]] = None,
+        mode: str = 'tensor'
+    ) -> Union[Dict[str, torch.Tensor], list, torch.Tensor]:
         """Dispatch to :meth:`loss`, :meth:`predict` or :meth:`_forward`.
 
         Args:
@@ -199,7 +203,8 @@ class BaseSSCModel(BaseModel):
         """Predicted labels uint8 ``[B, X, Y, Z]`` (argmax of the logits)."""
         return self._forward(inputs).argmax(1).to(torch.uint8)
 
-    def predict(self, inputs: dict,
+    def predict(self,
+                inputs: dict,
                 data_samples: Optional[List[SSCDataSample]] = None
                 ) -> List[SSCDataSample]:
         """Attach ``pred_ssc`` (uint8 ``[X, Y, Z]``) to each data sample.
@@ -243,7 +248,9 @@ class GridSSCModel(BaseSSCModel):
         init_cfg: See :class:`BaseSSCModel`.
     """
 
-    def __init__(self, num_states: int, num_classes: int = 20,
+    def __init__(self,
+                 num_states: int,
+                 num_classes: int = 20,
                  grid: Union[None, dict, VoxelGrid] = None,
                  ignore_index: int = IGNORE_INDEX,
                  data_preprocessor: Optional[Union[dict, nn.Module]] = None,
@@ -253,7 +260,8 @@ class GridSSCModel(BaseSSCModel):
         self.grid = VoxelGrid.coerce(grid, type(self).__name__)
         self._batch_grid: Optional[VoxelGrid] = None
 
-    def forward(self, inputs: dict,
+    def forward(self,
+                inputs: dict,
                 data_samples: Optional[List[SSCDataSample]] = None,
                 mode: str = 'tensor'):
         """See :meth:`BaseSSCModel.forward`; also picks the batch's grid

@@ -14,8 +14,10 @@ import torch
 from ..core.grid import SEMANTIC_KITTI_GRID, VoxelGrid  # noqa: F401 (doctests)
 from ..core.prior_states import states_from_count
 
-__all__ = ['OCCUPIED_STATE', 'prior_to_bev', 'reference_state',
-           'grid_of_batch', 'points_of_batch', 'points_to_voxel_coords']
+__all__ = [
+    'OCCUPIED_STATE', 'prior_to_bev', 'reference_state', 'grid_of_batch',
+    'points_of_batch', 'points_to_voxel_coords'
+]
 
 #: State 0 is "occupied / first class" in every encoding
 #: (:mod:`sscp_plugin.core.prior_states`: BASELINE_OCCUPIED =
@@ -143,8 +145,9 @@ def points_of_batch(inputs: dict, key: str, batch_size: int, owner: str,
     return value
 
 
-def points_to_voxel_coords(xyz: torch.Tensor, grid: VoxelGrid
-                           ) -> Tuple[torch.Tensor, torch.Tensor]:
+def points_to_voxel_coords(
+        xyz: torch.Tensor,
+        grid: VoxelGrid) -> Tuple[torch.Tensor, torch.Tensor]:
     """Voxel index of every point, as :meth:`VoxelGrid.points_to_voxels`.
 
     Computed in float64 so that it agrees with the numpy voxelization that
@@ -164,8 +167,8 @@ def points_to_voxel_coords(xyz: torch.Tensor, grid: VoxelGrid
         >>> idx.tolist(), keep.tolist()
         ([[0, 128, 10]], [True])
     """
-    rel = (xyz.double() - xyz.new_tensor(grid.min_bound, dtype=torch.float64)
-           ) / grid.voxel_size
+    rel = (xyz.double() - xyz.new_tensor(
+        grid.min_bound, dtype=torch.float64)) / grid.voxel_size
     rel = torch.floor(rel)
     finite = torch.isfinite(rel).all(dim=1)
     rel = torch.where(finite[:, None], rel, torch.full_like(rel, -1.0))

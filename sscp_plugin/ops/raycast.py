@@ -63,9 +63,11 @@ from ..core.grid import SEMANTIC_KITTI_GRID, VoxelGrid
 from ..core.prior_states import (VISIBILITY_EMPTY, VISIBILITY_OCCUPIED,
                                  VISIBILITY_UNKNOWN)
 
-__all__ = ['raycast_visibility', 'raycast_visibility_torch',
-           'valid_point_mask', 'check_raycast_args', 'occupancy_from_points',
-           'ORACLE_IGNORE_MODES', 'set_threads']
+__all__ = [
+    'raycast_visibility', 'raycast_visibility_torch', 'valid_point_mask',
+    'check_raycast_args', 'occupancy_from_points', 'ORACLE_IGNORE_MODES',
+    'set_threads'
+]
 
 #: What ``oracle`` mode does with GT-ignored (255) voxels that the rays mark
 #: empty: ``'unknown'`` demotes them (an oracle EMPTY is confirmed by a GT
@@ -80,9 +82,9 @@ _SLAB_PAD_VOXELS = 1.0
 
 # --------------------------------------------------------------------------- #
 # argument checks shared by both paths and the transforms
-def check_raycast_args(delta: float, safety_margin: int,
-                       origin: Sequence[float]) -> Tuple[float, int,
-                                                         Tuple[float, ...]]:
+def check_raycast_args(
+        delta: float, safety_margin: int,
+        origin: Sequence[float]) -> Tuple[float, int, Tuple[float, ...]]:
     """Validate and normalise the ray-casting parameters.
 
     Args:
@@ -132,8 +134,9 @@ def _check_points(points: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(points)
 
 
-def _grid_arrays(grid: VoxelGrid) -> Tuple[np.ndarray, np.ndarray, np.ndarray,
-                                           np.ndarray]:
+def _grid_arrays(
+        grid: VoxelGrid
+) -> Tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """min bound, dims, the padded metric marker box and the raw z limits.
 
     A point is in the grid iff its raw indices ``floor((p - min) / s)`` lie
@@ -144,8 +147,9 @@ def _grid_arrays(grid: VoxelGrid) -> Tuple[np.ndarray, np.ndarray, np.ndarray,
     mn = np.asarray(grid.min_bound, dtype=np.float64)
     dims = np.asarray(grid.dims, dtype=np.int64)
     off = int(grid.z_offset)
-    zlim = np.array([max(0, -off), min(grid.dims[2], grid.dims[2] - off)],
-                    dtype=np.float64)
+    zlim = np.array(
+        [max(0, -off), min(grid.dims[2], grid.dims[2] - off)],
+        dtype=np.float64)
     vs = grid.voxel_size
     lo_idx = np.array([0.0, 0.0, zlim[0]])
     hi_idx = np.array([dims[0], dims[1], max(zlim[1], zlim[0])], np.float64)
@@ -216,8 +220,8 @@ _BLOCK = 512
 
 
 @njit(cache=True, inline='always')
-def _ray_block(buf, n, k0, r, ux, uy, uz, origin, mn, vs, nx, ny, nz, zlo,
-               zhi, z_offset, delta):
+def _ray_block(buf, n, k0, r, ux, uy, uz, origin, mn, vs, nx, ny, nz, zlo, zhi,
+               z_offset, delta):
     """Flat voxel index (or -1) of markers ``k0 .. k0 + n - 1`` of one ray.
 
     Branch-free so that LLVM vectorizes it; the arithmetic is exactly the
@@ -233,8 +237,8 @@ def _ray_block(buf, n, k0, r, ux, uy, uz, origin, mn, vs, nx, ny, nz, zlo,
         ok = ((t < r) & (fx >= 0.0) & (fx < nx) & (fy >= 0.0) & (fy < ny)
               & (fz >= zlo) & (fz < zhi))
         fz += z_offset
-        buf[j] = (((np.int64(fx) * ny + np.int64(fy)) * nz + np.int64(fz))
-                  if ok else np.int64(-1))
+        buf[j] = (((np.int64(fx) * ny + np.int64(fy)) * nz +
+                   np.int64(fz)) if ok else np.int64(-1))
 
 
 @njit(cache=True, inline='always')
@@ -265,13 +269,13 @@ def _mark_free_parallel(points, origin, box, mn, vs, dims, zlim, z_offset,
     chunk = (n + n_chunks - 1) // n_chunks
     for c in prange(n_chunks):
         buf = np.empty(_BLOCK, dtype=np.int64)
-        _mark_rays(points, c * chunk, min(n, (c + 1) * chunk), origin, box,
-                   mn, vs, dims, zlim, z_offset, delta, out, buf)
+        _mark_rays(points, c * chunk, min(n, (c + 1) * chunk), origin, box, mn,
+                   vs, dims, zlim, z_offset, delta, out, buf)
 
 
 @njit(cache=True)
-def _mark_free_serial(points, origin, box, mn, vs, dims, zlim, z_offset,
-                      delta, out):
+def _mark_free_serial(points, origin, box, mn, vs, dims, zlim, z_offset, delta,
+                      out):
     buf = np.empty(_BLOCK, dtype=np.int64)
     _mark_rays(points, 0, points.shape[0], origin, box, mn, vs, dims, zlim,
                z_offset, delta, out, buf)
@@ -290,8 +294,7 @@ def _voxelize_valid(points, origin, mn, vs, dims, zlim, z_offset, out_flat,
         px = np.float64(points[i, 0])
         py = np.float64(points[i, 1])
         pz = np.float64(points[i, 2])
-        if not (math.isfinite(px) and math.isfinite(py)
-                and math.isfinite(pz)):
+        if not (math.isfinite(px) and math.isfinite(py) and math.isfinite(pz)):
             continue
         dx = px - origin[0]
         dy = py - origin[1]
@@ -436,8 +439,9 @@ _prefer_forksafe_layer()
 
 
 # --------------------------------------------------------------------------- #
-def valid_point_mask(points: np.ndarray,
-                     origin: Sequence[float] = (0.0, 0.0, 0.0)) -> np.ndarray:
+def valid_point_mask(
+    points: np.ndarray,
+    origin: Sequence[float] = (0.0, 0.0, 0.0)) -> np.ndarray:
     """Points that cast a ray and count as returns.
 
     Args:
@@ -459,10 +463,11 @@ def valid_point_mask(points: np.ndarray,
         return np.isfinite(xyz).all(axis=1) & (r2 > 0)
 
 
-def occupancy_from_points(points: np.ndarray,
-                          grid: VoxelGrid = SEMANTIC_KITTI_GRID,
-                          origin: Sequence[float] = (0.0, 0.0, 0.0)
-                          ) -> np.ndarray:
+def occupancy_from_points(
+    points: np.ndarray,
+    grid: VoxelGrid = SEMANTIC_KITTI_GRID,
+    origin: Sequence[float] = (0.0, 0.0, 0.0)
+) -> np.ndarray:
     """Occupancy of the valid returns, exactly as :func:`raycast_visibility`.
 
     Args:
@@ -489,7 +494,8 @@ def occupancy_from_points(points: np.ndarray,
 
 def raycast_visibility(points: np.ndarray,
                        grid: VoxelGrid = SEMANTIC_KITTI_GRID,
-                       delta: float = 0.2, safety_margin: int = 5,
+                       delta: float = 0.2,
+                       safety_margin: int = 5,
                        origin: Sequence[float] = (0.0, 0.0, 0.0),
                        gt_ssc: Optional[np.ndarray] = None,
                        oracle_ignore: str = 'unknown',
@@ -544,8 +550,7 @@ def raycast_visibility(points: np.ndarray,
         finally:
             _PARALLEL_LOCK.release()
     else:
-        _mark_free_serial(points, o, box, mn, vs, dims, zlim, zoff, delta,
-                          vis)
+        _mark_free_serial(points, o, box, mn, vs, dims, zlim, zoff, delta, vis)
     n_ret = _voxelize_valid(points, o, mn, vs, dims, zlim, zoff, vis,
                             np.uint8(VISIBILITY_OCCUPIED))
     vis = vis.reshape(grid.dims)
@@ -555,22 +560,22 @@ def raycast_visibility(points: np.ndarray,
         else:
             _dilate_demote_generic(vis, safety_margin // 2)
     if gt is not None:
-        _oracle_demote(vis.reshape(-1), gt.reshape(-1),
-                       oracle_ignore == 'unknown')
+        _oracle_demote(
+            vis.reshape(-1), gt.reshape(-1), oracle_ignore == 'unknown')
     return vis
 
 
 # --------------------------------------------------------------------------- #
 # torch path (any device)
-def raycast_visibility_torch(points: torch.Tensor,
-                             grid: VoxelGrid = SEMANTIC_KITTI_GRID,
-                             delta: float = 0.2, safety_margin: int = 5,
-                             origin: Sequence[float] = (0.0, 0.0, 0.0),
-                             gt_ssc: Optional[Union[torch.Tensor,
-                                                    np.ndarray]] = None,
-                             oracle_ignore: str = 'unknown',
-                             max_markers: Optional[int] = None
-                             ) -> torch.Tensor:
+def raycast_visibility_torch(
+        points: torch.Tensor,
+        grid: VoxelGrid = SEMANTIC_KITTI_GRID,
+        delta: float = 0.2,
+        safety_margin: int = 5,
+        origin: Sequence[float] = (0.0, 0.0, 0.0),
+        gt_ssc: Optional[Union[torch.Tensor, np.ndarray]] = None,
+        oracle_ignore: str = 'unknown',
+        max_markers: Optional[int] = None) -> torch.Tensor:
     """Visibility grid of one scan in torch ops, on ``points.device``.
 
     Same semantics and the same float64 arithmetic as
@@ -624,12 +629,14 @@ def raycast_visibility_torch(points: torch.Tensor,
     mn = torch.as_tensor(mn_np, device=dev)
     # A (3,) divisor tensor: never the reciprocal-multiplication shortcut
     # that torch takes for a CPU-scalar divisor on CUDA.
-    vs3 = torch.full((3,), float(grid.voxel_size), dtype=f64, device=dev)
+    vs3 = torch.full((3, ), float(grid.voxel_size), dtype=f64, device=dev)
     o = torch.as_tensor(origin, dtype=f64, device=dev)
-    zoff = torch.tensor([0.0, 0.0, float(grid.z_offset)], dtype=f64,
+    zoff = torch.tensor([0.0, 0.0, float(grid.z_offset)],
+                        dtype=f64,
                         device=dev)
     lo_raw = torch.tensor([0.0, 0.0, zlim_np[0]], dtype=f64, device=dev)
-    hi_raw = torch.tensor([float(nx), float(ny), zlim_np[1]], dtype=f64,
+    hi_raw = torch.tensor([float(nx), float(ny), zlim_np[1]],
+                          dtype=f64,
                           device=dev)
     strides = torch.tensor([ny * nz, nz, 1], dtype=torch.int64, device=dev)
 
@@ -646,8 +653,8 @@ def raycast_visibility_torch(points: torch.Tensor,
     if points.shape[0]:
         xyz = points[:, :3].to(f64)
         d = xyz - o
-        r = torch.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]
-                       + d[:, 2] * d[:, 2])
+        r = torch.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] +
+                       d[:, 2] * d[:, 2])
         valid = torch.isfinite(xyz).all(dim=1) & (r > 0)
         u = d / r[:, None]
         # slab test (conservative; every marker is bounds-checked below)
@@ -675,10 +682,10 @@ def raycast_visibility_torch(points: torch.Tensor,
                              torch.zeros_like(k0)).to(torch.int64)
         k0 = torch.where(hit, k0, torch.ones_like(k0)).to(torch.int64)
         csum = torch.cumsum(counts, 0)
-        total = int(csum[-1])                       # the one host sync
+        total = int(csum[-1])  # the one host sync
         if total <= max_markers:
             chunks = [(0, counts.numel(), total)]
-        else:                                       # bound the memory
+        else:  # bound the memory
             cs = csum.cpu().numpy()
             chunks, a = [], 0
             while a < len(cs):
@@ -691,11 +698,11 @@ def raycast_visibility_torch(points: torch.Tensor,
             if n_chunk == 0:
                 continue
             cnt = counts[a:b]
-            start = csum[a:b] - cnt                 # first marker of a ray
+            start = csum[a:b] - cnt  # first marker of a ray
             ray = torch.repeat_interleave(
                 torch.arange(a, b, device=dev), cnt, output_size=n_chunk)
-            step = torch.arange(n_chunk, device=dev) - (start - start[0])[
-                ray - a]
+            step = torch.arange(
+                n_chunk, device=dev) - (start - start[0])[ray - a]
             t = (k0[ray] + step).to(f64) * delta
             q = o + t[:, None] * u[ray]
             vis[to_flat(q, t < r[ray])] = VISIBILITY_EMPTY
@@ -726,5 +733,5 @@ def set_threads(num_threads: Optional[int]) -> None:
     """Set numba's thread count for this thread (``None`` = leave as is)."""
     _prefer_forksafe_layer()
     if num_threads is not None:
-        numba.set_num_threads(max(1, min(int(num_threads),
-                                         numba.config.NUMBA_NUM_THREADS)))
+        numba.set_num_threads(
+            max(1, min(int(num_threads), numba.config.NUMBA_NUM_THREADS)))

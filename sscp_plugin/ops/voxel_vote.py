@@ -36,10 +36,12 @@ from ..core.prior_states import (BASELINE_OCCUPIED, BASELINE_UNKNOWN,
                                  PriorStates, num_prior_states, prior_states)
 from .raycast import _check_points, _grid_arrays, occupancy_from_points
 
-__all__ = ['build_prior', 'majority_vote', 'prior_to_onehot', 'PriorStates',
-           'prior_states', 'num_prior_states', 'SEMANTIC_EMPTY',
-           'SEMANTIC_UNKNOWN', 'GEOMETRY_OCCUPIED', 'GEOMETRY_EMPTY',
-           'GEOMETRY_UNKNOWN', 'BASELINE_OCCUPIED', 'BASELINE_UNKNOWN']
+__all__ = [
+    'build_prior', 'majority_vote', 'prior_to_onehot', 'PriorStates',
+    'prior_states', 'num_prior_states', 'SEMANTIC_EMPTY', 'SEMANTIC_UNKNOWN',
+    'GEOMETRY_OCCUPIED', 'GEOMETRY_EMPTY', 'GEOMETRY_UNKNOWN',
+    'BASELINE_OCCUPIED', 'BASELINE_UNKNOWN'
+]
 
 
 @njit(cache=True)
@@ -67,8 +69,7 @@ def _vote_kernel(points, labels, origin, mn, vs, dims, zlim, z_offset,
         px = np.float64(points[i, 0])
         py = np.float64(points[i, 1])
         pz = np.float64(points[i, 2])
-        if not (math.isfinite(px) and math.isfinite(py)
-                and math.isfinite(pz)):
+        if not (math.isfinite(px) and math.isfinite(py) and math.isfinite(pz)):
             continue
         dx = px - origin[0]
         dy = py - origin[1]
@@ -108,8 +109,7 @@ def _vote_kernel(points, labels, origin, mn, vs, dims, zlim, z_offset,
     return m
 
 
-def _check_labels(labels: np.ndarray, n: int, num_classes: int
-                  ) -> np.ndarray:
+def _check_labels(labels: np.ndarray, n: int, num_classes: int) -> np.ndarray:
     labels = np.asarray(labels)
     if labels.ndim != 1 or labels.shape[0] != n:
         raise ValueError(f"'pts_semantic_mask' has shape {labels.shape}; "
@@ -124,7 +124,8 @@ def _check_labels(labels: np.ndarray, n: int, num_classes: int
     return np.ascontiguousarray(labels, dtype=np.int64)
 
 
-def majority_vote(points: np.ndarray, labels: np.ndarray,
+def majority_vote(points: np.ndarray,
+                  labels: np.ndarray,
                   grid: VoxelGrid = SEMANTIC_KITTI_GRID,
                   num_classes: int = 19,
                   origin: Sequence[float] = (0.0, 0.0, 0.0),
@@ -150,16 +151,24 @@ def majority_vote(points: np.ndarray, labels: np.ndarray,
         ...               np.array([7, 4]), g).item()
         4
     """
-    pri = build_prior(grid, points, labels, visibility=visibility,
-                      semantic=True, num_classes=num_classes, origin=origin)
+    pri = build_prior(
+        grid,
+        points,
+        labels,
+        visibility=visibility,
+        semantic=True,
+        num_classes=num_classes,
+        origin=origin)
     out = np.where(pri < num_classes, pri + 1, 0)
     return out.astype(np.uint8)
 
 
-def build_prior(grid: VoxelGrid, points: Optional[np.ndarray] = None,
+def build_prior(grid: VoxelGrid,
+                points: Optional[np.ndarray] = None,
                 labels: Optional[np.ndarray] = None,
                 visibility: Optional[np.ndarray] = None,
-                semantic: bool = True, num_classes: int = 19,
+                semantic: bool = True,
+                num_classes: int = 19,
                 origin: Sequence[float] = (0.0, 0.0, 0.0),
                 use_empty: Optional[bool] = None) -> np.ndarray:
     """Assemble the uint8 prior state grid (index encoding).
@@ -212,8 +221,8 @@ def build_prior(grid: VoxelGrid, points: Optional[np.ndarray] = None,
         lut = np.empty(3, dtype=np.uint8)
         lut[VISIBILITY_UNKNOWN] = states.unknown
         lut[VISIBILITY_EMPTY] = states.empty if use_empty else states.unknown
-        lut[VISIBILITY_OCCUPIED] = (states.unknown if semantic
-                                    else states.occupied)
+        lut[VISIBILITY_OCCUPIED] = (
+            states.unknown if semantic else states.occupied)
         _lut_apply(vis.reshape(-1), lut, out)
         if not semantic:
             return out.reshape(grid.dims)
@@ -237,8 +246,7 @@ def build_prior(grid: VoxelGrid, points: Optional[np.ndarray] = None,
     _vote_kernel(points, labels, np.asarray(origin, dtype=np.float64), mn,
                  float(grid.voxel_size), dims, zlim, float(grid.z_offset),
                  int(num_classes),
-                 vis.reshape(-1) if vis is not None
-                 else np.zeros(1, np.uint8),
+                 vis.reshape(-1) if vis is not None else np.zeros(1, np.uint8),
                  vis is not None, slot, out, np.uint8(states.unknown))
     return out.reshape(grid.dims)
 
@@ -268,4 +276,4 @@ def prior_to_onehot(prior: np.ndarray, num_states: int) -> np.ndarray:
     flat = prior.reshape(-1).astype(np.int64)
     out = np.zeros((num_states, flat.size), dtype=np.float32)
     out[flat, np.arange(flat.size)] = 1.0
-    return out.reshape((num_states,) + prior.shape)
+    return out.reshape((num_states, ) + prior.shape)

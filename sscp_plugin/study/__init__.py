@@ -15,9 +15,10 @@ from .spec import (RowPlan, StudyRow, StudySpec, StudySpecError, load_study,
                    parse_study, plan_row)
 from .teaser import plot_teaser
 
-__all__ = ['StudyResult', 'StudyRow', 'StudySpec', 'StudySpecError',
-           'RowPlan', 'STATUSES', 'MARKER_FILE', 'LOG_FILE', 'load_study',
-           'parse_study', 'plan_row', 'collect_row', 'run_study',
-           'write_study_outputs', 'build_study_table', 'build_seed_table',
-           'aggregate_seeds', 'format_study_markdown', 'write_study_csv',
-           'read_study_csv', 'plot_teaser']
+__all__ = [
+    'StudyResult', 'StudyRow', 'StudySpec', 'StudySpecError', 'RowPlan',
+    'STATUSES', 'MARKER_FILE', 'LOG_FILE', 'load_study', 'parse_study',
+    'plan_row', 'collect_row', 'run_study', 'write_study_outputs',
+    'build_study_table', 'build_seed_table', 'aggregate_seeds',
+    'format_study_markdown', 'write_study_csv', 'read_study_csv', 'plot_teaser'
+]

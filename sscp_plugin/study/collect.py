@@ -16,9 +16,10 @@ from mmengine.logging import print_log
 
 from .spec import RowPlan, StudySpecError
 
-__all__ = ['STATUSES', 'MARKER_FILE', 'LOG_FILE', 'StudyResult',
-           'find_train_runs', 'read_scalars', 'last_val_metrics',
-           'read_marker', 'collect_row']
+__all__ = [
+    'STATUSES', 'MARKER_FILE', 'LOG_FILE', 'StudyResult', 'find_train_runs',
+    'read_scalars', 'last_val_metrics', 'read_marker', 'collect_row'
+]
 
 #: Row statuses: ``ok`` (final validation metrics collected), ``failed``
 #: (the training exited non-zero), ``unfinished`` (a training run without
@@ -89,7 +90,6 @@ class StudyResult:
         return self.status == 'ok'
 
 
-
 def find_train_runs(work_dir: str) -> List[str]:
     """Training runs of a work dir, oldest first.
 
@@ -105,10 +105,13 @@ def find_train_runs(work_dir: str) -> List[str]:
     """
     if not osp.isdir(work_dir):
         return []
-    runs = [osp.join(work_dir, d) for d in sorted(os.listdir(work_dir))
-            if RUN_DIR_RE.match(d)]
-    return [r for r in runs
-            if osp.isfile(osp.join(r, 'vis_data', 'scalars.json'))]
+    runs = [
+        osp.join(work_dir, d) for d in sorted(os.listdir(work_dir))
+        if RUN_DIR_RE.match(d)
+    ]
+    return [
+        r for r in runs if osp.isfile(osp.join(r, 'vis_data', 'scalars.json'))
+    ]
 
 
 def read_scalars(path: str) -> List[dict]:
@@ -135,8 +138,10 @@ def read_scalars(path: str) -> List[dict]:
                 raise ValueError('not a JSON object')
         except ValueError as e:
             if i == len(lines) - 1:
-                print_log(f'{path}: skipping the truncated last line '
-                          f'{line[:60]!r}', logger='current')
+                print_log(
+                    f'{path}: skipping the truncated last line '
+                    f'{line[:60]!r}',
+                    logger='current')
                 break
             raise StudySpecError(f'{path}: line {i + 1} is not a JSON '
                                  f'object ({e}): {line[:80]!r}') from e
@@ -147,13 +152,16 @@ def read_scalars(path: str) -> List[dict]:
 def _metric_prefix(rec: Mapping) -> Optional[str]:
     if 'mIoU' in rec:
         return ''
-    found = [k[:-len('mIoU')] for k in rec
-             if isinstance(k, str) and k.endswith('/mIoU')]
+    found = [
+        k[:-len('mIoU')] for k in rec
+        if isinstance(k, str) and k.endswith('/mIoU')
+    ]
     return found[0] if len(found) == 1 else None
 
 
-def last_val_metrics(records: Sequence[Mapping]
-                     ) -> Optional[Tuple[Optional[int], Dict[str, float]]]:
+def last_val_metrics(
+    records: Sequence[Mapping]
+) -> Optional[Tuple[Optional[int], Dict[str, float]]]:
     """The last validation record of a run.
 
     Validation records are those with ``mIoU`` (or one ``<prefix>/mIoU``,
@@ -181,8 +189,7 @@ def last_val_metrics(records: Sequence[Mapping]
                 continue
             metrics[name] = float(value)
         step = rec.get('step')
-        return (int(step) if isinstance(step, (int, float)) else None,
-                metrics)
+        return (int(step) if isinstance(step, (int, float)) else None, metrics)
     return None
 
 
@@ -216,10 +223,14 @@ def collect_row(plan: RowPlan) -> StudyResult:
         11.27
     """
     row = plan.row
-    res = StudyResult(backbone=row.backbone, variant=row.variant,
-                      baseline=row.baseline, status='missing',
-                      work_dir=row.work_dir, config=row.config,
-                      seed=row.seed)
+    res = StudyResult(
+        backbone=row.backbone,
+        variant=row.variant,
+        baseline=row.baseline,
+        status='missing',
+        work_dir=row.work_dir,
+        config=row.config,
+        seed=row.seed)
     marker = read_marker(row.work_dir)
     if marker:
         res.log = marker.get('log')
@@ -242,8 +253,8 @@ def collect_row(plan: RowPlan) -> StudyResult:
     if res.log is None:
         mm_log = osp.join(run, osp.basename(run) + '.log')
         res.log = mm_log if osp.isfile(mm_log) else None
-    found = last_val_metrics(read_scalars(
-        osp.join(run, 'vis_data', 'scalars.json')))
+    found = last_val_metrics(
+        read_scalars(osp.join(run, 'vis_data', 'scalars.json')))
     res.status = 'unfinished'
     if found is None:
         res.message = f'{run}: no validation record yet'
@@ -266,4 +277,3 @@ def collect_row(plan: RowPlan) -> StudyResult:
         return res
     res.status, res.step, res.metrics = 'ok', step, metrics
     return res
-

@@ -14,10 +14,12 @@ from ..fileio import atomic_write_bytes
 from .collect import StudyResult
 from .spec import StudySpecError, check_baselines
 
-__all__ = ['SUMMARY_METRICS', 'CSV_HEAD', 'CSV_TAIL', 'order_results',
-           'is_finite', 'format_value', 'format_delta', 'build_study_table',
-           'mean_std', 'aggregate_seeds', 'build_seed_table', 'display_path',
-           'format_study_markdown', 'write_study_csv', 'read_study_csv']
+__all__ = [
+    'SUMMARY_METRICS', 'CSV_HEAD', 'CSV_TAIL', 'order_results', 'is_finite',
+    'format_value', 'format_delta', 'build_study_table', 'mean_std',
+    'aggregate_seeds', 'build_seed_table', 'display_path',
+    'format_study_markdown', 'write_study_csv', 'read_study_csv'
+]
 
 SUMMARY_METRICS = ('IoU', 'mIoU', 'Precision', 'Recall')
 DASH = '\u2013'  # en dash: the baseline row's Δ
@@ -75,8 +77,9 @@ def format_delta(value: Optional[float], base: Optional[float]) -> str:
     return f'{diff:+.1f}' if diff != 0 else '+0.0'
 
 
-def _baselines(results: Sequence[StudyResult]
-               ) -> Dict[Tuple[str, Optional[int]], StudyResult]:
+def _baselines(
+    results: Sequence[StudyResult]
+) -> Dict[Tuple[str, Optional[int]], StudyResult]:
     """``{(backbone, seed): baseline result}``."""
     return {(r.backbone, r.seed): r for r in results if r.baseline}
 
@@ -120,8 +123,10 @@ def build_study_table(results: Sequence[StudyResult]) -> str:
     """
     ordered = order_results(results)
     base = _baselines(ordered)
-    lines = ['| Backbone | Variant | IoU | \u0394 | mIoU | \u0394 |',
-             '|:---|:---|---:|---:|---:|---:|']
+    lines = [
+        '| Backbone | Variant | IoU | \u0394 | mIoU | \u0394 |',
+        '|:---|:---|---:|---:|---:|---:|'
+    ]
     for r in ordered:
         cells = [_md_cell(r.backbone), _md_cell(_variant_label(r))]
         b = base[(r.backbone, r.seed)]
@@ -135,8 +140,8 @@ def build_study_table(results: Sequence[StudyResult]) -> str:
             elif not b.ok:
                 cells.append('n/a')
             else:
-                cells.append(format_delta(r.metrics.get(key),
-                                          b.metrics.get(key)))
+                cells.append(
+                    format_delta(r.metrics.get(key), b.metrics.get(key)))
         lines.append('| ' + ' | '.join(cells) + ' |')
     return '\n'.join(lines)
 
@@ -179,32 +184,38 @@ def aggregate_seeds(results: Sequence[StudyResult]) -> List[StudyResult]:
             out.append(runs[0])
             continue
         first = runs[0]
-        res = StudyResult(backbone=first.backbone, variant=first.variant,
-                          baseline=first.baseline, config=first.config)
+        res = StudyResult(
+            backbone=first.backbone,
+            variant=first.variant,
+            baseline=first.baseline,
+            config=first.config)
         bad = [r for r in runs if not r.ok]
         if bad:
             res.status = bad[0].status
             res.message = (f'{len(bad)} of {len(runs)} seeds without a '
-                           'result: ' + ', '.join(
-                               f'seed {r.seed} {r.status}' for r in bad))
+                           'result: ' + ', '.join(f'seed {r.seed} {r.status}'
+                                                  for r in bad))
             res.log = bad[0].log
             out.append(res)
             continue
-        keys = [k for k in runs[0].metrics
-                if all(is_finite(r.metrics.get(k)) for r in runs)]
-        res.metrics = {k: mean_std([r.metrics[k] for r in runs])[0]
-                       for k in keys}
+        keys = [
+            k for k in runs[0].metrics if all(
+                is_finite(r.metrics.get(k)) for r in runs)
+        ]
+        res.metrics = {
+            k: mean_std([r.metrics[k] for r in runs])[0]
+            for k in keys
+        }
         res.seed_values = {'seeds': [r.seed for r in runs]}
-        res.seed_values.update(
-            {k: [r.metrics[k] for r in runs] for k in keys})
+        res.seed_values.update({k: [r.metrics[k] for r in runs] for k in keys})
         walls = [r.wall_s for r in runs if r.wall_s is not None]
         res.wall_s = sum(walls) if walls else None
         out.append(res)
     return out
 
 
-def _paired_deltas(runs: Sequence[StudyResult], key: str
-                   ) -> List[Tuple[int, Optional[float]]]:
+def _paired_deltas(runs: Sequence[StudyResult],
+                   key: str) -> List[Tuple[int, Optional[float]]]:
     """``[(seed, (run value, same-seed baseline value) or None)]``."""
     base = _baselines(runs)
     out = []
@@ -214,8 +225,8 @@ def _paired_deltas(runs: Sequence[StudyResult], key: str
         b = base.get((r.backbone, r.seed))
         v = r.metrics.get(key) if r.ok else None
         bv = b.metrics.get(key) if b is not None and b.ok else None
-        out.append((r.seed, (v, bv) if is_finite(v) and is_finite(bv)
-                    else None))
+        out.append(
+            (r.seed, (v, bv) if is_finite(v) and is_finite(bv) else None))
     return out
 
 
@@ -246,12 +257,15 @@ def build_seed_table(results: Sequence[StudyResult]) -> str:
     ordered = order_results(results)
     means = aggregate_seeds(ordered)
     base = {r.backbone: r for r in means if r.baseline}
-    lines = ['| Backbone | Variant | seeds | IoU | \u0394 | mIoU | \u0394 | '
-             '\u0394 mIoU per seed |',
-             '|:---|:---|---:|---:|---:|---:|---:|:---|']
+    lines = [
+        '| Backbone | Variant | seeds | IoU | \u0394 | mIoU | \u0394 | '
+        '\u0394 mIoU per seed |', '|:---|:---|---:|---:|---:|---:|---:|:---|'
+    ]
     for m in means:
-        runs = [r for r in ordered
-                if (r.backbone, r.variant) == (m.backbone, m.variant)]
+        runs = [
+            r for r in ordered
+            if (r.backbone, r.variant) == (m.backbone, m.variant)
+        ]
         cells = [_md_cell(m.backbone), _md_cell(m.variant), str(len(runs))]
         b = base.get(m.backbone)
         for key in ('IoU', 'mIoU'):
@@ -261,8 +275,9 @@ def build_seed_table(results: Sequence[StudyResult]) -> str:
             mean = m.metrics.get(key)
             std = mean_std(m.seed_values[key])[1] if key in \
                 m.seed_values else None
-            cells.append(format_value(mean) + (
-                f' \u00b1 {std:.1f}' if std is not None else ''))
+            cells.append(
+                format_value(mean) +
+                (f' \u00b1 {std:.1f}' if std is not None else ''))
             if m.baseline:
                 cells.append(DASH)
             elif b is None or not b.ok:
@@ -271,9 +286,10 @@ def build_seed_table(results: Sequence[StudyResult]) -> str:
                 cells.append(format_delta(mean, b.metrics.get(key)))
         cells.append(DASH if m.baseline else ', '.join(
             (format_delta(*d) if d is not None else f'n/a (seed {s})')
-            for s, d in _paired_deltas(
-                [r for r in ordered if r.backbone == m.backbone
-                 and (r.baseline or r.variant == m.variant)], 'mIoU')))
+            for s, d in _paired_deltas([
+                r for r in ordered if r.backbone == m.backbone and (
+                    r.baseline or r.variant == m.variant)
+            ], 'mIoU')))
         lines.append('| ' + ' | '.join(cells) + ' |')
     return '\n'.join(lines)
 
@@ -295,9 +311,10 @@ def display_path(path: Optional[str]) -> str:
     return rel if not rel.startswith('..') else path
 
 
-def format_study_markdown(results: Sequence[StudyResult],
-                          title: str = 'Study',
-                          notes: Sequence[str] = ()) -> str:
+def format_study_markdown(
+    results: Sequence[StudyResult],
+    title: str = 'Study',
+    notes: Sequence[str] = ()) -> str:
     """The whole ``study.md``: title, main table, notes, per-class table.
 
     Args:
@@ -311,21 +328,27 @@ def format_study_markdown(results: Sequence[StudyResult],
     ordered = order_results(results)
     sweep = any(r.seed is not None for r in ordered)
     if sweep:
-        seeds = list(dict.fromkeys(r.seed for r in ordered
-                                   if r.seed is not None))
-        out = [f'# {title}', '', build_seed_table(ordered), '',
-               f'Mean \u00b1 sample std over seeds {seeds} of IoU / mIoU '
-               'in % from the last (final) validation of each run; '
-               '\u0394 = difference of the means shown to the baseline\'s; '
-               '\u0394 mIoU per seed = each run minus the baseline run with '
-               'the same seed, in seed order.',
-               '', '## Single runs', '', build_study_table(ordered), '',
-               '\u0394 = difference to the baseline run of the same seed.']
+        seeds = list(
+            dict.fromkeys(r.seed for r in ordered if r.seed is not None))
+        out = [
+            f'# {title}', '',
+            build_seed_table(ordered), '',
+            f'Mean \u00b1 sample std over seeds {seeds} of IoU / mIoU '
+            'in % from the last (final) validation of each run; '
+            '\u0394 = difference of the means shown to the baseline\'s; '
+            '\u0394 mIoU per seed = each run minus the baseline run with '
+            'the same seed, in seed order.', '', '## Single runs', '',
+            build_study_table(ordered), '',
+            '\u0394 = difference to the baseline run of the same seed.'
+        ]
     else:
-        out = [f'# {title}', '', build_study_table(ordered), '',
-               'IoU / mIoU in % from the last (final) validation of each '
-               'run; \u0394 = difference to the backbone\'s baseline row '
-               '(of the values shown).']
+        out = [
+            f'# {title}', '',
+            build_study_table(ordered), '',
+            'IoU / mIoU in % from the last (final) validation of each '
+            'run; \u0394 = difference to the backbone\'s baseline row '
+            '(of the values shown).'
+        ]
     for note in notes:
         out += ['', note]
     bad = [r for r in ordered if not r.ok]
@@ -339,25 +362,30 @@ def format_study_markdown(results: Sequence[StudyResult],
                 text += f'; log: `{display_path(r.log)}`'
             out.append(text)
     classes = _class_keys(ordered)
-    good = [r for r in (aggregate_seeds(ordered) if sweep else ordered)
-            if r.ok]
+    good = [
+        r for r in (aggregate_seeds(ordered) if sweep else ordered) if r.ok
+    ]
     if classes and good:
-        out += ['', '## Per-class IoU (%)' + (' (means over the seeds)'
-                                             if sweep else ''), '',
-                '| Backbone | Variant | ' + ' | '.join(
-                    k[len('IoU_'):] for k in classes) + ' |',
-                '|:---|:---|' + '---:|' * len(classes)]
+        out += [
+            '', '## Per-class IoU (%)' +
+            (' (means over the seeds)' if sweep else ''), '',
+            '| Backbone | Variant | ' + ' | '.join(k[len('IoU_'):]
+                                                   for k in classes) + ' |',
+            '|:---|:---|' + '---:|' * len(classes)
+        ]
         for r in good:
-            out.append('| ' + ' | '.join(
-                [_md_cell(r.backbone), _md_cell(r.variant)]
-                + [format_value(r.metrics.get(k)) for k in classes]) + ' |')
+            out.append(
+                '| ' +
+                ' | '.join([_md_cell(r.backbone),
+                            _md_cell(r.variant)] +
+                           [format_value(r.metrics.get(k))
+                            for k in classes]) + ' |')
     return '\n'.join(out) + '\n'
 
 
 CSV_HEAD = ('backbone', 'variant', 'baseline', 'status', 'IoU', 'delta_IoU',
             'mIoU', 'delta_mIoU', 'Precision', 'Recall')
-CSV_TAIL = ('seed', 'step', 'wall_s', 'work_dir', 'log', 'config',
-            'message')
+CSV_TAIL = ('seed', 'step', 'wall_s', 'work_dir', 'log', 'config', 'message')
 
 
 def _num(value: Optional[float]) -> str:
@@ -393,8 +421,10 @@ def write_study_csv(results: Sequence[StudyResult], path: str) -> str:
     ordered = order_results(results)
     base = _baselines(ordered)
     classes = _class_keys(ordered)
-    extra = [k for r in ordered for k in r.metrics
-             if k not in SUMMARY_METRICS and k not in classes]
+    extra = [
+        k for r in ordered for k in r.metrics
+        if k not in SUMMARY_METRICS and k not in classes
+    ]
     extra = list(dict.fromkeys(extra))
     header = list(CSV_HEAD) + classes + extra + list(CSV_TAIL)
     buf = io.StringIO()
@@ -403,12 +433,17 @@ def write_study_csv(results: Sequence[StudyResult], path: str) -> str:
     for r in ordered:
         b = base[(r.backbone, r.seed)]
         row: Dict[str, str] = dict(
-            backbone=r.backbone, variant=r.variant,
-            baseline='1' if r.baseline else '0', status=r.status,
+            backbone=r.backbone,
+            variant=r.variant,
+            baseline='1' if r.baseline else '0',
+            status=r.status,
             seed='' if r.seed is None else str(r.seed),
             step='' if r.step is None else str(r.step),
-            wall_s=_num(r.wall_s), work_dir=r.work_dir or '',
-            log=r.log or '', config=r.config or '', message=r.message)
+            wall_s=_num(r.wall_s),
+            work_dir=r.work_dir or '',
+            log=r.log or '',
+            config=r.config or '',
+            message=r.message)
         for key, value in r.metrics.items():
             row[key] = _num(value)
         for key in ('IoU', 'mIoU'):
@@ -443,19 +478,28 @@ def read_study_csv(path: str) -> List[StudyResult]:
         out = []
         for i, rec in enumerate(reader, 2):
             try:
-                metrics = {k: float(v) for k, v in rec.items()
-                           if k not in fixed and v not in ('', None)}
+                metrics = {
+                    k: float(v)
+                    for k, v in rec.items()
+                    if k not in fixed and v not in ('', None)
+                }
                 step = int(rec['step']) if rec.get('step') else None
                 seed = int(rec['seed']) if rec.get('seed') else None
                 wall = float(rec['wall_s']) if rec.get('wall_s') else None
             except ValueError as e:
                 raise StudySpecError(f'{path}: line {i}: {e}') from e
-            out.append(StudyResult(
-                backbone=rec['backbone'], variant=rec['variant'],
-                baseline=rec['baseline'] == '1', status=rec['status'],
-                metrics=metrics, step=step, wall_s=wall,
-                work_dir=rec.get('work_dir') or None,
-                log=rec.get('log') or None,
-                config=rec.get('config') or None,
-                message=rec.get('message') or '', seed=seed))
+            out.append(
+                StudyResult(
+                    backbone=rec['backbone'],
+                    variant=rec['variant'],
+                    baseline=rec['baseline'] == '1',
+                    status=rec['status'],
+                    metrics=metrics,
+                    step=step,
+                    wall_s=wall,
+                    work_dir=rec.get('work_dir') or None,
+                    log=rec.get('log') or None,
+                    config=rec.get('config') or None,
+                    message=rec.get('message') or '',
+                    seed=seed))
     return out

@@ -26,10 +26,13 @@ from .teaser import plot_teaser
 __all__ = ['run_study', 'write_study_outputs']
 
 
-def write_study_outputs(results: Sequence[StudyResult], out_dir: str,
-                        title: str = 'Study', metric: str = 'mIoU',
-                        variants: Any = 'each',
-                        notes: Sequence[str] = ()) -> Dict[str, str]:
+def write_study_outputs(
+    results: Sequence[StudyResult],
+    out_dir: str,
+    title: str = 'Study',
+    metric: str = 'mIoU',
+    variants: Any = 'each',
+    notes: Sequence[str] = ()) -> Dict[str, str]:
     """Write ``study.md``, ``study.csv`` and ``teaser.png`` into ``out_dir``.
 
     Args:
@@ -44,15 +47,16 @@ def write_study_outputs(results: Sequence[StudyResult], out_dir: str,
         dict: ``{'md': path, 'csv': path, 'png': path}``.
     """
     os.makedirs(out_dir, exist_ok=True)
-    paths = dict(md=osp.join(out_dir, 'study.md'),
-                 csv=osp.join(out_dir, 'study.csv'),
-                 png=osp.join(out_dir, 'teaser.png'))
-    atomic_write_bytes(paths['md'], format_study_markdown(
-        results, title, notes).encode('utf-8'))
+    paths = dict(
+        md=osp.join(out_dir, 'study.md'),
+        csv=osp.join(out_dir, 'study.csv'),
+        png=osp.join(out_dir, 'teaser.png'))
+    atomic_write_bytes(
+        paths['md'],
+        format_study_markdown(results, title, notes).encode('utf-8'))
     write_study_csv(results, paths['csv'])
     plot_teaser(results, paths['png'], metric, variants, title)
     return paths
-
 
 
 # --------------------------------------------------------------------------- #
@@ -61,8 +65,8 @@ def _fmt_time(seconds: float) -> str:
     seconds = int(round(seconds))
     h, rem = divmod(seconds, 3600)
     m, s = divmod(rem, 60)
-    return f'{h}h{m:02d}m{s:02d}s' if h else (f'{m}m{s:02d}s' if m
-                                               else f'{s}s')
+    return f'{h}h{m:02d}m{s:02d}s' if h else (
+        f'{m}m{s:02d}s' if m else f'{s}s')
 
 
 def _now() -> str:
@@ -70,8 +74,9 @@ def _now() -> str:
 
 
 def _write_marker(work_dir: str, marker: dict) -> None:
-    atomic_write_bytes(osp.join(work_dir, MARKER_FILE),
-                       (json.dumps(marker, indent=2) + '\n').encode())
+    atomic_write_bytes(
+        osp.join(work_dir, MARKER_FILE),
+        (json.dumps(marker, indent=2) + '\n').encode())
 
 
 def _move_aside(work_dir: str) -> Optional[str]:
@@ -123,10 +128,14 @@ class _Job:
     last_beat: float
 
 
-def run_study(spec: StudySpec, train_script: str,
+def run_study(spec: StudySpec,
+              train_script: str,
               extra_options: Optional[Mapping] = None,
-              collect_only: bool = False, rerun: bool = False,
-              jobs: int = 1, heartbeat: float = 60.0, dry_run: bool = False,
+              collect_only: bool = False,
+              rerun: bool = False,
+              jobs: int = 1,
+              heartbeat: float = 60.0,
+              dry_run: bool = False,
               python: str = sys.executable,
               env: Optional[Mapping[str, str]] = None,
               log: Callable[[str], None] = None) -> List[StudyResult]:
@@ -171,8 +180,10 @@ def run_study(spec: StudySpec, train_script: str,
         >>> write_study_outputs(results, spec.out_dir)  # doctest: +SKIP
     """
     if log is None:
+
         def log(msg: str) -> None:
             print_log(msg, logger='current')
+
     if jobs < 1:
         raise StudySpecError(f'jobs must be >= 1, got {jobs}')
     plans = [plan_row(spec, row, extra_options) for row in spec.rows]
@@ -223,34 +234,46 @@ def run_study(spec: StudySpec, train_script: str,
         cmd = [python, train_script, config, '--work-dir', row.work_dir]
         cmd += list(spec.train_args)
         log_path = osp.join(row.work_dir, LOG_FILE)
-        marker = dict(study=spec.name, study_file=spec.source,
-                      backbone=row.backbone, variant=row.variant,
-                      config=row.config, run_config=config,
-                      cfg_options=plan.options, fingerprint=plan.fingerprint,
-                      command=cmd, cwd=os.getcwd(), log=log_path,
-                      started=_now(), status='running', returncode=None,
-                      wall_s=None)
-        _write_marker(row.work_dir, json.loads(json.dumps(
-            marker, default=repr)))
+        marker = dict(
+            study=spec.name,
+            study_file=spec.source,
+            backbone=row.backbone,
+            variant=row.variant,
+            config=row.config,
+            run_config=config,
+            cfg_options=plan.options,
+            fingerprint=plan.fingerprint,
+            command=cmd,
+            cwd=os.getcwd(),
+            log=log_path,
+            started=_now(),
+            status='running',
+            returncode=None,
+            wall_s=None)
+        _write_marker(row.work_dir,
+                      json.loads(json.dumps(marker, default=repr)))
         log_file = open(log_path, 'wb')
         log_file.write(f'# {_now()} study {spec.name}: '
                        f'{subprocess.list2cmdline(cmd)}\n'.encode())
         log_file.flush()
-        proc = subprocess.Popen(cmd, stdout=log_file,
-                                stderr=subprocess.STDOUT, env=run_env)
+        proc = subprocess.Popen(
+            cmd, stdout=log_file, stderr=subprocess.STDOUT, env=run_env)
         now = time.time()
-        running.append(_Job(i, plan, proc, log_file, log_path, marker, now,
-                            now))
+        running.append(
+            _Job(i, plan, proc, log_file, log_path, marker, now, now))
         log(f'{tag}: started -> {display_path(row.work_dir)} '
             f'(log: {display_path(log_path)})')
 
     def finish(job: _Job, code: int) -> None:
         job.log_file.close()
         wall = time.time() - job.start
-        job.marker.update(status='finished' if code == 0 else 'failed',
-                          returncode=code, wall_s=wall, ended=_now())
-        _write_marker(job.plan.row.work_dir, json.loads(json.dumps(
-            job.marker, default=repr)))
+        job.marker.update(
+            status='finished' if code == 0 else 'failed',
+            returncode=code,
+            wall_s=wall,
+            ended=_now())
+        _write_marker(job.plan.row.work_dir,
+                      json.loads(json.dumps(job.marker, default=repr)))
         res = collect_row(job.plan)
         res.wall_s = wall
         results[job.index] = res

@@ -15,10 +15,11 @@ from mmengine.config import Config
 
 from ..utils.config import to_plain
 
-__all__ = ['StudySpecError', 'StudyRow', 'StudySpec', 'RowPlan',
-           'STUDY_KEYS', 'TEASER_KEYS', 'SEED_KEY', 'load_study',
-           'parse_study', 'check_baselines', 'expected_final_step',
-           'config_fingerprint', 'plan_row']
+__all__ = [
+    'StudySpecError', 'StudyRow', 'StudySpec', 'RowPlan', 'STUDY_KEYS',
+    'TEASER_KEYS', 'SEED_KEY', 'load_study', 'parse_study', 'check_baselines',
+    'expected_final_step', 'config_fingerprint', 'plan_row'
+]
 
 STUDY_KEYS = ('name', 'title', 'work_root', 'out_dir', 'rows', 'cfg_options',
               'train_args', 'teaser', 'seeds')
@@ -38,8 +39,10 @@ def _check_keys(where: str, value: Any, allowed: Sequence[str]) -> dict:
                              f'{type(value).__name__}: {value!r}')
     unknown = sorted(set(value) - set(allowed), key=str)
     if unknown:
-        close = [m for k in unknown
-                 for m in difflib.get_close_matches(str(k), allowed, 1)]
+        close = [
+            m for k in unknown
+            for m in difflib.get_close_matches(str(k), allowed, 1)
+        ]
         hint = (f' (did you mean {", ".join(repr(m) for m in close)}?)'
                 if close else '')
         raise StudySpecError(f'{where}: unknown key(s) {unknown}{hint}; '
@@ -134,9 +137,9 @@ class StudyRow:
             elif not isinstance(value, str):
                 raise StudySpecError(f'{where}.{key} must be a string, got '
                                      f'{value!r}')
-        if self.seed is not None and (
-                not isinstance(self.seed, int) or isinstance(self.seed, bool)
-                or self.seed < 0):
+        if self.seed is not None and (not isinstance(self.seed, int)
+                                      or isinstance(self.seed, bool)
+                                      or self.seed < 0):
             raise StudySpecError(f'{where}.seed must be a non-negative int, '
                                  f'got {self.seed!r}')
 
@@ -146,7 +149,10 @@ class StudyRow:
         return [f.name for f in fields(cls) if f.metadata.get('spec', True)]
 
     @classmethod
-    def from_spec(cls, raw: Any, where: str, work_root: str,
+    def from_spec(cls,
+                  raw: Any,
+                  where: str,
+                  work_root: str,
                   base_dir: Optional[str] = None) -> 'StudyRow':
         """Validate a ``study.rows`` entry and resolve its paths.
 
@@ -189,8 +195,8 @@ class StudyRow:
                                  'study writes merged configs into '
                                  '<work_root>/configs/; set another `name`')
         work_dir = osp.abspath(row.work_dir or osp.join(work_root, name))
-        return replace(row, config=config, name=name, work_dir=work_dir,
-                       where=where)
+        return replace(
+            row, config=config, name=name, work_dir=work_dir, where=where)
 
     @property
     def label(self) -> str:
@@ -251,7 +257,8 @@ class RowPlan:
 
 # --------------------------------------------------------------------------- #
 # spec
-def parse_study(study: Mapping, source: Optional[str] = None,
+def parse_study(study: Mapping,
+                source: Optional[str] = None,
                 work_root: Optional[str] = None,
                 out_dir: Optional[str] = None) -> StudySpec:
     """Validate a ``study`` dict.
@@ -294,8 +301,9 @@ def parse_study(study: Mapping, source: Optional[str] = None,
     root = work_root or study.get('work_root') or osp.join(
         'work_dirs', f'study_{name}')
     root = osp.abspath(_check_str(f'{where}.work_root', root))
-    out = osp.abspath(_check_str(f'{where}.out_dir',
-                                 out_dir or study.get('out_dir') or root))
+    out = osp.abspath(
+        _check_str(f'{where}.out_dir', out_dir or study.get('out_dir')
+                   or root))
     options = _check_options(f'{where}.cfg_options', study.get('cfg_options'))
     train_args = study.get('train_args') or []
     if (not isinstance(train_args, (list, tuple))
@@ -307,16 +315,16 @@ def parse_study(study: Mapping, source: Optional[str] = None,
             raise StudySpecError(
                 f'{where}.train_args: {arg!r} is set by the study (use '
                 '`work_root`/`work_dir` and `cfg_options`)')
-    teaser = _check_keys(f'{where}.teaser', study.get('teaser') or {},
-                         TEASER_KEYS)
+    teaser = _check_keys(f'{where}.teaser',
+                         study.get('teaser') or {}, TEASER_KEYS)
     metric = teaser.get('metric', 'mIoU')
     if metric not in ('mIoU', 'IoU'):
         raise StudySpecError(f"{where}.teaser.metric must be 'mIoU' or "
                              f"'IoU', got {metric!r}")
     variants = teaser.get('variants', 'each')
-    if not (variants in ('each', 'best') or (
-            isinstance(variants, (list, tuple)) and variants
-            and all(isinstance(v, str) for v in variants))):
+    if not (variants in ('each', 'best') or
+            (isinstance(variants, (list, tuple)) and variants
+             and all(isinstance(v, str) for v in variants))):
         raise StudySpecError(f"{where}.teaser.variants must be 'each', "
                              "'best' or a list of variant names, got "
                              f'{variants!r}')
@@ -326,8 +334,10 @@ def parse_study(study: Mapping, source: Optional[str] = None,
         raise StudySpecError(f'{where}.rows must be a non-empty list of '
                              f'dicts, got {raw_rows!r}')
     base_dir = osp.dirname(osp.abspath(source)) if source else None
-    rows = [StudyRow.from_spec(raw, f'{where}.rows[{i}]', root, base_dir)
-            for i, raw in enumerate(raw_rows)]
+    rows = [
+        StudyRow.from_spec(raw, f'{where}.rows[{i}]', root, base_dir)
+        for i, raw in enumerate(raw_rows)
+    ]
 
     seen: Dict[Any, int] = {}
     for i, row in enumerate(rows):
@@ -347,14 +357,24 @@ def parse_study(study: Mapping, source: Optional[str] = None,
             raise StudySpecError(f'{where}: `seeds` and cfg_options '
                                  f'{SEED_KEY!r} both set the seed; keep one')
         # seed-major: a baseline and its variants of one seed run first
-        rows = [_seeded_row(row, seed, f'{where}.rows[{i}] ({row.label})')
-                for seed in seeds for i, row in enumerate(rows)]
-    return StudySpec(name=name, title=title, work_root=root, out_dir=out,
-                     rows=rows, cfg_options=options, seeds=seeds,
-                     train_args=list(train_args), teaser_metric=metric,
-                     teaser_variants=(list(variants) if isinstance(
-                         variants, (list, tuple)) else variants),
-                     source=osp.abspath(source) if source else None)
+        rows = [
+            _seeded_row(row, seed, f'{where}.rows[{i}] ({row.label})')
+            for seed in seeds for i, row in enumerate(rows)
+        ]
+    return StudySpec(
+        name=name,
+        title=title,
+        work_root=root,
+        out_dir=out,
+        rows=rows,
+        cfg_options=options,
+        seeds=seeds,
+        train_args=list(train_args),
+        teaser_metric=metric,
+        teaser_variants=(list(variants) if isinstance(variants,
+                                                      (list,
+                                                       tuple)) else variants),
+        source=osp.abspath(source) if source else None)
 
 
 def _check_seeds(where: str, value: Any) -> Optional[List[int]]:
@@ -377,14 +397,21 @@ def _seeded_row(row: StudyRow, seed: int, where: str) -> StudyRow:
         raise StudySpecError(f'{where}: cfg_options set {SEED_KEY!r} in a '
                              'seed sweep (`seeds` sets it for every run)')
     default_dir = osp.join(osp.dirname(row.work_dir), row.name)
-    work_dir = (osp.join(osp.dirname(row.work_dir), f'{row.name}_seed{seed}')
-                if row.work_dir == default_dir
-                else osp.join(row.work_dir, f'seed{seed}'))
-    return StudyRow(backbone=row.backbone, variant=row.variant,
-                    config=row.config, baseline=row.baseline,
-                    cfg_options={**row.cfg_options, SEED_KEY: seed},
-                    name=f'{row.name}_seed{seed}', work_dir=work_dir,
-                    seed=seed, where=where)
+    work_dir = (
+        osp.join(osp.dirname(row.work_dir), f'{row.name}_seed{seed}') if
+        row.work_dir == default_dir else osp.join(row.work_dir, f'seed{seed}'))
+    return StudyRow(
+        backbone=row.backbone,
+        variant=row.variant,
+        config=row.config,
+        baseline=row.baseline,
+        cfg_options={
+            **row.cfg_options, SEED_KEY: seed
+        },
+        name=f'{row.name}_seed{seed}',
+        work_dir=work_dir,
+        seed=seed,
+        where=where)
 
 
 def check_baselines(rows: Sequence[Any], where: str) -> None:
@@ -400,10 +427,12 @@ def check_baselines(rows: Sequence[Any], where: str) -> None:
     """
     backbones = list(dict.fromkeys((r.backbone, r.seed) for r in rows))
     for backbone, seed in backbones:
-        base = [r.variant for r in rows
-                if (r.backbone, r.seed) == (backbone, seed) and r.baseline]
-        what = (f'backbone {backbone!r}' if seed is None
-                else f'backbone {backbone!r} (seed {seed})')
+        base = [
+            r.variant for r in rows
+            if (r.backbone, r.seed) == (backbone, seed) and r.baseline
+        ]
+        what = (f'backbone {backbone!r}'
+                if seed is None else f'backbone {backbone!r} (seed {seed})')
         if not base:
             raise StudySpecError(
                 f'{where}: {what} has no baseline row (set '
@@ -414,7 +443,8 @@ def check_baselines(rows: Sequence[Any], where: str) -> None:
                                  'one is allowed')
 
 
-def load_study(path: str, work_root: Optional[str] = None,
+def load_study(path: str,
+               work_root: Optional[str] = None,
                out_dir: Optional[str] = None) -> StudySpec:
     """Read and validate a study file (a Python config with ``study``).
 
@@ -446,8 +476,8 @@ def load_study(path: str, work_root: Optional[str] = None,
     if 'study' not in cfg:
         raise StudySpecError(f'study file {path}: no top-level `study = '
                              'dict(name=..., rows=[...])`')
-    return parse_study(cfg.study, source=path, work_root=work_root,
-                       out_dir=out_dir)
+    return parse_study(
+        cfg.study, source=path, work_root=work_root, out_dir=out_dir)
 
 
 # --------------------------------------------------------------------------- #
@@ -496,7 +526,8 @@ def config_fingerprint(cfg: Union[Config, Mapping]) -> str:
     return hashlib.sha256(text.encode('utf-8')).hexdigest()
 
 
-def plan_row(spec: StudySpec, row: StudyRow,
+def plan_row(spec: StudySpec,
+             row: StudyRow,
              extra_options: Optional[Mapping] = None) -> RowPlan:
     """Merge a row's config with the study, row and extra options.
 
@@ -530,11 +561,16 @@ def plan_row(spec: StudySpec, row: StudyRow,
     except Exception as e:
         raise StudySpecError(f'{where}: cannot apply cfg_options {options}: '
                              f'{e}') from e
-    missing = [k for k in ('val_dataloader', 'val_cfg', 'val_evaluator')
-               if not cfg.get(k)]
+    missing = [
+        k for k in ('val_dataloader', 'val_cfg', 'val_evaluator')
+        if not cfg.get(k)
+    ]
     if missing:
         raise StudySpecError(f'{where}: the config has no {missing}; a study '
                              'row needs a validation to take IoU/mIoU from')
-    return RowPlan(row=row, cfg=cfg, options=options,
-                   fingerprint=config_fingerprint(cfg),
-                   final_step=expected_final_step(cfg))
+    return RowPlan(
+        row=row,
+        cfg=cfg,
+        options=options,
+        fingerprint=config_fingerprint(cfg),
+        final_step=expected_final_step(cfg))

@@ -87,12 +87,14 @@ from mmengine.runner.checkpoint import CheckpointLoader
 
 from ..fileio import atomic_write_bytes
 
-__all__ = ['CheckpointLoadError', 'WEIGHTS_ONLY_ENV', 'WEIGHTS_ONLY_PREFIX',
-           'set_weights_only', 'get_weights_only', 'load_from_local',
-           'load_from_weights_only', 'load_external_weights',
-           'load_torch_file', 'load_url_weights_only', 'AtomicLocalBackend',
-           'register_checkpoint_loaders', 'register_atomic_local_backend',
-           'apply_checkpoint_cfg']
+__all__ = [
+    'CheckpointLoadError', 'WEIGHTS_ONLY_ENV', 'WEIGHTS_ONLY_PREFIX',
+    'set_weights_only', 'get_weights_only', 'load_from_local',
+    'load_from_weights_only', 'load_external_weights', 'load_torch_file',
+    'load_url_weights_only', 'AtomicLocalBackend',
+    'register_checkpoint_loaders', 'register_atomic_local_backend',
+    'apply_checkpoint_cfg'
+]
 
 #: Environment variable selecting ``weights_only=True`` for local files.
 WEIGHTS_ONLY_ENV = 'SSCP_CKPT_WEIGHTS_ONLY'
@@ -144,12 +146,15 @@ def _numpy_safe_globals() -> list:
     """numpy objects that ``weights_only`` unpickling may rebuild (arrays,
     dtypes and scalars in checkpoint metadata); nothing that runs code."""
     core = getattr(np, '_core', None) or np.core
-    items = [core.multiarray._reconstruct, core.multiarray.scalar,
-             np.ndarray, np.dtype]
+    items = [
+        core.multiarray._reconstruct, core.multiarray.scalar, np.ndarray,
+        np.dtype
+    ]
     dtypes = getattr(np, 'dtypes', None)
     if dtypes is not None:
-        items += [getattr(dtypes, n) for n in dir(dtypes)
-                  if n.endswith('DType')]
+        items += [
+            getattr(dtypes, n) for n in dir(dtypes) if n.endswith('DType')
+        ]
     return items
 
 
@@ -180,7 +185,8 @@ def _hint_unsafe(filename: str, err: Exception) -> str:
         f'{WEIGHTS_ONLY_PREFIX} prefix).')
 
 
-def load_torch_file(filename: str, map_location: Any = None,
+def load_torch_file(filename: str,
+                    map_location: Any = None,
                     weights_only: Optional[bool] = None) -> Any:
     """``torch.load`` a local file with an explicit ``weights_only`` and
     clear errors.
@@ -206,10 +212,10 @@ def load_torch_file(filename: str, map_location: Any = None,
     try:
         if weights_only:
             with torch.serialization.safe_globals(_numpy_safe_globals()):
-                return torch.load(filename, map_location=map_location,
-                                  weights_only=True)
-        return torch.load(filename, map_location=map_location,
-                          weights_only=False)
+                return torch.load(
+                    filename, map_location=map_location, weights_only=True)
+        return torch.load(
+            filename, map_location=map_location, weights_only=False)
     except pickle.UnpicklingError as e:
         if weights_only and 'Weights only load failed' in str(e):
             raise CheckpointLoadError(_hint_unsafe(filename, e)) from e
@@ -257,10 +263,11 @@ def load_from_weights_only(filename: str, map_location: Any = None) -> Any:
     return load_torch_file(path, map_location, weights_only=True)
 
 
-def load_external_weights(path: str, map_location: Any = 'cpu',
-                          key: Optional[str] = 'auto',
-                          strip_prefix: Optional[str] = None
-                          ) -> Dict[str, torch.Tensor]:
+def load_external_weights(
+        path: str,
+        map_location: Any = 'cpu',
+        key: Optional[str] = 'auto',
+        strip_prefix: Optional[str] = None) -> Dict[str, torch.Tensor]:
     """Load third-party weights safely (``weights_only=True``).
 
     Args:
@@ -304,8 +311,10 @@ def load_external_weights(path: str, map_location: Any = 'cpu',
     return out
 
 
-def load_url_weights_only(url: str, model_dir: Optional[str] = None,
-                          map_location: Any = None, progress: bool = True,
+def load_url_weights_only(url: str,
+                          model_dir: Optional[str] = None,
+                          map_location: Any = None,
+                          progress: bool = True,
                           check_hash: bool = False,
                           file_name: Optional[str] = None,
                           weights_only: bool = True) -> Any:
@@ -337,8 +346,12 @@ def load_url_weights_only(url: str, model_dir: Optional[str] = None,
     try:
         with torch.serialization.safe_globals(_numpy_safe_globals()):
             return torch.hub.load_state_dict_from_url(
-                url, model_dir=model_dir, map_location=map_location,
-                progress=progress, check_hash=check_hash, file_name=file_name,
+                url,
+                model_dir=model_dir,
+                map_location=map_location,
+                progress=progress,
+                check_hash=check_hash,
+                file_name=file_name,
                 weights_only=True)
     except pickle.UnpicklingError as e:
         if 'Weights only load failed' in str(e):
@@ -371,11 +384,12 @@ def register_checkpoint_loaders() -> None:
     ``open-mmlab://``, ``mmcls://``) now load through
     :func:`load_url_weights_only`.
     """
-    CheckpointLoader.register_scheme(prefixes='', loader=load_from_local,
-                                     force=True)
-    CheckpointLoader.register_scheme(prefixes=WEIGHTS_ONLY_PREFIX,
-                                     loader=load_from_weights_only,
-                                     force=True)
+    CheckpointLoader.register_scheme(
+        prefixes='', loader=load_from_local, force=True)
+    CheckpointLoader.register_scheme(
+        prefixes=WEIGHTS_ONLY_PREFIX,
+        loader=load_from_weights_only,
+        force=True)
     # mmengine's http/zoo loaders look this module attribute up at call time
     mmengine_checkpoint.load_url = load_url_weights_only
 
@@ -405,7 +419,9 @@ class AtomicLocalBackend(LocalBackend):
         """
         atomic_write_bytes(os.fspath(filepath), obj)
 
-    def put_text(self, obj: str, filepath: Union[str, os.PathLike],
+    def put_text(self,
+                 obj: str,
+                 filepath: Union[str, os.PathLike],
                  encoding: str = 'utf-8') -> None:
         """Write text to ``filepath`` atomically (parents are created).
 
@@ -442,8 +458,8 @@ def apply_checkpoint_cfg(cfg: Union[dict, Any]) -> Optional[bool]:
         raise TypeError('config key `checkpoint_weights_only` must be True, '
                         f'False or None, got {value!r}')
     set_weights_only(value)
-    print_log(f'checkpoint loading: weights_only={value} (config)',
-              logger='current')
+    print_log(
+        f'checkpoint loading: weights_only={value} (config)', logger='current')
     return value
 
 

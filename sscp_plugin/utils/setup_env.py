@@ -27,10 +27,11 @@ from mmengine.registry import init_default_scope
 
 from ..registry import SCOPE
 
-__all__ = ['register_all_modules', 'registry_hint', 'REGISTRY_HINT',
-           'UnregisteredTypeError',
-           'prepare_demo_data', 'setup_cpu_distributed',
-           'add_epoch_seed_hook']
+__all__ = [
+    'register_all_modules', 'registry_hint', 'REGISTRY_HINT',
+    'UnregisteredTypeError', 'prepare_demo_data', 'setup_cpu_distributed',
+    'add_epoch_seed_hook'
+]
 
 #: Sub-packages whose import registers modules.
 SUBPACKAGES = ('datasets', 'datasets.transforms', 'evaluation', 'engine',
@@ -148,8 +149,10 @@ def prepare_demo_data(cfg: Any) -> Optional[str]:
                           'sscp_plugin.datasets.demo.ensure_demo_data cannot '
                           f'be imported ({e})') from e
     root = kwargs.pop('root', 'data/sscp_demo')
-    print_log(f'demo data: ensuring {osp.abspath(root)} (demo_data={spec})',
-              logger='current', level=logging.INFO)
+    print_log(
+        f'demo data: ensuring {osp.abspath(root)} (demo_data={spec})',
+        logger='current',
+        level=logging.INFO)
     # Several processes of one machine (torchrun) take turns: the first
     # generates, the others then find the tree up to date.
     with _file_lock(osp.abspath(root).rstrip(os.sep) + '.lock'):
@@ -177,8 +180,9 @@ def _slurm_to_torch_env() -> None:
     variables, the way mmengine's ``_init_dist_slurm`` does (``MASTER_ADDR``
     and ``MASTER_PORT`` from the environment win; the address defaults to
     the first host of ``SLURM_NODELIST``, the port to 29500)."""
-    missing = [k for k in ('SLURM_PROCID', 'SLURM_NTASKS')
-               if k not in os.environ]
+    missing = [
+        k for k in ('SLURM_PROCID', 'SLURM_NTASKS') if k not in os.environ
+    ]
     if missing:
         raise RuntimeError(f'--launcher slurm needs the SLURM task '
                            f'environment; {missing} are not set (start the '
@@ -196,7 +200,8 @@ def _slurm_to_torch_env() -> None:
         import subprocess
         try:
             addr = subprocess.run(['scontrol', 'show', 'hostname', nodes],
-                                  capture_output=True, text=True,
+                                  capture_output=True,
+                                  text=True,
                                   timeout=60).stdout.split('\n')[0].strip()
         except (OSError, subprocess.SubprocessError):
             addr = ''
@@ -237,21 +242,26 @@ def setup_cpu_distributed(cfg: Any) -> bool:
     if not dist.is_initialized():
         if launcher == 'slurm':
             _slurm_to_torch_env()
-        missing = [k for k in ('RANK', 'WORLD_SIZE', 'MASTER_ADDR',
-                               'MASTER_PORT') if k not in os.environ]
+        missing = [
+            k for k in ('RANK', 'WORLD_SIZE', 'MASTER_ADDR', 'MASTER_PORT')
+            if k not in os.environ
+        ]
         if missing:
             raise RuntimeError(f'--launcher pytorch needs the torchrun '
                                f'environment; {missing} are not set (start '
                                'with tools/dist_train.sh or torchrun)')
         dist.init_process_group(backend='gloo')
-    wrapper = dict(cfg.get('model_wrapper_cfg', None) or dict(
-        type='MMDistributedDataParallel', broadcast_buffers=False,
-        find_unused_parameters=cfg.get('find_unused_parameters', False)))
+    wrapper = dict(
+        cfg.get('model_wrapper_cfg', None) or dict(
+            type='MMDistributedDataParallel',
+            broadcast_buffers=False,
+            find_unused_parameters=cfg.get('find_unused_parameters', False)))
     wrapper['device_ids'] = None
     cfg.model_wrapper_cfg = wrapper
-    print_log(f'no CUDA: distributed run on CPU with gloo (rank '
-              f'{dist.get_rank()}/{dist.get_world_size()})',
-              logger='current')
+    print_log(
+        f'no CUDA: distributed run on CPU with gloo (rank '
+        f'{dist.get_rank()}/{dist.get_world_size()})',
+        logger='current')
     return True
 
 
@@ -283,8 +293,9 @@ def add_epoch_seed_hook(cfg: Any) -> bool:
     hooks = list(cfg.get('custom_hooks', None) or [])
     for hook in hooks:
         kind = hook.get('type') if hasattr(hook, 'get') else hook
-        name = kind if isinstance(kind, str) else getattr(kind, '__name__',
-                                                         type(kind).__name__)
+        name = kind if isinstance(kind, str) else getattr(
+            kind, '__name__',
+            type(kind).__name__)
         if name.split('.')[-1] == 'EpochSeedHook':
             return False
     hooks.append(dict(type='EpochSeedHook'))

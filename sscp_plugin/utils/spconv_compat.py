@@ -51,10 +51,12 @@ from typing import Any, Callable, Dict, Optional, Sequence
 
 import torch
 
-__all__ = ['apply_spconv_cpu_fix', 'is_spconv_cpu_fix_applied',
-           'cpu_safe_get_current_stream', 'make_sparse_tensor',
-           'single_thread_on_cpu', 'SPCONV_STREAM_MODULES',
-           'SPCONV_THREAD_GUARDED_OPS']
+__all__ = [
+    'apply_spconv_cpu_fix', 'is_spconv_cpu_fix_applied',
+    'cpu_safe_get_current_stream', 'make_sparse_tensor',
+    'single_thread_on_cpu', 'SPCONV_STREAM_MODULES',
+    'SPCONV_THREAD_GUARDED_OPS'
+]
 
 #: spconv modules that import ``get_current_stream`` by name (spconv 2.3.x).
 #: Every one of them gets the patched function; modules that do not exist in
@@ -179,8 +181,9 @@ def is_spconv_cpu_fix_applied() -> bool:
     if ops is None or getattr(ops, 'get_current_stream', None) \
             is not cpu_safe_get_current_stream:
         return False
-    return all(getattr(getattr(ops, name, None), _PATCH_MARK, False)
-               for name in SPCONV_THREAD_GUARDED_OPS if hasattr(ops, name))
+    return all(
+        getattr(getattr(ops, name, None), _PATCH_MARK, False)
+        for name in SPCONV_THREAD_GUARDED_OPS if hasattr(ops, name))
 
 
 def apply_spconv_cpu_fix() -> bool:
@@ -240,9 +243,12 @@ def apply_spconv_cpu_fix() -> bool:
         return is_spconv_cpu_fix_applied()
 
 
-def make_sparse_tensor(features: torch.Tensor, indices: torch.Tensor,
-                       spatial_shape: Sequence[int], batch_size: int,
-                       name: str = 'sparse tensor', check_bounds: bool = True):
+def make_sparse_tensor(features: torch.Tensor,
+                       indices: torch.Tensor,
+                       spatial_shape: Sequence[int],
+                       batch_size: int,
+                       name: str = 'sparse tensor',
+                       check_bounds: bool = True):
     """Build a ``spconv.pytorch.SparseConvTensor`` safely.
 
     Always passes ``indices.int().contiguous()`` (non-contiguous indices give
@@ -307,11 +313,12 @@ def make_sparse_tensor(features: torch.Tensor, indices: torch.Tensor,
     if check_bounds and indices.shape[0] > 0:
         lo = indices.amin(dim=0)
         hi = indices.amax(dim=0)
-        limits = torch.tensor([int(batch_size)] + spatial_shape,
-                              device=indices.device)
+        limits = torch.tensor(
+            [int(batch_size)] + spatial_shape, device=indices.device)
         if bool((lo < 0).any()) or bool((hi >= limits.to(hi.dtype)).any()):
             raise ValueError(
                 f'{name}: indices out of range: per-column min {lo.tolist()}, '
                 f'max {hi.tolist()}, allowed [0, {limits.tolist()})')
-    return spconv.SparseConvTensor(features, indices.int().contiguous(),
-                                   spatial_shape, int(batch_size))
+    return spconv.SparseConvTensor(features,
+                                   indices.int().contiguous(), spatial_shape,
+                                   int(batch_size))

@@ -22,11 +22,12 @@ from .visualizer import (BACKENDS, PANEL_NAMES, SSCLocalVisualizer,
                          build_panels, render_panels, render_ssc,
                          resolve_backend, sample_to_arrays)
 
-__all__ = ['EMPTY_COLOR', 'OCCUPIED_COLOR', 'UNKNOWN_COLOR',
-           'infer_prior_states', 'label_colors', 'prior_colors',
-           'prior_state_lut', 'compose_panels', 'composite_size', 'save_png',
-           'export_panels_ply', 'write_ply', 'open3d_status',
-           'reset_open3d_status', 'Panel', 'labels_panel', 'legend_entries',
-           'prior_panel', 'scan_panel', 'BACKENDS', 'PANEL_NAMES',
-           'SSCLocalVisualizer', 'build_panels', 'render_panels',
-           'render_ssc', 'resolve_backend', 'sample_to_arrays']
+__all__ = [
+    'EMPTY_COLOR', 'OCCUPIED_COLOR', 'UNKNOWN_COLOR', 'infer_prior_states',
+    'label_colors', 'prior_colors', 'prior_state_lut', 'compose_panels',
+    'composite_size', 'save_png', 'export_panels_ply', 'write_ply',
+    'open3d_status', 'reset_open3d_status', 'Panel', 'labels_panel',
+    'legend_entries', 'prior_panel', 'scan_panel', 'BACKENDS', 'PANEL_NAMES',
+    'SSCLocalVisualizer', 'build_panels', 'render_panels', 'render_ssc',
+    'resolve_backend', 'sample_to_arrays'
+]

@@ -29,10 +29,12 @@ import numpy as np
 from ..core.label_map import IGNORE_INDEX, SEMANTIC_KITTI
 from ..core.prior_states import PriorStates
 
-__all__ = ['EMPTY_COLOR', 'UNKNOWN_COLOR', 'OCCUPIED_COLOR', 'IGNORE_COLOR',
-           'BACKGROUND_COLOR', 'label_colors', 'prior_state_lut',
-           'prior_colors', 'prior_state_names', 'height_colors', 'shade',
-           'infer_prior_states', 'as_palette']
+__all__ = [
+    'EMPTY_COLOR', 'UNKNOWN_COLOR', 'OCCUPIED_COLOR', 'IGNORE_COLOR',
+    'BACKGROUND_COLOR', 'label_colors', 'prior_state_lut', 'prior_colors',
+    'prior_state_names', 'height_colors', 'shade', 'infer_prior_states',
+    'as_palette'
+]
 
 RGB = Tuple[int, int, int]
 
@@ -65,8 +67,8 @@ def as_palette(palette: Optional[Sequence] = None) -> np.ndarray:
     return arr.astype(np.uint8)
 
 
-def label_colors(labels: np.ndarray, palette: Optional[Sequence] = None
-                 ) -> np.ndarray:
+def label_colors(labels: np.ndarray,
+                 palette: Optional[Sequence] = None) -> np.ndarray:
     """RGB colour of every train id.
 
     Args:
@@ -85,8 +87,8 @@ def label_colors(labels: np.ndarray, palette: Optional[Sequence] = None
     lut = np.zeros((256, 3), dtype=np.uint8)
     lut[:len(pal)] = pal
     lut[IGNORE_INDEX] = IGNORE_COLOR
-    bad = (labels < 0) | (labels > 255) | (
-        (labels >= len(pal)) & (labels != IGNORE_INDEX))
+    bad = (labels < 0) | (labels > 255) | ((labels >= len(pal)) &
+                                           (labels != IGNORE_INDEX))
     if bad.any():
         raise ValueError(f'label ids {np.unique(labels[bad])[:10].tolist()} '
                          f'are outside 0..{len(pal) - 1} (and not the '
@@ -121,7 +123,8 @@ def prior_state_lut(states: PriorStates,
     return lut
 
 
-def prior_colors(prior: np.ndarray, states: PriorStates,
+def prior_colors(prior: np.ndarray,
+                 states: PriorStates,
                  palette: Optional[Sequence] = None) -> np.ndarray:
     """RGB colour of every prior voxel (``prior`` holds state ids).
 
@@ -136,9 +139,9 @@ def prior_colors(prior: np.ndarray, states: PriorStates,
     return prior_state_lut(states, palette)[prior.astype(np.int64)]
 
 
-def prior_state_names(states: PriorStates,
-                      class_names: Optional[Sequence[str]] = None
-                      ) -> List[str]:
+def prior_state_names(
+        states: PriorStates,
+        class_names: Optional[Sequence[str]] = None) -> List[str]:
     """Name of every state; ``class_names`` are the C+1 train-id names
     (index 0 = empty) or the C class names."""
     if class_names is not None and states.semantic:
@@ -149,7 +152,8 @@ def prior_state_names(states: PriorStates,
     return states.names()
 
 
-def infer_prior_states(num_states: Optional[int], num_classes: int = 19,
+def infer_prior_states(num_states: Optional[int],
+                       num_classes: int = 19,
                        prior: Optional[np.ndarray] = None) -> PriorStates:
     """The prior layout from a sample's ``num_states`` metainfo.
 
@@ -180,7 +184,9 @@ def infer_prior_states(num_states: Optional[int], num_classes: int = 19,
                      f'{num_classes} classes ({num_classes + 2}, 3 or 2)')
 
 
-def height_colors(z: np.ndarray, z_min: float, z_max: float,
+def height_colors(z: np.ndarray,
+                  z_min: float,
+                  z_max: float,
                   cmap: str = 'viridis') -> np.ndarray:
     """uint8 RGB of heights ``z`` through a matplotlib colour map.
 

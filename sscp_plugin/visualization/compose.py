@@ -28,7 +28,8 @@ LEGEND_ROW_PX = 22
 LEGEND_PAD_PX = 10
 
 
-def _legend_layout(n_entries: int, width: int,
+def _legend_layout(n_entries: int,
+                   width: int,
                    entry_px: int = 150) -> Tuple[int, int]:
     """``(ncol, nrows)`` of a legend with ``n_entries`` in ``width`` px."""
     if n_entries == 0:
@@ -37,8 +38,10 @@ def _legend_layout(n_entries: int, width: int,
     return ncol, int(math.ceil(n_entries / ncol))
 
 
-def composite_size(n_panels: int, panel_size: Sequence[int],
-                   n_legend: int = 0, ncols: Optional[int] = None,
+def composite_size(n_panels: int,
+                   panel_size: Sequence[int],
+                   n_legend: int = 0,
+                   ncols: Optional[int] = None,
                    header: bool = False) -> Tuple[int, int]:
     """``(width, height)`` in pixels of :func:`compose_panels`' result."""
     pw, ph = (int(s) for s in panel_size)
@@ -46,12 +49,14 @@ def composite_size(n_panels: int, panel_size: Sequence[int],
     nrows = int(math.ceil(max(1, n_panels) / ncols))
     width = ncols * pw
     _, lrows = _legend_layout(n_legend, width)
-    height = (nrows * (ph + TITLE_PX) + (HEADER_PX if header else 0)
-              + (lrows * LEGEND_ROW_PX + 2 * LEGEND_PAD_PX if lrows else 0))
+    height = (
+        nrows * (ph + TITLE_PX) + (HEADER_PX if header else 0) +
+        (lrows * LEGEND_ROW_PX + 2 * LEGEND_PAD_PX if lrows else 0))
     return width, height
 
 
-def compose_panels(images: Sequence[np.ndarray], titles: Sequence[str],
+def compose_panels(images: Sequence[np.ndarray],
+                   titles: Sequence[str],
                    legend: Sequence[Tuple[str, Tuple[int, int, int]]] = (),
                    ncols: Optional[int] = None,
                    header: Optional[str] = None,
@@ -87,24 +92,34 @@ def compose_panels(images: Sequence[np.ndarray], titles: Sequence[str],
                              f'got {im.shape}')
     n = len(images)
     ncols = int(ncols or n)
-    width, height = composite_size(n, (pw, ph), len(legend), ncols,
-                                   header is not None)
-    fig = Figure(figsize=(width / dpi, height / dpi), dpi=dpi,
-                 facecolor='white')
+    width, height = composite_size(n, (pw, ph), len(legend), ncols, header
+                                   is not None)
+    fig = Figure(
+        figsize=(width / dpi, height / dpi), dpi=dpi, facecolor='white')
     canvas = FigureCanvasAgg(fig)
     top = height
     if header is not None:
-        fig.text(0.5, (top - HEADER_PX / 2) / height, header, ha='center',
-                 va='center', fontsize=12, weight='bold')
+        fig.text(
+            0.5, (top - HEADER_PX / 2) / height,
+            header,
+            ha='center',
+            va='center',
+            fontsize=12,
+            weight='bold')
         top -= HEADER_PX
     for i, (im, title) in enumerate(zip(images, titles)):
         r, c = divmod(i, ncols)
         y_title = top - r * (ph + TITLE_PX)
-        fig.text((c + 0.5) * pw / width, (y_title - TITLE_PX / 2) / height,
-                 title, ha='center', va='center', fontsize=11)
-        ax = fig.add_axes([c * pw / width,
-                           (y_title - TITLE_PX - ph) / height,
-                           pw / width, ph / height])
+        fig.text(
+            (c + 0.5) * pw / width, (y_title - TITLE_PX / 2) / height,
+            title,
+            ha='center',
+            va='center',
+            fontsize=11)
+        ax = fig.add_axes([
+            c * pw / width, (y_title - TITLE_PX - ph) / height, pw / width,
+            ph / height
+        ])
         ax.imshow(im, interpolation='nearest', aspect='auto')
         ax.set_axis_off()
     if legend:
@@ -112,12 +127,23 @@ def compose_panels(images: Sequence[np.ndarray], titles: Sequence[str],
         lh = lrows * LEGEND_ROW_PX + 2 * LEGEND_PAD_PX
         ax = fig.add_axes([0, 0, 1, lh / height])
         ax.set_axis_off()
-        handles = [Patch(facecolor=np.asarray(rgb) / 255.0,
-                         edgecolor='black', linewidth=0.5, label=name)
-                   for name, rgb in legend]
-        ax.legend(handles=handles, loc='center', ncol=ncol, frameon=False,
-                  fontsize=9, handlelength=1.4, columnspacing=1.2,
-                  labelspacing=0.35, borderaxespad=0.0)
+        handles = [
+            Patch(
+                facecolor=np.asarray(rgb) / 255.0,
+                edgecolor='black',
+                linewidth=0.5,
+                label=name) for name, rgb in legend
+        ]
+        ax.legend(
+            handles=handles,
+            loc='center',
+            ncol=ncol,
+            frameon=False,
+            fontsize=9,
+            handlelength=1.4,
+            columnspacing=1.2,
+            labelspacing=0.35,
+            borderaxespad=0.0)
     canvas.draw()
     rgba = np.asarray(canvas.buffer_rgba())
     return np.ascontiguousarray(rgba[..., :3])

@@ -42,8 +42,12 @@ _FACES: Dict[Tuple[int, int, int], Tuple[Tuple[int, int, int], ...]] = {
 }
 #: Brightness factor of each face direction (baked into vertex colours).
 FACE_SHADE: Dict[Tuple[int, int, int], float] = {
-    (0, 0, 1): 1.0, (-1, 0, 0): 0.82, (1, 0, 0): 0.62,
-    (0, 1, 0): 0.72, (0, -1, 0): 0.72, (0, 0, -1): 0.5,
+    (0, 0, 1): 1.0,
+    (-1, 0, 0): 0.82,
+    (1, 0, 0): 0.62,
+    (0, 1, 0): 0.72,
+    (0, -1, 0): 0.72,
+    (0, 0, -1): 0.5,
 }
 
 
@@ -53,17 +57,19 @@ def _corner_to_metric(corners: np.ndarray, grid: VoxelGrid) -> np.ndarray:
     return np.asarray(grid.min_bound) + c * grid.voxel_size
 
 
-def voxel_centers(mask: np.ndarray, grid: VoxelGrid
-                  ) -> Tuple[np.ndarray, np.ndarray]:
+def voxel_centers(mask: np.ndarray,
+                  grid: VoxelGrid) -> Tuple[np.ndarray, np.ndarray]:
     """``(idx, xyz)``: indices and metric centres of the voxels in ``mask``."""
     idx = np.argwhere(np.asarray(mask, dtype=bool))
     return idx, grid.voxel_centers(idx)
 
 
-def voxel_surface_mesh(mask: np.ndarray, colors: np.ndarray,
-                       grid: VoxelGrid, cull_bottom: bool = True,
-                       shading: bool = True
-                       ) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+def voxel_surface_mesh(
+        mask: np.ndarray,
+        colors: np.ndarray,
+        grid: VoxelGrid,
+        cull_bottom: bool = True,
+        shading: bool = True) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Visible cube faces of the voxels in ``mask``.
 
     Args:
@@ -83,7 +89,8 @@ def voxel_surface_mesh(mask: np.ndarray, colors: np.ndarray,
         raise ValueError(f'mask must be a 3-D [x, y, z] grid, got shape '
                          f'{mask.shape}')
     colors = np.asarray(colors)
-    if colors.shape == mask.shape + (3,):
+    if colors.shape == mask.shape + (3, ):
+
         def voxel_rgb(idx):
             return colors[idx[:, 0], idx[:, 1], idx[:, 2]]
     else:
@@ -96,14 +103,16 @@ def voxel_surface_mesh(mask: np.ndarray, colors: np.ndarray,
 
         def voxel_rgb(idx):
             return colors[lookup[idx[:, 0], idx[:, 1], idx[:, 2]]]
+
     padded = np.pad(mask, 1, constant_values=False)
     verts, tris, cols = [], [], []
     offset = 0
     for direction, corners in _FACES.items():
         if cull_bottom and direction == (0, 0, -1):
             continue
-        neighbour = padded[tuple(slice(1 + d, padded.shape[a] - 1 + d)
-                                 for a, d in enumerate(direction))]
+        neighbour = padded[tuple(
+            slice(1 + d, padded.shape[a] - 1 + d)
+            for a, d in enumerate(direction))]
         idx = np.argwhere(mask & ~neighbour)
         if not len(idx):
             continue
@@ -111,16 +120,18 @@ def voxel_surface_mesh(mask: np.ndarray, colors: np.ndarray,
         quad = idx[:, None, :] + np.asarray(corners)[None]  # (F, 4, 3)
         verts.append(_corner_to_metric(quad, grid).reshape(-1, 3))
         base = offset + 4 * np.arange(f, dtype=np.int64)[:, None]
-        tris.append(np.concatenate([base + [0, 1, 2], base + [0, 2, 3]],
-                                   axis=1).reshape(-1, 3))
+        tris.append(
+            np.concatenate([base + [0, 1, 2], base + [0, 2, 3]],
+                           axis=1).reshape(-1, 3))
         rgb = voxel_rgb(idx).astype(np.float32)
         if shading:
             rgb = rgb * FACE_SHADE[direction]
-        cols.append(np.repeat(np.clip(np.round(rgb), 0, 255).astype(
-            np.uint8), 4, axis=0))
+        cols.append(
+            np.repeat(
+                np.clip(np.round(rgb), 0, 255).astype(np.uint8), 4, axis=0))
         offset += 4 * f
     if not verts:
-        return (np.zeros((0, 3)), np.zeros((0, 3), np.int32),
-                np.zeros((0, 3), np.uint8))
+        return (np.zeros((0, 3)), np.zeros(
+            (0, 3), np.int32), np.zeros((0, 3), np.uint8))
     return (np.concatenate(verts), np.concatenate(tris).astype(np.int32),
             np.concatenate(cols))

@@ -39,7 +39,8 @@ __all__ = ['write_ply', 'panel_geometry', 'export_panels_ply', 'PLY_MODES']
 PLY_MODES = ('points', 'cubes')
 
 
-def write_ply(path: str, vertices: np.ndarray,
+def write_ply(path: str,
+              vertices: np.ndarray,
               colors: Optional[np.ndarray] = None,
               triangles: Optional[np.ndarray] = None) -> None:
     """Write a binary little-endian PLY atomically.
@@ -74,13 +75,15 @@ def write_ply(path: str, vertices: np.ndarray,
     if colors is not None:
         for a, name in enumerate(('red', 'green', 'blue')):
             vert[name] = colors[:, a]
-    header = ['ply', 'format binary_little_endian 1.0',
-              'comment written by sscp_plugin.visualization',
-              f'element vertex {n}', 'property float x', 'property float y',
-              'property float z']
+    header = [
+        'ply', 'format binary_little_endian 1.0',
+        'comment written by sscp_plugin.visualization', f'element vertex {n}',
+        'property float x', 'property float y', 'property float z'
+    ]
     if colors is not None:
-        header += ['property uchar red', 'property uchar green',
-                   'property uchar blue']
+        header += [
+            'property uchar red', 'property uchar green', 'property uchar blue'
+        ]
     body = [vert.tobytes()]
     if triangles is not None:
         triangles = np.asarray(triangles)
@@ -90,16 +93,18 @@ def write_ply(path: str, vertices: np.ndarray,
         if triangles.size and (triangles.min() < 0 or triangles.max() >= n):
             raise ValueError(f'{path}: triangle indices must lie in '
                              f'0..{n - 1}')
-        face = np.empty(len(triangles),
-                        dtype=[('n', 'u1'), ('v', '<i4', (3,))])
+        face = np.empty(
+            len(triangles), dtype=[('n', 'u1'), ('v', '<i4', (3, ))])
         face['n'] = 3
         face['v'] = triangles
-        header += [f'element face {len(triangles)}',
-                   'property list uchar int vertex_indices']
+        header += [
+            f'element face {len(triangles)}',
+            'property list uchar int vertex_indices'
+        ]
         body.append(face.tobytes())
     header.append('end_header')
-    atomic_write_bytes(path, ('\n'.join(header) + '\n').encode('ascii')
-                       + b''.join(body))
+    atomic_write_bytes(path, ('\n'.join(header) + '\n').encode('ascii') +
+                       b''.join(body))
 
 
 def panel_geometry(panel: Panel, mode: str = 'points'):
@@ -111,8 +116,12 @@ def panel_geometry(panel: Panel, mode: str = 'points'):
         return xyz, panel.point_colors(xyz), None
     solid = panel.solid_mask()
     if mode == 'cubes':
-        v, t, c = voxel_surface_mesh(solid, panel.grid_colors(), panel.grid,
-                                     cull_bottom=False, shading=False)
+        v, t, c = voxel_surface_mesh(
+            solid,
+            panel.grid_colors(),
+            panel.grid,
+            cull_bottom=False,
+            shading=False)
         return v, c, t
     dots = panel.dot_mask()
     drawn = solid if dots is None else (solid | dots)
@@ -120,7 +129,9 @@ def panel_geometry(panel: Panel, mode: str = 'points'):
     return panel.grid.voxel_centers(idx), panel.voxel_colors(idx), None
 
 
-def export_panels_ply(panels: Sequence[Panel], out_dir: str, stem: str,
+def export_panels_ply(panels: Sequence[Panel],
+                      out_dir: str,
+                      stem: str,
                       mode: str = 'points') -> List[str]:
     """Write ``out_dir/<stem>_<panel.name>.ply`` for every panel.
 

@@ -30,8 +30,10 @@ import numpy as np
 from .colors import EMPTY_COLOR, shade
 from .scene import Panel
 
-__all__ = ['bev_image', 'side_slice_image', 'render_panel_matplotlib',
-           'resize_nearest', 'top_index']
+__all__ = [
+    'bev_image', 'side_slice_image', 'render_panel_matplotlib',
+    'resize_nearest', 'top_index'
+]
 
 
 def top_index(mask: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
@@ -104,9 +106,12 @@ def resize_nearest(img: np.ndarray, height: int, width: int) -> np.ndarray:
     return img[rows.astype(np.int64)][:, cols.astype(np.int64)]
 
 
-def render_panel_matplotlib(panel: Panel, size: Sequence[int] = (480, 400),
-                            side_view: bool = True, gap: int = 6,
-                            background=(255, 255, 255)) -> np.ndarray:
+def render_panel_matplotlib(
+    panel: Panel,
+    size: Sequence[int] = (480, 400),
+    side_view: bool = True,
+    gap: int = 6,
+    background=(255, 255, 255)) -> np.ndarray:
     """The panel's BEV (and slice below it) centred on a ``size`` canvas.
 
     Args:
@@ -136,14 +141,14 @@ def render_panel_matplotlib(panel: Panel, size: Sequence[int] = (480, 400),
     total = bh + (gap + max(1, int(round(nz * s))) if side_view else 0)
     top = max(0, (height - total) // 2)
     left = max(0, (width - bw) // 2)
-    canvas[top:top + bh, left:left + bw] = resize_nearest(bev, bh, bw)[
-        :height - top, :width - left]
+    canvas[top:top + bh,
+           left:left + bw] = resize_nearest(bev, bh,
+                                            bw)[:height - top, :width - left]
     if slice_img is not None:
         sh, sw = max(1, int(round(nz * s))), max(1, int(round(nx * s)))
         y0 = top + bh + gap
         x0 = max(0, (width - sw) // 2)
         if y0 < height:
-            part = resize_nearest(slice_img, sh, sw)[:height - y0,
-                                                     :width - x0]
+            part = resize_nearest(slice_img, sh, sw)[:height - y0, :width - x0]
             canvas[y0:y0 + part.shape[0], x0:x0 + part.shape[1]] = part
     return canvas

@@ -46,8 +46,10 @@ import numpy as np
 from .geometry import voxel_surface_mesh
 from .scene import Panel
 
-__all__ = ['open3d_status', 'reset_open3d_status', 'render_panel_open3d',
-           'camera_for_grid', 'PROBE_TIMEOUT_ENV']
+__all__ = [
+    'open3d_status', 'reset_open3d_status', 'render_panel_open3d',
+    'camera_for_grid', 'PROBE_TIMEOUT_ENV'
+]
 
 #: Environment variable overriding the probe timeout (seconds).
 PROBE_TIMEOUT_ENV = 'SSCP_OPEN3D_PROBE_TIMEOUT'
@@ -90,8 +92,10 @@ def _probe(timeout: float) -> Tuple[bool, str]:
         return False, 'open3d is not installed (pip install open3d-cpu)'
     try:
         proc = subprocess.run([sys.executable, '-c', _PROBE],
-                              capture_output=True, text=True,
-                              timeout=timeout, env=dict(os.environ))
+                              capture_output=True,
+                              text=True,
+                              timeout=timeout,
+                              env=dict(os.environ))
     except subprocess.TimeoutExpired:
         return False, (f'the open3d offscreen-renderer probe hung for '
                        f'{timeout:.0f} s (no working EGL/Vulkan?)')
@@ -162,8 +166,8 @@ def camera_for_grid(grid) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
 def _t_points(xyz: np.ndarray, rgb: np.ndarray):
     """A tensor ``PointCloud`` (float32 positions, colours in 0..1)."""
     import open3d as o3d
-    pc = o3d.t.geometry.PointCloud(o3d.core.Tensor(
-        np.ascontiguousarray(xyz, dtype=np.float32)))
+    pc = o3d.t.geometry.PointCloud(
+        o3d.core.Tensor(np.ascontiguousarray(xyz, dtype=np.float32)))
     pc.point.colors = o3d.core.Tensor(
         np.ascontiguousarray(np.asarray(rgb) / 255.0, dtype=np.float32))
     return pc
@@ -203,10 +207,12 @@ def _renderer(width: int, height: int):
     return _RENDERERS[key]
 
 
-def render_panel_open3d(panel: Panel, size: Sequence[int] = (480, 400),
-                        point_size: float = 2.0, dot_size: float = 1.0,
-                        dot_stride: int = 3, fov: float = 55.0
-                        ) -> np.ndarray:
+def render_panel_open3d(panel: Panel,
+                        size: Sequence[int] = (480, 400),
+                        point_size: float = 2.0,
+                        dot_size: float = 1.0,
+                        dot_stride: int = 3,
+                        fov: float = 55.0) -> np.ndarray:
     """Render one panel in 3-D.
 
     Call :func:`open3d_status` first (this function assumes a working
@@ -259,9 +265,11 @@ def render_panel_open3d(panel: Panel, size: Sequence[int] = (480, 400),
             dots = dots & lattice[:, :, None]
         if dots is not None and dots.any():
             idx = np.argwhere(dots)
-            geometries.append(('empty', _t_points(
-                panel.grid.voxel_centers(idx), panel.voxel_colors(idx)),
-                material(dot_size)))
+            geometries.append(
+                ('empty',
+                 _t_points(
+                     panel.grid.voxel_centers(idx),
+                     panel.voxel_colors(idx)), material(dot_size)))
     for name, geometry, mat in geometries:
         scene.add_geometry(name, geometry, mat)
     center, eye, up = camera_for_grid(panel.grid)

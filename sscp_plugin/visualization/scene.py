@@ -34,14 +34,17 @@ from .colors import (BACKGROUND_COLOR, UNKNOWN_COLOR, as_palette,
                      height_colors, label_colors, prior_state_lut,
                      prior_state_names)
 
-__all__ = ['Panel', 'labels_panel', 'prior_panel', 'scan_panel',
-           'sample_grid', 'legend_entries', 'PANEL_KINDS']
+__all__ = [
+    'Panel', 'labels_panel', 'prior_panel', 'scan_panel', 'sample_grid',
+    'legend_entries', 'PANEL_KINDS'
+]
 
 PANEL_KINDS = ('labels', 'prior', 'points')
 LegendEntry = Tuple[str, Tuple[int, int, int]]
 
 
-def sample_grid(dims: Sequence[int], z_offset: int = 0,
+def sample_grid(dims: Sequence[int],
+                z_offset: int = 0,
                 base: VoxelGrid = SEMANTIC_KITTI_GRID) -> VoxelGrid:
     """``base`` with the sample's ``dims`` and ``z_offset``.
 
@@ -151,8 +154,8 @@ class Panel:
         vals = self.data[idx[:, 0], idx[:, 1], idx[:, 2]]
         if self.kind == 'labels':
             return label_colors(vals, self.palette)
-        return prior_state_lut(self.states, self.palette)[vals.astype(
-            np.int64)]
+        return prior_state_lut(self.states,
+                               self.palette)[vals.astype(np.int64)]
 
     def grid_colors(self) -> np.ndarray:
         """uint8 RGB ``[x, y, z, 3]`` of every voxel (not-drawn voxels get
@@ -163,15 +166,14 @@ class Panel:
             rgb[~self.solid_mask()] = self.canvas_color
             return rgb
         if self.kind == 'prior':
-            return prior_state_lut(self.states, self.palette)[
-                self.data.astype(np.int64)]
+            return prior_state_lut(self.states,
+                                   self.palette)[self.data.astype(np.int64)]
         raise ValueError('a points panel has no voxels')
 
     def points_in_grid(self) -> Tuple[np.ndarray, np.ndarray]:
         """``(xyz, voxel_idx)`` of the scan points inside the grid."""
         idx, keep = self.grid.points_to_voxels(self.data)
-        return (np.asarray(self.data[keep, :3], dtype=np.float64),
-                idx[keep])
+        return (np.asarray(self.data[keep, :3], dtype=np.float64), idx[keep])
 
     def point_colors(self, xyz: np.ndarray) -> np.ndarray:
         """Height colours (viridis over the grid's z range)."""
@@ -206,24 +208,39 @@ def _as_numpy(x) -> np.ndarray:
     return np.asarray(x)
 
 
-def labels_panel(labels, grid: VoxelGrid, title: str, name: str = 'labels',
+def labels_panel(labels,
+                 grid: VoxelGrid,
+                 title: str,
+                 name: str = 'labels',
                  palette: Optional[Sequence] = None,
                  class_names: Optional[Sequence[str]] = None) -> Panel:
     """Panel of a train-id grid (prediction or GT; 255 = ignore)."""
-    return Panel(title, 'labels', grid, _as_numpy(labels),
-                 palette=as_palette(palette),
-                 class_names=tuple(class_names or SEMANTIC_KITTI.class_names),
-                 name=name)
+    return Panel(
+        title,
+        'labels',
+        grid,
+        _as_numpy(labels),
+        palette=as_palette(palette),
+        class_names=tuple(class_names or SEMANTIC_KITTI.class_names),
+        name=name)
 
 
-def prior_panel(prior, states: PriorStates, grid: VoxelGrid,
-                title: str = 'prior', palette: Optional[Sequence] = None,
+def prior_panel(prior,
+                states: PriorStates,
+                grid: VoxelGrid,
+                title: str = 'prior',
+                palette: Optional[Sequence] = None,
                 class_names: Optional[Sequence[str]] = None) -> Panel:
     """Panel of an index-encoded prior grid (state ids)."""
-    return Panel(title, 'prior', grid, _as_numpy(prior), states=states,
-                 palette=as_palette(palette),
-                 class_names=tuple(class_names or SEMANTIC_KITTI.class_names),
-                 name='prior')
+    return Panel(
+        title,
+        'prior',
+        grid,
+        _as_numpy(prior),
+        states=states,
+        palette=as_palette(palette),
+        class_names=tuple(class_names or SEMANTIC_KITTI.class_names),
+        name='prior')
 
 
 def scan_panel(points, grid: VoxelGrid, title: str = 'scan') -> Panel:
@@ -240,8 +257,8 @@ def legend_entries(panels: Sequence[Panel]) -> List[LegendEntry]:
             seen.setdefault(name, rgb)
     order = {n: i for i, n in enumerate(panels[0].class_names)} \
         if panels else {}
-    classes = sorted(((n, c) for n, c in seen.items()
-                      if not n.startswith('prior:')),
-                     key=lambda e: order.get(e[0], len(order)))
+    classes = sorted(
+        ((n, c) for n, c in seen.items() if not n.startswith('prior:')),
+        key=lambda e: order.get(e[0], len(order)))
     states = [(n, c) for n, c in seen.items() if n.startswith('prior:')]
     return classes + states

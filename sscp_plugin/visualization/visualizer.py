@@ -44,9 +44,11 @@ from .render_matplotlib import render_panel_matplotlib
 from .scene import (Panel, labels_panel, legend_entries, prior_panel,
                     sample_grid, scan_panel)
 
-__all__ = ['BACKENDS', 'PANEL_NAMES', 'resolve_backend', 'build_panels',
-           'render_panels', 'render_ssc', 'sample_to_arrays',
-           'SSCLocalVisualizer', 'describe_prior']
+__all__ = [
+    'BACKENDS', 'PANEL_NAMES', 'resolve_backend', 'build_panels',
+    'render_panels', 'render_ssc', 'sample_to_arrays', 'SSCLocalVisualizer',
+    'describe_prior'
+]
 
 BACKENDS = ('auto', 'open3d', 'matplotlib')
 #: Panel keys, in picture order.
@@ -85,9 +87,11 @@ def resolve_backend(backend: str = 'auto',
                            "bird's-eye-view fallback.")
     if not _WARNED.get(reason):
         _WARNED[reason] = True
-        print_log(f'SSC visualisation: {reason}; falling back to the '
-                  "matplotlib bird's-eye view.", logger='current',
-                  level=logging.WARNING)
+        print_log(
+            f'SSC visualisation: {reason}; falling back to the '
+            "matplotlib bird's-eye view.",
+            logger='current',
+            level=logging.WARNING)
     return 'matplotlib'
 
 
@@ -108,8 +112,13 @@ def _np(x) -> Optional[np.ndarray]:
     return np.asarray(x)
 
 
-def build_panels(points=None, prior=None, pred=None, gt=None, *,
-                 grid: Optional[VoxelGrid] = None, z_offset: int = 0,
+def build_panels(points=None,
+                 prior=None,
+                 pred=None,
+                 gt=None,
+                 *,
+                 grid: Optional[VoxelGrid] = None,
+                 z_offset: int = 0,
                  num_states: Optional[int] = None,
                  label_map: LabelMap = SEMANTIC_KITTI,
                  palette: Optional[Sequence] = None,
@@ -146,11 +155,13 @@ def build_panels(points=None, prior=None, pred=None, gt=None, *,
         ValueError: grids of different shapes, or bad values (the message
             names the panel).
     """
-    palette = as_palette(palette if palette is not None
-                         else label_map.palette)
+    palette = as_palette(palette if palette is not None else label_map.palette)
     class_names = tuple(class_names or label_map.class_names)
-    grids = {k: _np(v) for k, v in (('prior', prior), ('pred', pred),
-                                    ('gt', gt)) if v is not None}
+    grids = {
+        k: _np(v)
+        for k, v in (('prior', prior), ('pred', pred), ('gt', gt))
+        if v is not None
+    }
     shapes = {k: tuple(v.shape) for k, v in grids.items()}
     if len(set(shapes.values())) > 1:
         raise ValueError(f'the grids of one picture must have one shape, got '
@@ -161,31 +172,35 @@ def build_panels(points=None, prior=None, pred=None, gt=None, *,
     titles = dict(titles or {})
     panels = []
     if points is not None:
-        panels.append(scan_panel(_np(points), grid,
-                                 titles.get('scan', 'scan (colour = height)')))
+        panels.append(
+            scan_panel(
+                _np(points), grid, titles.get('scan',
+                                              'scan (colour = height)')))
     if 'prior' in grids:
-        states = infer_prior_states(num_states, len(palette) - 1,
-                                    grids['prior'])
-        panels.append(prior_panel(
-            grids['prior'], states, grid,
-            titles.get('prior', f'prior ({describe_prior(states)})'),
-            palette, class_names))
+        states = infer_prior_states(num_states,
+                                    len(palette) - 1, grids['prior'])
+        panels.append(
+            prior_panel(
+                grids['prior'], states, grid,
+                titles.get('prior', f'prior ({describe_prior(states)})'),
+                palette, class_names))
     if 'pred' in grids:
         pred_grid, pred_title = grids['pred'], 'prediction'
         if hide_unscored and 'gt' in grids:
             pred_grid = np.where(grids['gt'] == IGNORE_INDEX, 0, pred_grid)
             pred_title = 'prediction (unscored voxels hidden)'
-        panels.append(labels_panel(pred_grid, grid,
-                                   titles.get('pred', pred_title), 'pred',
-                                   palette, class_names))
+        panels.append(
+            labels_panel(pred_grid, grid, titles.get('pred', pred_title),
+                         'pred', palette, class_names))
     if 'gt' in grids:
-        panels.append(labels_panel(grids['gt'], grid,
-                                   titles.get('gt', 'ground truth'), 'gt',
-                                   palette, class_names))
+        panels.append(
+            labels_panel(grids['gt'], grid, titles.get('gt', 'ground truth'),
+                         'gt', palette, class_names))
     return panels
 
 
-def render_panels(panels: Sequence[Panel], backend: str = 'auto',
+def render_panels(panels: Sequence[Panel],
+                  backend: str = 'auto',
                   panel_size: Sequence[int] = (480, 400),
                   side_view: bool = True) -> Tuple[List[np.ndarray], str]:
     """Render each panel; returns ``(images, backend_used)``."""
@@ -197,13 +212,21 @@ def render_panels(panels: Sequence[Panel], backend: str = 'auto',
             for p in panels], used
 
 
-def render_ssc(out_file: Optional[str] = None, points=None, prior=None,
-               pred=None, gt=None, *, backend: str = 'auto',
+def render_ssc(out_file: Optional[str] = None,
+               points=None,
+               prior=None,
+               pred=None,
+               gt=None,
+               *,
+               backend: str = 'auto',
                panel_size: Sequence[int] = (480, 400),
-               side_view: bool = True, ncols: Optional[int] = None,
+               side_view: bool = True,
+               ncols: Optional[int] = None,
                header: Optional[str] = None,
-               ply_dir: Optional[str] = None, ply_mode: str = 'points',
-               ply_stem: Optional[str] = None, **panel_kwargs) -> np.ndarray:
+               ply_dir: Optional[str] = None,
+               ply_mode: str = 'points',
+               ply_stem: Optional[str] = None,
+               **panel_kwargs) -> np.ndarray:
     """Render a frame's panels into one picture (and optional files).
 
     Args:
@@ -237,9 +260,9 @@ def render_ssc(out_file: Optional[str] = None, points=None, prior=None,
         raise ValueError('render_ssc: nothing to draw (no scan, prior, '
                          'prediction or GT given)')
     images, used = render_panels(panels, backend, panel_size, side_view)
-    view = ('3-D, seen from behind and above the sensor' if used == 'open3d'
-            else "bird's-eye view (forward = up)"
-            + (' + x-z slice through the sensor' if side_view else ''))
+    view = ('3-D, seen from behind and above the sensor'
+            if used == 'open3d' else "bird's-eye view (forward = up)" +
+            (' + x-z slice through the sensor' if side_view else ''))
     header = f'{header}  -  {view}' if header else view
     image = compose_panels(images, [p.title for p in panels],
                            legend_entries(panels), ncols, header)
@@ -258,8 +281,10 @@ def _meta(sample: Any) -> dict:
         return {}
     if hasattr(sample, 'metainfo'):
         return dict(sample.metainfo)
-    return {k: v for k, v in dict(sample).items()
-            if k not in ('gt_ssc', 'pred_ssc')}
+    return {
+        k: v
+        for k, v in dict(sample).items() if k not in ('gt_ssc', 'pred_ssc')
+    }
 
 
 def _field(sample: Any, key: str):
@@ -306,8 +331,8 @@ def sample_to_arrays(data_input: Optional[Mapping] = None,
     prior = _np(data_input.get('prior'))
     if prior is not None and prior.ndim == 4:  # one-hot (S, X, Y, Z)
         prior = prior.argmax(axis=0).astype(np.uint8)
-    gt, pred = _np(_field(data_sample, 'gt_ssc')), _np(
-        _field(data_sample, 'pred_ssc'))
+    gt, pred = _np(_field(data_sample,
+                          'gt_ssc')), _np(_field(data_sample, 'pred_ssc'))
     dims = next((a.shape for a in (prior, pred, gt) if a is not None),
                 SEMANTIC_KITTI_GRID.dims)
     z_offset = int(meta.get('z_offset') or 0)
@@ -315,19 +340,26 @@ def sample_to_arrays(data_input: Optional[Mapping] = None,
     path = meta.get('lidar_path')
     if points is None and read_points and path:
         if tuple(dims) == tuple(SEMANTIC_KITTI_GRID.dims) and osp.isfile(path):
-            points = _mirror_points(read_scan(path), meta,
-                                    sample_grid(dims, z_offset))
+            points = _mirror_points(
+                read_scan(path), meta, sample_grid(dims, z_offset))
         elif tuple(dims) != tuple(SEMANTIC_KITTI_GRID.dims):
-            print_log(f'SSC visualisation: {meta.get("token", path)}: the '
-                      f'grid is {tuple(dims)} (a crop?), so the scan of '
-                      f'{path} is not drawn', logger='current',
-                      level=logging.WARNING)
+            print_log(
+                f'SSC visualisation: {meta.get("token", path)}: the '
+                f'grid is {tuple(dims)} (a crop?), so the scan of '
+                f'{path} is not drawn',
+                logger='current',
+                level=logging.WARNING)
     token = meta.get('token')
     if token is None and meta.get('sequence') is not None:
         token = f'{meta["sequence"]}/{meta.get("frame_id")}'
-    return dict(points=points, prior=prior, pred=pred, gt=gt,
-                z_offset=z_offset, num_states=meta.get('num_states'),
-                token=token)
+    return dict(
+        points=points,
+        prior=prior,
+        pred=pred,
+        gt=gt,
+        z_offset=z_offset,
+        num_states=meta.get('num_states'),
+        token=token)
 
 
 @VISUALIZERS.register_module()
@@ -363,15 +395,19 @@ class SSCLocalVisualizer(Visualizer):
         120
     """
 
-    def __init__(self, name: str = 'visualizer', backend: str = 'auto',
+    def __init__(self,
+                 name: str = 'visualizer',
+                 backend: str = 'auto',
                  panel_size: Sequence[int] = (480, 400),
                  side_view: bool = True,
                  panels: Sequence[str] = PANEL_NAMES,
-                 ply_mode: str = 'points', hide_unscored: bool = True,
+                 ply_mode: str = 'points',
+                 hide_unscored: bool = True,
                  vis_backends: Optional[List[dict]] = None,
-                 save_dir: Optional[str] = None, **kwargs) -> None:
-        super().__init__(name=name, vis_backends=vis_backends,
-                         save_dir=save_dir, **kwargs)
+                 save_dir: Optional[str] = None,
+                 **kwargs) -> None:
+        super().__init__(
+            name=name, vis_backends=vis_backends, save_dir=save_dir, **kwargs)
         if backend not in BACKENDS:
             raise ValueError(f'backend must be one of {BACKENDS}, got '
                              f'{backend!r}')
@@ -398,8 +434,11 @@ class SSCLocalVisualizer(Visualizer):
             out['class_names'] = tuple(meta['classes'])
         return out
 
-    def draw_sample(self, data_input: Optional[Mapping], data_sample: Any,
-                    draw_gt: bool = True, draw_pred: bool = True,
+    def draw_sample(self,
+                    data_input: Optional[Mapping],
+                    data_sample: Any,
+                    draw_gt: bool = True,
+                    draw_pred: bool = True,
                     out_file: Optional[str] = None,
                     ply_dir: Optional[str] = None) -> np.ndarray:
         """Render one packed frame; optionally write PNG / ``.ply`` files.
@@ -416,32 +455,44 @@ class SSCLocalVisualizer(Visualizer):
         Returns:
             np.ndarray: The uint8 RGB picture.
         """
-        arrays = sample_to_arrays(data_input, data_sample,
-                                  read_points='scan' in self.panels)
-        keep = {'scan': 'points', 'prior': 'prior', 'pred': 'pred',
-                'gt': 'gt'}
+        arrays = sample_to_arrays(
+            data_input, data_sample, read_points='scan' in self.panels)
+        keep = {'scan': 'points', 'prior': 'prior', 'pred': 'pred', 'gt': 'gt'}
         if not draw_gt:
             arrays['gt'] = None
         if not draw_pred:
             arrays['pred'] = None
-        inputs = {v: (arrays[v] if k in self.panels else None)
-                  for k, v in keep.items()}
+        inputs = {
+            v: (arrays[v] if k in self.panels else None)
+            for k, v in keep.items()
+        }
         token = arrays['token']
         stem = token.replace('/', '_') if token else None
-        return render_ssc(out_file, **inputs, backend=self.backend,
-                          panel_size=self.panel_size,
-                          side_view=self.side_view, header=token,
-                          ply_dir=ply_dir, ply_mode=self.ply_mode,
-                          ply_stem=stem, z_offset=arrays['z_offset'],
-                          num_states=arrays['num_states'],
-                          hide_unscored=self.hide_unscored, **self._style())
+        return render_ssc(
+            out_file,
+            **inputs,
+            backend=self.backend,
+            panel_size=self.panel_size,
+            side_view=self.side_view,
+            header=token,
+            ply_dir=ply_dir,
+            ply_mode=self.ply_mode,
+            ply_stem=stem,
+            z_offset=arrays['z_offset'],
+            num_states=arrays['num_states'],
+            hide_unscored=self.hide_unscored,
+            **self._style())
 
-    def add_datasample(self, name: str, data_input: Optional[Mapping],
-                       data_sample: Any = None, draw_gt: bool = True,
-                       draw_pred: bool = True, show: bool = False,
+    def add_datasample(self,
+                       name: str,
+                       data_input: Optional[Mapping],
+                       data_sample: Any = None,
+                       draw_gt: bool = True,
+                       draw_pred: bool = True,
+                       show: bool = False,
                        out_file: Optional[str] = None,
-                       ply_dir: Optional[str] = None, step: int = 0
-                       ) -> np.ndarray:
+                       ply_dir: Optional[str] = None,
+                       step: int = 0) -> np.ndarray:
         """Draw a frame; write ``out_file`` or send it to the vis backends.
 
         Args:
@@ -458,12 +509,14 @@ class SSCLocalVisualizer(Visualizer):
         Returns:
             np.ndarray: The picture.
         """
-        image = self.draw_sample(data_input, data_sample, draw_gt,
-                                 draw_pred, out_file, ply_dir)
+        image = self.draw_sample(data_input, data_sample, draw_gt, draw_pred,
+                                 out_file, ply_dir)
         if show:
-            print_log('SSCLocalVisualizer: show=True is not supported '
-                      '(headless); write files with out_file',
-                      logger='current', level=logging.WARNING)
+            print_log(
+                'SSCLocalVisualizer: show=True is not supported '
+                '(headless); write files with out_file',
+                logger='current',
+                level=logging.WARNING)
         if out_file is None:
             self.add_image(name, image, step)
         return image

@@ -1,9 +1,9 @@
 """Canonical form and digest of a resolved config (the redesign's safety net).
 
 ``python tests/test_configs/config_snapshot.py --write`` regenerates
-``tests/test_configs/config_digests.json`` after a *deliberate* change of what a
-config resolves to; ``--dump DIR`` writes every config's canonical JSON, so
-two trees can be compared with ``diff -r``.
+``tests/test_configs/config_digests.json`` after a *deliberate* change of
+what a config resolves to; ``--dump DIR`` writes every config's canonical
+JSON, so two trees can be compared with ``diff -r``.
 """
 import argparse
 import glob
@@ -37,10 +37,14 @@ def digest(path: str) -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument('--write', action='store_true',
-                        help=f'rewrite {osp.relpath(DIGESTS, REPO)}')
-    parser.add_argument('--dump', metavar='DIR',
-                        help='write each config\'s canonical JSON under DIR')
+    parser.add_argument(
+        '--write',
+        action='store_true',
+        help=f'rewrite {osp.relpath(DIGESTS, REPO)}')
+    parser.add_argument(
+        '--dump',
+        metavar='DIR',
+        help='write each config\'s canonical JSON under DIR')
     args = parser.parse_args()
     configs = leaf_configs()
     if args.dump:

@@ -16,8 +16,9 @@ from sscp_plugin.utils import register_all_modules
 REPO = osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__))))
 CONFIG_DIR = osp.join(REPO, 'configs')
 # configs/studies/ holds study specs for tools/study.py, not training configs
-CONFIGS = sorted(p for p in glob.glob(osp.join(CONFIG_DIR, '*', '*.py'))
-                 if osp.basename(osp.dirname(p)) not in ('_base_', 'studies'))
+CONFIGS = sorted(
+    p for p in glob.glob(osp.join(CONFIG_DIR, '*', '*.py'))
+    if osp.basename(osp.dirname(p)) not in ('_base_', 'studies'))
 PAPER_CONFIGS = [p for p in CONFIGS if '/demo/' not in p]
 DEMO_CONFIGS = [p for p in CONFIGS if '/demo/' in p]
 NAME_RE = re.compile(r'^(?P<model>lmscnet-ss|semcity-ae|ssa-sc|js3c-net)_'
@@ -26,17 +27,23 @@ NAME_RE = re.compile(r'^(?P<model>lmscnet-ss|semcity-ae|ssa-sc|js3c-net)_'
                      r'semantickitti\.py$')
 # Types another part of issue 3/4 provides; tests skip (not fail) while they
 # are not registered yet. Any other unknown type is a config error.
-PENDING = {'LoadPseudoLabels', 'RaycastVisibility', 'BuildPriorTensor',
-           'RandomFlipSSC', 'RandomCropSSC', 'PackSSCInputs', 'LMSCNetSS',
-           'SemCityAE', 'SSCDataPreprocessor'}
+PENDING = {
+    'LoadPseudoLabels', 'RaycastVisibility', 'BuildPriorTensor',
+    'RandomFlipSSC', 'RandomCropSSC', 'PackSSCInputs', 'LMSCNetSS',
+    'SemCityAE', 'SSCDataPreprocessor'
+}
 AUGMENTATIONS = ('RandomFlipSSC', 'RandomCropSSC')
 # train-only steps besides the augmentation: the point models' GT point labels
 # for the loss (LoadPseudoLabels(source='gt') under a KeyMapper)
 TRAIN_ONLY = ('KeyMapper', )
 # models that read the raw scan: always the full grid (no crops)
 POINT_MODELS = ('SSASC', 'JS3CNet')
-MODEL_TYPES = {'lmscnet-ss': 'LMSCNetSS', 'semcity-ae': 'SemCityAE',
-               'ssa-sc': 'SSASC', 'js3c-net': 'JS3CNet'}
+MODEL_TYPES = {
+    'lmscnet-ss': 'LMSCNetSS',
+    'semcity-ae': 'SemCityAE',
+    'ssa-sc': 'SSASC',
+    'js3c-net': 'JS3CNet'
+}
 
 
 def rel(path):
@@ -54,8 +61,9 @@ def test_there_are_configs_for_every_paper_row():
         for priors in ('baseline', 'sem-wi', 'sem-mink', 'sem-witta', 'sem-gt',
                        'vis', 'vis-gt', 'sem-witta-vis', 'sem-gt-vis'):
             assert f'{model}_{priors}_{tag}_semantickitti.py' in names
-    assert {osp.basename(p) for p in DEMO_CONFIGS} >= {
-        'lmscnet-ss_prior_demo.py', 'lmscnet-ss_baseline_demo.py'}
+    assert {osp.basename(p)
+            for p in DEMO_CONFIGS
+            } >= {'lmscnet-ss_prior_demo.py', 'lmscnet-ss_baseline_demo.py'}
 
 
 @pytest.mark.parametrize('path', CONFIGS, ids=rel)
@@ -83,8 +91,9 @@ def test_name_matches_content(path):
     assert cfg.model.type == MODEL_TYPES[m['model']]
     assert cfg.train_dataloader.dataset.data_root == \
         'data/semantickitti/dataset'
-    splits = [cfg[f'{s}_dataloader'].dataset.split
-              for s in ('train', 'val', 'test')]
+    splits = [
+        cfg[f'{s}_dataloader'].dataset.split for s in ('train', 'val', 'test')
+    ]
     assert splits == ['train', 'val', 'val']
 
     # the priors in the name are the priors of the pipeline
@@ -99,8 +108,11 @@ def test_name_matches_content(path):
         assert sem is not None
         assert sem.source == ('gt' if seg == 'gt' else 'label')
         if seg != 'gt':
-            expected = {'wi': 'waffleiron', 'mink': 'minkunet',
-                        'witta': 'waffleiron-tta'}[seg]
+            expected = {
+                'wi': 'waffleiron',
+                'mink': 'minkunet',
+                'witta': 'waffleiron-tta'
+            }[seg]
             for s in ('train', 'val', 'test'):
                 root = cfg[f'{s}_dataloader'].dataset.pseudo_label_root
                 assert root.endswith(f'/pseudo_labels/{expected}')
@@ -121,19 +133,22 @@ def test_name_matches_content(path):
 def test_pipelines_consistent_and_num_states(path):
     from sscp_plugin.core.prior_states import num_prior_states
     cfg = Config.fromfile(path)
-    pipes = {s: cfg[f'{s}_dataloader'].dataset.pipeline
-             for s in ('train', 'val', 'test')}
+    pipes = {
+        s: cfg[f'{s}_dataloader'].dataset.pipeline
+        for s in ('train', 'val', 'test')
+    }
     # eval pipelines = train pipeline without the augmentation
-    train_wo_aug = [t for t in pipes['train']
-                    if t.type not in AUGMENTATIONS + TRAIN_ONLY]
+    train_wo_aug = [
+        t for t in pipes['train'] if t.type not in AUGMENTATIONS + TRAIN_ONLY
+    ]
     assert [t.type for t in pipes['val']] == [t.type for t in train_wo_aug]
     assert [t.type for t in pipes['test']] == [t.type for t in train_wo_aug]
     for a, b in zip(train_wo_aug, pipes['val']):
         assert a == b
     # JS3C-Net's recipe has no completion-grid flips
-    assert [t for t in pipes['train'] if t.type == 'RandomFlipSSC'] == (
-        [] if cfg.model.type == 'JS3CNet'
-        else [dict(type='RandomFlipSSC', flip_ratio_y=0.5)])
+    assert [t for t in pipes['train'] if t.type == 'RandomFlipSSC'
+            ] == ([] if cfg.model.type == 'JS3CNet' else
+                  [dict(type='RandomFlipSSC', flip_ratio_y=0.5)])
     if '/demo/' not in path or cfg.model.type in POINT_MODELS:
         # paper configs and point models train on the full grid
         assert 'RandomCropSSC' not in [t.type for t in pipes['train']]
@@ -155,19 +170,25 @@ def test_pipelines_consistent_and_num_states(path):
 # registered types and constructor arguments
 _SECTIONS = [
     # (config path to a dict or list of dicts, registry)
-    ('model', R.MODELS), ('model.data_preprocessor', R.MODELS),
-    ('optim_wrapper', R.OPTIM_WRAPPERS), ('optim_wrapper.optimizer',
-                                          R.OPTIMIZERS),
+    ('model', R.MODELS),
+    ('model.data_preprocessor', R.MODELS),
+    ('optim_wrapper', R.OPTIM_WRAPPERS),
+    ('optim_wrapper.optimizer', R.OPTIMIZERS),
     ('param_scheduler', R.PARAM_SCHEDULERS),
-    ('train_cfg', R.LOOPS), ('val_cfg', R.LOOPS), ('test_cfg', R.LOOPS),
-    ('val_evaluator', R.METRICS), ('test_evaluator', R.METRICS),
-    ('visualizer', R.VISUALIZERS), ('vis_backends', R.VISBACKENDS),
+    ('train_cfg', R.LOOPS),
+    ('val_cfg', R.LOOPS),
+    ('test_cfg', R.LOOPS),
+    ('val_evaluator', R.METRICS),
+    ('test_evaluator', R.METRICS),
+    ('visualizer', R.VISUALIZERS),
+    ('vis_backends', R.VISBACKENDS),
     ('log_processor', R.LOG_PROCESSORS),
-] + [(f'{s}_dataloader.dataset', R.DATASETS) for s in ('train', 'val', 'test')
-     ] + [(f'{s}_dataloader.sampler', R.DATA_SAMPLERS)
-          for s in ('train', 'val', 'test')
-          ] + [(f'{s}_dataloader.dataset.pipeline', R.TRANSFORMS)
-               for s in ('train', 'val', 'test')]
+] + [(f'{s}_dataloader.dataset', R.DATASETS)
+     for s in ('train', 'val', 'test')] + [
+         (f'{s}_dataloader.sampler', R.DATA_SAMPLERS)
+         for s in ('train', 'val', 'test')
+     ] + [(f'{s}_dataloader.dataset.pipeline', R.TRANSFORMS)
+          for s in ('train', 'val', 'test')]
 
 
 def _get(cfg, dotted):
@@ -228,13 +249,13 @@ def test_only_registered_types_with_valid_arguments(path):
 
 
 def test_demo_configs_share_the_schedule():
-    prior = Config.fromfile(osp.join(CONFIG_DIR, 'demo',
-                                     'lmscnet-ss_prior_demo.py'))
-    base = Config.fromfile(osp.join(CONFIG_DIR, 'demo',
-                                    'lmscnet-ss_baseline_demo.py'))
+    prior = Config.fromfile(
+        osp.join(CONFIG_DIR, 'demo', 'lmscnet-ss_prior_demo.py'))
+    base = Config.fromfile(
+        osp.join(CONFIG_DIR, 'demo', 'lmscnet-ss_baseline_demo.py'))
     for key in ('train_cfg', 'val_cfg', 'test_cfg', 'optim_wrapper',
-                'param_scheduler', 'default_hooks', 'randomness',
-                'demo_data', 'log_processor'):
+                'param_scheduler', 'default_hooks', 'randomness', 'demo_data',
+                'log_processor'):
         assert prior[key] == base[key], key
     for split in ('train', 'val', 'test'):
         a, b = prior[f'{split}_dataloader'], base[f'{split}_dataloader']
@@ -249,11 +270,15 @@ def test_demo_configs_share_the_schedule():
     assert pipe['LoadPseudoLabels'].source == 'label'
     assert prior.train_dataloader.dataset.pseudo_label_root == 'data/sscp_demo'
     assert 'LoadPseudoLabels' not in [
-        t.type for t in base.train_dataloader.dataset.pipeline]
+        t.type for t in base.train_dataloader.dataset.pipeline
+    ]
     assert 'RaycastVisibility' not in [
-        t.type for t in base.train_dataloader.dataset.pipeline]
-    crops = [[t for t in c.train_dataloader.dataset.pipeline
-              if t.type == 'RandomCropSSC'] for c in (prior, base)]
+        t.type for t in base.train_dataloader.dataset.pipeline
+    ]
+    crops = [[
+        t for t in c.train_dataloader.dataset.pipeline
+        if t.type == 'RandomCropSSC'
+    ] for c in (prior, base)]
     assert crops[0] == crops[1] and len(crops[0]) == 1
 
 
@@ -288,6 +313,5 @@ def test_prior_steps_are_written_once():
     for step in ("type='LoadPseudoLabels'", "type='RaycastVisibility'",
                  "type='BuildPriorTensor'", 'delta=', 'safety_margin='):
         homes = [name for name, src in text.items() if step in src]
-        assert homes == ['_base_/datasets/semantickitti_ssc.py'], (step,
-                                                                   homes)
+        assert homes == ['_base_/datasets/semantickitti_ssc.py'], (step, homes)
         assert text[homes[0]].count(step) == 1, step

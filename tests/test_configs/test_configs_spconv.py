@@ -57,9 +57,9 @@ def leaf(model, priors):
 
 
 NEW_CONFIGS = sorted(
-    glob.glob(osp.join(CONFIG_DIR, 'ssa-sc', '*.py'))
-    + glob.glob(osp.join(CONFIG_DIR, 'js3c-net', '*.py'))
-    + [osp.join(CONFIG_DIR, 'demo', d) for d in DEMOS] + [PRODUCT])
+    glob.glob(osp.join(CONFIG_DIR, 'ssa-sc', '*.py')) +
+    glob.glob(osp.join(CONFIG_DIR, 'js3c-net', '*.py')) +
+    [osp.join(CONFIG_DIR, 'demo', d) for d in DEMOS] + [PRODUCT])
 
 
 def rel(path):
@@ -94,8 +94,11 @@ def _scope_and_threads():
 def tiny_demo(tmp_path_factory):
     from sscp_plugin.datasets.demo import ensure_demo_data
     root = str(tmp_path_factory.mktemp('demo') / 'sscp_demo')
-    return ensure_demo_data(root, sequences={'00': 1, '08': 1},
-                            azimuth_steps=256, progress=False)
+    return ensure_demo_data(
+        root, sequences={
+            '00': 1,
+            '08': 1
+        }, azimuth_steps=256, progress=False)
 
 
 def on_tree(cfg, root, splits=('train', 'val', 'test')):
@@ -124,8 +127,8 @@ def test_every_paper_row_has_a_config():
     for path in NEW_CONFIGS:
         assert f'({rel(path)})' in readme, rel(path)
     # the paper's numbers next to the configs of its Tab. 3
-    for row in ('58.3 / 24.5', '59.1 / **28.8**', '59.8 / 40.1',
-                '57.0 / 24.0', '56.7 / 24.7', '57.8 / 33.7'):
+    for row in ('58.3 / 24.5', '59.1 / **28.8**', '59.8 / 40.1', '57.0 / 24.0',
+                '56.7 / 24.7', '57.8 / 33.7'):
         assert row in readme
 
 
@@ -156,8 +159,10 @@ def _lrs(cfg, epochs):
     from mmengine.optim import build_optim_wrapper
     model = torch.nn.Linear(1, 1)
     wrapper = build_optim_wrapper(model, cfg.optim_wrapper)
-    scheds = [R.PARAM_SCHEDULERS.build(dict(s, optimizer=wrapper))
-              for s in cfg.param_scheduler]
+    scheds = [
+        R.PARAM_SCHEDULERS.build(dict(s, optimizer=wrapper))
+        for s in cfg.param_scheduler
+    ]
     out = []
     for _ in range(epochs):
         out.append(wrapper.get_lr()['lr'][0])
@@ -173,11 +178,11 @@ def test_schedules_give_the_recipes_lr(model):
     lrs, optim = _lrs(cfg, epochs)
     if model == 'ssa-sc':  # Adam 1e-3, lr * 0.98^epoch, 80 epochs
         assert epochs == 80
-        expected = [1e-3 * 0.98 ** e for e in range(epochs)]
+        expected = [1e-3 * 0.98**e for e in range(epochs)]
         assert optim.defaults['weight_decay'] == 0
     else:  # Adam 1e-3 wd 1e-4, lr = 1e-3 * 0.7^(epoch // 10), 100 epochs
         assert epochs == 100
-        expected = [1e-3 * 0.7 ** (e // 10) for e in range(epochs)]
+        expected = [1e-3 * 0.7**(e // 10) for e in range(epochs)]
         assert optim.defaults['weight_decay'] == 1e-4
     assert isinstance(optim, torch.optim.Adam)
     np.testing.assert_allclose(lrs, expected, rtol=1e-9)
@@ -274,8 +279,9 @@ def test_pipelines_pack_what_the_model_reads(tiny_demo, model, priors):
                 inputs['gt_pts_semantic_mask'].numpy(), gt)
         if 'pts_semantic_mask' in inputs:
             # the pseudo-labels survive the GT loader (KeyMapper)
-            src = (info['pts_semantic_mask_path'] if priors.startswith(
-                'sem-gt') else info['pseudo_label_path'])
+            src = (
+                info['pts_semantic_mask_path']
+                if priors.startswith('sem-gt') else info['pseudo_label_path'])
             np.testing.assert_array_equal(
                 inputs['pts_semantic_mask'].numpy(),
                 _expected_labels(src, SEMANTIC_KITTI))
@@ -298,14 +304,19 @@ def test_gt_label_keymapper_builds_under_any_scope(tiny_demo, scope):
                   if t.type == 'KeyMapper')
     dataset = R.DATASETS.build(dict(cfg.val_dataloader.dataset, pipeline=[]))
     info = dataset.get_data_info(0)
-    ctx = (DefaultScope.overwrite_default_scope(scope) if scope
-           else nullcontext())
+    ctx = (
+        DefaultScope.overwrite_default_scope(scope)
+        if scope else nullcontext())
     with ctx:
         t = R.TRANSFORMS.build(mapper)
     sentinel = np.full(3, 7, np.int64)
-    results = t(dict(info, points=np.zeros((len(_expected_labels(
-        info['pts_semantic_mask_path'], SEMANTIC_KITTI)), 4), np.float32),
-        pts_semantic_mask=sentinel))
+    results = t(
+        dict(
+            info,
+            points=np.zeros((len(
+                _expected_labels(info['pts_semantic_mask_path'],
+                                 SEMANTIC_KITTI)), 4), np.float32),
+            pts_semantic_mask=sentinel))
     assert results['pts_semantic_mask'] is sentinel
     np.testing.assert_array_equal(
         results['gt_pts_semantic_mask'],
@@ -332,19 +343,27 @@ def _cut_out(sample, lo=(0, 112, 0), size=(32, 32, 32)):
     return dict(inputs=inputs, data_samples=ds), grid, int(keep.sum())
 
 
-@pytest.mark.parametrize('model, priors, options', [
-    ('ssa-sc', 'baseline', {}), ('ssa-sc', 'vis', {}),
-    ('ssa-sc', 'sem-witta-vis', {}),
-    # the documented one-flag switch of SSA-SC's per-point seg loss
-    ('ssa-sc', 'sem-witta-vis', {'point_seg_loss_weight': 1.0}),
-    ('js3c-net', 'baseline', {}), ('js3c-net', 'vis', {}),
-    ('js3c-net', 'sem-witta', {}), ('js3c-net', 'sem-witta-vis', {})])
-def test_config_model_trains_on_its_pipeline_output(tiny_demo, model,
-                                                    priors, options):
+@pytest.mark.parametrize(
+    'model, priors, options',
+    [
+        ('ssa-sc', 'baseline', {}),
+        ('ssa-sc', 'vis', {}),
+        ('ssa-sc', 'sem-witta-vis', {}),
+        # the documented one-flag switch of SSA-SC's per-point seg loss
+        ('ssa-sc', 'sem-witta-vis', {
+            'point_seg_loss_weight': 1.0
+        }),
+        ('js3c-net', 'baseline', {}),
+        ('js3c-net', 'vis', {}),
+        ('js3c-net', 'sem-witta', {}),
+        ('js3c-net', 'sem-witta-vis', {})
+    ])
+def test_config_model_trains_on_its_pipeline_output(tiny_demo, model, priors,
+                                                    options):
     from mmengine.dataset import pseudo_collate
     from mmengine.optim import build_optim_wrapper
-    cfg = on_tree(Config.fromfile(leaf(model, priors)), tiny_demo,
-                  splits=('train', ))
+    cfg = on_tree(
+        Config.fromfile(leaf(model, priors)), tiny_demo, splits=('train', ))
     dataset = R.DATASETS.build(cfg.train_dataloader.dataset)
     sample, grid, n = _cut_out(dataset[0])
     assert n > 200
@@ -354,8 +373,8 @@ def test_config_model_trains_on_its_pipeline_output(tiny_demo, model,
     losses = net.train_step(pseudo_collate([sample, sample]), wrapper)
     assert all(torch.isfinite(v).all() for v in losses.values())
     assert float(losses['loss']) > 0
-    changed = sum(not torch.equal(a, p) for a, p in
-                  zip(before, net.parameters()))
+    changed = sum(not torch.equal(a, p)
+                  for a, p in zip(before, net.parameters()))
     assert changed > 0.9 * len(before)
     if model == 'js3c-net':  # the segmentation loss got the GT labels
         assert float(losses['seg_ce']) > 0
@@ -371,8 +390,10 @@ def test_eval_pipelines_need_no_gt_point_labels(path):
     for split in ('val', 'test'):
         pipe = cfg[f'{split}_dataloader'].dataset.pipeline
         assert 'KeyMapper' not in [t.type for t in pipe]
-        gt = [t for t in pipe if t.type == 'LoadPseudoLabels'
-              and t.source == 'gt']
+        gt = [
+            t for t in pipe
+            if t.type == 'LoadPseudoLabels' and t.source == 'gt'
+        ]
         assert bool(gt) == oracle
     train = [t.type for t in cfg.train_dataloader.dataset.pipeline]
     assert train.count('KeyMapper') == 1
@@ -380,18 +401,23 @@ def test_eval_pipelines_need_no_gt_point_labels(path):
 
 # --------------------------------------------------------------------------- #
 # data_root missing
-@pytest.mark.parametrize('path', [PRODUCT, leaf('js3c-net', 'sem-witta-vis'),
-                                  leaf('ssa-sc', 'baseline')], ids=rel)
+@pytest.mark.parametrize(
+    'path',
+    [PRODUCT,
+     leaf('js3c-net', 'sem-witta-vis'),
+     leaf('ssa-sc', 'baseline')],
+    ids=rel)
 def test_missing_data_root_names_the_keys_that_fix_it(path, tiny_demo,
-                                                     tmp_path, monkeypatch):
+                                                      tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)  # no data/ here
     cfg = Config.fromfile(path)
     with pytest.raises(FileNotFoundError) as err:
         R.DATASETS.build(cfg.train_dataloader.dataset)
     msg = str(err.value)
     assert 'data/semantickitti/dataset/sequences' in msg
-    keys = [f'{s}_dataloader.dataset.data_root' for s in
-            ('train', 'val', 'test')]
+    keys = [
+        f'{s}_dataloader.dataset.data_root' for s in ('train', 'val', 'test')
+    ]
     for key in keys:
         assert '--cfg-options' in msg and key in msg, key
     assert 'configs/demo/' in msg and 'make_demo_data.py' in msg
@@ -401,8 +427,9 @@ def test_missing_data_root_names_the_keys_that_fix_it(path, tiny_demo,
     assert top.train_dataloader.dataset.data_root != tiny_demo
     # ... the keys of the hint do
     opts = {k: tiny_demo for k in keys}
-    opts.update({k.replace('data_root', 'pseudo_label_root'): tiny_demo
-                 for k in keys})
+    opts.update(
+        {k.replace('data_root', 'pseudo_label_root'): tiny_demo
+         for k in keys})
     cfg.merge_from_dict(opts)
     for s in ('train', 'val', 'test'):
         assert len(R.DATASETS.build(cfg[f'{s}_dataloader'].dataset)) == 1
@@ -411,9 +438,13 @@ def test_missing_data_root_names_the_keys_that_fix_it(path, tiny_demo,
 def _run(args, cwd, check=True):
     env = dict(os.environ)
     env.pop('LOCAL_RANK', None)
-    proc = subprocess.run([sys.executable, osp.join(TOOLS, 'train.py')]
-                          + args, cwd=cwd, env=env, capture_output=True,
-                          text=True, timeout=1200)
+    proc = subprocess.run(
+        [sys.executable, osp.join(TOOLS, 'train.py')] + args,
+        cwd=cwd,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=1200)
     out = proc.stdout + proc.stderr
     if check:
         assert proc.returncode == 0, out[-6000:]
@@ -421,8 +452,10 @@ def _run(args, cwd, check=True):
 
 
 def test_train_without_data_says_how_to_point_at_it(tmp_path):
-    rc, out = _run([PRODUCT, '--work-dir', str(tmp_path / 'w')],
-                   str(tmp_path), check=False)
+    rc, out = _run(
+        [PRODUCT, '--work-dir', str(tmp_path / 'w')],
+        str(tmp_path),
+        check=False)
     assert rc != 0
     assert 'FileNotFoundError' in out
     assert 'train_dataloader.dataset.data_root=' in out
@@ -447,26 +480,33 @@ def two_iteration_options(root, generate=True):
     there when it is missing)."""
     opts = [f'demo_data.root={root}'] if generate else []
     for s in ('train', 'val'):
-        opts += [f'{s}_dataloader.dataset.data_root={root}',
-                 f'{s}_dataloader.dataset.pseudo_label_root={root}']
-    return opts + ['train_dataloader.dataset.max_frames=2',
-                   'train_dataloader.batch_size=1',
-                   'val_dataloader.dataset.max_frames=1',
-                   'train_cfg.max_epochs=1',
-                   'default_hooks.logger.interval=1']
+        opts += [
+            f'{s}_dataloader.dataset.data_root={root}',
+            f'{s}_dataloader.dataset.pseudo_label_root={root}'
+        ]
+    return opts + [
+        'train_dataloader.dataset.max_frames=2',
+        'train_dataloader.batch_size=1', 'val_dataloader.dataset.max_frames=1',
+        'train_cfg.max_epochs=1', 'default_hooks.logger.interval=1'
+    ]
 
 
 @pytest.mark.slow
 def test_ssasc_prior_two_iterations(tmp_path, request):
     _skip_unless_slow_enabled(request.config)
     from sscp_plugin.datasets.demo import ensure_demo_data
-    root = ensure_demo_data(str(tmp_path / 'sscp_demo'),
-                            sequences={'00': 2, '08': 1}, azimuth_steps=256,
-                            progress=False)
+    root = ensure_demo_data(
+        str(tmp_path / 'sscp_demo'),
+        sequences={
+            '00': 2,
+            '08': 1
+        },
+        azimuth_steps=256,
+        progress=False)
     work = tmp_path / 'work'
-    _, out = _run([PRODUCT, '--work-dir', str(work), '--cfg-options']
-                  + two_iteration_options(root, generate=False),
-                  str(tmp_path))
+    _, out = _run([PRODUCT, '--work-dir',
+                   str(work), '--cfg-options'] +
+                  two_iteration_options(root, generate=False), str(tmp_path))
     assert 'Epoch(train) [1][2/2]' in out  # exactly 2 iterations
     assert '[1][3/' not in out
     assert 'SSC results over 1 samples' in out

@@ -16,12 +16,15 @@ def test_semantic_kitti_geometry():
 
 
 def test_points_to_voxels_bounds_and_offset():
-    pts = np.array([[0.0, -25.6, -2.0],      # lower corner, inside
-                    [51.19, 25.59, 4.39],    # upper corner, inside
-                    [51.2, 0, 0],            # x at max: outside
-                    [-0.01, 0, 0],           # behind the sensor
-                    [10, 0, 4.3],            # top layer: inside at offset 0
-                    [np.nan, 0, 0], [np.inf, 0, 0]])
+    pts = np.array([
+        [0.0, -25.6, -2.0],  # lower corner, inside
+        [51.19, 25.59, 4.39],  # upper corner, inside
+        [51.2, 0, 0],  # x at max: outside
+        [-0.01, 0, 0],  # behind the sensor
+        [10, 0, 4.3],  # top layer: inside at offset 0
+        [np.nan, 0, 0],
+        [np.inf, 0, 0]
+    ])
     idx, keep = SEMANTIC_KITTI_GRID.points_to_voxels(pts)
     assert keep.tolist() == [True, True, False, False, True, False, False]
     assert idx[0].tolist() == [0, 0, 0]
@@ -39,10 +42,11 @@ def test_points_to_voxels_bounds_and_offset():
 
 def test_flat_index_matches_numpy_ravel():
     g = VoxelGrid(dims=(5, 6, 7))
-    idx = np.stack(np.meshgrid(range(5), range(6), range(7), indexing='ij'),
-                   -1).reshape(-1, 3)
-    np.testing.assert_array_equal(g.flat_index(idx),
-                                  np.ravel_multi_index(idx.T, (5, 6, 7)))
+    idx = np.stack(
+        np.meshgrid(range(5), range(6), range(7), indexing='ij'),
+        -1).reshape(-1, 3)
+    np.testing.assert_array_equal(
+        g.flat_index(idx), np.ravel_multi_index(idx.T, (5, 6, 7)))
 
 
 def test_voxel_centers_invert_points_to_voxels():
@@ -73,8 +77,9 @@ def test_occupancy_iou():
 def test_detect_z_offset_on_real_sample(real_root):
     seq = f'{real_root}/sequences/00'
     for frame in ('000000', '000005'):
-        ious = detect_z_offset(read_scan(f'{seq}/velodyne/{frame}.bin'),
-                               read_voxel_mask(f'{seq}/voxels/{frame}.bin'))
+        ious = detect_z_offset(
+            read_scan(f'{seq}/velodyne/{frame}.bin'),
+            read_voxel_mask(f'{seq}/voxels/{frame}.bin'))
         assert ious[1] > 0.99 > 0.5 > ious[0]
 
 

@@ -2,21 +2,31 @@ import numpy as np
 import pytest
 import yaml
 
-from sscp_plugin.core.label_map import (IGNORE_INDEX, SEMANTIC_KITTI,
-                                        LabelMap)
+from sscp_plugin.core.label_map import IGNORE_INDEX, SEMANTIC_KITTI, LabelMap
 
 
 def test_matches_official_yaml(real_yaml):
     with open(real_yaml) as f:
         cfg = yaml.safe_load(f)
     assert dict(SEMANTIC_KITTI.raw_labels) == {
-        int(k): v for k, v in cfg['labels'].items()}
+        int(k): v
+        for k, v in cfg['labels'].items()
+    }
     assert dict(SEMANTIC_KITTI.learning_map) == {
-        int(k): int(v) for k, v in cfg['learning_map'].items()}
+        int(k): int(v)
+        for k, v in cfg['learning_map'].items()
+    }
     assert dict(SEMANTIC_KITTI.learning_map_inv) == {
-        int(k): int(v) for k, v in cfg['learning_map_inv'].items()}
-    assert {k: tuple(v) for k, v in SEMANTIC_KITTI.color_map_bgr.items()} == {
-        int(k): tuple(v) for k, v in cfg['color_map'].items()}
+        int(k): int(v)
+        for k, v in cfg['learning_map_inv'].items()
+    }
+    assert {
+        k: tuple(v)
+        for k, v in SEMANTIC_KITTI.color_map_bgr.items()
+    } == {
+        int(k): tuple(v)
+        for k, v in cfg['color_map'].items()
+    }
     from_yaml = LabelMap.from_yaml(real_yaml)
     assert from_yaml.class_names == SEMANTIC_KITTI.class_names
     np.testing.assert_array_equal(from_yaml.raw_to_ssc_lut,
@@ -41,8 +51,9 @@ def test_raw_to_train_and_ssc():
     ssc = SEMANTIC_KITTI.raw_to_ssc(raw)
     # raw 0 stays empty, the other classes that learning_map sends to 0 are
     # ignored (the official evaluator's rule).
-    assert ssc.tolist() == [0, IGNORE_INDEX, 1, 1, IGNORE_INDEX,
-                            IGNORE_INDEX, 9, 9, 19, 5]
+    assert ssc.tolist() == [
+        0, IGNORE_INDEX, 1, 1, IGNORE_INDEX, IGNORE_INDEX, 9, 9, 19, 5
+    ]
 
 
 def test_instance_bits_are_dropped():

@@ -16,20 +16,27 @@ from sscp_plugin.core.grid import (SEMANTIC_KITTI_GRID, VoxelGrid,
 from sscp_plugin.core.label_map import IGNORE_INDEX, SEMANTIC_KITTI
 from sscp_plugin.datasets import SemanticKittiSSCDataset
 from sscp_plugin.datasets.demo import (DEMO_VERSION, META_FILE, demo_params,
-                                       ensure_demo_data, generate_demo_dataset,
-                                       read_demo_meta)
+                                       ensure_demo_data)
 from sscp_plugin.datasets.demo import generate as demo_generate
+from sscp_plugin.datasets.demo import generate_demo_dataset, read_demo_meta
+from sscp_plugin.datasets.demo.city import RAW, StreetWorld
 from sscp_plugin.datasets.demo.lidar import (cast_rays, hdl64_elevations,
                                              ray_directions)
-from sscp_plugin.datasets.demo.city import RAW, StreetWorld
 from sscp_plugin.datasets.demo.segmentor import (calibrate_alpha,
                                                  draw_segments, predict)
 from sscp_plugin.datasets.transforms import LoadLidarScan, LoadSSCTarget
 from sscp_plugin.fileio import (read_calib, read_point_labels, read_poses,
                                 read_scan, read_voxel_labels, read_voxel_mask)
 
-TINY = dict(seed=0, sequences={'00': 2, '08': 1}, frame_stride=2,
-            azimuth_steps=256, progress=False)
+TINY = dict(
+    seed=0,
+    sequences={
+        '00': 2,
+        '08': 1
+    },
+    frame_stride=2,
+    azimuth_steps=256,
+    progress=False)
 TINY_FRAMES = [('00', '000000'), ('00', '000002'), ('08', '000000')]
 G = SEMANTIC_KITTI_GRID
 LM = SEMANTIC_KITTI
@@ -47,10 +54,10 @@ def _frame(root, seq, fid):
     pts = read_scan(osp.join(d, 'velodyne', fid + '.bin'))
     return dict(
         points=pts,
-        labels=read_point_labels(osp.join(d, 'labels', fid + '.label'),
-                                 len(pts)),
-        pred=np.fromfile(osp.join(d, 'predictions', fid + '.label'),
-                         dtype=np.uint32),
+        labels=read_point_labels(
+            osp.join(d, 'labels', fid + '.label'), len(pts)),
+        pred=np.fromfile(
+            osp.join(d, 'predictions', fid + '.label'), dtype=np.uint32),
         bin=read_voxel_mask(osp.join(d, 'voxels', fid + '.bin')),
         label=read_voxel_labels(osp.join(d, 'voxels', fid + '.label')),
         invalid=read_voxel_mask(osp.join(d, 'voxels', fid + '.invalid')),
@@ -78,7 +85,8 @@ def _flat_world(ground=-1.73):
 
 def _ray(elev_deg, az_deg=0.0):
     e, a = np.deg2rad(elev_deg), np.deg2rad(az_deg)
-    return np.array([[np.cos(e) * np.cos(a), np.cos(e) * np.sin(a),
+    return np.array([[np.cos(e) * np.cos(a),
+                      np.cos(e) * np.sin(a),
                       np.sin(e)]])
 
 
@@ -87,8 +95,8 @@ def test_ray_hits_ground_plane_at_analytic_point():
     origin = (w.ci(0.0), w.cj(0.0))
     res = cast_rays(w, origin, _ray(-10.0, 3.0), np.zeros(1))
     x = 1.73 / np.tan(np.deg2rad(10.0))
-    expect = np.array([x * np.cos(np.deg2rad(3.0)),
-                       x * np.sin(np.deg2rad(3.0)), -1.73])
+    expect = np.array(
+        [x * np.cos(np.deg2rad(3.0)), x * np.sin(np.deg2rad(3.0)), -1.73])
     assert res['raw'].tolist() == [RAW['road']]
     np.testing.assert_allclose(res['points'][0], expect, atol=2e-3)
 
@@ -126,7 +134,7 @@ def test_curb_face_is_hit_from_the_side():
 
 def test_hdl64_beams_and_directions():
     elev = hdl64_elevations()
-    assert elev.shape == (64,) and elev[0] == 2.0 and elev[-1] == -24.8
+    assert elev.shape == (64, ) and elev[0] == 2.0 and elev[-1] == -24.8
     assert np.all(np.diff(elev) < 0)
     d = ray_directions(elev, 360, 0.5)
     assert d.shape == (64 * 360, 3)
@@ -176,17 +184,18 @@ def test_tree_layout_and_meta(demo):
             assert len(f.read().split()) == n_frames
         calib = read_calib(osp.join(d, 'calib.txt'))
         assert calib['Tr'].shape == (4, 4)
-        np.testing.assert_allclose(calib['Tr'][:3, :3] @ calib['Tr'][:3, :3].T,
-                                   np.eye(3), atol=1e-9)
+        np.testing.assert_allclose(
+            calib['Tr'][:3, :3] @ calib['Tr'][:3, :3].T, np.eye(3), atol=1e-9)
         # only every frame_stride-th frame is written by default
         assert not osp.exists(osp.join(d, 'velodyne', '000001.bin'))
     for seq, fid in TINY_FRAMES:
         for sub, ext in (('velodyne', '.bin'), ('labels', '.label'),
-                         ('predictions', '.label'), ('voxels', '.bin'),
-                         ('voxels', '.label'), ('voxels', '.invalid'),
-                         ('voxels', '.occluded')):
-            assert osp.isfile(osp.join(root, 'sequences', seq, sub,
-                                       fid + ext)), (seq, sub, fid, ext)
+                         ('predictions',
+                          '.label'), ('voxels', '.bin'), ('voxels', '.label'),
+                         ('voxels', '.invalid'), ('voxels', '.occluded')):
+            assert osp.isfile(
+                osp.join(root, 'sequences', seq, sub,
+                         fid + ext)), (seq, sub, fid, ext)
     meta = read_demo_meta(root)
     assert meta['version'] == DEMO_VERSION and meta['z_offset'] == 0
     assert meta['params']['sequences'] == {'00': 2, '08': 1}
@@ -201,17 +210,19 @@ def test_velodyne_poses_follow_the_street(demo):
     cam = read_poses(osp.join(d, 'poses.txt'))
     velo = np.linalg.inv(tr) @ cam @ tr
     np.testing.assert_allclose(velo[0], np.eye(4), atol=1e-9)
-    np.testing.assert_allclose(velo[:, :3, :3], np.tile(np.eye(3), (4, 1, 1)),
-                               atol=1e-9)
+    np.testing.assert_allclose(
+        velo[:, :3, :3], np.tile(np.eye(3), (4, 1, 1)), atol=1e-9)
     step = np.diff(velo[:, 0, 3])
-    assert np.all(step > 0.5) and np.all(step < 1.5)   # ~1 m per frame
+    assert np.all(step > 0.5) and np.all(step < 1.5)  # ~1 m per frame
     np.testing.assert_allclose(velo[:, 1:3, 3], 0.0, atol=1e-6)
 
 
 def test_dataset_and_loaders_read_the_tree(demo):
     root, _ = demo
     ds = SemanticKittiSSCDataset(
-        data_root=root, sequences=['00', '08'], pseudo_label_root=root,
+        data_root=root,
+        sequences=['00', '08'],
+        pseudo_label_root=root,
         pipeline=[LoadLidarScan(), LoadSSCTarget()])
     assert len(ds) == 3
     assert [ds.get_data_info(i)['token'] for i in range(len(ds))] == \
@@ -226,8 +237,8 @@ def test_dataset_and_loaders_read_the_tree(demo):
     assert ds.get_data_info(0)['pose'] is not None
     val = SemanticKittiSSCDataset(data_root=root, split='val')
     assert len(val) == 1 and val.get_data_info(0)['token'] == '08/000000'
-    auto = SemanticKittiSSCDataset(data_root=root, split='val',
-                                   z_offset='auto')
+    auto = SemanticKittiSSCDataset(
+        data_root=root, split='val', z_offset='auto')
     assert auto.get_data_info(0)['z_offset'] == 0
 
 
@@ -297,7 +308,7 @@ def test_emulated_segmentor_predictions(demo):
     for seq, fid in TINY_FRAMES:
         fr = _frame(root, seq, fid)
         assert fr['pred'].shape == fr['labels'].shape
-        assert fr['pred'].min() > 0    # never 0, like WaffleIron
+        assert fr['pred'].min() > 0  # never 0, like WaffleIron
         gts.append(LM.raw_to_train(fr['labels']))
         preds.append(LM.raw_to_train(fr['pred']))
         # errors come in spatially coherent chunks, not salt and pepper
@@ -315,8 +326,8 @@ def test_emulated_segmentor_predictions(demo):
 
 # --------------------------------------------------------------------------- #
 # determinism, ensure_demo_data, errors, CLI
-MINI = dict(sequences={'01': 1}, frame_stride=2, azimuth_steps=64,
-            progress=False)
+MINI = dict(
+    sequences={'01': 1}, frame_stride=2, azimuth_steps=64, progress=False)
 
 
 def test_same_seed_gives_identical_bytes(tmp_path):
@@ -336,8 +347,12 @@ def test_ensure_demo_data_regenerates_only_on_change(tmp_path, monkeypatch):
     root = str(tmp_path / 'demo')
     assert ensure_demo_data(root, **MINI) == root
     meta = osp.join(root, META_FILE)
-    assert read_demo_meta(root)['params'] == json.loads(json.dumps(
-        demo_params(**{k: v for k, v in MINI.items() if k != 'progress'})))
+    assert read_demo_meta(root)['params'] == json.loads(
+        json.dumps(
+            demo_params(**{
+                k: v
+                for k, v in MINI.items() if k != 'progress'
+            })))
 
     def boom(*args, **kwargs):
         raise AssertionError('must not regenerate')
@@ -349,8 +364,9 @@ def test_ensure_demo_data_regenerates_only_on_change(tmp_path, monkeypatch):
     ensure_demo_data(root, **dict(MINI, sequences={'02': 1}))
     assert read_demo_meta(root)['params']['sequences'] == {'02': 1}
     assert not osp.exists(osp.join(root, 'sequences', '01'))
-    assert osp.isfile(osp.join(root, 'sequences', '02', 'voxels',
-                               '000000.label'))
+    assert osp.isfile(
+        osp.join(root, 'sequences', '02', 'voxels', '000000.label'))
+
     # a generation interrupted half-way leaves no meta; the next call redoes it
 
     def crash(*args, **kwargs):
@@ -383,15 +399,16 @@ def test_refuses_foreign_directories_and_bad_parameters(tmp_path):
 
 
 def test_cli(tmp_path, capsys):
-    path = osp.join(osp.dirname(__file__), '..', '..', 'tools',
-                    'make_demo_data.py')
+    path = osp.join(
+        osp.dirname(__file__), '..', '..', 'tools', 'make_demo_data.py')
     spec = importlib.util.spec_from_file_location('make_demo_data', path)
     tool = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(tool)
     out = str(tmp_path / 'cli')
-    rc = tool.main([out, '--frames-train', '1', '--frames-val', '1',
-                    '--frame-stride', '1', '--azimuth-steps', '64',
-                    '--no-progress', '--seed', '5'])
+    rc = tool.main([
+        out, '--frames-train', '1', '--frames-val', '1', '--frame-stride', '1',
+        '--azimuth-steps', '64', '--no-progress', '--seed', '5'
+    ])
     assert rc == 0
     text = capsys.readouterr().out
     assert 'segmentor point mIoU' in text and 'voxels invalid' in text

@@ -14,10 +14,10 @@ import torch
 
 from sscp_plugin.core.label_map import SEMANTIC_KITTI
 from sscp_plugin.datasets.transforms import CachedPriors, cached_priors
+from sscp_plugin.fileio import write_point_labels
 from sscp_plugin.fileio.prior_cache import (CACHE_META_FILE, PriorCacheError,
                                             diff_specs, read_cache_entry,
                                             write_cache_entry)
-from sscp_plugin.fileio import write_point_labels
 from sscp_plugin.registry import TRANSFORMS, build_in_scope
 
 GRID = dict(min_bound=(0.0, -3.2, -0.8), voxel_size=0.2, dims=(32, 32, 8))
@@ -25,17 +25,32 @@ GRID = dict(min_bound=(0.0, -3.2, -0.8), voxel_size=0.2, dims=(32, 32, 8))
 RAW_IDS = np.array([10, 40, 50, 70], dtype=np.uint32)
 
 
-def prior_cfgs(delta=0.2, margin=3, mode='ours', source='label', grid=GRID,
-               semantic=True, visibility=True, **vis_kw):
+def prior_cfgs(delta=0.2,
+               margin=3,
+               mode='ours',
+               source='label',
+               grid=GRID,
+               semantic=True,
+               visibility=True,
+               **vis_kw):
     cfgs = []
     if semantic:
         cfgs.append(dict(type='LoadPseudoLabels', source=source))
     if visibility:
-        cfgs.append(dict(type='RaycastVisibility', delta=delta,
-                         safety_margin=margin, mode=mode, grid=grid,
-                         **vis_kw))
-    cfgs.append(dict(type='BuildPriorTensor', semantic=semantic,
-                     visibility=visibility, grid=grid))
+        cfgs.append(
+            dict(
+                type='RaycastVisibility',
+                delta=delta,
+                safety_margin=margin,
+                mode=mode,
+                grid=grid,
+                **vis_kw))
+    cfgs.append(
+        dict(
+            type='BuildPriorTensor',
+            semantic=semantic,
+            visibility=visibility,
+            grid=grid))
     return cfgs
 
 
@@ -56,10 +71,17 @@ def make_frame(root, seq='00', frame='000000', seed=0, n=400, z_offset=0):
     write_point_labels(gt, RAW_IDS[rng.integers(0, 4, n)])
     gt_ssc = rng.integers(0, 20, GRID['dims']).astype(np.uint8)
     gt_ssc[rng.random(GRID['dims']) < 0.1] = 255
-    return dict(points=pts, pseudo_label_path=pred,
-                pts_semantic_mask_path=gt, sequence=seq, frame_id=frame,
-                token=f'{seq}/{frame}', sample_idx=int(frame),
-                z_offset=z_offset, label_map=SEMANTIC_KITTI, gt_ssc=gt_ssc)
+    return dict(
+        points=pts,
+        pseudo_label_path=pred,
+        pts_semantic_mask_path=gt,
+        sequence=seq,
+        frame_id=frame,
+        token=f'{seq}/{frame}',
+        sample_idx=int(frame),
+        z_offset=z_offset,
+        label_map=SEMANTIC_KITTI,
+        gt_ssc=gt_ssc)
 
 
 def fresh(cfgs, results):
@@ -85,26 +107,33 @@ def frame(tmp_path):
 
 
 def cached(tmp_path, cfgs=None, **kw):
-    return CachedPriors(transforms=cfgs or prior_cfgs(),
-                        cache_root=str(tmp_path / 'cache'), **kw)
+    return CachedPriors(
+        transforms=cfgs or prior_cfgs(),
+        cache_root=str(tmp_path / 'cache'),
+        **kw)
 
 
 def tmp_files(root):
-    return [osp.join(d, f) for d, _, fs in os.walk(root) for f in fs
-            if f.endswith('.tmp')]
+    return [
+        osp.join(d, f) for d, _, fs in os.walk(root) for f in fs
+        if f.endswith('.tmp')
+    ]
 
 
 # --------------------------------------------------------------------------- #
 # hits
-@pytest.mark.parametrize('variant', ['sem+vis', 'vis', 'sem', 'baseline',
-                                     'oracle'])
+@pytest.mark.parametrize('variant',
+                         ['sem+vis', 'vis', 'sem', 'baseline', 'oracle'])
 def test_hit_returns_exactly_the_fresh_prior(tmp_path, frame, variant,
                                              monkeypatch):
     cfgs = dict(
-        **{'sem+vis': prior_cfgs(), 'vis': prior_cfgs(semantic=False),
-           'sem': prior_cfgs(visibility=False),
-           'baseline': prior_cfgs(semantic=False, visibility=False),
-           'oracle': prior_cfgs(mode='oracle', source='gt')})[variant]
+        **{
+            'sem+vis': prior_cfgs(),
+            'vis': prior_cfgs(semantic=False),
+            'sem': prior_cfgs(visibility=False),
+            'baseline': prior_cfgs(semantic=False, visibility=False),
+            'oracle': prior_cfgs(mode='oracle', source='gt')
+        })[variant]
     expected = fresh(cfgs, frame)
     t = cached(tmp_path, cfgs, write=True)
     first = t(copy.deepcopy(frame))
@@ -149,8 +178,8 @@ def test_entry_without_requested_visibility_is_completed(tmp_path, frame):
     plain = cached(tmp_path, cfgs, write=True)
     plain(copy.deepcopy(frame))
     assert 'visibility' not in read_cache_entry(plain.entry_path(frame))
-    t = cached(tmp_path, cfgs, write=True,
-               keys=('prior', 'num_states', 'visibility'))
+    t = cached(
+        tmp_path, cfgs, write=True, keys=('prior', 'num_states', 'visibility'))
     out = t(copy.deepcopy(frame))
     assert t.stats['incomplete'] == 1 and t.stats['written'] == 1
     np.testing.assert_array_equal(out['visibility'],
@@ -167,8 +196,7 @@ CHANGES = {
     'source': (dict(cfgs=prior_cfgs(source='gt')), {}),
     'origin': (dict(cfgs=prior_cfgs(origin=(0.0, 0.0, 0.2))), {}),
     'grid': (dict(cfgs=prior_cfgs(grid=dict(GRID, dims=(32, 32, 16)))), {}),
-    'voxel_size': (dict(cfgs=prior_cfgs(grid=dict(GRID, voxel_size=0.1))),
-                   {}),
+    'voxel_size': (dict(cfgs=prior_cfgs(grid=dict(GRID, voxel_size=0.1))), {}),
     'semantic': (dict(cfgs=prior_cfgs(semantic=False)), {}),
     'z_offset': (dict(cfgs=prior_cfgs()), dict(z_offset=1)),
     'label_file': (dict(cfgs=prior_cfgs()),
@@ -177,22 +205,25 @@ CHANGES = {
 
 
 @pytest.mark.parametrize('name', sorted(CHANGES))
-def test_entry_changes_with_every_result_affecting_parameter(tmp_path, frame,
-                                                             name):
+def test_entry_changes_with_every_result_affecting_parameter(
+        tmp_path, frame, name):
     change, res_change = CHANGES[name]
     base = cached(tmp_path)
     other = cached(tmp_path, change['cfgs'])
-    assert base.entry_path(frame) != other.entry_path(dict(frame,
-                                                           **res_change))
+    assert base.entry_path(frame) != other.entry_path(
+        dict(frame, **res_change))
 
 
 def test_label_map_is_part_of_the_key(tmp_path, frame):
     from sscp_plugin.core.label_map import LabelMap
     lm = SEMANTIC_KITTI
-    other = LabelMap(raw_labels=lm.raw_labels,
-                     learning_map={**lm.learning_map, 10: 2},
-                     learning_map_inv=lm.learning_map_inv,
-                     color_map_bgr=lm.color_map_bgr)
+    other = LabelMap(
+        raw_labels=lm.raw_labels,
+        learning_map={
+            **lm.learning_map, 10: 2
+        },
+        learning_map_inv=lm.learning_map_inv,
+        color_map_bgr=lm.color_map_bgr)
     t = cached(tmp_path)
     assert t.entry_path(frame) != t.entry_path(dict(frame, label_map=other))
 
@@ -207,8 +238,8 @@ IRRELEVANT = {
 
 
 @pytest.mark.parametrize('name', sorted(IRRELEVANT))
-def test_entry_ignores_arguments_that_do_not_change_the_prior(tmp_path, frame,
-                                                              name):
+def test_entry_ignores_arguments_that_do_not_change_the_prior(
+        tmp_path, frame, name):
     base = cached(tmp_path)
     other = cached(tmp_path, prior_cfgs(**IRRELEVANT[name]))
     assert base.settings_key == other.settings_key
@@ -259,8 +290,8 @@ def test_changed_setting_is_a_reported_miss(tmp_path, frame, logs):
     assert t.stats['miss'] == 1
     msg = '\n'.join(logs)
     assert 'delta: 0.2 -> 0.4' in msg, msg
-    np.testing.assert_array_equal(out['prior'], fresh(prior_cfgs(delta=0.4),
-                                                      frame)['prior'])
+    np.testing.assert_array_equal(out['prior'],
+                                  fresh(prior_cfgs(delta=0.4), frame)['prior'])
 
 
 def test_changed_z_offset_is_a_reported_miss(tmp_path, frame, logs):
@@ -281,8 +312,9 @@ def test_stale_label_file_is_reported_and_recomputed(tmp_path, frame, logs):
     write_point_labels(frame['pseudo_label_path'],
                        RAW_IDS[rng.integers(0, 4, len(frame['points']))])
     st = os.stat(frame['pseudo_label_path'])
-    os.utime(frame['pseudo_label_path'],
-             ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))
+    os.utime(
+        frame['pseudo_label_path'],
+        ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))
     expected = fresh(prior_cfgs(), frame)['prior']
     assert not np.array_equal(expected, old)
 
@@ -388,8 +420,10 @@ def test_crash_mid_write_leaves_no_entry(tmp_path, frame, monkeypatch, exc):
 
     def crash(fd):
         real_fsync(fd)
-        entry_tmp = [p for p in tmp_files(tmp_path / 'cache')
-                     if osp.dirname(p) == osp.dirname(path)]
+        entry_tmp = [
+            p for p in tmp_files(tmp_path / 'cache')
+            if osp.dirname(p) == osp.dirname(path)
+        ]
         if entry_tmp:  # the entry's temp file exists, the rename not yet
             seen_tmp.extend(entry_tmp)
             raise exc
@@ -429,9 +463,12 @@ def test_builds_from_another_scope(tmp_path, frame):
     from mmengine.registry import TRANSFORMS as ROOT_TRANSFORMS
     from mmengine.registry import init_default_scope
     init_default_scope('mmengine')
-    t = ROOT_TRANSFORMS.build(dict(type='sscp.CachedPriors',
-                                   cache_root=str(tmp_path / 'cache'),
-                                   transforms=prior_cfgs(), write=True))
+    t = ROOT_TRANSFORMS.build(
+        dict(
+            type='sscp.CachedPriors',
+            cache_root=str(tmp_path / 'cache'),
+            transforms=prior_cfgs(),
+            write=True))
     assert isinstance(t, CachedPriors)
     out = Compose([t])(copy.deepcopy(frame))
     np.testing.assert_array_equal(out['prior'],
@@ -451,14 +488,18 @@ class _Frames(torch.utils.data.Dataset):
 
 
 def test_dataloader_workers_write_then_hit(tmp_path, monkeypatch):
-    frames = [make_frame(tmp_path / 'data', frame=f'{i:06d}', seed=i)
-              for i in range(4)]
+    frames = [
+        make_frame(tmp_path / 'data', frame=f'{i:06d}', seed=i)
+        for i in range(4)
+    ]
     expected = [fresh(prior_cfgs(), f)['prior'] for f in frames]
     t = cached(tmp_path, write=True)
 
     def load():
         dl = torch.utils.data.DataLoader(
-            _Frames(frames, t), batch_size=None, num_workers=2,
+            _Frames(frames, t),
+            batch_size=None,
+            num_workers=2,
             multiprocessing_context='fork')
         return [np.asarray(p) for p in dl]
 
@@ -476,19 +517,23 @@ def test_dataloader_workers_write_then_hit(tmp_path, monkeypatch):
 # --------------------------------------------------------------------------- #
 # argument checks and pipeline helpers
 @pytest.mark.parametrize('kwargs,err,match', [
-    (dict(transforms=[dict(type='LoadLidarScan'),
-                      dict(type='BuildPriorTensor')]), TypeError,
+    (dict(
+        transforms=[dict(type='LoadLidarScan'),
+                    dict(type='BuildPriorTensor')]), TypeError,
      'LoadLidarScan'),
-    (dict(transforms=[dict(type='BuildPriorTensor'),
-                      dict(type='RaycastVisibility')]), ValueError, 'last'),
+    (dict(transforms=[
+        dict(type='BuildPriorTensor'),
+        dict(type='RaycastVisibility')
+    ]), ValueError, 'last'),
     (dict(transforms=[dict(type='BuildPriorTensor', encoding='onehot')]),
      ValueError, 'index'),
-    (dict(transforms=[dict(type='BuildPriorTensor', semantic=False)],
-          keys=('visibility', )), ValueError, 'RaycastVisibility'),
-    (dict(transforms=[dict(type='BuildPriorTensor')], keys=('points', )),
-     ValueError, 'points'),
-    (dict(transforms=[dict(type='BuildPriorTensor')], on_stale='ignore'),
-     ValueError, 'on_stale'),
+    (dict(
+        transforms=[dict(type='BuildPriorTensor', semantic=False)],
+        keys=('visibility', )), ValueError, 'RaycastVisibility'),
+    (dict(transforms=[dict(type='BuildPriorTensor')],
+          keys=('points', )), ValueError, 'points'),
+    (dict(transforms=[dict(type='BuildPriorTensor')],
+          on_stale='ignore'), ValueError, 'on_stale'),
     (dict(transforms=[]), ValueError, 'empty'),
 ])
 def test_bad_arguments_are_explained(tmp_path, kwargs, err, match):
@@ -503,25 +548,32 @@ def test_missing_points_are_named(tmp_path, frame):
 
 
 def test_diff_specs_names_nested_fields():
-    old = dict(settings=dict(transforms=[dict(delta=0.2), dict(a=1)]),
-               inputs=dict(x=1))
-    new = dict(settings=dict(transforms=[dict(delta=0.3), dict(a=1)]),
-               inputs=dict(x=1, y=2))
+    old = dict(
+        settings=dict(transforms=[dict(delta=0.2), dict(a=1)]),
+        inputs=dict(x=1))
+    new = dict(
+        settings=dict(transforms=[dict(delta=0.3), dict(a=1)]),
+        inputs=dict(x=1, y=2))
     assert diff_specs(old, new) == [
-        'inputs.y: (absent) -> 2',
-        'settings.transforms[0].delta: 0.2 -> 0.3']
+        'inputs.y: (absent) -> 2', 'settings.transforms[0].delta: 0.2 -> 0.3'
+    ]
     assert diff_specs(old, copy.deepcopy(old)) == []
 
 
 # --------------------------------------------------------------------------- #
 def test_real_frame_roundtrip(tmp_path, real_root):
     from sscp_plugin.datasets import SemanticKittiSSCDataset
-    cfgs = [dict(type='LoadPseudoLabels', source='gt'),
-            dict(type='RaycastVisibility', delta=0.2, safety_margin=5),
-            dict(type='BuildPriorTensor')]
-    ds = SemanticKittiSSCDataset(data_root=real_root, sequences=['00'],
-                                 z_offset=1, max_frames=1,
-                                 pipeline=[dict(type='LoadLidarScan')])
+    cfgs = [
+        dict(type='LoadPseudoLabels', source='gt'),
+        dict(type='RaycastVisibility', delta=0.2, safety_margin=5),
+        dict(type='BuildPriorTensor')
+    ]
+    ds = SemanticKittiSSCDataset(
+        data_root=real_root,
+        sequences=['00'],
+        z_offset=1,
+        max_frames=1,
+        pipeline=[dict(type='LoadLidarScan')])
     results = ds[0]
     t = cached(tmp_path, cfgs)
     status, path, nbytes = t.precompute(copy.deepcopy(results))
@@ -529,7 +581,6 @@ def test_real_frame_roundtrip(tmp_path, real_root):
     assert osp.basename(path).startswith('000000-')
     out = t(copy.deepcopy(results))
     assert t.stats['hit'] == 1
-    np.testing.assert_array_equal(out['prior'],
-                                  fresh(cfgs, results)['prior'])
+    np.testing.assert_array_equal(out['prior'], fresh(cfgs, results)['prior'])
     assert read_cache_entry(path)['meta']['source']['z_offset'] == 1
     assert nbytes < 2**21 // 8  # far below the 2 MiB raw grid

@@ -29,17 +29,25 @@ def demo_cfg(tmp_path_factory):
     from sscp_plugin.datasets.demo import ensure_demo_data
     from sscp_plugin.utils import register_all_modules
     register_all_modules()
-    root = ensure_demo_data(str(tmp_path_factory.mktemp('w') / 'demo'),
-                            sequences={'00': N_FRAMES, '08': 1},
-                            azimuth_steps=256, progress=False)
+    root = ensure_demo_data(
+        str(tmp_path_factory.mktemp('w') / 'demo'),
+        sequences={
+            '00': N_FRAMES,
+            '08': 1
+        },
+        azimuth_steps=256,
+        progress=False)
     cfg = Config.fromfile(DEMO_CFG)
     for split in ('train', 'val'):
         ds = cfg[f'{split}_dataloader'].dataset
-        ds.update(data_root=root, pseudo_label_root=root,
-                  sequences=['00'], max_frames=N_FRAMES)
+        ds.update(
+            data_root=root,
+            pseudo_label_root=root,
+            sequences=['00'],
+            max_frames=N_FRAMES)
     # the val pipeline (no random transforms) on the train frames
-    assert not any('Random' in t['type'] for t in cfg.val_dataloader.dataset
-                   .pipeline)
+    assert not any('Random' in t['type']
+                   for t in cfg.val_dataloader.dataset.pipeline)
     assert any(t['type'] == 'RaycastVisibility' and t.get('parallel', True)
                for t in cfg.val_dataloader.dataset.pipeline)
     return cfg
@@ -49,10 +57,14 @@ def loader(dataset_cfg, num_workers, seed=0):
     """A loader built by mmengine's Runner.build_dataloader (its sampler,
     pseudo_collate and worker seeding), workers started with fork."""
     return Runner.build_dataloader(
-        dict(dataset=dataset_cfg, batch_size=1, num_workers=num_workers,
-             persistent_workers=False, timeout=300 if num_workers else 0,
-             multiprocessing_context='fork' if num_workers else None,
-             sampler=dict(type='DefaultSampler', shuffle=False)),
+        dict(
+            dataset=dataset_cfg,
+            batch_size=1,
+            num_workers=num_workers,
+            persistent_workers=False,
+            timeout=300 if num_workers else 0,
+            multiprocessing_context='fork' if num_workers else None,
+            sampler=dict(type='DefaultSampler', shuffle=False)),
         seed=seed)
 
 

@@ -21,8 +21,8 @@ from sscp_plugin.registry import HOOKS, build_in_scope
 
 def fake_runner(seed, epoch, loader=None):
     loader = loader if loader is not None else SimpleNamespace(num_workers=0)
-    return SimpleNamespace(seed=seed, epoch=epoch,
-                           train_loop=SimpleNamespace(dataloader=loader))
+    return SimpleNamespace(
+        seed=seed, epoch=epoch, train_loop=SimpleNamespace(dataloader=loader))
 
 
 def draws():
@@ -31,16 +31,16 @@ def draws():
 
 # --------------------------------------------------------------------------- #
 def test_epoch_seed_is_stable_distinct_and_in_range():
-    keys = [(s, e, r) for s in (0, 1, 2 ** 31 - 1, 2 ** 40)
-            for e in range(6) for r in range(3)]
+    keys = [(s, e, r) for s in (0, 1, 2**31 - 1, 2**40) for e in range(6)
+            for r in range(3)]
     seeds = [epoch_seed(*k) for k in keys]
     assert len(set(seeds)) == len(keys)  # no two (seed, epoch, rank) collide
-    assert all(0 <= s < 2 ** 31 for s in seeds)
+    assert all(0 <= s < 2**31 for s in seeds)
     assert [epoch_seed(*k) for k in keys] == seeds
     assert epoch_seed(0, 1) == epoch_seed(0, 1, 0)
     for bad, name in (((-1, 0, 0), 'seed'), ((0, -1, 0), 'epoch'),
-                      ((0, 0, -2), 'rank'), ((0.5, 0, 0), 'seed'),
-                      ((True, 0, 0), 'seed')):
+                      ((0, 0, -2), 'rank'), ((0.5, 0, 0),
+                                             'seed'), ((True, 0, 0), 'seed')):
         with pytest.raises(ValueError, match=name):
             epoch_seed(*bad)
 
@@ -98,17 +98,21 @@ class NumpyDraws(Dataset):
         return 4
 
     def __getitem__(self, i):
-        return int(np.random.randint(0, 2 ** 31))
+        return int(np.random.randint(0, 2**31))
 
 
 def mmengine_loader(persistent=False):
     """A loader seeded the way mmengine's Runner.build_dataloader seeds one
     (mmengine's worker_init_fn with the run seed)."""
-    init = functools.partial(mmengine_worker_init_fn, num_workers=2, rank=0,
-                             seed=0)
-    return DataLoader(NumpyDraws(), batch_size=1, num_workers=2,
-                      worker_init_fn=init, multiprocessing_context='fork',
-                      persistent_workers=persistent)
+    init = functools.partial(
+        mmengine_worker_init_fn, num_workers=2, rank=0, seed=0)
+    return DataLoader(
+        NumpyDraws(),
+        batch_size=1,
+        num_workers=2,
+        worker_init_fn=init,
+        multiprocessing_context='fork',
+        persistent_workers=persistent)
 
 
 def epoch_draws(loader):
@@ -132,11 +136,11 @@ def test_workers_get_the_epoch_seed():
     assert epoch_draws(fresh) == per_epoch[1]
     fn = fresh.worker_init_fn
     assert fn.func is mmengine_worker_init_fn
-    assert fn.keywords == dict(num_workers=2, rank=0,
-                               seed=epoch_seed(0, 1))
+    assert fn.keywords == dict(num_workers=2, rank=0, seed=epoch_seed(0, 1))
 
 
 def test_custom_worker_init_fn_and_opt_out_are_left_alone():
+
     def own_init(worker_id):
         pass
 
@@ -188,7 +192,7 @@ class LinearModel(BaseModel):
     def forward(self, inputs, data_samples=None, mode='tensor'):
         y = self.lin(torch.stack(inputs))
         if mode == 'loss':
-            return dict(loss=((y - 1.0) ** 2).mean())
+            return dict(loss=((y - 1.0)**2).mean())
         return y
 
 
@@ -196,19 +200,24 @@ def run(work_dir, max_epochs, with_hook, resume_from=None):
     hooks = [EpochSeedHook()] if with_hook else []
     torch.manual_seed(0)  # the instance is built before the Runner seeds
     runner = Runner(
-        model=LinearModel(), work_dir=str(work_dir),
-        train_dataloader=dict(dataset=AugmentedDataset(), batch_size=2,
-                              num_workers=0,
-                              sampler=dict(type='DefaultSampler',
-                                           shuffle=True)),
+        model=LinearModel(),
+        work_dir=str(work_dir),
+        train_dataloader=dict(
+            dataset=AugmentedDataset(),
+            batch_size=2,
+            num_workers=0,
+            sampler=dict(type='DefaultSampler', shuffle=True)),
         optim_wrapper=dict(optimizer=dict(type='SGD', lr=0.1)),
         train_cfg=dict(by_epoch=True, max_epochs=max_epochs),
-        default_hooks=dict(checkpoint=dict(type='CheckpointHook', interval=1),
-                           logger=dict(type='LoggerHook', interval=100)),
-        custom_hooks=hooks, randomness=dict(seed=0),
-        load_from=resume_from, resume=resume_from is not None,
+        default_hooks=dict(
+            checkpoint=dict(type='CheckpointHook', interval=1),
+            logger=dict(type='LoggerHook', interval=100)),
+        custom_hooks=hooks,
+        randomness=dict(seed=0),
+        load_from=resume_from,
+        resume=resume_from is not None,
         experiment_name=f'seedhook_{osp.basename(str(work_dir))}_'
-                        f'{max_epochs}_{with_hook}_{id(hooks)}')
+        f'{max_epochs}_{with_hook}_{id(hooks)}')
     runner.train()
     return {k: v.clone() for k, v in runner.model.state_dict().items()}
 
@@ -217,8 +226,11 @@ def run(work_dir, max_epochs, with_hook, resume_from=None):
 def test_runner_resume_matches_uninterrupted(tmp_path, with_hook):
     full = run(tmp_path / 'full', 3, with_hook)
     run(tmp_path / 'first', 1, with_hook)  # "killed" after epoch 1
-    resumed = run(tmp_path / 'resumed', 3, with_hook,
-                  resume_from=str(tmp_path / 'first' / 'epoch_1.pth'))
+    resumed = run(
+        tmp_path / 'resumed',
+        3,
+        with_hook,
+        resume_from=str(tmp_path / 'first' / 'epoch_1.pth'))
     same = all(torch.equal(full[k], resumed[k]) for k in full)
     # without the hook the resumed epochs restart np.random from the seed
     assert same is with_hook

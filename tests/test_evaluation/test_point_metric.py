@@ -12,17 +12,18 @@ import numpy as np
 import pytest
 
 from sscp_plugin.evaluation import (evaluate_point_predictions,
-                                    format_point_table,
-                                    point_confusion_matrix, point_metrics,
-                                    point_scores)
+                                    format_point_table, point_confusion_matrix,
+                                    point_metrics, point_scores)
 from sscp_plugin.evaluation.point_metric import list_point_frames
 from sscp_plugin.fileio import (SSCDataError, write_point_labels,
                                 write_voxel_mask)
 
-NAMES = ['unlabeled', 'car', 'bicycle', 'motorcycle', 'truck',
-         'other-vehicle', 'person', 'bicyclist', 'motorcyclist', 'road',
-         'parking', 'sidewalk', 'other-ground', 'building', 'fence',
-         'vegetation', 'trunk', 'terrain', 'pole', 'traffic-sign']
+NAMES = [
+    'unlabeled', 'car', 'bicycle', 'motorcycle', 'truck', 'other-vehicle',
+    'person', 'bicyclist', 'motorcyclist', 'road', 'parking', 'sidewalk',
+    'other-ground', 'building', 'fence', 'vegetation', 'trunk', 'terrain',
+    'pole', 'traffic-sign'
+]
 
 
 # --------------------------------------------------------------------------- #
@@ -32,9 +33,7 @@ def test_confusion_rows_are_predictions_and_ignored_gt_is_skipped():
     pred = np.array([1, 2, 2, 1, 2])
     conf = point_confusion_matrix(pred, gt, num_classes=3)
     # points 3, 4 have GT 0 -> not counted; (pred 2, gt 1) is one point
-    assert conf.tolist() == [[0, 0, 0],
-                             [0, 1, 0],
-                             [0, 1, 1]]
+    assert conf.tolist() == [[0, 0, 0], [0, 1, 0], [0, 1, 1]]
 
 
 def test_scores_hand_computed_with_absent_class():
@@ -62,9 +61,9 @@ def test_prediction_of_unlabeled_is_a_miss_but_not_in_acc_denominator():
     gt = np.array([1, 1, 9])
     pred = np.array([1, 0, 9])
     s = point_scores(point_confusion_matrix(pred, gt))
-    assert s['class_iou'][1] == pytest.approx(0.5)    # tp 1, fn 1
+    assert s['class_iou'][1] == pytest.approx(0.5)  # tp 1, fn 1
     assert s['class_iou'][9] == pytest.approx(1.0)
-    assert s['acc'] == pytest.approx(1.0)              # 2 / (2 + 0)
+    assert s['acc'] == pytest.approx(1.0)  # 2 / (2 + 0)
 
 
 def test_point_metrics_are_percent_and_named():
@@ -82,15 +81,15 @@ def test_point_metrics_are_percent_and_named():
 def test_table_lists_classes_and_marks_absent():
     conf = np.zeros((20, 20), np.int64)
     conf[1, 1] = 1200
-    text = format_point_table(point_metrics(conf, NAMES), NAMES,
-                              conf.sum(axis=0))
+    text = format_point_table(
+        point_metrics(conf, NAMES), NAMES, conf.sum(axis=0))
     lines = text.splitlines()
     car = next(ln for ln in lines if ln.startswith('| car '))
     assert '100.00' in car and '1,200' in car
     road = next(ln for ln in lines if ln.startswith('| road '))
     assert '(absent)' in road
-    assert any(ln.startswith('| mIoU (present)') and '100.00' in ln
-               for ln in lines)
+    assert any(
+        ln.startswith('| mIoU (present)') and '100.00' in ln for ln in lines)
     assert not any(ln.startswith('| unlabeled') for ln in lines)
 
 
@@ -101,20 +100,20 @@ def test_table_lists_classes_and_marks_absent():
     (np.zeros((2, 2), int), np.zeros((2, 2), int), 'must be 1-D'),
 ])
 def test_confusion_errors(pred, gt, msg):
-    with pytest.raises(ValueError, match=msg.replace('[', r'\[')
-                       .replace(']', r'\]')):
+    with pytest.raises(
+            ValueError, match=msg.replace('[', r'\[').replace(']', r'\]')):
         point_confusion_matrix(pred, gt, where='f.label')
 
 
 # --------------------------------------------------------------------------- #
 # over a tree
-INST = 3 << 16   # an instance id in the upper 16 bits must be ignored
+INST = 3 << 16  # an instance id in the upper 16 bits must be ignored
 
 # frame 000000: GT raw / pred raw -> train ids (see module docstring rules)
 GT0 = [10, 10 | INST, 252, 40, 40, 0, 52, 48]  # car x3, road x2, -, -, sw
-PRED0 = [10, 18, 10, 40, 44, 10, 40, 48]          # car truck car road park ...
-GT5 = [40, 48, 48, 50]                            # road sw sw building
-PRED5 = [40, 48, 0, 50]                           # road sw unlabeled building
+PRED0 = [10, 18, 10, 40, 44, 10, 40, 48]  # car truck car road park ...
+GT5 = [40, 48, 48, 50]  # road sw sw building
+PRED5 = [40, 48, 0, 50]  # road sw unlabeled building
 
 
 def make_tree(root, with_pred5=True, extra_frame=False, pred_root=None):
@@ -126,14 +125,14 @@ def make_tree(root, with_pred5=True, extra_frame=False, pred_root=None):
         frames['000001'] = ([10], [10])
     for frame, (gt, pred) in frames.items():
         gt = np.asarray(gt, np.uint32)
-        write_point_labels(f'{seq}/labels/{frame}.label', gt & 0xFFFF,
-                           instance=gt >> 16)
+        write_point_labels(
+            f'{seq}/labels/{frame}.label', gt & 0xFFFF, instance=gt >> 16)
         if frame != '000001':
             write_voxel_mask(f'{seq}/voxels/{frame}.bin', np.zeros(64, bool))
         if frame != '000005' or with_pred5:
-            write_point_labels(osp.join(pred_root, 'sequences', '08',
-                                        'predictions', f'{frame}.label'),
-                               np.asarray(pred, np.uint16))
+            write_point_labels(
+                osp.join(pred_root, 'sequences', '08', 'predictions',
+                         f'{frame}.label'), np.asarray(pred, np.uint16))
     return root
 
 
@@ -151,9 +150,9 @@ def test_tree_two_frames_hand_computed(tmp_path):
     # sidewalk: GT 3, tp 2, one predicted unlabeled
     assert m['IoU_sidewalk'] == pytest.approx(100 * 2 / 3)
     assert m['IoU_building'] == pytest.approx(100.0)
-    assert m['mIoU'] == pytest.approx(100 * 3 / 19)    # (3 * 2/3 + 1) / 19
-    assert m['mIoU_present'] == pytest.approx(75.0)    # (3 * 2/3 + 1) / 4
-    assert m['Acc'] == pytest.approx(100 * 7 / 9)      # 7 right of 9
+    assert m['mIoU'] == pytest.approx(100 * 3 / 19)  # (3 * 2/3 + 1) / 19
+    assert m['mIoU_present'] == pytest.approx(75.0)  # (3 * 2/3 + 1) / 4
+    assert m['Acc'] == pytest.approx(100 * 7 / 9)  # 7 right of 9
     assert res.num_frames == 2 and res.sequences == ['08']
     d = res.to_dict()
     assert d['num_points'] == 10
@@ -163,15 +162,16 @@ def test_tree_two_frames_hand_computed(tmp_path):
 
 
 def test_separate_pred_root_and_pattern(tmp_path):
-    root = make_tree(str(tmp_path / 'data'),
-                     pred_root=str(tmp_path / 'preds'))
-    res = evaluate_point_predictions(root, str(tmp_path / 'preds'), ['8'],
-                                     progress=False)
+    root = make_tree(str(tmp_path / 'data'), pred_root=str(tmp_path / 'preds'))
+    res = evaluate_point_predictions(
+        root, str(tmp_path / 'preds'), ['8'], progress=False)
     assert res.metrics['mIoU_present'] == pytest.approx(75.0)
     with pytest.raises(FileNotFoundError, match='2 of 2 frames'):
-        evaluate_point_predictions(root, str(tmp_path / 'preds'), ['08'],
-                                   pred_pattern='{seq}/{frame}.label',
-                                   progress=False)
+        evaluate_point_predictions(
+            root,
+            str(tmp_path / 'preds'), ['08'],
+            pred_pattern='{seq}/{frame}.label',
+            progress=False)
 
 
 def test_missing_prediction_is_an_error_naming_it(tmp_path):
@@ -184,13 +184,13 @@ def test_missing_prediction_is_an_error_naming_it(tmp_path):
 
 def test_allow_missing_scores_the_rest_and_reports(tmp_path):
     root = make_tree(str(tmp_path), with_pred5=False)
-    res = evaluate_point_predictions(root, root, ['08'], allow_missing=True,
-                                     progress=False)
+    res = evaluate_point_predictions(
+        root, root, ['08'], allow_missing=True, progress=False)
     assert res.num_frames == 1
     assert len(res.missing) == 1 and res.missing[0].endswith('000005.label')
     m = res.metrics
     assert m['IoU_car'] == pytest.approx(100 * 2 / 3)
-    assert m['IoU_road'] == pytest.approx(50.0)        # GT 2, tp 1
+    assert m['IoU_road'] == pytest.approx(50.0)  # GT 2, tp 1
     assert m['IoU_sidewalk'] == pytest.approx(100.0)
     assert m['mIoU_present'] == pytest.approx(100 * 13 / 18)  # (2/3+1/2+1)/3
     assert res.to_dict()['missing_predictions'] == res.missing
@@ -200,12 +200,12 @@ def test_frames_all_vs_ssc(tmp_path):
     root = make_tree(str(tmp_path), extra_frame=True)
     listed, _ = list_point_frames(root, ['08'], 'all')
     assert [f for _, f, _ in listed] == ['000000', '000001', '000005']
-    all_ = evaluate_point_predictions(root, root, ['08'], frames='all',
-                                      progress=False)
-    ssc = evaluate_point_predictions(root, root, ['08'], frames='ssc',
-                                     progress=False)
+    all_ = evaluate_point_predictions(
+        root, root, ['08'], frames='all', progress=False)
+    ssc = evaluate_point_predictions(
+        root, root, ['08'], frames='ssc', progress=False)
     assert all_.num_frames == 3 and ssc.num_frames == 2
-    assert all_.metrics['IoU_car'] == pytest.approx(75.0)   # GT 4, tp 3
+    assert all_.metrics['IoU_car'] == pytest.approx(75.0)  # GT 4, tp 3
     assert ssc.metrics['IoU_car'] == pytest.approx(100 * 2 / 3)
 
 
@@ -237,16 +237,18 @@ def test_no_labelled_frames(tmp_path):
 def test_two_workers_give_the_same_matrix(tmp_path):
     root = make_tree(str(tmp_path), extra_frame=True)
     one = evaluate_point_predictions(root, root, ['08'], progress=False)
-    two = evaluate_point_predictions(root, root, ['08'], nproc=2,
-                                     progress=False)
+    two = evaluate_point_predictions(
+        root, root, ['08'], nproc=2, progress=False)
     np.testing.assert_array_equal(one.conf, two.conf)
 
 
 def test_real_sample_gt_against_itself(real_root):
     """The real sample has no segmentor output: GT vs GT must be perfect."""
     res = evaluate_point_predictions(
-        real_root, real_root, ['00'],
-        pred_pattern='sequences/{seq}/labels/{frame}.label', progress=False)
+        real_root,
+        real_root, ['00'],
+        pred_pattern='sequences/{seq}/labels/{frame}.label',
+        progress=False)
     assert res.num_frames == 10
     assert res.metrics['mIoU_present'] == pytest.approx(100.0)
     assert res.metrics['Acc'] == pytest.approx(100.0)

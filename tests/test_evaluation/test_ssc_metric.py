@@ -66,8 +66,9 @@ def random_frame(rng, dims=DIMS, p_empty=0.6, p_ignore=0.1, p_invalid=0.1):
     target[rng.random(n) < p_empty] = 0
     target[rng.random(n) < p_ignore] = 255
     invalid = (rng.random(n) < p_invalid).astype(np.uint8)
-    pred = np.where(rng.random(n) < 0.6, np.where(target == 255, 0, target),
-                    rng.integers(0, C, n))
+    pred = np.where(
+        rng.random(n) < 0.6, np.where(target == 255, 0, target),
+        rng.integers(0, C, n))
     return (pred.reshape(dims).astype(np.uint8),
             target.reshape(dims).astype(np.uint8), invalid.reshape(dims))
 
@@ -103,8 +104,8 @@ def test_matches_official_rules_on_random_volumes(use_torch):
         if use_torch:
             pred, gt = torch.from_numpy(pred), torch.from_numpy(gt)
         # mmengine hands metrics one dict per sample; two per batch here
-        metric.process({}, [dict(pred_ssc=pred, gt_ssc=gt,
-                                 token=f'08/{i:06d}')])
+        metric.process({},
+                       [dict(pred_ssc=pred, gt_ssc=gt, token=f'08/{i:06d}')])
     assert len(metric.results) == 5  # one small entry per sample
     assert all(r['conf'].shape == (C, C) and r['conf'].dtype == np.int64
                for r in metric.results)
@@ -124,8 +125,13 @@ def official_maps():
     import yaml
     with open(path) as f:
         cfg = yaml.safe_load(f)
-    return ({int(k): int(v) for k, v in cfg['learning_map'].items()},
-            {int(k): int(v) for k, v in cfg['learning_map_inv'].items()})
+    return ({
+        int(k): int(v)
+        for k, v in cfg['learning_map'].items()
+    }, {
+        int(k): int(v)
+        for k, v in cfg['learning_map_inv'].items()
+    })
 
 
 def test_official_raw_id_path(official_maps):
@@ -157,8 +163,8 @@ def test_confusion_orientation_and_ignore():
     # rows = prediction, columns = ground truth; the 255 voxel is skipped
     assert conf[1, 1] == 1 and conf[1, 0] == 1 and conf[2, 1] == 1
     assert conf.sum() == 3
-    torch_conf = ssc_confusion_matrix(torch.from_numpy(pred),
-                                      torch.from_numpy(gt))
+    torch_conf = ssc_confusion_matrix(
+        torch.from_numpy(pred), torch.from_numpy(gt))
     np.testing.assert_array_equal(conf, torch_conf)
 
 
@@ -176,9 +182,9 @@ def test_device_path_equals_numpy_path():
             _confusion_torch(p, g, C, 255, None), ref)
         np.testing.assert_array_equal(ssc_confusion_matrix(p, g), ref)
     with pytest.raises(ValueError, match='x/1.*pred_ssc values'):
-        _confusion_torch(torch.full((2, 2), 30), torch.zeros(2, 2,
-                                                             dtype=torch.long),
-                         C, 255, 'x/1')
+        _confusion_torch(
+            torch.full((2, 2), 30), torch.zeros(2, 2, dtype=torch.long), C,
+            255, 'x/1')
 
 
 def test_hand_computed_scores():
@@ -203,8 +209,10 @@ def test_padded_duplicates_are_truncated():
     rng = np.random.default_rng(2)
     frames = [random_frame(rng) for _ in range(3)]
     metric = SSCMetric(log_table=False)
-    metric.process(None, [dict(pred_ssc=p, gt_ssc=fold_invalid(t, inv))
-                          for p, t, inv in frames + frames[:1]])  # padding
+    metric.process(None, [
+        dict(pred_ssc=p, gt_ssc=fold_invalid(t, inv))
+        for p, t, inv in frames + frames[:1]
+    ])  # padding
     assert len(metric.results) == 4
     ref, _ = official_scores(frames)
     assert_metrics_equal(metric.evaluate(3), ref)
@@ -214,21 +222,23 @@ def test_bad_inputs_are_clear():
     metric = SSCMetric(log_table=False)
     good = np.zeros(DIMS, np.uint8)
     with pytest.raises(ValueError, match='08/000007.*shape'):
-        metric.process(None, [dict(pred_ssc=good, gt_ssc=good[:-1],
-                                   token='08/000007')])
+        metric.process(
+            None, [dict(pred_ssc=good, gt_ssc=good[:-1], token='08/000007')])
     with pytest.raises(ValueError, match=r'pred_ssc values.*\[0, 20\)'):
         metric.process(None, [dict(pred_ssc=good + 40, gt_ssc=good)])
     with pytest.raises(ValueError, match=r'gt_ssc values.*\[77\]'):
         metric.process(None, [dict(pred_ssc=good, gt_ssc=good + 77)])
     with pytest.raises(ValueError, match='integer'):
-        metric.process(None, [dict(pred_ssc=good.astype(np.float32),
-                                   gt_ssc=good)])
+        metric.process(None,
+                       [dict(pred_ssc=good.astype(np.float32), gt_ssc=good)])
     with pytest.raises(KeyError, match='no `pred_ssc`'):
         metric.process(None, [dict(gt_ssc=good, token='08/000001')])
     with pytest.raises(ValueError, match=r'pred_ssc values'):
-        metric.process(None, [dict(
-            pred_ssc=torch.full(DIMS, 255),
-            gt_ssc=torch.zeros(DIMS, dtype=torch.long))])
+        metric.process(None, [
+            dict(
+                pred_ssc=torch.full(DIMS, 255),
+                gt_ssc=torch.zeros(DIMS, dtype=torch.long))
+        ])
 
 
 @pytest.fixture
@@ -244,8 +254,8 @@ def logged(monkeypatch):
 def test_no_labels_reports_instead_of_crashing(tmp_path, logged):
     metric = SSCMetric(submission_dir=str(tmp_path), log_table=False)
     pred = np.ones(DIMS, np.uint8)
-    metric.process(None, [dict(pred_ssc=pred, sequence='11',
-                               frame_id='000000')])
+    metric.process(None,
+                   [dict(pred_ssc=pred, sequence='11', frame_id='000000')])
     res = metric.evaluate(1)
     assert res == {}
     assert any('no ground-truth labels' in m for m in logged)
@@ -256,8 +266,8 @@ def test_table_is_logged_and_lists_every_class(logged):
     rng = np.random.default_rng(3)
     pred, target, invalid = random_frame(rng)
     metric = SSCMetric()
-    metric.process(None, [dict(pred_ssc=pred,
-                               gt_ssc=fold_invalid(target, invalid))])
+    metric.process(None,
+                   [dict(pred_ssc=pred, gt_ssc=fold_invalid(target, invalid))])
     res = metric.evaluate(1)
     assert len(logged) == 1 and 'SSC results over 1 samples' in logged[0]
     assert f'{res["mIoU"]:.2f}' in logged[0]
@@ -291,8 +301,11 @@ def _free_port():
 def _ddp_worker(rank, world_size, port, frames, out_dir):
     import torch.distributed as dist
     os.chdir(out_dir)  # mmengine's collect tmpdir goes to ./.dist_test
-    dist.init_process_group('gloo', init_method=f'tcp://127.0.0.1:{port}',
-                            rank=rank, world_size=world_size)
+    dist.init_process_group(
+        'gloo',
+        init_method=f'tcp://127.0.0.1:{port}',
+        rank=rank,
+        world_size=world_size)
     try:
         n = len(frames)
         total = -(-n // world_size) * world_size
@@ -302,8 +315,9 @@ def _ddp_worker(rank, world_size, port, frames, out_dir):
             pred, gt = frames[i]
             metric.process(None, [dict(pred_ssc=pred, gt_ssc=gt)])
         res = metric.evaluate(n)
-        np.save(os.path.join(out_dir, f'rank{rank}.npy'),
-                np.array([res['mIoU'], res['IoU'], res['Precision']]))
+        np.save(
+            os.path.join(out_dir, f'rank{rank}.npy'),
+            np.array([res['mIoU'], res['IoU'], res['Precision']]))
     finally:
         dist.destroy_process_group()
 
@@ -313,8 +327,11 @@ def test_ddp_collect_sums_each_sample_once(tmp_path):
     raw = [random_frame(rng) for _ in range(5)]
     frames = [(p, fold_invalid(t, inv)) for p, t, inv in raw]
     ref, _ = official_scores(raw)
-    mp.spawn(_ddp_worker, args=(2, _free_port(), frames, str(tmp_path)),
-             nprocs=2, join=True)
+    mp.spawn(
+        _ddp_worker,
+        args=(2, _free_port(), frames, str(tmp_path)),
+        nprocs=2,
+        join=True)
     for rank in (0, 1):  # broadcast: every rank gets the same metrics
         got = np.load(tmp_path / f'rank{rank}.npy')
         np.testing.assert_allclose(

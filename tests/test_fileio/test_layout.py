@@ -13,25 +13,37 @@ from sscp_plugin.fileio.layout import (SPLITS, calib_path, frame_id,
 
 
 def test_official_split():
-    assert SPLITS['train'] == ['00', '01', '02', '03', '04', '05', '06', '07',
-                               '09', '10']
+    assert SPLITS['train'] == [
+        '00', '01', '02', '03', '04', '05', '06', '07', '09', '10'
+    ]
     assert SPLITS['val'] == ['08']
-    assert SPLITS['test'] == ['11', '12', '13', '14', '15', '16', '17', '18',
-                              '19', '20', '21']
-    assert SPLITS['trainval'] == ['00', '01', '02', '03', '04', '05', '06',
-                                  '07', '08', '09', '10']
+    assert SPLITS['test'] == [
+        '11', '12', '13', '14', '15', '16', '17', '18', '19', '20', '21'
+    ]
+    assert SPLITS['trainval'] == [
+        '00', '01', '02', '03', '04', '05', '06', '07', '08', '09', '10'
+    ]
 
 
 @pytest.mark.parametrize('value, expected', [
-    (8, '08'), ('8', '08'), ('08', '08'), (0, '00'), (99, '99'), ('21', '21'),
+    (8, '08'),
+    ('8', '08'),
+    ('08', '08'),
+    (0, '00'),
+    (99, '99'),
+    ('21', '21'),
 ])
 def test_sequence_id(value, expected):
     assert sequence_id(value) == expected
 
 
 @pytest.mark.parametrize('value, expected', [
-    (5, '000005'), ('5', '000005'), ('000005', '000005'), (0, '000000'),
-    (999999, '999999'), ('4540', '004540'),
+    (5, '000005'),
+    ('5', '000005'),
+    ('000005', '000005'),
+    (0, '000000'),
+    (999999, '999999'),
+    ('4540', '004540'),
 ])
 def test_frame_id(value, expected):
     assert frame_id(value) == expected
@@ -103,8 +115,10 @@ def test_unknown_kinds():
 def test_list_frames(tmp_path):
     vox = tmp_path / 'sequences' / '08' / 'voxels'
     vox.mkdir(parents=True)
-    for name in ['000010.bin', '000000.bin', '000005.label', '.000015.bin',
-                 '.000020.bin.1a2b3c4d.tmp', 'notes.bin', '5.bin']:
+    for name in [
+            '000010.bin', '000000.bin', '000005.label', '.000015.bin',
+            '.000020.bin.1a2b3c4d.tmp', 'notes.bin', '5.bin'
+    ]:
         (vox / name).write_bytes(b'')
     root = str(tmp_path)
     # six-digit stems only: hidden, temporary and stray files are no frames

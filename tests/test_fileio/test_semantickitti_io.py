@@ -51,17 +51,18 @@ def test_point_labels_bad_inputs(tmp_path):
     with pytest.raises(SSCDataError, match='multiple of 4'):
         read_point_labels(str(path))
     path.write_bytes(b'\0' * 8)
-    with pytest.raises(SSCDataError, match=r'l\.label: 2 labels for a scan of 3'):
+    with pytest.raises(
+            SSCDataError, match=r'l\.label: 2 labels for a scan of 3'):
         read_point_labels(str(path), num_points=3)
 
 
 def test_pack_bits_msb_first():
     mask = np.zeros(16, bool)
-    mask[0] = True    # first voxel -> most significant bit of byte 0
-    mask[15] = True   # last voxel -> least significant bit of byte 1
+    mask[0] = True  # first voxel -> most significant bit of byte 0
+    mask[15] = True  # last voxel -> least significant bit of byte 1
     assert pack_bits(mask).tolist() == [0b10000000, 0b00000001]
-    np.testing.assert_array_equal(unpack_bits(pack_bits(mask), (2, 2, 4)),
-                                  mask.reshape(2, 2, 4))
+    np.testing.assert_array_equal(
+        unpack_bits(pack_bits(mask), (2, 2, 4)), mask.reshape(2, 2, 4))
 
 
 def test_voxel_mask_roundtrip_and_layout(tmp_path):
@@ -79,13 +80,14 @@ def test_voxel_mask_roundtrip_and_layout(tmp_path):
 def test_voxel_mask_wrong_size(tmp_path):
     path = tmp_path / 'v.bin'
     path.write_bytes(b'\0' * 100)
-    with pytest.raises(SSCDataError, match=r'v\.bin.*100 bytes, expected 262144'):
+    with pytest.raises(
+            SSCDataError, match=r'v\.bin.*100 bytes, expected 262144'):
         read_voxel_mask(str(path))
 
 
 def test_voxel_labels_roundtrip(tmp_path):
-    lab = np.random.default_rng(1).choice([0, 10, 40, 252], DIMS).astype(
-        np.uint16)
+    lab = np.random.default_rng(1).choice([0, 10, 40, 252],
+                                          DIMS).astype(np.uint16)
     path = str(tmp_path / '000000.label')
     write_voxel_labels(path, lab)
     out = read_voxel_labels(path)
@@ -167,9 +169,8 @@ def test_check_file_size_matches_the_readers(tmp_path):
          dict(num_points=5), '12 labels for a scan of 5 points'),
         (str(lab), dict(fmt='voxel_mask'), read_voxel_mask, {},
          'packed voxel file has 8 bytes, expected 262144'),
-        (str(lab), dict(fmt='voxel_labels', dims=(2, 2, 2)),
-         read_voxel_labels, dict(dims=(2, 2, 2)),
-         'voxel label file has 8 bytes, expected 16'),
+        (str(lab), dict(fmt='voxel_labels', dims=(2, 2, 2)), read_voxel_labels,
+         dict(dims=(2, 2, 2)), 'voxel label file has 8 bytes, expected 16'),
     ]
     for path, kw, reader, rkw, msg in cases:
         with pytest.raises(SSCDataError, match=msg):

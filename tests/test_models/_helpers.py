@@ -14,16 +14,20 @@ def make_batch(dims, num_states, n=2, seed=0, with_gt=True, occ_frac=0.15):
     frames = []
     for i in range(n):
         prior = torch.randint(0, num_states, dims, generator=g)
-        sample = SSCDataSample(metainfo=dict(
-            num_states=num_states, token=f'08/{i:06d}', sequence='08',
-            frame_id=f'{i:06d}'))
+        sample = SSCDataSample(
+            metainfo=dict(
+                num_states=num_states,
+                token=f'08/{i:06d}',
+                sequence='08',
+                frame_id=f'{i:06d}'))
         if with_gt:
             occ = torch.rand(dims, generator=g) < occ_frac
             gt = torch.where(occ, torch.randint(1, 20, dims, generator=g), 0)
             gt[torch.rand(dims, generator=g) < 0.1] = 255
             sample.gt_ssc = gt.to(torch.uint8)
-        frames.append(dict(inputs=dict(prior=prior.to(torch.uint8)),
-                           data_samples=sample))
+        frames.append(
+            dict(
+                inputs=dict(prior=prior.to(torch.uint8)), data_samples=sample))
     return pseudo_collate(frames)
 
 

@@ -18,9 +18,12 @@ def _frames(num_states=21, n=2, seed=0, with_points=True):
         prior = torch.randint(0, num_states, DIMS, generator=g).to(torch.uint8)
         gt = torch.randint(0, 20, DIMS, generator=g).to(torch.uint8)
         gt[0] = 255
-        sample = SSCDataSample(metainfo=dict(
-            num_states=num_states, token=f'00/{i:06d}', sequence='00',
-            frame_id=f'{i:06d}'))
+        sample = SSCDataSample(
+            metainfo=dict(
+                num_states=num_states,
+                token=f'00/{i:06d}',
+                sequence='00',
+                frame_id=f'{i:06d}'))
         sample.gt_ssc = gt
         inputs = dict(prior=prior)
         if with_points:
@@ -54,10 +57,12 @@ def test_collate_variants_agree_and_samples_kept():
     frames = _frames(with_points=False)
     pre = SSCDataPreprocessor(num_states=21)
     a = pre(pseudo_collate(frames))
-    b = pre(default_collate(frames))            # prior stacked already
-    c = pre(frames)                              # uncollated list
-    d = pre(dict(inputs=[f['inputs'] for f in frames],
-                 data_samples=[f['data_samples'] for f in frames]))
+    b = pre(default_collate(frames))  # prior stacked already
+    c = pre(frames)  # uncollated list
+    d = pre(
+        dict(
+            inputs=[f['inputs'] for f in frames],
+            data_samples=[f['data_samples'] for f in frames]))
     for other in (b, c, d):
         assert torch.equal(a['inputs']['prior'], other['inputs']['prior'])
     samples = a['data_samples']
@@ -69,11 +74,11 @@ def test_collate_variants_agree_and_samples_kept():
 
 def test_points_and_index_mode():
     frames = _frames(num_states=3)
-    pre = build_in_scope(MODELS, dict(type='SSCDataPreprocessor',
-                                      one_hot=False))
+    pre = build_in_scope(MODELS,
+                         dict(type='SSCDataPreprocessor', one_hot=False))
     out = pre(pseudo_collate(frames))
     assert out['inputs']['prior'].dtype == torch.uint8
-    assert out['inputs']['prior'].shape == (2,) + DIMS
+    assert out['inputs']['prior'].shape == (2, ) + DIMS
     pts = out['inputs']['points']
     assert isinstance(pts, list) and [p.shape[0] for p in pts] == [5, 6]
 
@@ -111,19 +116,24 @@ def test_other_bad_inputs():
         f['data_samples'].set_metainfo(dict(num_states=None))
     with pytest.raises(ValueError, match='cannot tell the number'):
         SSCDataPreprocessor()(pseudo_collate(frames))
-    assert SSCDataPreprocessor(num_states=3)(pseudo_collate(frames))[
-        'inputs']['prior'].shape[1] == 3
+    assert SSCDataPreprocessor(num_states=3)(
+        pseudo_collate(frames))['inputs']['prior'].shape[1] == 3
     # missing prior, priors of different shapes (the per-frame dtype and
     # rank are PackSSCInputs' contract, tested there)
     with pytest.raises(KeyError, match="no 'prior'"):
         SSCDataPreprocessor(num_states=3)(dict(inputs=dict(points=[None])))
     with pytest.raises(KeyError, match="sample 1 has no 'prior'"):
-        SSCDataPreprocessor(num_states=3)(dict(inputs=dict(
-            prior=[torch.zeros(DIMS, dtype=torch.uint8), None])))
+        SSCDataPreprocessor(num_states=3)(
+            dict(
+                inputs=dict(
+                    prior=[torch.zeros(DIMS, dtype=torch.uint8), None])))
     with pytest.raises(ValueError, match='different shapes'):
-        SSCDataPreprocessor(num_states=3)(dict(inputs=dict(
-            prior=[torch.zeros(DIMS, dtype=torch.uint8),
-                   torch.zeros(2, 2, 2, dtype=torch.uint8)])))
+        SSCDataPreprocessor(num_states=3)(
+            dict(
+                inputs=dict(prior=[
+                    torch.zeros(DIMS, dtype=torch.uint8),
+                    torch.zeros(2, 2, 2, dtype=torch.uint8)
+                ])))
 
 
 def test_one_hot_prior_function():

@@ -59,7 +59,7 @@ def test_weighted_ce_all_ignored_and_bad_labels():
 
 def test_ce_module_weights_by_name():
     m = SSCCrossEntropyLoss('lmscnet', loss_weight=2.0)
-    assert m.class_weight.shape == (20,)
+    assert m.class_weight.shape == (20, )
     logits, target = torch.randn(1, 20, 6), torch.randint(0, 20, (1, 6))
     assert float(m(logits, target)) == pytest.approx(
         2 * _reference_ce(logits, target, m.class_weight.numpy()), rel=1e-5)
@@ -108,7 +108,7 @@ def test_lovasz_matches_definition(seed):
     g = torch.Generator().manual_seed(seed)
     n, c = 9, 4
     probs = torch.softmax(torch.randn(n, c, generator=g) * 2, dim=1)
-    labels = torch.randint(0, c - 1, (n,), generator=g)  # class 3 absent
+    labels = torch.randint(0, c - 1, (n, ), generator=g)  # class 3 absent
     ref = _lovasz_by_definition(probs.numpy(), labels.numpy())
     assert float(lovasz_softmax_flat(probs, labels)) == \
         pytest.approx(ref, abs=1e-6)
@@ -132,15 +132,15 @@ def test_lovasz_unqueried_empty_equals_dense_padding(extra):
     """SemCity's dense grid: unqueried voxels = zero probs, label 0."""
     g = torch.Generator().manual_seed(extra)
     probs = torch.softmax(torch.randn(12, 5, generator=g), dim=1)
-    labels = torch.randint(0, 5, (12,), generator=g)
+    labels = torch.randint(0, 5, (12, ), generator=g)
     pad_p = torch.cat([probs, torch.zeros(extra, 5)])
     pad_l = torch.cat([labels, torch.zeros(extra, dtype=torch.long)])
     ref = _lovasz_by_definition(pad_p.numpy(), pad_l.numpy())
     got = lovasz_softmax_flat(probs, labels, num_unqueried_empty=extra)
     assert float(got) == pytest.approx(ref, abs=1e-6)
     # Nothing queried at all: class 0 fully wrong -> 1.
-    none = lovasz_softmax_flat(probs[:0], labels[:0],
-                               num_unqueried_empty=extra)
+    none = lovasz_softmax_flat(
+        probs[:0], labels[:0], num_unqueried_empty=extra)
     assert float(none) == pytest.approx(1.0)
 
 

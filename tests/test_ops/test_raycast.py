@@ -15,14 +15,13 @@ import torch
 
 from sscp_plugin.core.grid import SEMANTIC_KITTI_GRID, VoxelGrid
 from sscp_plugin.ops import raycast as rc
-from sscp_plugin.ops.raycast import (occupancy_from_points,
-                                     raycast_visibility,
+from sscp_plugin.ops.raycast import (occupancy_from_points, raycast_visibility,
                                      raycast_visibility_torch,
                                      valid_point_mask)
 from tests.reference_priors import reference_visibility
 
 SMALL = VoxelGrid((0.0, -1.6, -0.8), 0.2, (16, 16, 8))
-U, E, O = 0, 1, 2
+U, E, O = 0, 1, 2  # noqa: E741 (the state letters)
 
 
 def pts(*rows):
@@ -42,8 +41,8 @@ def random_scene(rng, n=300, grid=SMALL, spread=1.5):
 def test_single_ray_marks_known_voxels():
     # ray to (2.1, 0.1, 0.1): r = 2.1048; markers at t = 0.2 .. 2.0 have
     # x = 0.998 t -> voxels 0..9, y, z stay in voxel 8, 4; return in 10.
-    vis = raycast_visibility(pts((2.1, 0.1, 0.1)), SMALL, delta=0.2,
-                             safety_margin=0)
+    vis = raycast_visibility(
+        pts((2.1, 0.1, 0.1)), SMALL, delta=0.2, safety_margin=0)
     assert vis.dtype == np.uint8 and vis.shape == (16, 16, 8)
     assert vis[:, 8, 4].tolist() == [E] * 10 + [O] + [U] * 5
     assert (vis != U).sum() == 11  # nothing else touched
@@ -51,8 +50,8 @@ def test_single_ray_marks_known_voxels():
 
 def test_marker_spacing_delta():
     # delta 0.4: markers at 0.4, 0.8, ..., 2.0 -> x voxels 1, 3, 5, 7, 9
-    vis = raycast_visibility(pts((2.1, 0.1, 0.1)), SMALL, delta=0.4,
-                             safety_margin=0)
+    vis = raycast_visibility(
+        pts((2.1, 0.1, 0.1)), SMALL, delta=0.4, safety_margin=0)
     assert np.flatnonzero(vis[:, 8, 4] == E).tolist() == [1, 3, 5, 7, 9]
 
 
@@ -61,16 +60,16 @@ def test_marker_strictly_before_return():
     # markers at t = 0.2, 0.4, 0.6, 0.8 (t = 1.0 is not < r)
     p = np.array([[1.0, 0.1, 0.1, 0]], np.float64)
     origin = (0.0, 0.1, 0.1)
-    vis = raycast_visibility(p, SMALL, delta=0.2, safety_margin=0,
-                             origin=origin)
+    vis = raycast_visibility(
+        p, SMALL, delta=0.2, safety_margin=0, origin=origin)
     assert vis[:, 8, 4].tolist()[:6] == [U, E, E, E, E, O]
 
 
-@pytest.mark.parametrize('margin, n_unknown', [(0, 0), (1, 0), (3, 1),
-                                               (5, 2), (7, 3)])
+@pytest.mark.parametrize('margin, n_unknown', [(0, 0), (1, 0), (3, 1), (5, 2),
+                                               (7, 3)])
 def test_safety_cube_on_single_ray(margin, n_unknown):
-    vis = raycast_visibility(pts((2.1, 0.1, 0.1)), SMALL, delta=0.2,
-                             safety_margin=margin)
+    vis = raycast_visibility(
+        pts((2.1, 0.1, 0.1)), SMALL, delta=0.2, safety_margin=margin)
     expect = [E] * (10 - n_unknown) + [U] * n_unknown + [O] + [U] * 5
     assert vis[:, 8, 4].tolist() == expect
 
@@ -124,8 +123,8 @@ def test_point_outside_grid_marks_in_grid_part():
 
 
 def test_point_behind_sensor_marks_nothing():
-    vis = raycast_visibility(pts((-1.0, 0.1, 0.1), (-30.0, 5.0, 0.0)), SMALL,
-                             safety_margin=0)
+    vis = raycast_visibility(
+        pts((-1.0, 0.1, 0.1), (-30.0, 5.0, 0.0)), SMALL, safety_margin=0)
     assert (vis == U).all()
 
 
@@ -158,13 +157,15 @@ def test_invalid_and_zero_range_points_are_dropped():
     assert raycast_visibility(bad, SMALL)[0, 8, 4] == U
     # zero range is relative to the origin
     origin = (1.0, 0.1, 0.1)
-    v = raycast_visibility(np.array([origin + (0.0,)]), SMALL, origin=origin)
+    v = raycast_visibility(np.array([origin + (0.0, )]), SMALL, origin=origin)
     assert (v == U).all()
     np.testing.assert_array_equal(valid_point_mask(bad), [False] * 4)
 
 
-@pytest.mark.parametrize('scan', [np.zeros((0, 4), np.float32),
-                                  np.full((5, 4), np.nan, np.float32)])
+@pytest.mark.parametrize(
+    'scan',
+    [np.zeros((0, 4), np.float32),
+     np.full((5, 4), np.nan, np.float32)])
 def test_empty_scan_is_all_unknown(scan):
     vis = raycast_visibility(scan, SMALL)
     assert vis.shape == SMALL.dims and (vis == U).all()
@@ -175,13 +176,13 @@ def test_empty_scan_is_all_unknown(scan):
 def test_oracle_demotes_gt_occupied_and_ignored():
     p = pts((2.1, 0.1, 0.1))
     gt = np.zeros(SMALL.dims, np.uint8)
-    gt[3, 8, 4] = 9      # a class on a marked voxel
-    gt[5, 8, 4] = 255    # ignored / invalid on a marked voxel
-    gt[10, 8, 4] = 0     # GT empty on the return voxel: stays occupied
+    gt[3, 8, 4] = 9  # a class on a marked voxel
+    gt[5, 8, 4] = 255  # ignored / invalid on a marked voxel
+    gt[10, 8, 4] = 0  # GT empty on the return voxel: stays occupied
     vis = raycast_visibility(p, SMALL, safety_margin=0, gt_ssc=gt)
     assert vis[:, 8, 4].tolist() == [E, E, E, U, E, U, E, E, E, E, O] + [U] * 5
-    keep = raycast_visibility(p, SMALL, safety_margin=0, gt_ssc=gt,
-                              oracle_ignore='keep')
+    keep = raycast_visibility(
+        p, SMALL, safety_margin=0, gt_ssc=gt, oracle_ignore='keep')
     assert keep[3, 8, 4] == U and keep[5, 8, 4] == E
     with pytest.raises(ValueError, match='gt_ssc'):
         raycast_visibility(p, SMALL, gt_ssc=np.zeros((4, 4, 4), np.uint8))
@@ -204,8 +205,8 @@ def test_matches_reference_on_random_scenes(seed, z_offset, margin):
     np.testing.assert_array_equal(
         raycast_visibility(scene, grid, 0.2, margin, origin, parallel=False),
         ref)
-    vt = raycast_visibility_torch(torch.from_numpy(scene), grid, 0.2, margin,
-                                  origin, max_markers=257)
+    vt = raycast_visibility_torch(
+        torch.from_numpy(scene), grid, 0.2, margin, origin, max_markers=257)
     np.testing.assert_array_equal(vt.numpy(), ref)
 
 
@@ -219,22 +220,24 @@ def test_float64_points_and_oracle_agree_with_reference():
             raycast_visibility(scene, SMALL, gt_ssc=gt, oracle_ignore=mode),
             ref)
         np.testing.assert_array_equal(
-            raycast_visibility_torch(torch.from_numpy(scene), SMALL,
-                                     gt_ssc=torch.from_numpy(gt),
-                                     oracle_ignore=mode).numpy(), ref)
+            raycast_visibility_torch(
+                torch.from_numpy(scene),
+                SMALL,
+                gt_ssc=torch.from_numpy(gt),
+                oracle_ignore=mode).numpy(), ref)
 
 
 def test_occupancy_matches_grid_voxelize():
     rng = np.random.default_rng(8)
     scene = random_scene(rng, 500)
-    np.testing.assert_array_equal(occupancy_from_points(scene, SMALL),
-                                  SMALL.voxelize(scene))
+    np.testing.assert_array_equal(
+        occupancy_from_points(scene, SMALL), SMALL.voxelize(scene))
 
 
 def test_real_scan_matches_reference_and_torch(real_root):
     from sscp_plugin.fileio import read_scan
-    scan = read_scan(osp.join(real_root, 'sequences', '00', 'velodyne',
-                              '000000.bin'))
+    scan = read_scan(
+        osp.join(real_root, 'sequences', '00', 'velodyne', '000000.bin'))
     grid = SEMANTIC_KITTI_GRID.with_z_offset(1)
     vis = raycast_visibility(scan, grid)
     ref = reference_visibility(scan, grid)
@@ -262,8 +265,10 @@ def test_cuda_path_equals_cpu_path():
 # --------------------------------------------------------------------------- #
 # arguments and compilation cache
 @pytest.mark.parametrize('kw, match', [
-    (dict(delta=0.0), 'delta'), (dict(delta=float('nan')), 'delta'),
-    (dict(safety_margin=4), 'odd'), (dict(safety_margin=-1), 'safety_margin'),
+    (dict(delta=0.0), 'delta'),
+    (dict(delta=float('nan')), 'delta'),
+    (dict(safety_margin=4), 'odd'),
+    (dict(safety_margin=-1), 'safety_margin'),
     (dict(origin=(0, 0)), 'origin'),
     (dict(oracle_ignore='x'), 'oracle_ignore'),
 ])
@@ -282,13 +287,13 @@ def test_bad_points_shape():
 
 
 def test_kernels_are_cached_on_disk():
-    for parallel in (True, False):                   # compiles or loads
+    for parallel in (True, False):  # compiles or loads
         raycast_visibility(pts((2.1, 0.1, 0.1)), SMALL, parallel=parallel)
     for kernel in (rc._mark_free_parallel, rc._mark_free_serial,
                    rc._voxelize_valid, rc._dilate_demote_bits):
         cache = getattr(kernel, '_cache', None)
-        index = getattr(getattr(cache, '_cache_file', None), '_index_path',
-                        None)
+        index = getattr(
+            getattr(cache, '_cache_file', None), '_index_path', None)
         if index is None:
             pytest.skip('numba cache internals changed')
         assert osp.isfile(index), f'{kernel.py_func.__name__} is not cached'
@@ -313,15 +318,18 @@ if __name__ == '__main__':
     print('child', pr.exitcode, q.get(timeout=5) == n if pr.exitcode == 0
           else None)
 """
-    env = {k: v for k, v in os.environ.items()
-           if k != 'NUMBA_THREADING_LAYER'}
+    env = {k: v for k, v in os.environ.items() if k != 'NUMBA_THREADING_LAYER'}
     env['NUMBA_NUM_THREADS'] = '2'
-    out = subprocess.run([sys.executable, '-c', code], capture_output=True,
-                         text=True, timeout=180, env=env,
-                         cwd=osp.dirname(osp.dirname(osp.dirname(
-                             osp.abspath(__file__)))))
+    out = subprocess.run([sys.executable, '-c', code],
+                         capture_output=True,
+                         text=True,
+                         timeout=180,
+                         env=env,
+                         cwd=osp.dirname(
+                             osp.dirname(osp.dirname(osp.abspath(__file__)))))
     assert out.returncode == 0, out.stderr[-2000:]
-    lines = dict(line.split(' ', 1) for line in out.stdout.splitlines()
-                 if line.startswith(('hits', 'child')))
+    lines = dict(
+        line.split(' ', 1) for line in out.stdout.splitlines()
+        if line.startswith(('hits', 'child')))
     assert int(lines['hits']) >= 1, out.stdout
     assert lines['child'] == '0 True', out.stdout + out.stderr[-2000:]

@@ -37,8 +37,8 @@ def test_state_layouts():
     assert (ps.GEOMETRY_OCCUPIED, ps.GEOMETRY_EMPTY, ps.GEOMETRY_UNKNOWN) == \
         (0, 1, 2)
     assert (ps.BASELINE_OCCUPIED, ps.BASELINE_UNKNOWN) == (0, 1)
-    assert full.names(list('abcdefghijklmnopqrs'))[-3:] == ['s', 'empty',
-                                                             'unknown']
+    assert full.names(
+        list('abcdefghijklmnopqrs'))[-3:] == ['s', 'empty', 'unknown']
     with pytest.raises(ValueError):
         geo.class_state(1)
     with pytest.raises(ValueError):
@@ -46,18 +46,34 @@ def test_state_layouts():
 
 
 def test_majority_vote_and_ties():
-    p = np.vstack([in_voxel(0, 0, 0, 5, seed=1), in_voxel(1, 0, 0, 4, seed=2),
-                   in_voxel(2, 1, 1, 3, seed=3), in_voxel(3, 1, 0, 2, seed=4)])
-    lab = np.array([4, 4, 7, 7, 4,       # voxel 0: 4 wins 3:2
-                    9, 2, 2, 9,          # voxel 1: tie 2/9 -> 2
-                    0, 0, 5,             # voxel 2: unlabelled don't vote
-                    0, 0])               # voxel 3: only unlabelled
+    p = np.vstack([
+        in_voxel(0, 0, 0, 5, seed=1),
+        in_voxel(1, 0, 0, 4, seed=2),
+        in_voxel(2, 1, 1, 3, seed=3),
+        in_voxel(3, 1, 0, 2, seed=4)
+    ])
+    lab = np.array([
+        4,
+        4,
+        7,
+        7,
+        4,  # voxel 0: 4 wins 3:2
+        9,
+        2,
+        2,
+        9,  # voxel 1: tie 2/9 -> 2
+        0,
+        0,
+        5,  # voxel 2: unlabelled don't vote
+        0,
+        0
+    ])  # voxel 3: only unlabelled
     out = build_prior(TINY, p, lab)
     assert out.dtype == np.uint8
-    assert out[0, 0, 0] == 3            # class 4 -> state 3
-    assert out[1, 0, 0] == 1            # class 2
-    assert out[2, 1, 1] == 4            # class 5 despite two 0s
-    assert out[3, 1, 0] == 20           # occupied but class-less: UNKNOWN
+    assert out[0, 0, 0] == 3  # class 4 -> state 3
+    assert out[1, 0, 0] == 1  # class 2
+    assert out[2, 1, 1] == 4  # class 5 despite two 0s
+    assert out[3, 1, 0] == 20  # occupied but class-less: UNKNOWN
     others = np.ones(TINY.dims, bool)
     others[0, 0, 0] = others[1, 0, 0] = others[2, 1, 1] = others[3, 1, 0] = 0
     assert (out[others] == 20).all()
@@ -71,13 +87,13 @@ def test_majority_vote_and_ties():
 def test_three_way_tie_takes_smallest_id():
     p = in_voxel(0, 0, 0, 6, seed=6)
     lab = np.array([19, 11, 3, 19, 3, 11])
-    assert build_prior(TINY, p, lab)[0, 0, 0] == 2   # class 3
+    assert build_prior(TINY, p, lab)[0, 0, 0] == 2  # class 3
 
 
 def test_layouts_with_visibility():
     vis = np.zeros(TINY.dims, np.uint8)
-    vis[0, 0, 0] = 1          # empty
-    vis[1, 0, 0] = 2          # occupied
+    vis[0, 0, 0] = 1  # empty
+    vis[1, 0, 0] = 2  # occupied
     p = in_voxel(1, 0, 0, 2, seed=7)
     lab = np.array([6, 6])
     full = build_prior(TINY, p, lab, visibility=vis)
@@ -94,8 +110,10 @@ def test_layouts_with_visibility():
 
 
 def test_points_outside_grid_and_invalid_points_ignored():
-    p = np.vstack([in_voxel(0, 0, 0, 1, seed=8), [[-1.0, 0.5, 0.5]],
-                   [[9.0, 0.5, 0.5]], [[np.nan, 0.5, 0.5]], [[0.0, 0.0, 0.0]]])
+    p = np.vstack([
+        in_voxel(0, 0, 0, 1, seed=8), [[-1.0, 0.5, 0.5]], [[9.0, 0.5, 0.5]],
+        [[np.nan, 0.5, 0.5]], [[0.0, 0.0, 0.0]]
+    ])
     lab = np.array([8, 1, 1, 1, 1])
     out = build_prior(TINY, p, lab)
     assert out[0, 0, 0] == 7
@@ -109,8 +127,7 @@ def test_z_offset_is_honoured():
 
 
 @pytest.mark.parametrize('semantic, with_vis', [(True, True), (True, False),
-                                                (False, True),
-                                                (False, False)])
+                                                (False, True), (False, False)])
 def test_matches_reference(semantic, with_vis):
     rng = np.random.default_rng(10)
     grid = SMALL.with_z_offset(1)
@@ -119,8 +136,8 @@ def test_matches_reference(semantic, with_vis):
     p = rng.uniform(lo, hi, (3000, 3)).astype(np.float32)
     lab = rng.integers(0, 20, len(p))
     vis = raycast_visibility(p, grid) if with_vis else None
-    ours = build_prior(grid, p, lab if semantic else None, visibility=vis,
-                       semantic=semantic)
+    ours = build_prior(
+        grid, p, lab if semantic else None, visibility=vis, semantic=semantic)
     ref = reference_prior(p, lab, grid, vis, semantic=semantic)
     np.testing.assert_array_equal(ours, ref)
 
@@ -136,8 +153,11 @@ def test_label_and_shape_errors():
     with pytest.raises(ValueError, match='pts_semantic_mask'):
         build_prior(TINY, p, None)
     with pytest.raises(ValueError, match='shape'):
-        build_prior(TINY, p, np.array([1, 2]),
-                    visibility=np.zeros((2, 2, 2), np.uint8))
+        build_prior(
+            TINY,
+            p,
+            np.array([1, 2]),
+            visibility=np.zeros((2, 2, 2), np.uint8))
     with pytest.raises(ValueError, match='visibility'):
         build_prior(TINY, p, np.array([1, 2]), use_empty=True)
 

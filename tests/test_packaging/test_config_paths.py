@@ -27,10 +27,9 @@ def test_existing_path_is_used_as_given(tmp_path, monkeypatch):
     assert cli_configs.resolve_config(str(own)) == str(own)
 
 
-@pytest.mark.parametrize('name', [DEMO, 'configs/' + DEMO,
-                                  './configs/' + DEMO])
-def test_missing_path_resolves_to_the_config_tree(name, tmp_path,
-                                                  monkeypatch):
+@pytest.mark.parametrize('name',
+                         [DEMO, 'configs/' + DEMO, './configs/' + DEMO])
+def test_missing_path_resolves_to_the_config_tree(name, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     logged = []
     monkeypatch.setattr(cli_configs, 'print_log',
@@ -50,8 +49,7 @@ def test_missing_everywhere_names_the_places_tried(tmp_path, monkeypatch):
         cli_configs.resolve_config('/no/such/abs/config.py')
 
 
-def test_train_tool_loads_a_tree_config_from_elsewhere(tmp_path,
-                                                       monkeypatch):
+def test_train_tool_loads_a_tree_config_from_elsewhere(tmp_path, monkeypatch):
     from sscp_plugin.cli import train
     monkeypatch.chdir(tmp_path)
     monkeypatch.setenv('LOCAL_RANK', '0')

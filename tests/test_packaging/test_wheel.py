@@ -37,9 +37,12 @@ DEMO = 'demo/lmscnet-ss_prior_demo.py'
 # test_demo_run.py's tiny run: 2 train frames of batch 1 (2 iterations),
 # 1 val frame, on a 2 + 1 frame demo tree of 256 rays per ring
 TINY_OPTIONS = [
-    'demo_data.sequences.00=2', 'demo_data.sequences.08=1',
-    'demo_data.azimuth_steps=256', 'demo_data.progress=False',
-    'train_cfg.max_epochs=1', 'train_cfg.val_interval=1',
+    'demo_data.sequences.00=2',
+    'demo_data.sequences.08=1',
+    'demo_data.azimuth_steps=256',
+    'demo_data.progress=False',
+    'train_cfg.max_epochs=1',
+    'train_cfg.val_interval=1',
     'train_dataloader.batch_size=1',
     'train_dataloader.dataset.max_frames=2',
     'val_dataloader.dataset.max_frames=1',
@@ -66,16 +69,24 @@ print('PLUGIN', sys.modules['sscp_plugin'].__file__)
 
 def _env() -> dict:
     """The environment of every command: nothing points at the checkout."""
-    env = dict(os.environ, OMP_NUM_THREADS='2', MKL_NUM_THREADS='2',
-               PIP_NO_INDEX='1', PIP_DISABLE_PIP_VERSION_CHECK='1')
+    env = dict(
+        os.environ,
+        OMP_NUM_THREADS='2',
+        MKL_NUM_THREADS='2',
+        PIP_NO_INDEX='1',
+        PIP_DISABLE_PIP_VERSION_CHECK='1')
     for key in ('PYTHONPATH', 'LOCAL_RANK', 'PYTHONHOME'):
         env.pop(key, None)
     return env
 
 
 def _run(argv, cwd, timeout=300) -> str:
-    proc = subprocess.run([str(a) for a in argv], cwd=str(cwd), env=_env(),
-                          capture_output=True, text=True, timeout=timeout)
+    proc = subprocess.run([str(a) for a in argv],
+                          cwd=str(cwd),
+                          env=_env(),
+                          capture_output=True,
+                          text=True,
+                          timeout=timeout)
     out = proc.stdout + proc.stderr
     assert proc.returncode == 0, f'{argv} failed:\n{out[-6000:]}'
     return out
@@ -92,14 +103,17 @@ class Venv:
         self.python = osp.join(self.bin, 'python')
 
     def run(self, script, *args, timeout=300) -> str:
-        return _run([osp.join(self.bin, script)] + list(args), self.cwd,
-                    timeout=timeout)
+        return _run(
+            [osp.join(self.bin, script)] + list(args),
+            self.cwd,
+            timeout=timeout)
 
     def locate(self) -> None:
-        out = self.run('python', '-c', (
-            'import sscp, sscp_plugin; from sscp_plugin.cli import configs; '
-            'print(sscp_plugin.__file__); print(sscp.__file__); '
-            'print(configs.config_root())'))
+        out = self.run(
+            'python', '-c',
+            ('import sscp, sscp_plugin; from sscp_plugin.cli import configs; '
+             'print(sscp_plugin.__file__); print(sscp.__file__); '
+             'print(configs.config_root())'))
         self.plugin, self.scope, self.config_root = (
             out.strip().splitlines()[-3:])
 
@@ -116,21 +130,29 @@ def venv(request, tmp_path_factory):
     # sdist first: the wheel is built from exactly what MANIFEST.in ships,
     # in a fresh unpacked tree (no stale build/ of the checkout); the
     # egg-info goes to tmp, not into the checkout
-    _run([sys.executable, 'setup.py', '-q', 'egg_info', '--egg-base',
-          tmp, 'sdist', '-d', dist], REPO)
+    _run([
+        sys.executable, 'setup.py', '-q', 'egg_info', '--egg-base', tmp,
+        'sdist', '-d', dist
+    ], REPO)
     sdist, = glob.glob(str(dist / 'sscp_plugin-*.tar.gz'))
-    _run([sys.executable, '-m', 'pip', 'wheel', '-q', '--no-deps',
-          '--no-build-isolation', '-w', dist, sdist], tmp)
+    _run([
+        sys.executable, '-m', 'pip', 'wheel', '-q', '--no-deps',
+        '--no-build-isolation', '-w', dist, sdist
+    ], tmp)
     wheel, = glob.glob(str(dist / 'sscp_plugin-*.whl'))
     # --without-pip: the system pip (a system site-package) installs into
     # the venv it runs in, and skipping ensurepip saves ~10 s
-    _run([sys.executable, '-m', 'venv', '--system-site-packages',
-          '--without-pip', tmp / 'venv'], tmp)
+    _run([
+        sys.executable, '-m', 'venv', '--system-site-packages',
+        '--without-pip', tmp / 'venv'
+    ], tmp)
     env = Venv(tmp / 'venv', tmp / 'elsewhere')
     # --force-reinstall: the system's editable install has the same version;
     # pip leaves that one alone (it is outside the venv)
-    _run([env.python, '-m', 'pip', 'install', '-q', '--no-deps',
-          '--force-reinstall', wheel], tmp)
+    _run([
+        env.python, '-m', 'pip', 'install', '-q', '--no-deps',
+        '--force-reinstall', wheel
+    ], tmp)
     os.makedirs(env.cwd)
     assert not _inside(str(env.cwd), REPO)
     env.locate()
@@ -151,24 +173,28 @@ def test_installed_copy_wins_and_carries_the_configs(venv):
 
 
 def test_sscp_train_runs_the_tiny_main_job(venv):
-    out = venv.run('sscp-train', 'configs/' + DEMO, '--cfg-options',
-                   *TINY_OPTIONS, timeout=600)
-    assert ('using the packaged config '
-            + osp.join(venv.config_root, DEMO)) in out, out[-3000:]
+    out = venv.run(
+        'sscp-train',
+        'configs/' + DEMO,
+        '--cfg-options',
+        *TINY_OPTIONS,
+        timeout=600)
+    assert ('using the packaged config ' +
+            osp.join(venv.config_root, DEMO)) in out, out[-3000:]
     work_dir = osp.join(str(venv.cwd), 'work_dirs', 'lmscnet-ss_prior_demo')
     assert osp.isfile(osp.join(work_dir, 'epoch_1.pth'))
     assert re.search(r'Epoch\(train\)\s+\[1\]\[2/2\]', out), out[-3000:]
     assert re.search(r'Epoch\(val\)[^\n]*IoU', out), out[-3000:]
     # the demo tree went to the current directory, not the checkout
-    assert osp.isfile(osp.join(str(venv.cwd), 'data', 'sscp_demo',
-                               'demo_meta.json'))
+    assert osp.isfile(
+        osp.join(str(venv.cwd), 'data', 'sscp_demo', 'demo_meta.json'))
 
 
 def test_user_config_inherits_the_packaged_config(venv):
     base = osp.join(venv.config_root, DEMO)
     with open(osp.join(str(venv.cwd), 'user_config.py'), 'w') as f:
-        f.write(USER_CONFIG.format(base=base,
-                                   work_dir=str(venv.cwd / 'user_wd')))
+        f.write(
+            USER_CONFIG.format(base=base, work_dir=str(venv.cwd / 'user_wd')))
     with open(osp.join(str(venv.cwd), 'build_runner.py'), 'w') as f:
         f.write(BUILD_RUNNER)
     out = venv.run('python', 'build_runner.py')

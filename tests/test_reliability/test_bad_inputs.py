@@ -41,9 +41,9 @@ from mmengine.registry import DefaultScope
 from mmengine.runner import load_checkpoint
 
 import sscp_plugin  # noqa: F401  (registries, checkpoint loaders, backend)
+from sscp_plugin.core.grid import VoxelGrid
 from sscp_plugin.core.label_map import LEARNING_MAP
 from sscp_plugin.datasets import SemanticKittiSSCDataset
-from sscp_plugin.core.grid import VoxelGrid
 from sscp_plugin.datasets.transforms import BuildPriorTensor, RaycastVisibility
 from sscp_plugin.evaluation import SubmissionWriter
 from sscp_plugin.fileio import (SSCDataError, write_point_labels, write_scan,
@@ -116,8 +116,10 @@ def warnings_logged():
 
 
 def only_warning(records, *phrases) -> str:
-    msgs = [r.getMessage() for r in records
-            if all(p in r.getMessage() for p in phrases)]
+    msgs = [
+        r.getMessage() for r in records
+        if all(p in r.getMessage() for p in phrases)
+    ]
     assert len(msgs) == 1, ([r.getMessage() for r in records], phrases)
     return msgs[0]
 
@@ -127,9 +129,10 @@ def only_warning(records, *phrases) -> str:
 def clean_points(n: int = N, seed: int = 0) -> np.ndarray:
     """Points well inside the grid (x 2..20 m, |y| < 5 m, |z| < 1.5 m)."""
     rng = np.random.default_rng(seed)
-    return np.c_[rng.uniform(2, 20, n), rng.uniform(-5, 5, n),
-                 rng.uniform(-1.5, 1.5, n), rng.uniform(0, 1, n)
-                 ].astype(np.float32)
+    return np.c_[rng.uniform(2, 20, n),
+                 rng.uniform(-5, 5, n),
+                 rng.uniform(-1.5, 1.5, n),
+                 rng.uniform(0, 1, n)].astype(np.float32)
 
 
 def raw_ids(n: int = N, seed: int = 1) -> np.ndarray:
@@ -141,7 +144,9 @@ class Tree:
     """``root/sequences/00`` with scan, labels, predictions and voxels of
     frame 000000 (pseudo_label_root = root)."""
 
-    def __init__(self, root, points: Optional[np.ndarray] = None,
+    def __init__(self,
+                 root,
+                 points: Optional[np.ndarray] = None,
                  labels: Optional[np.ndarray] = None) -> None:
         self.root = str(root)
         seq = osp.join(self.root, 'sequences', SEQ)
@@ -165,29 +170,41 @@ class Tree:
 
     @property
     def names(self) -> Dict[str, str]:
-        return dict(scan=self.scan, labels=self.labels, pred=self.pred,
-                    vox_bin=self.vox_bin, vox_label=self.vox_label,
-                    vox_invalid=self.vox_invalid, token=TOKEN)
+        return dict(
+            scan=self.scan,
+            labels=self.labels,
+            pred=self.pred,
+            vox_bin=self.vox_bin,
+            vox_label=self.vox_label,
+            vox_invalid=self.vox_invalid,
+            token=TOKEN)
 
-    def dataset(self, pipeline: Optional[list] = None,
+    def dataset(self,
+                pipeline: Optional[list] = None,
                 **kwargs) -> SemanticKittiSSCDataset:
         return SemanticKittiSSCDataset(
-            data_root=self.root, sequences=[SEQ], pseudo_label_root=self.root,
+            data_root=self.root,
+            sequences=[SEQ],
+            pseudo_label_root=self.root,
             pipeline=full_pipeline() if pipeline is None else pipeline,
             **kwargs)
 
 
-def full_pipeline(scan: Optional[dict] = None, pseudo: Optional[dict] = None,
+def full_pipeline(scan: Optional[dict] = None,
+                  pseudo: Optional[dict] = None,
                   vis: Optional[dict] = None,
                   pack=('prior', )) -> List[dict]:
     """The paper's recipe (configs/_base_/datasets/semantickitti_ssc.py)."""
-    return [dict(type='LoadLidarScan', **(scan or {})),
-            dict(type='LoadSSCTarget'),
-            dict(type='LoadPseudoLabels', **dict(dict(source='label'),
-                                                 **(pseudo or {}))),
-            dict(type='RaycastVisibility', **(vis or {})),
-            dict(type='BuildPriorTensor'),
-            dict(type='PackSSCInputs', keys=pack)]
+    return [
+        dict(type='LoadLidarScan', **(scan or {})),
+        dict(type='LoadSSCTarget'),
+        dict(
+            type='LoadPseudoLabels',
+            **dict(dict(source='label'), **(pseudo or {}))),
+        dict(type='RaycastVisibility', **(vis or {})),
+        dict(type='BuildPriorTensor'),
+        dict(type='PackSSCInputs', keys=pack)
+    ]
 
 
 def put(path: str, data: bytes) -> None:
@@ -229,74 +246,98 @@ def _nothing(tree: Tree) -> None:
 GRID_TEXT = 'x [0, 51.2) y [-25.6, 25.6) z [-2, 4.4) m with z_offset=0'
 
 DATA_CASES = [
-    Case('truncated scan',
-         lambda t: truncate(t.scan, 16 * N - 5),
+    Case('truncated scan', lambda t: truncate(t.scan, 16 * N - 5),
          ['{scan}', f'scan size {16 * N - 5} bytes is not a multiple of 16']),
-    Case('point-label count != point count (GT labels)',
-         lambda t: write_point_labels(t.labels, raw_ids(N - 1)),
-         ['{labels}', f'{N - 1} labels for a scan of {N} points'],
-         pipeline=full_pipeline(pseudo=dict(source='gt'))),
+    Case(
+        'point-label count != point count (GT labels)',
+        lambda t: write_point_labels(t.labels, raw_ids(N - 1)),
+        ['{labels}', f'{N - 1} labels for a scan of {N} points'],
+        pipeline=full_pipeline(pseudo=dict(source='gt'))),
     Case('point-label count != point count (pseudo-labels)',
          lambda t: write_point_labels(t.pred, raw_ids(N + 3)),
          ['{pred}', f'{N + 3} labels for a scan of {N} points']),
-    Case("NaN/inf points with nonfinite='raise'", _nothing,
-         ['{scan}', f'2 of {N} points have a NaN/inf value (rows [3, 10])'],
-         pipeline=full_pipeline(scan=dict(nonfinite='raise')),
-         points=lambda: with_nan_rows(clean_points())),
+    Case(
+        "NaN/inf points with nonfinite='raise'",
+        _nothing,
+        ['{scan}', f'2 of {N} points have a NaN/inf value (rows [3, 10])'],
+        pipeline=full_pipeline(scan=dict(nonfinite='raise')),
+        points=lambda: with_nan_rows(clean_points())),
     Case('empty scan (0 bytes)', lambda t: put(t.scan, b''),
          ['{scan}', 'the scan holds no points (0 bytes)', "empty='warn'"]),
-    Case('scan of NaN/inf points only', _nothing,
-         ['{scan}', f'holds no finite point (all {N} have a NaN/inf value)'],
-         points=lambda: np.full((N, 4), np.nan, np.float32)),
-    Case('all points outside the grid (behind the sensor)', _nothing,
-         ['RaycastVisibility', 'frame {token} ({scan})',
-          f'none of its {N} valid points lies inside the grid', GRID_TEXT,
-          'priors would be all UNKNOWN', "out_of_grid='warn'"],
-         points=lambda: clean_points() * np.array([-1, 1, 1, 1], np.float32)),
-    Case('all points outside the grid (millimetres, no visibility prior)',
-         _nothing,
-         ['BuildPriorTensor', 'frame {token} ({scan})',
-          f'none of its {N} valid points lies inside the grid', GRID_TEXT,
-          'another frame or unit'],
-         pipeline=[dict(type='LoadLidarScan'),
-                   dict(type='LoadPseudoLabels', source='label'),
-                   dict(type='BuildPriorTensor', visibility=False),
-                   dict(type='PackSSCInputs')],
-         points=lambda: clean_points() * np.float32(1000)),
+    Case(
+        'scan of NaN/inf points only',
+        _nothing,
+        ['{scan}', f'holds no finite point (all {N} have a NaN/inf value)'],
+        points=lambda: np.full((N, 4), np.nan, np.float32)),
+    Case(
+        'all points outside the grid (behind the sensor)',
+        _nothing, [
+            'RaycastVisibility', 'frame {token} ({scan})',
+            f'none of its {N} valid points lies inside the grid', GRID_TEXT,
+            'priors would be all UNKNOWN', "out_of_grid='warn'"
+        ],
+        points=lambda: clean_points() * np.array([-1, 1, 1, 1], np.float32)),
+    Case(
+        'all points outside the grid (millimetres, no visibility prior)',
+        _nothing, [
+            'BuildPriorTensor', 'frame {token} ({scan})',
+            f'none of its {N} valid points lies inside the grid', GRID_TEXT,
+            'another frame or unit'
+        ],
+        pipeline=[
+            dict(type='LoadLidarScan'),
+            dict(type='LoadPseudoLabels', source='label'),
+            dict(type='BuildPriorTensor', visibility=False),
+            dict(type='PackSSCInputs')
+        ],
+        points=lambda: clean_points() * np.float32(1000)),
     Case('voxel label file of wrong size',
          lambda t: truncate(t.vox_label, 1000),
          ['{vox_label}', 'voxel label file has 1000 bytes, expected 4194304']),
     Case('voxel .invalid file of wrong size',
-         lambda t: put(t.vox_invalid, b'\0' * (DIMS[0] * DIMS[1] * 4 + 1)),
-         ['{vox_invalid}', 'packed voxel file has 262145 bytes, expected '
-          '262144']),
-    Case('voxel .bin file of wrong size (LoadVoxelOccupancy)',
-         lambda t: truncate(t.vox_bin, 100),
-         ['{vox_bin}', 'packed voxel file has 100 bytes, expected 262144'],
-         pipeline=[dict(type='LoadVoxelOccupancy')]),
-    Case("voxel .bin file of wrong size (z_offset='auto' detection)",
-         lambda t: truncate(t.vox_bin, 100),
-         ['{vox_bin}', 'packed voxel file has 100 bytes, expected 262144'],
-         at_init=True, dataset_kwargs=dict(z_offset='auto')),
-    Case('missing pseudo-label file', lambda t: os.remove(t.pred),
-         ['{pred}', 'file not found', 'pseudo_label_root',
-          "missing='unknown'"]),
-    Case('raw label ids unknown to learning_map (GT point labels)',
-         lambda t: write_point_labels(
-             t.labels, np.r_[raw_ids(N - 1), UNKNOWN_RAW_ID]),
-         ['{labels}', f'raw label ids [{UNKNOWN_RAW_ID}] are not in the '
-          'learning_map'],
-         pipeline=full_pipeline(pseudo=dict(source='gt'))),
-    Case('raw label ids unknown to learning_map (pseudo-labels)',
-         lambda t: write_point_labels(
-             t.pred, np.r_[raw_ids(N - 2), 300, UNKNOWN_RAW_ID]),
-         ['{pred}', f'raw label ids [{UNKNOWN_RAW_ID}, 300] are not in the '
-          'learning_map']),
-    Case('raw label ids unknown to learning_map (voxel labels)',
-         lambda t: write_voxel_labels(
-             t.vox_label, np.full(DIMS, UNKNOWN_RAW_ID, np.uint16)),
-         ['{vox_label}', f'raw label ids [{UNKNOWN_RAW_ID}] are not in the '
-          'learning_map']),
+         lambda t: put(t.vox_invalid, b'\0' * (DIMS[0] * DIMS[1] * 4 + 1)), [
+             '{vox_invalid}', 'packed voxel file has 262145 bytes, expected '
+             '262144'
+         ]),
+    Case(
+        'voxel .bin file of wrong size (LoadVoxelOccupancy)',
+        lambda t: truncate(t.vox_bin, 100),
+        ['{vox_bin}', 'packed voxel file has 100 bytes, expected 262144'],
+        pipeline=[dict(type='LoadVoxelOccupancy')]),
+    Case(
+        "voxel .bin file of wrong size (z_offset='auto' detection)",
+        lambda t: truncate(t.vox_bin, 100),
+        ['{vox_bin}', 'packed voxel file has 100 bytes, expected 262144'],
+        at_init=True,
+        dataset_kwargs=dict(z_offset='auto')),
+    Case(
+        'missing pseudo-label file', lambda t: os.remove(t.pred),
+        ['{pred}', 'file not found', 'pseudo_label_root', "missing='unknown'"
+         ]),
+    Case(
+        'raw label ids unknown to learning_map (GT point labels)',
+        lambda t: write_point_labels(t.labels, np.r_[raw_ids(
+            N - 1), UNKNOWN_RAW_ID]), [
+                '{labels}', f'raw label ids [{UNKNOWN_RAW_ID}] are not in the '
+                'learning_map'
+            ],
+        pipeline=full_pipeline(pseudo=dict(source='gt'))),
+    Case(
+        'raw label ids unknown to learning_map (pseudo-labels)',
+        lambda t: write_point_labels(
+            t.pred, np.r_[raw_ids(N - 2), 300, UNKNOWN_RAW_ID]),
+        [
+            '{pred}', f'raw label ids [{UNKNOWN_RAW_ID}, 300] are not in the '
+            'learning_map'
+        ]),
+    Case(
+        'raw label ids unknown to learning_map (voxel labels)',
+        lambda t: write_voxel_labels(t.vox_label,
+                                     np.full(DIMS, UNKNOWN_RAW_ID, np.uint16)),
+        [
+            '{vox_label}', f'raw label ids [{UNKNOWN_RAW_ID}] are not in the '
+            'learning_map'
+        ]),
 ]
 
 
@@ -327,23 +368,23 @@ def test_points_outside_grid_as_torch_tensor():
     pts = torch.from_numpy(clean_points()) + torch.tensor([0., 0., 50., 0.])
     with pytest.raises(SSCDataError) as info:
         RaycastVisibility(backend='torch')(dict(points=pts, token=TOKEN))
-    assert_clear(info, SSCDataError, [
-        f'frame {TOKEN}', f'none of its {N} valid points', 'z [', 'z_offset'])
+    assert_clear(
+        info, SSCDataError,
+        [f'frame {TOKEN}', f'none of its {N} valid points', 'z [', 'z_offset'])
 
 
 def test_out_of_grid_check_matches_the_voxelization_rule():
     """No false alarm: the check raises exactly when no point is voxelized
     (finite, non-zero range, inside the grid after z_offset) -- boundary
     points included -- and never for a scan without a valid point."""
-    grid = VoxelGrid(min_bound=(0.0, -1.6, -0.8), voxel_size=0.2,
-                     dims=(16, 16, 8))
+    grid = VoxelGrid(
+        min_bound=(0.0, -1.6, -0.8), voxel_size=0.2, dims=(16, 16, 8))
     rng = np.random.default_rng(0)
     raised = passed = 0
     for trial in range(150):
         z_offset = (0, 1, -1)[trial % 3]
         n = int(rng.integers(0, 5))
-        pts = np.c_[rng.uniform(-1, 4, (n, 3)), np.zeros(n)].astype(
-            np.float32)
+        pts = np.c_[rng.uniform(-1, 4, (n, 3)), np.zeros(n)].astype(np.float32)
         for row, value in ((0, np.nan), (1, 0.0)):  # non-finite, zero range
             if n > row and rng.random() < 0.3:
                 pts[row, :3] = value
@@ -415,12 +456,12 @@ def test_missing_pseudo_labels_unknown(tmp_path, warnings_logged):
     tree = Tree(tmp_path)
     os.remove(tree.pred)
     pack = ('prior', 'pts_semantic_mask')
-    out = tree.dataset(full_pipeline(pseudo=dict(missing='unknown'),
-                                     pack=pack))[0]['inputs']
+    out = tree.dataset(
+        full_pipeline(pseudo=dict(missing='unknown'), pack=pack))[0]['inputs']
     assert (out['pts_semantic_mask'] == 0).all()  # all unlabelled
     prior = out['prior']
     assert (prior < EMPTY_21).sum() == 0  # no class state anywhere
-    assert (prior == EMPTY_21).any()      # visibility still marks free space
+    assert (prior == EMPTY_21).any()  # visibility still marks free space
     msg = only_warning(warnings_logged, tree.pred)
     assert 'file not found' in msg and f'all {N} points unlabelled' in msg
     record("missing pseudo-label file with missing='unknown'", msg)
@@ -431,16 +472,18 @@ def test_missing_pseudo_labels_unknown(tmp_path, warnings_logged):
 def test_num_states_mismatch_through_val_step(tmp_path):
     tree = Tree(tmp_path)
     # visibility-only prior: OCCUPIED / EMPTY / UNKNOWN = 3 states
-    ds = tree.dataset([dict(type='LoadLidarScan'),
-                       dict(type='RaycastVisibility'),
-                       dict(type='BuildPriorTensor', semantic=False),
-                       dict(type='LoadSSCTarget'),
-                       dict(type='PackSSCInputs')])
+    ds = tree.dataset([
+        dict(type='LoadLidarScan'),
+        dict(type='RaycastVisibility'),
+        dict(type='BuildPriorTensor', semantic=False),
+        dict(type='LoadSSCTarget'),
+        dict(type='PackSSCInputs')
+    ])
     model = build_in_scope(MODELS, dict(type='LMSCNetSS', num_states=21))
     with pytest.raises(ValueError) as info:
         model.val_step(pseudo_collate([ds[0]]))
-    assert_clear(info, ValueError, [
-        'num_states=3', 'num_states=21', 'Set model.num_states=3'])
+    assert_clear(info, ValueError,
+                 ['num_states=3', 'num_states=21', 'Set model.num_states=3'])
     record('prior num_states != model input states', info.value)
 
 
@@ -467,9 +510,12 @@ _RUNS = iter(range(10**6))
 def run_tool(tool, args: List[str], work_dir) -> object:
     """``tools/<tool>.py main(args)`` in-process, with a unique experiment
     name (mmengine keys its logger and message hub by it)."""
-    return tool.main(list(args) + [
-        '--work-dir', str(work_dir), '--cfg-options',
-        f'experiment_name=bad_inputs_{os.getpid()}_{next(_RUNS)}'])
+    return tool.main(
+        list(args) + [
+            '--work-dir',
+            str(work_dir), '--cfg-options',
+            f'experiment_name=bad_inputs_{os.getpid()}_{next(_RUNS)}'
+        ])
 
 
 @pytest.fixture(scope='module')
@@ -505,13 +551,14 @@ def test_corrupt_checkpoint_through_test_tool(toy, tools, tmp_path, damage):
     with open(toy.ckpt, 'rb') as f:
         data = f.read()
     bad = tmp_path / f'{damage}.pth'
-    bad.write_bytes(data[:len(data) // 2] if damage == 'truncated'
-                    else b'this is not a checkpoint\n' * 40)
+    bad.write_bytes(data[:len(data) // 2] if damage ==
+                    'truncated' else b'this is not a checkpoint\n' * 40)
     with pytest.raises(CheckpointLoadError) as info:
         run_tool(tools['test'], [toy.cfg, str(bad)], tmp_path / 'wd')
     assert_clear(info, CheckpointLoadError, [
         str(bad), 'truncated, corrupt or not a torch checkpoint',
-        'resume from an earlier checkpoint'])
+        'resume from an earlier checkpoint'
+    ])
     record(f'{damage} checkpoint (tools/test.py CONFIG CKPT)', info.value)
 
 
@@ -519,14 +566,24 @@ def test_unregistered_type_through_train_script(toy, tmp_path):
     cfg = tmp_path / 'nosuch.py'
     cfg.write_text(f"_base_ = [{osp.join(toy.dir, CONFIG_NAME)!r}]\n"
                    "model = dict(type='NoSuchModel')\n")
-    env = dict(os.environ, OMP_NUM_THREADS='1', PYTHONPATH=os.pathsep.join(
-        [toy.dir] + ([os.environ['PYTHONPATH']]
-                     if os.environ.get('PYTHONPATH') else [])))
+    env = dict(
+        os.environ,
+        OMP_NUM_THREADS='1',
+        PYTHONPATH=os.pathsep.join([toy.dir] +
+                                   ([os.environ['PYTHONPATH']] if os.environ.
+                                    get('PYTHONPATH') else [])))
     env.pop('LOCAL_RANK', None)
-    proc = subprocess.run(
-        [sys.executable, osp.join(TOOLS, 'train.py'), str(cfg), '--work-dir',
-         str(tmp_path / 'wd')], cwd=str(tmp_path), env=env,
-        capture_output=True, text=True, timeout=240)
+    proc = subprocess.run([
+        sys.executable,
+        osp.join(TOOLS, 'train.py'),
+        str(cfg), '--work-dir',
+        str(tmp_path / 'wd')
+    ],
+                          cwd=str(tmp_path),
+                          env=env,
+                          capture_output=True,
+                          text=True,
+                          timeout=240)
     out = proc.stdout + proc.stderr
     assert proc.returncode != 0
     assert 'NoSuchModel is not in the sscp::model registry' in out
@@ -536,12 +593,15 @@ def test_unregistered_type_through_train_script(toy, tmp_path):
     tail = '\n'.join(last[-3:])
     assert 'UnregisteredTypeError: NoSuchModel is not in the' in tail
     assert last[-1].startswith('Hint: sscp_plugin modules are registered')
-    record("unregistered type in a config (type='NoSuchModel', "
-           'tools/train.py)', '\n'.join(last[-2:]), kind='printed')
+    record(
+        "unregistered type in a config (type='NoSuchModel', "
+        'tools/train.py)',
+        '\n'.join(last[-2:]),
+        kind='printed')
 
 
-def test_config_without_custom_imports_or_default_scope(tools, tmp_path,
-                                                        monkeypatch):
+def test_config_without_custom_imports_or_default_scope(
+        tools, tmp_path, monkeypatch):
     cfg = tmp_path / 'no_scope.py'
     cfg.write_text("model = dict(type='LMSCNetSS', num_states=21)\n")
     monkeypatch.setenv('LOCAL_RANK', '0')
@@ -549,8 +609,8 @@ def test_config_without_custom_imports_or_default_scope(tools, tmp_path,
         run_tool(tools['train'], [str(cfg)], tmp_path / 'wd')
     assert_clear(info, UnregisteredTypeError, [
         'LMSCNetSS is not in the mmengine::model registry',
-        "custom_imports=dict(imports=['sscp_plugin'])",
-        "default_scope='sscp'"])
+        "custom_imports=dict(imports=['sscp_plugin'])", "default_scope='sscp'"
+    ])
     record("config without custom_imports / default_scope, type='LMSCNetSS'",
            info.value)
 
@@ -572,8 +632,9 @@ def bomb(toy, tmp_path):
     state = load_torch_file(toy.ckpt, weights_only=False)['state_dict']
     marker = tmp_path / 'EXECUTED'
     path = tmp_path / 'evil.pth'
-    torch.save(dict(state_dict=state, meta=dict(epoch=1),
-                    payload=Bomb(str(marker))), str(path))
+    torch.save(
+        dict(state_dict=state, meta=dict(epoch=1), payload=Bomb(str(marker))),
+        str(path))
     return path, marker
 
 
@@ -584,10 +645,12 @@ def test_bomb_is_live_when_trusted(bomb):
     assert marker.is_file()
 
 
-ROUTES = ['tools/test.py weights-only://CKPT',
-          'tools/test.py --cfg-options checkpoint_weights_only=True',
-          f'{WEIGHTS_ONLY_ENV}=1 + tools/test.py',
-          'load_external_weights', 'load_from = https:// URL']
+ROUTES = [
+    'tools/test.py weights-only://CKPT',
+    'tools/test.py --cfg-options checkpoint_weights_only=True',
+    f'{WEIGHTS_ONLY_ENV}=1 + tools/test.py', 'load_external_weights',
+    'load_from = https:// URL'
+]
 
 
 @pytest.mark.parametrize('route', ROUTES)
@@ -600,9 +663,10 @@ def test_weights_only_paths_never_run_a_pickle_bomb(route, toy, tools, bomb,
             run_tool(tools['test'], [toy.cfg, f'weights-only://{path}'],
                      tmp_path / 'wd')
         elif route == ROUTES[1]:
-            run_tool(tools['test'], [toy.cfg, str(path), '--cfg-options',
-                                     'checkpoint_weights_only=True'],
-                     tmp_path / 'wd')
+            run_tool(tools['test'], [
+                toy.cfg,
+                str(path), '--cfg-options', 'checkpoint_weights_only=True'
+            ], tmp_path / 'wd')
         elif route == ROUTES[2]:
             monkeypatch.setenv(WEIGHTS_ONLY_ENV, '1')
             run_tool(tools['test'], [toy.cfg, str(path)], tmp_path / 'wd')
@@ -614,12 +678,13 @@ def test_weights_only_paths_never_run_a_pickle_bomb(route, toy, tools, bomb,
             cache.mkdir(parents=True)
             shutil.copy(path, cache / 'evil.pth')
             named = 'https://models.invalid/sscp/evil.pth'
-            model = build_in_scope(MODELS, dict(type='LMSCNetSS',
-                                                num_states=21))
+            model = build_in_scope(MODELS,
+                                   dict(type='LMSCNetSS', num_states=21))
             load_checkpoint(model, named)
     assert_clear(info, CheckpointLoadError, [
         named, 'the non-weight global `shutil.copyfile`', 'weights_only=True',
-        'nothing was executed'])
+        'nothing was executed'
+    ])
     assert not marker.exists()
     record(f'pickle-bomb checkpoint via {route}', info.value)
 
@@ -643,7 +708,8 @@ def test_runner_checkpoint_refused_in_weights_only_mode(toy, tools, tmp_path):
                  tmp_path / 'wd')
     assert_clear(info, CheckpointLoadError, [
         toy.ckpt, 'the non-weight global `mmengine.', 'full mmengine Runner '
-        'checkpoint', 'drop the weights-only:// prefix'])
+        'checkpoint', 'drop the weights-only:// prefix'
+    ])
     record('own Runner checkpoint with weights-only://', info.value)
 
 
@@ -671,8 +737,8 @@ def test_submission_writer_rejects_bad_prediction(tmp_path):
     writer = SubmissionWriter(str(tmp_path / 'sub'), dims=DIMS)
     with pytest.raises(SSCDataError) as info:
         writer.write(dict(pred_ssc=pred, sequence='08', frame_id='000005'))
-    path = osp.join(str(tmp_path), 'sub', 'sequences', '08', 'predictions',
-                    '000005.label')
+    path = osp.join(
+        str(tmp_path), 'sub', 'sequences', '08', 'predictions', '000005.label')
     assert_clear(info, SSCDataError, [path, 'train ids must lie in [0, 20)'])
     assert not osp.exists(path)
     record('prediction with a value outside the train ids (SubmissionWriter)',
@@ -681,8 +747,8 @@ def test_submission_writer_rejects_bad_prediction(tmp_path):
 
 def test_submission_writer_crash_mid_write(tmp_path, monkeypatch):
     writer = SubmissionWriter(str(tmp_path), dims=DIMS)
-    sample = dict(pred_ssc=np.ones(DIMS, np.uint8), sequence='08',
-                  frame_id='000005')
+    sample = dict(
+        pred_ssc=np.ones(DIMS, np.uint8), sequence='08', frame_id='000005')
     path = writer.write(sample)
     with open(path, 'rb') as f:
         before = f.read()
@@ -702,8 +768,8 @@ def test_checkpoint_save_crash_leaves_no_partial_file(toy, tools, tmp_path,
     monkeypatch.setenv('LOCAL_RANK', '0')
     _fail_fsync_of(monkeypatch, 'epoch_2.pth')
     with pytest.raises(OSError, match='No space left'):
-        run_tool(tools['train'], [toy.cfg, '--cfg-options',
-                                  'train_cfg.max_epochs=2'], work)
+        run_tool(tools['train'],
+                 [toy.cfg, '--cfg-options', 'train_cfg.max_epochs=2'], work)
     names = sorted(os.listdir(work))
     assert 'epoch_1.pth' in names and 'epoch_2.pth' not in names
     assert not [n for n in names if n.endswith('.tmp')], names
@@ -713,6 +779,7 @@ def test_checkpoint_save_crash_leaves_no_partial_file(toy, tools, tmp_path,
     # the run resumes from the last complete checkpoint
     monkeypatch.undo()
     monkeypatch.setenv('LOCAL_RANK', '0')
-    run_tool(tools['train'], [toy.cfg, '--resume', '--cfg-options',
-                              'train_cfg.max_epochs=2'], work)
+    run_tool(tools['train'],
+             [toy.cfg, '--resume', '--cfg-options', 'train_cfg.max_epochs=2'],
+             work)
     assert load_torch_file(str(work / 'epoch_2.pth'))['meta']['epoch'] == 2

@@ -23,7 +23,10 @@ HAND = [
     R('LMSCNet-SS', 'baseline', True, iou=55.64, miou=16.62),
     R('LMSCNet-SS', '+sem (Mink)', iou=55.12, miou=22.34),
     R('SemCity-AE', '+sem+vis', iou=53.9, miou=25.71),
-    R('LMSCNet-SS', '+vis', status='failed', log='wd/x/study_train.log',
+    R('LMSCNet-SS',
+      '+vis',
+      status='failed',
+      log='wd/x/study_train.log',
       message='tools/train.py exited with code 1'),
 ]
 
@@ -31,12 +34,18 @@ HAND = [
 def sweep():
     """Two seeds of a baseline and a variant; numbers chosen by hand."""
     return [
-        R('B', 'baseline', True, seed=0, metrics=dict(
-            IoU=70.0, mIoU=14.0, IoU_car=50.0)),
+        R('B',
+          'baseline',
+          True,
+          seed=0,
+          metrics=dict(IoU=70.0, mIoU=14.0, IoU_car=50.0)),
         R('B', '+sem', seed=0, metrics=dict(IoU=72.0, mIoU=21.0,
                                             IoU_car=60.0)),
-        R('B', 'baseline', True, seed=1, metrics=dict(
-            IoU=74.0, mIoU=16.0, IoU_car=54.0)),
+        R('B',
+          'baseline',
+          True,
+          seed=1,
+          metrics=dict(IoU=74.0, mIoU=16.0, IoU_car=54.0)),
         R('B', '+sem', seed=1, metrics=dict(IoU=73.0, mIoU=20.0,
                                             IoU_car=40.0)),
     ]
@@ -49,9 +58,18 @@ def order_by_seed(runs):
 
 def toy_plan(config, work_dir, options=TOY_OPTS, extra=None):
     """The plan of a one-row study of ``config`` in ``work_dir``."""
-    spec = parse_study(dict(name='t', cfg_options=options, rows=[dict(
-        backbone='Toy', variant='baseline', baseline=True, config=config,
-        work_dir=work_dir)]))
+    spec = parse_study(
+        dict(
+            name='t',
+            cfg_options=options,
+            rows=[
+                dict(
+                    backbone='Toy',
+                    variant='baseline',
+                    baseline=True,
+                    config=config,
+                    work_dir=work_dir)
+            ]))
     return plan_row(spec, spec.rows[0], extra)
 
 

@@ -32,12 +32,18 @@ def test_collect_from_real_run(toy_run):
     assert res.step == 2 and res.metrics == metrics
     assert res.log.endswith('.log') and osp.isfile(res.log)  # mmengine's log
     # the same work dir against other schedules
-    res = collect_row(toy_plan(toy_run['config'], toy_run['work_dir'],
-                            extra={'train_cfg.max_epochs': 3}))
+    res = collect_row(
+        toy_plan(
+            toy_run['config'],
+            toy_run['work_dir'],
+            extra={'train_cfg.max_epochs': 3}))
     assert res.status == 'unfinished' and 'final one is step 3' in \
         res.message
-    res = collect_row(toy_plan(toy_run['config'], toy_run['work_dir'],
-                            extra={'train_cfg.max_epochs': 1}))
+    res = collect_row(
+        toy_plan(
+            toy_run['config'],
+            toy_run['work_dir'],
+            extra={'train_cfg.max_epochs': 1}))
     assert res.status == 'stale'
 
 
@@ -63,8 +69,8 @@ def test_collect_newest_training_run(toy_run, tmp_path):
     res = collect_row(plan)
     assert res.status == 'unfinished' and 'no validation record' in \
         res.message
-    assert collect_row(toy_plan(toy_run['config'], str(tmp_path / 'no'))
-                       ).status == 'missing'
+    assert collect_row(toy_plan(toy_run['config'],
+                                str(tmp_path / 'no'))).status == 'missing'
 
 
 def test_truncated_and_corrupt_scalars(toy_run, tmp_path):
@@ -84,11 +90,17 @@ def test_truncated_and_corrupt_scalars(toy_run, tmp_path):
 
 
 def test_prefixed_metrics():
-    rec = [{'loss': 1.0, 'step': 1},
-           {'ssc/mIoU': 10.0, 'ssc/IoU': 50.0, 'ssc/IoU_car': 3.0,
-            'data_time': 0.1, 'step': 4}]
-    assert last_val_metrics(rec) == (4, dict(mIoU=10.0, IoU=50.0,
-                                             IoU_car=3.0))
+    rec = [{
+        'loss': 1.0,
+        'step': 1
+    }, {
+        'ssc/mIoU': 10.0,
+        'ssc/IoU': 50.0,
+        'ssc/IoU_car': 3.0,
+        'data_time': 0.1,
+        'step': 4
+    }]
+    assert last_val_metrics(rec) == (4, dict(mIoU=10.0, IoU=50.0, IoU_car=3.0))
     assert last_val_metrics(rec[:1]) is None
 
 
@@ -96,8 +108,11 @@ def test_marker_failed_and_stale(toy_run, tmp_path):
     wd = tmp_path / 'wd'
     _copy_run(toy_run, wd)
     plan = toy_plan(toy_run['config'], str(wd))
-    marker = dict(fingerprint=plan.fingerprint, returncode=1,
-                  log=str(wd / LOG_FILE), wall_s=3.0)
+    marker = dict(
+        fingerprint=plan.fingerprint,
+        returncode=1,
+        log=str(wd / LOG_FILE),
+        wall_s=3.0)
     (wd / MARKER_FILE).write_text(json.dumps(marker))
     res = collect_row(plan)
     assert res.status == 'failed' and 'code 1' in res.message

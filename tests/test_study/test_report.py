@@ -35,11 +35,14 @@ def test_build_study_table_by_hand():
 
 
 def test_table_failed_baseline_and_missing_baseline():
-    rows = [R('B', 'baseline', True, status='unfinished'),
-            R('B', '+sem', iou=50.0, miou=12.0)]
+    rows = [
+        R('B', 'baseline', True, status='unfinished'),
+        R('B', '+sem', iou=50.0, miou=12.0)
+    ]
     assert build_study_table(rows).splitlines()[2:] == [
         '| B | baseline | unfinished |  | unfinished |  |',
-        '| B | +sem | 50.0 | n/a | 12.0 | n/a |']
+        '| B | +sem | 50.0 | n/a | 12.0 | n/a |'
+    ]
     with pytest.raises(StudySpecError, match="backbone 'C' has no baseline"):
         build_study_table(rows + [R('C', '+sem', iou=1.0, miou=1.0)])
     with pytest.raises(StudySpecError, match='2 baseline rows'):
@@ -47,12 +50,20 @@ def test_table_failed_baseline_and_missing_baseline():
 
 
 def test_markdown_document_lists_failures_and_classes():
-    rows = [R('B', 'baseline', True, metrics=dict(
-                IoU=50.0, mIoU=10.0, IoU_car=20.04, IoU_road=80.0)),
-            R('B', '+sem', metrics=dict(IoU=51.0, mIoU=12.0, IoU_car=30.0,
-                                        IoU_road=81.26)),
-            R('B', '+vis', status='failed', log='/tmp/wd/study_train.log',
-              message='tools/train.py exited with code 1')]
+    rows = [
+        R('B',
+          'baseline',
+          True,
+          metrics=dict(IoU=50.0, mIoU=10.0, IoU_car=20.04, IoU_road=80.0)),
+        R('B',
+          '+sem',
+          metrics=dict(IoU=51.0, mIoU=12.0, IoU_car=30.0, IoU_road=81.26)),
+        R('B',
+          '+vis',
+          status='failed',
+          log='/tmp/wd/study_train.log',
+          message='tools/train.py exited with code 1')
+    ]
     md = format_study_markdown(rows, 'My study', notes=['A note.'])
     assert md.startswith('# My study\n\n| Backbone |')
     assert 'A note.' in md
@@ -64,22 +75,37 @@ def test_markdown_document_lists_failures_and_classes():
 
 
 def test_csv_round_trip(tmp_path):
-    rows = [R('B', 'baseline', True, metrics=dict(
-                IoU=55.64, mIoU=16.62, Precision=70.5, Recall=80.25,
-                IoU_car=1 / 3), step=40, wall_s=12.5, work_dir='/w/b',
-              log='/w/b/study_train.log', config='/c/b.py'),
-            R('B', '+sem, "quoted"', metrics=dict(
-                IoU=56.86, mIoU=21.71, IoU_car=0.1 + 0.2), step=40),
-            R('B', '+vis', status='failed', message='exit 1, see log')]
+    rows = [
+        R('B',
+          'baseline',
+          True,
+          metrics=dict(
+              IoU=55.64,
+              mIoU=16.62,
+              Precision=70.5,
+              Recall=80.25,
+              IoU_car=1 / 3),
+          step=40,
+          wall_s=12.5,
+          work_dir='/w/b',
+          log='/w/b/study_train.log',
+          config='/c/b.py'),
+        R('B',
+          '+sem, "quoted"',
+          metrics=dict(IoU=56.86, mIoU=21.71, IoU_car=0.1 + 0.2),
+          step=40),
+        R('B', '+vis', status='failed', message='exit 1, see log')
+    ]
     path = write_study_csv(rows, str(tmp_path / 'out' / 'study.csv'))
     back = read_study_csv(path)
     assert back == rows  # exact floats, strings with commas/quotes
     with open(path) as f:
         head = f.readline().strip().split(',')
         lines = f.read().splitlines()
-    assert head[:10] == ['backbone', 'variant', 'baseline', 'status', 'IoU',
-                         'delta_IoU', 'mIoU', 'delta_mIoU', 'Precision',
-                         'Recall']
+    assert head[:10] == [
+        'backbone', 'variant', 'baseline', 'status', 'IoU', 'delta_IoU',
+        'mIoU', 'delta_mIoU', 'Precision', 'Recall'
+    ]
     assert head[10] == 'IoU_car'
     import csv
     recs = list(csv.DictReader([','.join(head)] + lines))
@@ -94,12 +120,14 @@ def test_csv_round_trip(tmp_path):
 
 def test_aggregate_seeds_by_hand():
     base, sem = aggregate_seeds(sweep())
-    assert (base.variant, base.baseline, base.seed) == ('baseline', True,
-                                                        None)
+    assert (base.variant, base.baseline, base.seed) == ('baseline', True, None)
     assert base.metrics == dict(IoU=72.0, mIoU=15.0, IoU_car=52.0)
     assert sem.metrics == dict(IoU=72.5, mIoU=20.5, IoU_car=50.0)
-    assert sem.seed_values == dict(seeds=[0, 1], IoU=[72.0, 73.0],
-                                   mIoU=[21.0, 20.0], IoU_car=[60.0, 40.0])
+    assert sem.seed_values == dict(
+        seeds=[0, 1],
+        IoU=[72.0, 73.0],
+        mIoU=[21.0, 20.0],
+        IoU_car=[60.0, 40.0])
     # a seed without result: the group has no mean, and says which seed
     runs = sweep()
     runs[3] = R('B', '+sem', seed=1, status='failed')
@@ -117,7 +145,8 @@ def test_seed_table_and_markdown_by_hand():
     assert table[2:] == [
         '| B | baseline | 2 | 72.0 ± 2.8 | – | 15.0 ± 1.4 | – | – |',
         '| B | +sem | 2 | 72.5 ± 0.7 | +0.5 | 20.5 ± 0.7 | +5.5 | +7.0, '
-        '+4.0 |']
+        '+4.0 |'
+    ]
     md = format_study_markdown(sweep(), 'Sweep')
     assert md.startswith('# Sweep\n\n| Backbone | Variant | seeds |')
     assert 'over seeds [0, 1]' in md

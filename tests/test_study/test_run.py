@@ -15,8 +15,8 @@ from tests.test_study.helpers import HAND, TOY_OPTS
 
 def test_write_study_outputs(tmp_path):
     paths = write_study_outputs(HAND, str(tmp_path / 'o'), title='T')
-    assert sorted(os.listdir(tmp_path / 'o')) == ['study.csv', 'study.md',
-                                                   'teaser.png']
+    assert sorted(os.listdir(tmp_path /
+                             'o')) == ['study.csv', 'study.md', 'teaser.png']
     assert open(paths['md']).read().startswith('# T\n')
     assert len(read_study_csv(paths['csv'])) == len(HAND)
 
@@ -58,8 +58,8 @@ def test_run_study_runs_records_and_skips(fake_study):
     results = run(rerun=True, jobs=2)
     assert sorted(called()) == ['broken', 'toy_ssc_1xb2-1e_toy']
     assert [r.status for r in results] == ['ok', 'failed']
-    assert any(d.startswith('toy_ssc_1xb2-1e_toy.prev-')
-               for d in os.listdir(root))
+    assert any(
+        d.startswith('toy_ssc_1xb2-1e_toy.prev-') for d in os.listdir(root))
 
     # other command-line options: the finished row is stale -> runs again
     extra = {'train_cfg.max_epochs': 2, 'optim_wrapper.optimizer.lr': 0.5}
@@ -87,8 +87,12 @@ def test_run_study_interrupted_stops_and_records(fake_study, toy_run):
     spec = fake_study['spec']
     t0 = time.time()
     with pytest.raises(KeyboardInterrupt):
-        run_study(spec, str(fake_study['root'].parent / 'fake_train.py'),
-                  env=fake_study['env'], log=interrupt, heartbeat=0)
+        run_study(
+            spec,
+            str(fake_study['root'].parent / 'fake_train.py'),
+            env=fake_study['env'],
+            log=interrupt,
+            heartbeat=0)
     assert time.time() - t0 < 30  # the child was stopped
     marker = json.load(open(spec.rows[0].work_dir + '/' + MARKER_FILE))
     assert marker['status'] == 'failed' and marker['returncode'] != 0
@@ -102,23 +106,39 @@ def test_run_study_rejects_bad_jobs(fake_study):
 
 
 def test_run_study_seed_sweep(fake_study, tmp_path):
-    spec = parse_study(dict(
-        name='fake', work_root=str(tmp_path / 'sw'), seeds=[0, 5],
-        cfg_options=TOY_OPTS,
-        rows=[dict(backbone='Toy', variant='baseline', baseline=True,
-                   config=fake_study['spec'].rows[0].config, name='base')]))
-    env = {k: v for k, v in fake_study['env'].items()
-           if k != 'OMP_NUM_THREADS'}
+    spec = parse_study(
+        dict(
+            name='fake',
+            work_root=str(tmp_path / 'sw'),
+            seeds=[0, 5],
+            cfg_options=TOY_OPTS,
+            rows=[
+                dict(
+                    backbone='Toy',
+                    variant='baseline',
+                    baseline=True,
+                    config=fake_study['spec'].rows[0].config,
+                    name='base')
+            ]))
+    env = {
+        k: v
+        for k, v in fake_study['env'].items() if k != 'OMP_NUM_THREADS'
+    }
     messages = []
-    results = run_study(spec, str(tmp_path / 'fake_train.py'), env=env,
-                        log=messages.append, heartbeat=0, jobs=2)
+    results = run_study(
+        spec,
+        str(tmp_path / 'fake_train.py'),
+        env=env,
+        log=messages.append,
+        heartbeat=0,
+        jobs=2)
     threads = max(1, (os.cpu_count() or 1) // 2)
     assert f'OMP_NUM_THREADS={threads} for each' in messages[0]
     assert sorted(fake_study['called']()) == ['base_seed0', 'base_seed5']
     assert [(r.seed, r.status) for r in results] == [(0, 'ok'), (5, 'ok')]
     for seed in (0, 5):
-        marker = json.load(open(tmp_path / 'sw' / f'base_seed{seed}' /
-                                MARKER_FILE))
+        marker = json.load(
+            open(tmp_path / 'sw' / f'base_seed{seed}' / MARKER_FILE))
         assert marker['cfg_options']['randomness.seed'] == seed
         assert f'seed={seed}' in open(marker['run_config']).read()
         assert f'threads {threads}\n' in open(marker['log']).read()

@@ -11,10 +11,16 @@ from tests.test_study.helpers import toy_plan
 
 
 def _study(cfg_file, **over):
-    study = dict(name='s', rows=[
-        dict(backbone='B', variant='baseline', baseline=True,
-             config=cfg_file),
-        dict(backbone='B', variant='+sem', config=cfg_file, name='b_sem')])
+    study = dict(
+        name='s',
+        rows=[
+            dict(
+                backbone='B',
+                variant='baseline',
+                baseline=True,
+                config=cfg_file),
+            dict(backbone='B', variant='+sem', config=cfg_file, name='b_sem')
+        ])
     study.update(over)
     return study
 
@@ -88,9 +94,10 @@ def test_load_study_file(tmp_path, cfg_file, monkeypatch):
 
 def test_expected_final_step_and_fingerprint():
     assert expected_final_step(dict(train_cfg=dict(max_epochs=40))) == 40
-    assert expected_final_step(dict(train_cfg=dict(
-        type='IterBasedTrainLoop', max_iters=500), default_hooks=dict(
-            logger=dict(log_metric_by_epoch=False)))) == 500
+    assert expected_final_step(
+        dict(
+            train_cfg=dict(type='IterBasedTrainLoop', max_iters=500),
+            default_hooks=dict(logger=dict(log_metric_by_epoch=False)))) == 500
     # iteration loop, metrics logged by epoch: not derivable
     assert expected_final_step(dict(train_cfg=dict(max_iters=500))) is None
     a = config_fingerprint(dict(a=1, b=dict(c=(1, 2))))
@@ -115,8 +122,9 @@ def test_demo_study_file_is_valid(monkeypatch):
     spec = load_study(osp.join('configs', 'studies', 'study_demo.py'))
     assert spec.work_root == osp.join(repo, 'work_dirs', 'study_demo')
     backbones = {r.backbone for r in spec.rows}
-    assert all(sum(r.baseline for r in spec.rows if r.backbone == b) == 1
-               for b in backbones)
+    assert all(
+        sum(r.baseline for r in spec.rows if r.backbone == b) == 1
+        for b in backbones)
     for row in spec.rows:
         plan = plan_row(spec, row)
         assert plan.final_step == plan.cfg.train_cfg.max_epochs
@@ -136,14 +144,18 @@ def test_parse_seed_sweep_expands_rows(cfg_file, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     study = _study(cfg_file, seeds=[3, 0])
     study['rows'][1]['cfg_options'] = {'model.x': 1}
-    study['rows'].append(dict(backbone='B', variant='+vis', config=cfg_file,
-                              work_dir='elsewhere/vis'))
+    study['rows'].append(
+        dict(
+            backbone='B',
+            variant='+vis',
+            config=cfg_file,
+            work_dir='elsewhere/vis'))
     spec = parse_study(study)
     assert spec.seeds == [3, 0]
     # seed-major: the runs of one seed together
-    assert [(r.variant, r.seed) for r in spec.rows] == [
-        ('baseline', 3), ('+sem', 3), ('+vis', 3), ('baseline', 0),
-        ('+sem', 0), ('+vis', 0)]
+    assert [(r.variant, r.seed)
+            for r in spec.rows] == [('baseline', 3), ('+sem', 3), ('+vis', 3),
+                                    ('baseline', 0), ('+sem', 0), ('+vis', 0)]
     assert [r.name for r in spec.rows[:2]] == ['a_cfg_seed3', 'b_sem_seed3']
     assert spec.rows[1].work_dir == osp.join(spec.work_root, 'b_sem_seed3')
     assert spec.rows[2].work_dir == str(tmp_path / 'elsewhere' / 'vis' /
@@ -162,8 +174,8 @@ def test_parse_seed_sweep_expands_rows(cfg_file, tmp_path, monkeypatch):
     (lambda s: s.update(seeds=[1, 2, 1]), r'repeated seeds'),
     (lambda s: s.update(seeds=[0], cfg_options={'randomness.seed': 2}),
      r'both set the seed'),
-    (lambda s: (s.update(seeds=[0]),
-                s['rows'][1].update(cfg_options={'randomness.seed': 2})),
+    (lambda s: (s.update(seeds=[0]), s['rows'][1].update(
+        cfg_options={'randomness.seed': 2})),
      r"rows\[1\] \(B / \+sem\): cfg_options set 'randomness.seed'"),
 ])
 def test_parse_seed_sweep_errors(cfg_file, change, match):
@@ -184,16 +196,17 @@ def test_demo_seed_study_file_is_valid(monkeypatch):
         assert plan.options == {'randomness.seed': row.seed}
         assert plan.cfg.randomness.seed == row.seed
         assert (plan.cfg.model.num_states == 2) == row.baseline
-        assert row.config.endswith('lmscnet-ss_baseline_demo.py' if
-                                   row.baseline else
-                                   'lmscnet-ss_prior_demo.py')
+        assert row.config.endswith('lmscnet-ss_baseline_demo.py' if row.
+                                   baseline else 'lmscnet-ss_prior_demo.py')
 
 
 def test_study_row_validates_and_names_the_spec_file(tmp_path, cfg_file):
     row = StudyRow('B', '+sem', cfg_file, cfg_options=None, name=None)
     assert (row.cfg_options, row.name, row.label) == ({}, '', 'B / +sem')
-    with pytest.raises(StudySpecError, match=r'study row.baseline must be '
-                       r"True or False, got 'yes'"):
+    with pytest.raises(
+            StudySpecError,
+            match=r'study row.baseline must be '
+            r"True or False, got 'yes'"):
         StudyRow('B', '+sem', cfg_file, baseline='yes')
     with pytest.raises(StudySpecError, match=r'seed must be a non-negative'):
         StudyRow('B', '+sem', cfg_file, seed=-1)

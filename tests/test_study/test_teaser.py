@@ -19,11 +19,11 @@ def test_teaser_png_and_groups(tmp_path):
     assert img.shape[0] >= 500 and img.shape[1] >= 600
     assert img[..., :3].std() > 0.05  # not a blank canvas
     groups = dict(teaser_groups(HAND, 'best', 'mIoU'))
-    assert [lab for lab, _ in groups['LMSCNet-SS']] == ['baseline',
-                                                        '+sem (Mink)']
+    assert [lab
+            for lab, _ in groups['LMSCNet-SS']] == ['baseline', '+sem (Mink)']
     groups = dict(teaser_groups(HAND, 'best', 'IoU'))
-    assert [lab for lab, _ in groups['LMSCNet-SS']] == ['baseline',
-                                                        '+sem (WI)']
+    assert [lab
+            for lab, _ in groups['LMSCNet-SS']] == ['baseline', '+sem (WI)']
     groups = dict(teaser_groups(HAND, ['+vis'], 'mIoU'))
     assert [lab for lab, _ in groups['LMSCNet-SS']] == ['baseline', '+vis']
     assert [lab for lab, _ in groups['SemCity-AE']] == ['baseline']

@@ -14,7 +14,9 @@ TOOL = osp.join(REPO, 'tools', 'check_dataset.py')
 
 def run_tool(*args):
     return subprocess.run([sys.executable, TOOL, *args, '--no-progress'],
-                          capture_output=True, text=True, timeout=300)
+                          capture_output=True,
+                          text=True,
+                          timeout=300)
 
 
 def test_real_sample_reports_offset_plus_one(real_root):
@@ -33,22 +35,23 @@ def test_offset_zero_on_shift_free_tree(tmp_path):
     d = tmp_path / 'sequences' / '08'
     rng = np.random.default_rng(0)
     pts = np.c_[rng.uniform(0, 51, (3000, 2)) - [0, 25],
-                rng.uniform(-2, 4.3, 3000), np.zeros(3000)].astype(np.float32)
+                rng.uniform(-2, 4.3, 3000),
+                np.zeros(3000)].astype(np.float32)
     write_scan(str(d / 'velodyne' / '000000.bin'), pts)
-    write_voxel_mask(str(d / 'voxels' / '000000.bin'),
-                     SEMANTIC_KITTI_GRID.voxelize(pts))
+    write_voxel_mask(
+        str(d / 'voxels' / '000000.bin'), SEMANTIC_KITTI_GRID.voxelize(pts))
     reports = check_dataset(str(tmp_path), splits=['val'], progress=False)
     assert reports['val'][0].z_offset == 0
     assert 'Detected voxel z_offset: +0' in format_report(reports)
 
 
 def test_errors_give_nonzero_exit(tmp_path):
-    root = make_tree(str(tmp_path), seqs=('08',))
+    root = make_tree(str(tmp_path), seqs=('08', ))
     seq = osp.join(root, 'sequences', '08')
     with open(osp.join(seq, 'voxels', '000005.invalid'), 'r+b') as f:
-        f.truncate(1000)                       # wrong size
+        f.truncate(1000)  # wrong size
     with open(osp.join(seq, 'velodyne', '000000.bin'), 'ab') as f:
-        f.write(b'\0' * 3)                     # not a multiple of 16
+        f.write(b'\0' * 3)  # not a multiple of 16
     res = run_tool(root, '--split', 'val')
     assert res.returncode == 1
     # the reader's own wording (fileio owns the size rules)
@@ -58,7 +61,7 @@ def test_errors_give_nonzero_exit(tmp_path):
 
 
 def test_unknown_label_ids_are_errors(tmp_path):
-    root = make_tree(str(tmp_path), seqs=('08',), frames=('000000',))
+    root = make_tree(str(tmp_path), seqs=('08', ), frames=('000000', ))
     lab = np.zeros((256, 256, 32), np.uint16)
     lab[0, 0, 0] = 7  # no such raw id
     from sscp_plugin.fileio import write_voxel_labels

@@ -37,9 +37,9 @@ def _write_tree(root):
         write_voxel_mask(stem + '.invalid', inv.reshape(DIMS))
         write_voxel_mask(stem + '.bin', np.zeros(DIMS, bool))
     expected = np.zeros(20, np.int64)
-    expected[1] = 100          # car outside the invalid voxels
-    expected[9] = 50           # road
-    expected[18] = 20          # pole
+    expected[1] = 100  # car outside the invalid voxels
+    expected[9] = 50  # road
+    expected[18] = 20  # pole
     expected[0] = (N - 187) + (N - 20)  # the rest: empty (raw 0)
     return expected
 
@@ -72,10 +72,10 @@ def test_counts_by_hand_and_json(tree, tmp_path, capsys):
     assert data['frames'] == 2
     # cube root by hand: car (empty/100)^(1/3); absent classes get the max
     empty = tree['expected'][0]
-    assert data['weights_cube_root'][1] == pytest.approx((empty / 100) ** (
-        1 / 3))
-    assert data['weights_cube_root'][2] == pytest.approx((empty / 20) ** (
-        1 / 3))  # bicycle absent -> the largest (pole's)
+    assert data['weights_cube_root'][1] == pytest.approx(
+        (empty / 100)**(1 / 3))
+    assert data['weights_cube_root'][2] == pytest.approx(
+        (empty / 20)**(1 / 3))  # bicycle absent -> the largest (pole's)
     assert 'class_weights=dict(counts=[' in text
     assert '| pole           |            20 |' in text
     # the printed config line round-trips into the model's weights
@@ -83,11 +83,13 @@ def test_counts_by_hand_and_json(tree, tmp_path, capsys):
     scope = {}
     exec(line, {}, scope)
     from sscp_plugin.core.class_frequencies import class_weights
-    np.testing.assert_allclose(class_weights(scope['model']['class_weights']),
-                               data['weights_cube_root'])
+    np.testing.assert_allclose(
+        class_weights(scope['model']['class_weights']),
+        data['weights_cube_root'])
     # --max-frames 1: only frame 0 (no pole)
-    assert tool.main([tree['cfg'], '--no-progress', '--max-frames', '1',
-                      '--out', str(out)]) == 0
+    assert tool.main(
+        [tree['cfg'], '--no-progress', '--max-frames', '1', '--out',
+         str(out)]) == 0
     assert json.loads(out.read_text())['counts'][18] == 0
 
 

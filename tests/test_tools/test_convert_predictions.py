@@ -20,8 +20,10 @@ from tests.test_tools.toy_plugin import TOOLS, load_tool
 TOOL = osp.join(TOOLS, 'convert_predictions.py')
 
 #: Raw id of train ids 0..19 (semantic-kitti.yaml learning_map_inv).
-RAW_OF_TRAIN = [0, 10, 11, 15, 18, 20, 30, 31, 32, 40, 44, 48, 49, 50, 51,
-                70, 71, 72, 80, 81]
+RAW_OF_TRAIN = [
+    0, 10, 11, 15, 18, 20, 30, 31, 32, 40, 44, 48, 49, 50, 51, 70, 71, 72, 80,
+    81
+]
 TRAIN_OF_RAW = {r: t for t, r in enumerate(RAW_OF_TRAIN)}
 FRAMES = ['000000', '000005']
 
@@ -35,8 +37,8 @@ def tool():
 def demo(tmp_path_factory):
     from sscp_plugin.datasets.demo import ensure_demo_data
     root = str(tmp_path_factory.mktemp('convert_demo') / 'demo')
-    ensure_demo_data(root, sequences={'08': 2}, azimuth_steps=256,
-                     progress=False)
+    ensure_demo_data(
+        root, sequences={'08': 2}, azimuth_steps=256, progress=False)
     preds = {}
     for frame in FRAMES:
         path = osp.join(root, 'sequences', '08', 'predictions',
@@ -63,14 +65,15 @@ def test_pointcept_round_trip_and_same_score(tool, demo, tmp_path, capsys):
     root, preds = demo
     src = tmp_path / 'result'
     src.mkdir()
-    for frame, data in preds.items():          # Pointcept: car = 0
+    for frame, data in preds.items():  # Pointcept: car = 0
         np.save(src / f'08_{frame}_pred.npy', train_ids(data) - 1)
     out = str(tmp_path / 'out')
-    assert tool.main(['pointcept', str(src), out, '--data-root', root,
-                      '--no-progress']) == 0
+    assert tool.main(
+        ['pointcept',
+         str(src), out, '--data-root', root, '--no-progress']) == 0
     text = capsys.readouterr().out
     assert 'wrote 2 prediction files' in text and "'zero_based'" in text
-    assert 'id-space check vs GT labels' in text       # it ran
+    assert 'id-space check vs GT labels' in text  # it ran
     assert_identical(out, preds)
     ev = load_tool('eval_pseudo_labels')
     res = []
@@ -90,8 +93,10 @@ def test_openpcseg_index_names(tool, demo, tmp_path, capsys):
     for i, frame in enumerate(FRAMES):
         np.save(src / f'{i:010d}.npy', train_ids(preds[frame]))
     out = str(tmp_path / 'out')
-    assert tool.main(['openpcseg', str(src), out, '--data-root', root,
-                      '--split', 'val', '--no-progress']) == 0
+    assert tool.main([
+        'openpcseg',
+        str(src), out, '--data-root', root, '--split', 'val', '--no-progress'
+    ]) == 0
     assert_identical(out, preds)
     # Without any frame order the tool explains what is missing
     assert tool.main(['openpcseg', str(src), out, '--no-progress']) == 2
@@ -102,14 +107,16 @@ def test_mmdet3d_preds_dir(tool, demo, tmp_path):
     root, preds = demo
     src = tmp_path / 'outputs' / 'preds'
     src.mkdir(parents=True)
-    for frame, data in preds.items():          # mmdet3d: car = 0
+    for frame, data in preds.items():  # mmdet3d: car = 0
         mask = (train_ids(data) - 1).tolist()
         (src / f'{frame}.json').write_text(
             json.dumps({'pts_semantic_mask': mask}))
     out = str(tmp_path / 'out')
-    assert tool.main(['mmdet3d', str(tmp_path / 'outputs'), out,
-                      '--sequence', '08', '--data-root', root,
-                      '--no-progress']) == 0
+    assert tool.main([
+        'mmdet3d',
+        str(tmp_path / 'outputs'), out, '--sequence', '08', '--data-root',
+        root, '--no-progress'
+    ]) == 0
     assert_identical(out, preds)
 
 
@@ -120,15 +127,20 @@ def test_wrong_id_space_exit_code(tool, demo, tmp_path, capsys):
     for frame, data in preds.items():
         np.save(src / f'08_{frame}_pred.npy', train_ids(data) - 1)
     out = str(tmp_path / 'out')
-    assert tool.main(['pointcept', str(src), out, '--data-root', root,
-                      '--id-space', 'learning_map', '--no-progress']) == 2
+    assert tool.main([
+        'pointcept',
+        str(src), out, '--data-root', root, '--id-space', 'learning_map',
+        '--no-progress'
+    ]) == 2
     err = capsys.readouterr().err
     assert err.startswith('error: ') and '--id-space zero_based' in err
-    assert tool.main(['pointcept', str(src), out, '--data-root', root,
-                      '--id-space', 'learning_map', '--no-id-check',
-                      '--no-progress']) == 0
-    got = read_point_labels(osp.join(out, 'sequences', '08', 'predictions',
-                                     '000000.label'))
+    assert tool.main([
+        'pointcept',
+        str(src), out, '--data-root', root, '--id-space', 'learning_map',
+        '--no-id-check', '--no-progress'
+    ]) == 0
+    got = read_point_labels(
+        osp.join(out, 'sequences', '08', 'predictions', '000000.label'))
     shifted = [RAW_OF_TRAIN[t - 1] for t in train_ids(preds['000000'])]
     np.testing.assert_array_equal(got, shifted)
 
@@ -140,9 +152,13 @@ def test_cli_subprocess(demo, tmp_path):
     for frame, data in preds.items():
         np.save(src / f'08_{frame}_pred.npy', train_ids(data) - 1)
     out = str(tmp_path / 'out')
-    res = subprocess.run([sys.executable, TOOL, 'pointcept', str(src), out,
-                          '--data-root', root],
-                         capture_output=True, text=True, timeout=300)
+    res = subprocess.run([
+        sys.executable, TOOL, 'pointcept',
+        str(src), out, '--data-root', root
+    ],
+                         capture_output=True,
+                         text=True,
+                         timeout=300)
     assert res.returncode == 0, res.stderr
-    assert '2/2' in res.stderr                 # the progress bar
+    assert '2/2' in res.stderr  # the progress bar
     assert_identical(out, preds)

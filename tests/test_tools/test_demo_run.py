@@ -25,7 +25,6 @@ TOOLS = osp.join(REPO, 'tools')
 DEMO_CFG = osp.join(REPO, 'configs', 'demo', 'lmscnet-ss_prior_demo.py')
 
 
-
 def _skip_unless_slow_enabled(config):
     """Run with ``-m slow``, ``SSCP_RUN_SLOW=1`` or on a CUDA machine."""
     expr = config.getoption('markexpr', '') or ''
@@ -34,6 +33,7 @@ def _skip_unless_slow_enabled(config):
         return
     pytest.skip('slow on CPU (LMSCNet-SS train + full-grid test, 1-2 min); '
                 'run with -m slow or SSCP_RUN_SLOW=1')
+
 
 TINY = '''
 _base_ = [{base!r}]
@@ -63,9 +63,13 @@ def _missing():
 def _run(script, args, cwd):
     env = dict(os.environ)
     env.pop('LOCAL_RANK', None)
-    proc = subprocess.run([sys.executable, osp.join(TOOLS, script)] + args,
-                          cwd=cwd, env=env, capture_output=True, text=True,
-                          timeout=1200)
+    proc = subprocess.run(
+        [sys.executable, osp.join(TOOLS, script)] + args,
+        cwd=cwd,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=1200)
     out = proc.stdout + proc.stderr
     assert proc.returncode == 0, out[-6000:]
     return out
@@ -77,12 +81,16 @@ def tiny_demo(tmp_path_factory):
         pytest.skip(f'{_missing()} not available yet')
     from sscp_plugin.datasets.demo import ensure_demo_data
     root = str(tmp_path_factory.mktemp('demo') / 'sscp_demo')
-    return ensure_demo_data(root, sequences={'00': 1, '08': 1},
-                            azimuth_steps=256, progress=False)
+    return ensure_demo_data(
+        root, sequences={
+            '00': 1,
+            '08': 1
+        }, azimuth_steps=256, progress=False)
 
 
-@pytest.mark.parametrize('name, num_states', [
-    ('lmscnet-ss_prior_demo.py', 21), ('lmscnet-ss_baseline_demo.py', 2)])
+@pytest.mark.parametrize('name, num_states',
+                         [('lmscnet-ss_prior_demo.py', 21),
+                          ('lmscnet-ss_baseline_demo.py', 2)])
 def test_demo_configs_predict_and_score(tiny_demo, name, num_states):
     from mmengine.config import Config
     from mmengine.dataset import pseudo_collate
@@ -101,8 +109,9 @@ def test_demo_configs_predict_and_score(tiny_demo, name, num_states):
         dataset = DATASETS.build(ds_cfg)
         sample = dataset[0]
         prior = sample['inputs']['prior']
-        crop = [t.crop_size for t in ds_cfg.pipeline
-                if t.type == 'RandomCropSSC']
+        crop = [
+            t.crop_size for t in ds_cfg.pipeline if t.type == 'RandomCropSSC'
+        ]
         expected = tuple(crop[0]) if crop else (256, 256, 32)
         assert split == 'train' or expected == (256, 256, 32)
         assert prior.dtype == torch.uint8 and tuple(prior.shape) == expected
@@ -134,16 +143,16 @@ def test_test_split_without_labels_writes_submission(tiny_demo, tmp_path):
     from sscp_plugin.utils import register_all_modules
     register_all_modules()
     root = tmp_path / 'kitti_like'
-    shutil.copytree(osp.join(tiny_demo, 'sequences', '08'),
-                    root / 'sequences' / '11')
+    shutil.copytree(
+        osp.join(tiny_demo, 'sequences', '08'), root / 'sequences' / '11')
     for f in (root / 'sequences' / '11' / 'voxels').iterdir():
         if f.suffix in ('.label', '.invalid', '.occluded'):
             f.unlink()
-    cfg = Config.fromfile(osp.join(REPO, 'configs', 'demo',
-                                   'lmscnet-ss_prior_demo.py'))
+    cfg = Config.fromfile(
+        osp.join(REPO, 'configs', 'demo', 'lmscnet-ss_prior_demo.py'))
     ds_cfg = cfg.test_dataloader.dataset
-    ds_cfg.update(data_root=str(root), pseudo_label_root=str(root),
-                  sequences=['11'])
+    ds_cfg.update(
+        data_root=str(root), pseudo_label_root=str(root), sequences=['11'])
     sample = DATASETS.build(ds_cfg)[0]
     assert 'gt_ssc' not in sample['data_samples']
     model = MODELS.build(cfg.model).eval()
@@ -174,8 +183,9 @@ def test_demo_prior_config_two_iterations(tmp_path, request):
     assert ckpt.is_file()
 
     sub = tmp_path / 'submission'
-    out = _run('test.py', [str(cfg), str(ckpt), '--submission-dir', str(sub)],
-               str(tmp_path))
+    out = _run('test.py',
+               [str(cfg), str(ckpt), '--submission-dir',
+                str(sub)], str(tmp_path))
     assert 'mIoU' in out and 'SSC results over 1 samples' in out
     assert (sub / 'sequences' / '08' / 'predictions' /
             '000000.label').stat().st_size == 2 * 256 * 256 * 32

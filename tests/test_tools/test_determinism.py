@@ -52,8 +52,9 @@ def test_train_adds_epoch_seed_hook(tmp_path, monkeypatch):
     own.write_text(f'_base_ = [{cfg_path!r}]\ncustom_hooks = ['
                    "dict(type='sscp.EpochSeedHook', seed_workers=False)]\n")
     cfg = train.setup_cfg(train.parse_args([str(own)]))
-    assert cfg.custom_hooks == [dict(type='sscp.EpochSeedHook',
-                                     seed_workers=False)]
+    assert cfg.custom_hooks == [
+        dict(type='sscp.EpochSeedHook', seed_workers=False)
+    ]
 
 
 @pytest.fixture(scope='module')
@@ -61,17 +62,20 @@ def runs(tmp_path_factory, request):
     skip_unless_slow(request.config)
     tmp = tmp_path_factory.mktemp('determinism')
     root = make_demo(tmp / 'demo')
-    cfg = write_tiny_config(tmp / 'tiny_determinism.py', root,
-                            max_epochs=EPOCHS)
+    cfg = write_tiny_config(
+        tmp / 'tiny_determinism.py', root, max_epochs=EPOCHS)
     out = {}
     out['a'] = tool(['train.py', cfg, '--work-dir', str(tmp / 'a')], tmp)
-    out['b'] = tool(['train.py', cfg, '--work-dir', str(tmp / 'b'),
-                     '--cfg-options', 'randomness.deterministic=True'], tmp)
+    out['b'] = tool([
+        'train.py', cfg, '--work-dir',
+        str(tmp / 'b'), '--cfg-options', 'randomness.deterministic=True'
+    ], tmp)
     # another seed: one epoch, no validation, is enough to differ
-    out['c'] = tool(['train.py', cfg, '--work-dir', str(tmp / 'c'),
-                     '--cfg-options', 'randomness.seed=1',
-                     'train_cfg.max_epochs=1', 'train_cfg.val_begin=100'],
-                    tmp)
+    out['c'] = tool([
+        'train.py', cfg, '--work-dir',
+        str(tmp / 'c'), '--cfg-options', 'randomness.seed=1',
+        'train_cfg.max_epochs=1', 'train_cfg.val_begin=100'
+    ], tmp)
     return tmp, out
 
 

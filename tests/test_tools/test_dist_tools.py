@@ -23,7 +23,8 @@ def _metrics(out):
 def test_usage_without_arguments():
     for script in ('dist_train.sh', 'dist_test.sh'):
         proc = subprocess.run(['bash', f'{TOOLS}/{script}'],
-                              capture_output=True, text=True)
+                              capture_output=True,
+                              text=True)
         assert proc.returncode == 2 and 'usage' in proc.stderr
 
 
@@ -33,12 +34,16 @@ def test_dist_test_equals_single_process(tmp_path, monkeypatch):
     import toy_sscp_plugin  # written above
     torch.manual_seed(0)
     ckpt = tmp_path / 'toy.pth'
-    torch.save(dict(state_dict=toy_sscp_plugin.ToySSCModel().state_dict(),
-                    meta=dict()), ckpt)
+    torch.save(
+        dict(
+            state_dict=toy_sscp_plugin.ToySSCModel().state_dict(),
+            meta=dict()), ckpt)
     # 3 val samples, batch 2: rank 1 gets a padded copy of sample 0
     single = run_tool(['test.py', cfg, str(ckpt)], tmp_path, str(tmp_path))
-    dist = run_tool(['dist_test.sh', cfg, str(ckpt), '2'], tmp_path,
-                    str(tmp_path), env=dict(PORT='29637'))
+    dist = run_tool(['dist_test.sh', cfg, str(ckpt), '2'],
+                    tmp_path,
+                    str(tmp_path),
+                    env=dict(PORT='29637'))
     if not torch.cuda.is_available():
         assert 'distributed run on CPU with gloo (rank 0/2)' in dist
     assert 'SSC results over 3 samples' in single

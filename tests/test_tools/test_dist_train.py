@@ -80,20 +80,25 @@ def write_probe_config(directory, base, imports, extra=''):
         f.write(PROBE)
     path = osp.join(directory, 'probe_' + osp.basename(base))
     with open(path, 'w') as f:
-        f.write(PROBE_CFG.format(base=base, imports=imports + ['rank_probe'])
-                + extra)
+        f.write(
+            PROBE_CFG.format(base=base, imports=imports + ['rank_probe']) +
+            extra)
     return path
 
 
 def torchrun():
     exe = osp.join(osp.dirname(sys.executable), 'torchrun')
-    return [exe] if osp.isfile(exe) else [sys.executable, '-m',
-                                          'torch.distributed.run']
+    return [exe] if osp.isfile(exe) else [
+        sys.executable, '-m', 'torch.distributed.run'
+    ]
 
 
 def read_probes(work_dir, world_size=2):
-    probes = [torch.load(osp.join(work_dir, f'probe_rank{r}.pth'),
-                         weights_only=False) for r in range(world_size)]
+    probes = [
+        torch.load(
+            osp.join(work_dir, f'probe_rank{r}.pth'), weights_only=False)
+        for r in range(world_size)
+    ]
     assert [p['rank'] for p in probes] == list(range(world_size))
     assert all(p['world_size'] == world_size for p in probes)
     return probes
@@ -129,16 +134,25 @@ def check_finite_metrics(out):
 # --------------------------------------------------------------------------- #
 def test_torchrun_train_two_ranks(tmp_path):
     toy_cfg = write_toy_files(tmp_path)
-    cfg = write_probe_config(str(tmp_path), toy_cfg,
-                             ['sscp_plugin', 'toy_sscp_plugin'],
-                             extra='train_cfg = dict(max_epochs=2)\n')
+    cfg = write_probe_config(
+        str(tmp_path),
+        toy_cfg, ['sscp_plugin', 'toy_sscp_plugin'],
+        extra='train_cfg = dict(max_epochs=2)\n')
     work_dir = tmp_path / 'work'
-    cmd = torchrun() + ['--nproc_per_node', '2', '--master_addr',
-                        '127.0.0.1', '--master_port', str(free_port()),
-                        osp.join(TOOLS, 'train.py'), cfg, '--launcher',
-                        'pytorch', '--work-dir', str(work_dir)]
-    proc = subprocess.run(cmd, cwd=str(tmp_path), env=tool_env(tmp_path),
-                          capture_output=True, text=True, timeout=300)
+    cmd = torchrun() + [
+        '--nproc_per_node', '2', '--master_addr', '127.0.0.1', '--master_port',
+        str(free_port()),
+        osp.join(TOOLS, 'train.py'), cfg, '--launcher', 'pytorch',
+        '--work-dir',
+        str(work_dir)
+    ]
+    proc = subprocess.run(
+        cmd,
+        cwd=str(tmp_path),
+        env=tool_env(tmp_path),
+        capture_output=True,
+        text=True,
+        timeout=300)
     out = proc.stdout + proc.stderr
     assert proc.returncode == 0, out[-4000:]
     if not torch.cuda.is_available():
@@ -149,8 +163,9 @@ def test_torchrun_train_two_ranks(tmp_path):
     tokens = [f'08/{5 * i:06d}' for i in range(4)]
     check_ddp_probes(probes, tokens, epochs=2)
     ckpt = load_checkpoint(work_dir / 'epoch_2.pth')['state_dict']
-    assert differing_tensors(
-        {k: ckpt[k] for k in probes[0]['params']}, probes[0]['params']) == []
+    assert differing_tensors({k: ckpt[k]
+                              for k in probes[0]['params']},
+                             probes[0]['params']) == []
     check_finite_metrics(out)
 
 
@@ -159,9 +174,13 @@ def _slurm_env(tmp_path, rank, port):
     for key in ('RANK', 'WORLD_SIZE', 'LOCAL_RANK', 'LOCAL_WORLD_SIZE',
                 'MASTER_ADDR', 'MASTER_PORT'):
         env.pop(key, None)
-    env.update(SLURM_PROCID=str(rank), SLURM_NTASKS='2',
-               SLURM_LOCALID=str(rank), SLURM_NODELIST='localhost',
-               MASTER_ADDR='127.0.0.1', MASTER_PORT=str(port))
+    env.update(
+        SLURM_PROCID=str(rank),
+        SLURM_NTASKS='2',
+        SLURM_LOCALID=str(rank),
+        SLURM_NODELIST='localhost',
+        MASTER_ADDR='127.0.0.1',
+        MASTER_PORT=str(port))
     return env
 
 
@@ -169,18 +188,24 @@ def test_slurm_launcher_on_cpu(tmp_path):
     if torch.cuda.is_available():
         pytest.skip('with CUDA, mmengine\'s own slurm init runs')
     toy_cfg = write_toy_files(tmp_path)
-    cfg = write_probe_config(str(tmp_path), toy_cfg,
-                             ['sscp_plugin', 'toy_sscp_plugin'])
+    cfg = write_probe_config(
+        str(tmp_path), toy_cfg, ['sscp_plugin', 'toy_sscp_plugin'])
     work_dir = tmp_path / 'work'
     port = free_port()
     procs, logs = [], []
     for rank in range(2):  # what `srun --ntasks 2 python tools/train.py`
         logs.append(open(tmp_path / f'task{rank}.log', 'w+'))
-        procs.append(subprocess.Popen(
-            [sys.executable, osp.join(TOOLS, 'train.py'), cfg, '--launcher',
-             'slurm', '--work-dir', str(work_dir)], cwd=str(tmp_path),
-            env=_slurm_env(tmp_path, rank, port), stdout=logs[-1],
-            stderr=subprocess.STDOUT))
+        procs.append(
+            subprocess.Popen([
+                sys.executable,
+                osp.join(TOOLS, 'train.py'), cfg, '--launcher', 'slurm',
+                '--work-dir',
+                str(work_dir)
+            ],
+                             cwd=str(tmp_path),
+                             env=_slurm_env(tmp_path, rank, port),
+                             stdout=logs[-1],
+                             stderr=subprocess.STDOUT))
     rcs = []
     for proc in procs:
         try:
@@ -197,8 +222,8 @@ def test_slurm_launcher_on_cpu(tmp_path):
     assert rcs == [0, 0], outs[0][-3000:] + outs[1][-3000:]
     assert 'distributed run on CPU with gloo (rank 0/2)' in outs[0]
     assert 'Epoch(train) [1][1/1]' in outs[0]
-    check_ddp_probes(read_probes(work_dir),
-                     [f'08/{5 * i:06d}' for i in range(4)], epochs=1)
+    check_ddp_probes(
+        read_probes(work_dir), [f'08/{5 * i:06d}' for i in range(4)], epochs=1)
     check_finite_metrics(outs[0])
 
 
@@ -251,8 +276,9 @@ def _frame_confusions(cfg_path, submission_dir):
     for i in range(len(dataset)):
         info = dataset[i]
         seq, frame = info['token'].split('/')
-        raw = read_voxel_labels(osp.join(submission_dir, 'sequences', seq,
-                                         'predictions', f'{frame}.label'))
+        raw = read_voxel_labels(
+            osp.join(submission_dir, 'sequences', seq, 'predictions',
+                     f'{frame}.label'))
         pred = SEMANTIC_KITTI.raw_to_ssc(raw)
         confs[info['token']] = ssc_confusion_matrix(pred, info['gt_ssc'], 20,
                                                     255)
@@ -262,21 +288,28 @@ def _frame_confusions(cfg_path, submission_dir):
 def _percent(conf):
     from sscp_plugin.evaluation.ssc_metric import ssc_scores
     s = ssc_scores(conf)
-    return dict(IoU=100 * s['iou_completion'], mIoU=100 * s['miou'],
-                Precision=100 * s['precision'], Recall=100 * s['recall'])
+    return dict(
+        IoU=100 * s['iou_completion'],
+        mIoU=100 * s['miou'],
+        Precision=100 * s['precision'],
+        Recall=100 * s['recall'])
 
 
 @pytest.mark.slow
 def test_two_rank_demo_train_and_eval(tmp_path, request):
     skip_unless_slow(request.config)
     root = make_demo(tmp_path / 'demo')
-    tiny = write_tiny_config(tmp_path / 'tiny_dist.py', root, max_epochs=1,
-                             val_frames=3)
-    cfg = write_probe_config(str(tmp_path), tiny, ['sscp_plugin'],
-                             extra='train_cfg = dict(val_begin=100)\n')
+    tiny = write_tiny_config(
+        tmp_path / 'tiny_dist.py', root, max_epochs=1, val_frames=3)
+    cfg = write_probe_config(
+        str(tmp_path),
+        tiny, ['sscp_plugin'],
+        extra='train_cfg = dict(val_begin=100)\n')
     work_dir = tmp_path / 'work'
-    out = tool(['dist_train.sh', cfg, '2', '--work-dir', str(work_dir)],
-               tmp_path, env=dict(PORT=str(free_port())))
+    out = tool(['dist_train.sh', cfg, '2', '--work-dir',
+                str(work_dir)],
+               tmp_path,
+               env=dict(PORT=str(free_port())))
     if not torch.cuda.is_available():
         assert 'distributed run on CPU with gloo (rank 0/2)' in out
     assert 'Epoch(train) [1][2/2]' in out  # 3 frames -> 2 per rank
@@ -285,12 +318,20 @@ def test_two_rank_demo_train_and_eval(tmp_path, request):
     ckpt = work_dir / 'epoch_1.pth'
 
     sub1, sub2 = tmp_path / 'sub_single', tmp_path / 'sub_dist'
-    single = tool(['test.py', cfg, str(ckpt), '--work-dir',
-                   str(tmp_path / 't1'), '--submission-dir', str(sub1)],
-                  tmp_path)
-    dist = tool(['dist_test.sh', cfg, str(ckpt), '2', '--work-dir',
-                 str(tmp_path / 't2'), '--submission-dir', str(sub2)],
-                tmp_path, env=dict(PORT=str(free_port())))
+    single = tool([
+        'test.py', cfg,
+        str(ckpt), '--work-dir',
+        str(tmp_path / 't1'), '--submission-dir',
+        str(sub1)
+    ], tmp_path)
+    dist = tool([
+        'dist_test.sh', cfg,
+        str(ckpt), '2', '--work-dir',
+        str(tmp_path / 't2'), '--submission-dir',
+        str(sub2)
+    ],
+                tmp_path,
+                env=dict(PORT=str(free_port())))
     assert 'SSC results over 3 samples' in single
     assert 'SSC results over 3 samples' in dist
     metrics = check_finite_metrics(single)

@@ -32,8 +32,8 @@ def tool():
 def demo(tmp_path_factory):
     from sscp_plugin.datasets.demo import ensure_demo_data
     root = str(tmp_path_factory.mktemp('pseudo_demo') / 'demo')
-    ensure_demo_data(root, sequences={'08': 2}, azimuth_steps=256,
-                     progress=False)
+    ensure_demo_data(
+        root, sequences={'08': 2}, azimuth_steps=256, progress=False)
     with open(osp.join(root, 'demo_meta.json')) as f:
         meta = json.load(f)
     return root, meta['stats']['segmentor']
@@ -42,8 +42,8 @@ def demo(tmp_path_factory):
 def test_demo_val_matches_generator(tool, demo, tmp_path, capsys):
     root, seg = demo
     out = str(tmp_path / 'res.json')
-    rc = tool.main([root, root, '--split', 'val', '--out', out,
-                    '--no-progress'])
+    rc = tool.main(
+        [root, root, '--split', 'val', '--out', out, '--no-progress'])
     assert rc == 0
     text = capsys.readouterr().out
     assert '| mIoU (present)' in text and f'wrote {out}' in text
@@ -53,7 +53,7 @@ def test_demo_val_matches_generator(tool, demo, tmp_path, capsys):
     assert m['mIoU_present'] / 100 == pytest.approx(
         seg['miou_per_sequence']['08'], abs=2e-6)
     for name, iou in seg['class_iou'].items():
-        if iou is None:             # absent from the GT of this tiny demo
+        if iou is None:  # absent from the GT of this tiny demo
             assert name in res['absent_classes']
         else:
             assert m[f'IoU_{name}'] / 100 == pytest.approx(iou, abs=2e-6)
@@ -62,14 +62,15 @@ def test_demo_val_matches_generator(tool, demo, tmp_path, capsys):
     assert not [f for f in os.listdir(tmp_path) if f.endswith('.tmp')]
 
 
-def test_missing_prediction_exit_code_and_allow_missing(tool, demo, tmp_path,
-                                                        capsys):
+def test_missing_prediction_exit_code_and_allow_missing(
+        tool, demo, tmp_path, capsys):
     root, _ = demo
     preds = str(tmp_path / 'preds')
-    shutil.copytree(osp.join(root, 'sequences', '08', 'predictions'),
-                    osp.join(preds, 'sequences', '08', 'predictions'))
-    os.remove(osp.join(preds, 'sequences', '08', 'predictions',
-                       '000005.label'))
+    shutil.copytree(
+        osp.join(root, 'sequences', '08', 'predictions'),
+        osp.join(preds, 'sequences', '08', 'predictions'))
+    os.remove(
+        osp.join(preds, 'sequences', '08', 'predictions', '000005.label'))
     assert tool.main([root, preds, '--no-progress']) == 2
     err = capsys.readouterr().err
     assert 'predictions/000005.label' in err and '--allow-missing' in err
@@ -92,9 +93,13 @@ def test_point_count_mismatch_exit_code(tool, demo, tmp_path, capsys):
 
 def test_cli_subprocess_ssc_frames(demo):
     root, seg = demo
-    res = subprocess.run([sys.executable, TOOL, root, root, '--sequences',
-                          '8', '--frames', 'ssc', '--no-progress'],
-                         capture_output=True, text=True, timeout=300)
+    res = subprocess.run([
+        sys.executable, TOOL, root, root, '--sequences', '8', '--frames',
+        'ssc', '--no-progress'
+    ],
+                         capture_output=True,
+                         text=True,
+                         timeout=300)
     assert res.returncode == 0, res.stderr
     line = next(ln for ln in res.stdout.splitlines()
                 if ln.startswith('| mIoU (present)'))
@@ -103,9 +108,10 @@ def test_cli_subprocess_ssc_frames(demo):
 
 
 def test_real_sample_gt_vs_gt(tool, real_root, capsys):
-    rc = tool.main([real_root, real_root, '--sequences', '00',
-                    '--pred-pattern', 'sequences/{seq}/labels/{frame}.label',
-                    '--no-progress'])
+    rc = tool.main([
+        real_root, real_root, '--sequences', '00', '--pred-pattern',
+        'sequences/{seq}/labels/{frame}.label', '--no-progress'
+    ])
     assert rc == 0
     out = capsys.readouterr().out
     line = next(ln for ln in out.splitlines()
@@ -122,8 +128,9 @@ def test_repo_demo_tree_if_present(tool, tmp_path):
     with open(meta_path) as f:
         seg = json.load(f)['stats']['segmentor']
     out = str(tmp_path / 'r.json')
-    assert tool.main([root, root, '--split', 'trainval', '--out', out,
-                      '--no-progress']) == 0
+    assert tool.main(
+        [root, root, '--split', 'trainval', '--out', out,
+         '--no-progress']) == 0
     with open(out) as f:
         m = json.load(f)['metrics']
     assert m['mIoU_present'] / 100 == pytest.approx(seg['miou'], abs=2e-6)

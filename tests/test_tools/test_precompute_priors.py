@@ -47,8 +47,11 @@ tool = _load_tool()
 def demo_tree(tmp_path_factory):
     from sscp_plugin.datasets.demo import generate_demo_dataset
     root = str(tmp_path_factory.mktemp('demo') / 'tree')
-    generate_demo_dataset(root, sequences={'00': 2, '08': 1},
-                          azimuth_steps=256, progress=False)
+    generate_demo_dataset(
+        root, sequences={
+            '00': 2,
+            '08': 1
+        }, azimuth_steps=256, progress=False)
     return root
 
 
@@ -67,13 +70,15 @@ def write_cfg(tmp_path, root, base=DEMO_PRIOR, extra='', name='cfg.py'):
 
 
 def entries(cache_root):
-    return sorted(glob.glob(osp.join(cache_root, '*', 'sequences', '*',
-                                     '*.npz')))
+    return sorted(
+        glob.glob(osp.join(cache_root, '*', 'sequences', '*', '*.npz')))
 
 
 def leftovers(root):
-    return [osp.join(d, f) for d, _, fs in os.walk(root) for f in fs
-            if f.endswith('.tmp')]
+    return [
+        osp.join(d, f) for d, _, fs in os.walk(root) for f in fs
+        if f.endswith('.tmp')
+    ]
 
 
 def uncached_priors(cfg_path, split):
@@ -108,23 +113,26 @@ def test_precompute_then_skip_then_read_through_the_generated_config(
     cfg = write_cfg(tmp_path, tree)
     out_cfg = str(tmp_path / 'configs' / 'cached.py')
     cache_root = osp.join(tree, 'priors_cache')  # default: beside the data
-    rc, out, err = run([cfg, '--workers', '2', '--no-progress',
-                        '--out-config', out_cfg], capsys)
+    rc, out, err = run(
+        [cfg, '--workers', '2', '--no-progress', '--out-config', out_cfg],
+        capsys)
     assert rc == 0, out + err
     # train 00 (2 frames) + val 08 (1); test = val: shared, computed once
     assert '3 entries: 3 written, 0 refreshed' in out, out
     assert '1 shared with an earlier split' in out, out
     assert 'KiB per frame' in out
     files = entries(cache_root)
-    assert [osp.basename(osp.dirname(f)) for f in files] == ['00', '00',
-                                                             '08']
+    assert [osp.basename(osp.dirname(f)) for f in files] == ['00', '00', '08']
     assert len(glob.glob(osp.join(cache_root, '*', 'cache_meta.json'))) == 1
     assert leftovers(cache_root) == []
     expected = {**uncached_priors(cfg, 'train'), **uncached_priors(cfg, 'val')}
-    got = {read_cache_entry(f)['meta']['token']: read_cache_entry(f)['prior']
-           for f in files}
-    assert sorted(got) == sorted(expected) == ['00/000000', '00/000005',
-                                               '08/000000']
+    got = {
+        read_cache_entry(f)['meta']['token']: read_cache_entry(f)['prior']
+        for f in files
+    }
+    assert sorted(got) == sorted(expected) == [
+        '00/000000', '00/000005', '08/000000'
+    ]
     for token, prior in expected.items():
         np.testing.assert_array_equal(got[token], prior)
 
@@ -140,8 +148,10 @@ def test_precompute_then_skip_then_read_through_the_generated_config(
     gen = Config.fromfile(out_cfg)
     ds_cfg = gen.train_dataloader.dataset.to_dict()
     types = [t['type'] for t in ds_cfg['pipeline']]
-    assert types == ['LoadLidarScan', 'LoadSSCTarget', 'CachedPriors',
-                     'RandomFlipSSC', 'RandomCropSSC', 'PackSSCInputs']
+    assert types == [
+        'LoadLidarScan', 'LoadSSCTarget', 'CachedPriors', 'RandomFlipSSC',
+        'RandomCropSSC', 'PackSSCInputs'
+    ]
     assert ds_cfg['pipeline'][2]['cache_root'] == cache_root
     ds = build_in_scope(DATASETS, ds_cfg)
     crop = tuple(ds_cfg['pipeline'][4]['crop_size'])  # the config's crop
@@ -161,8 +171,8 @@ def test_changed_label_file_is_refreshed(tree, tmp_path, capsys):
     pred = osp.join(tree, 'sequences', '00', 'predictions', '000005.label')
     st = os.stat(pred)
     os.utime(pred, ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))
-    rc, out, err = run([cfg, '--split', 'train', '--workers', '1',
-                        '--no-progress'], capsys)
+    rc, out, err = run(
+        [cfg, '--split', 'train', '--workers', '1', '--no-progress'], capsys)
     assert rc == 0, out + err
     assert '0 written, 1 refreshed (stale/corrupt), 1 skipped' in out, out
 
@@ -170,8 +180,8 @@ def test_changed_label_file_is_refreshed(tree, tmp_path, capsys):
 def test_split_and_cache_dir(tree, tmp_path, capsys):
     cfg = write_cfg(tmp_path, tree)
     cache = str(tmp_path / 'elsewhere')
-    rc, out, err = run([cfg, '--split', 'val', '--cache-dir', cache,
-                        '--no-progress'], capsys)
+    rc, out, err = run(
+        [cfg, '--split', 'val', '--cache-dir', cache, '--no-progress'], capsys)
     assert rc == 0, out + err
     assert [osp.basename(osp.dirname(f)) for f in entries(cache)] == ['08']
     assert not osp.exists(osp.join(tree, 'priors_cache'))
@@ -181,10 +191,10 @@ def test_split_and_cache_dir(tree, tmp_path, capsys):
 def test_changed_setting_gets_its_own_cache(tree, tmp_path, capsys):
     cfg = write_cfg(tmp_path, tree)
     assert run([cfg, '--split', 'val', '--no-progress'], capsys)[0] == 0
-    rc, out, err = run([cfg, '--split', 'val', '--no-progress',
-                        '--cfg-options',
-                        'val_dataloader.dataset.pipeline.3.delta=0.4'],
-                       capsys)
+    rc, out, err = run([
+        cfg, '--split', 'val', '--no-progress', '--cfg-options',
+        'val_dataloader.dataset.pipeline.3.delta=0.4'
+    ], capsys)
     assert rc == 0, out + err
     assert '1 written' in out
     dirs = glob.glob(osp.join(tree, 'priors_cache', '*', 'cache_meta.json'))
@@ -193,7 +203,11 @@ def test_changed_setting_gets_its_own_cache(tree, tmp_path, capsys):
 
 def test_nothing_to_precompute_exits_non_zero(tree, tmp_path, capsys):
     cfg = write_cfg(tmp_path, tree, base=DEMO_BASELINE, name='base.py')
-    cfg_none = write_cfg(tmp_path, tree, name='none.py', extra='''
+    cfg_none = write_cfg(
+        tmp_path,
+        tree,
+        name='none.py',
+        extra='''
 train_dataloader = dict(dataset=dict(pipeline=[dict(type='LoadLidarScan')]))
 val_dataloader = dict(dataset=dict(pipeline=[dict(type='LoadLidarScan')]))
 test_dataloader = dict(dataset=dict(pipeline=[dict(type='LoadLidarScan')]))
@@ -208,7 +222,10 @@ test_dataloader = dict(dataset=dict(pipeline=[dict(type='LoadLidarScan')]))
 
 def test_uncacheable_pipeline_and_unwritable_cache_are_explained(
         tree, tmp_path, capsys):
-    cfg = write_cfg(tmp_path, tree, extra='''
+    cfg = write_cfg(
+        tmp_path,
+        tree,
+        extra='''
 val_dataloader = dict(dataset=dict(pipeline=[
     dict(type='LoadLidarScan'), dict(type='RandomFlipSSC'),
     dict(type='BuildPriorTensor', semantic=False, visibility=False)]))
@@ -217,19 +234,22 @@ val_dataloader = dict(dataset=dict(pipeline=[
     assert rc == 2 and 'RandomFlipSSC' in err, out + err
     blocker = tmp_path / 'a_file'
     blocker.write_text('x')
-    rc, out, err = run([write_cfg(tmp_path, tree, name='ok.py'), '--split',
-                        'val', '--cache-dir', str(blocker / 'cache'),
-                        '--no-progress'], capsys)
+    rc, out, err = run([
+        write_cfg(tmp_path, tree, name='ok.py'), '--split', 'val',
+        '--cache-dir',
+        str(blocker / 'cache'), '--no-progress'
+    ], capsys)
     assert rc == 2 and '--cache-dir' in err and str(blocker) in err, err
 
 
-def test_failed_frame_is_reported_and_the_rest_written(tree, tmp_path,
-                                                       capsys):
+def test_failed_frame_is_reported_and_the_rest_written(tree, tmp_path, capsys):
     bad = osp.join(tree, 'sequences', '00', 'predictions', '000000.label')
     with open(bad, 'r+b') as f:
         f.truncate(6)
-    rc, out, err = run([write_cfg(tmp_path, tree), '--split', 'train',
-                        '--workers', '2', '--no-progress'], capsys)
+    rc, out, err = run([
+        write_cfg(tmp_path, tree), '--split', 'train', '--workers', '2',
+        '--no-progress'
+    ], capsys)
     assert rc == 1
     assert '1 written' in out and '1 failed' in out, out
     assert '00/000000' in err and bad in err, err
@@ -249,8 +269,8 @@ def test_interrupt_removes_the_temp_files_of_the_run(tree, tmp_path,
 
     monkeypatch.setattr(tool, 'run_tasks', interrupted)
     with pytest.raises(KeyboardInterrupt):
-        tool.main([write_cfg(tmp_path, tree), '--split', 'train',
-                   '--no-progress'])
+        tool.main(
+            [write_cfg(tmp_path, tree), '--split', 'train', '--no-progress'])
     assert leftovers(cache) == [] and entries(cache) == []
 
 
@@ -260,20 +280,29 @@ GRID = dict(min_bound=(0.0, -3.2, -0.8), voxel_size=0.2, dims=(32, 32, 8))
 
 
 def _prior_cfgs():
-    return [dict(type='LoadPseudoLabels', source='label'),
-            dict(type='RaycastVisibility', delta=0.2, safety_margin=3,
-                 mode='ours', grid=GRID),
-            dict(type='BuildPriorTensor', semantic=True, visibility=True,
-                 grid=GRID)]
+    return [
+        dict(type='LoadPseudoLabels', source='label'),
+        dict(
+            type='RaycastVisibility',
+            delta=0.2,
+            safety_margin=3,
+            mode='ours',
+            grid=GRID),
+        dict(
+            type='BuildPriorTensor', semantic=True, visibility=True, grid=GRID)
+    ]
 
 
 def test_crop_size_and_other_pipeline_steps_do_not_change_the_key(tmp_path):
+
     def pipeline(crop):
-        return ([dict(type='LoadLidarScan'), dict(type='LoadSSCTarget')]
-                + _prior_cfgs()
-                + [dict(type='RandomFlipSSC', flip_ratio_y=0.5),
-                   dict(type='RandomCropSSC', crop_size=crop),
-                   dict(type='PackSSCInputs', keys=('prior', ))])
+        return ([dict(type='LoadLidarScan'),
+                 dict(type='LoadSSCTarget')] + _prior_cfgs() + [
+                     dict(type='RandomFlipSSC', flip_ratio_y=0.5),
+                     dict(type='RandomCropSSC', crop_size=crop),
+                     dict(type='PackSSCInputs', keys=('prior', ))
+                 ])
+
     from sscp_plugin.registry import TRANSFORMS, build_in_scope
     keys = set()
     for crop in ((16, 16, 8), (32, 32, 8)):
@@ -284,14 +313,17 @@ def test_crop_size_and_other_pipeline_steps_do_not_change_the_key(tmp_path):
 
 
 def test_find_and_wrap_prior_transforms():
-    pipe = ([dict(type='LoadLidarScan'), dict(type='LoadSSCTarget')]
-            + _prior_cfgs()
-            + [dict(type='PackSSCInputs',
-                    keys=('prior', 'points', 'pts_semantic_mask'))])
+    pipe = ([dict(type='LoadLidarScan'),
+             dict(type='LoadSSCTarget')] + _prior_cfgs() + [
+                 dict(
+                     type='PackSSCInputs',
+                     keys=('prior', 'points', 'pts_semantic_mask'))
+             ])
     assert tool.find_prior_transforms(pipe) == (2, 5)
     wrapped = tool.wrap_prior_transforms(pipe, 'C', write=True)
     assert [e['type'] for e in wrapped] == [
-        'LoadLidarScan', 'LoadSSCTarget', 'CachedPriors', 'PackSSCInputs']
+        'LoadLidarScan', 'LoadSSCTarget', 'CachedPriors', 'PackSSCInputs'
+    ]
     assert wrapped[2]['keys'] == ('prior', 'num_states', 'pts_semantic_mask')
     assert wrapped[2]['transforms'] == _prior_cfgs()
     assert wrapped[2]['write'] is True and wrapped[2]['cache_root'] == 'C'
@@ -301,40 +333,44 @@ def test_find_and_wrap_prior_transforms():
     assert tool.wrap_prior_transforms(wrapped, 'D')[2]['cache_root'] == 'D'
     assert tool.find_prior_transforms([dict(type='LoadLidarScan')]) is None
     with pytest.raises(ValueError, match='not adjacent'):
-        tool.find_prior_transforms(_prior_cfgs()[:1]
-                                   + [dict(type='LoadSSCTarget')]
-                                   + _prior_cfgs()[1:])
+        tool.find_prior_transforms(_prior_cfgs()[:1] +
+                                   [dict(type='LoadSSCTarget')] +
+                                   _prior_cfgs()[1:])
     with pytest.raises(ValueError, match='RandomFlipSSC'):
-        tool.find_prior_transforms([dict(type='RandomFlipSSC')]
-                                   + _prior_cfgs())
+        tool.find_prior_transforms([dict(type='RandomFlipSSC')] +
+                                   _prior_cfgs())
     with pytest.raises(ValueError, match='no prior transforms'):
         tool.wrap_prior_transforms([dict(type='LoadLidarScan')], 'C')
 
 
 def test_child_config_text_parses_and_nests_dataset_wrappers(tmp_path):
-    pipeline = [dict(type='LoadLidarScan'),
-                dict(type='BuildPriorTensor', semantic=False,
-                     visibility=False),
-                dict(type='RandomCropSSC', crop_size=(64, 64, 32)),
-                dict(type='PackSSCInputs', keys=('prior', ))]
-    job = tool.Job('train', None, [], None, ('dataset', 'dataset'),
-                   pipeline, tool.wrap_prior_transforms(pipeline, 'C'))
+    pipeline = [
+        dict(type='LoadLidarScan'),
+        dict(type='BuildPriorTensor', semantic=False, visibility=False),
+        dict(type='RandomCropSSC', crop_size=(64, 64, 32)),
+        dict(type='PackSSCInputs', keys=('prior', ))
+    ]
+    job = tool.Job('train', None, [], None, ('dataset', 'dataset'), pipeline,
+                   tool.wrap_prior_transforms(pipeline, 'C'))
     text = tool.format_child_config(DEMO_PRIOR, [job])
     path = tmp_path / 'child.py'
     path.write_text(text)
     cfg = Config.fromfile(str(path))
     pipe = cfg.train_dataloader.dataset.dataset.pipeline
-    assert [t.type for t in pipe] == ['LoadLidarScan', 'CachedPriors',
-                                      'RandomCropSSC', 'PackSSCInputs']
+    assert [t.type for t in pipe] == [
+        'LoadLidarScan', 'CachedPriors', 'RandomCropSSC', 'PackSSCInputs'
+    ]
     assert pipe[2].crop_size == (64, 64, 32)
     assert pipe[1].transforms == pipeline[1:2]
 
 
 def test_command_line_help():
-    r = subprocess.run([sys.executable, TOOL, '--help'], capture_output=True,
-                       text=True, timeout=120, cwd=REPO)
+    r = subprocess.run([sys.executable, TOOL, '--help'],
+                       capture_output=True,
+                       text=True,
+                       timeout=120,
+                       cwd=REPO)
     assert r.returncode == 0, r.stderr
     for opt in ('--split', '--cache-dir', '--workers', '--out-config',
                 '--cfg-options'):
         assert opt in r.stdout
-

@@ -52,8 +52,8 @@ def _wait_for_checkpoint(proc, work_dir, log_path, timeout=600):
 def test_sigkill_then_resume_equals_uninterrupted_run(tmp_path, request):
     skip_unless_slow(request.config)
     root = make_demo(tmp_path / 'demo')
-    cfg = write_tiny_config(tmp_path / 'tiny_resume.py', root,
-                            max_epochs=MAX_EPOCHS)
+    cfg = write_tiny_config(
+        tmp_path / 'tiny_resume.py', root, max_epochs=MAX_EPOCHS)
 
     # A: uninterrupted
     wa = tmp_path / 'run_a'
@@ -64,10 +64,12 @@ def test_sigkill_then_resume_equals_uninterrupted_run(tmp_path, request):
     wb = tmp_path / 'run_b'
     log_path = tmp_path / 'run_b_killed.log'
     with open(log_path, 'w') as log:
-        proc = subprocess.Popen(tool_argv('train.py', cfg, '--work-dir',
-                                          str(wb)),
-                                cwd=str(tmp_path), env=tool_env(tmp_path),
-                                stdout=log, stderr=subprocess.STDOUT)
+        proc = subprocess.Popen(
+            tool_argv('train.py', cfg, '--work-dir', str(wb)),
+            cwd=str(tmp_path),
+            env=tool_env(tmp_path),
+            stdout=log,
+            stderr=subprocess.STDOUT)
         try:
             _wait_for_checkpoint(proc, wb, log_path)
             os.kill(proc.pid, signal.SIGKILL)
@@ -82,14 +84,14 @@ def test_sigkill_then_resume_equals_uninterrupted_run(tmp_path, request):
     assert not (wb / f'epoch_{MAX_EPOCHS}.pth').exists()
 
     # B resumed from the latest checkpoint of its work dir
-    out_b = tool(['train.py', cfg, '--work-dir', str(wb), '--resume'],
-                 tmp_path)
+    out_b = tool(['train.py', cfg, '--work-dir',
+                  str(wb), '--resume'], tmp_path)
     assert f'resumed epoch: {resumed_epoch}, iter: {3 * resumed_epoch}' \
         in out_b
     losses_a, losses_b = train_losses(out_a), train_losses(out_b)
     assert not any(k.startswith('[1]') for k in losses_b)  # not retrained
-    assert losses_b and all(losses_b[k] == losses_a[k] for k in losses_b), (
-        losses_a, losses_b)
+    assert losses_b and all(losses_b[k] == losses_a[k]
+                            for k in losses_b), (losses_a, losses_b)
 
     ckpt_a = load_checkpoint(wa / f'epoch_{MAX_EPOCHS}.pth')
     ckpt_b = load_checkpoint(wb / f'epoch_{MAX_EPOCHS}.pth')

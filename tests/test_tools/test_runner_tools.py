@@ -55,10 +55,12 @@ def test_train_work_dir_default_and_override(train_tool, toy_cfg):
     assert cfg.work_dir == osp.join('./work_dirs', 'toy_ssc_1xb2-1e_toy')
     assert cfg.launcher == 'none'
     assert cfg.resume is False and cfg.load_from is None
-    cfg = train_tool.setup_cfg(train_tool.parse_args(
-        [toy_cfg, '--work-dir', '/tmp/wd', '--cfg-options',
-         'train_cfg.max_epochs=7', 'model.type=Other',
-         'train_dataloader.dataset.num=9']))
+    cfg = train_tool.setup_cfg(
+        train_tool.parse_args([
+            toy_cfg, '--work-dir', '/tmp/wd', '--cfg-options',
+            'train_cfg.max_epochs=7', 'model.type=Other',
+            'train_dataloader.dataset.num=9'
+        ]))
     assert cfg.work_dir == '/tmp/wd'
     assert cfg.train_cfg.max_epochs == 7
     assert cfg.model.type == 'Other'
@@ -66,15 +68,17 @@ def test_train_work_dir_default_and_override(train_tool, toy_cfg):
 
 
 def test_train_config_work_dir_wins_over_default(train_tool, toy_cfg):
-    cfg = train_tool.setup_cfg(train_tool.parse_args(
-        [toy_cfg, '--cfg-options', 'work_dir=/tmp/from_cfg']))
+    cfg = train_tool.setup_cfg(
+        train_tool.parse_args(
+            [toy_cfg, '--cfg-options', 'work_dir=/tmp/from_cfg']))
     assert cfg.work_dir == '/tmp/from_cfg'
 
 
 def test_train_amp_resume_launcher(train_tool, toy_cfg, monkeypatch):
-    args = train_tool.parse_args([toy_cfg, '--amp', '--resume',
-                                  '--launcher', 'pytorch',
-                                  '--local-rank', '3'])
+    args = train_tool.parse_args([
+        toy_cfg, '--amp', '--resume', '--launcher', 'pytorch', '--local-rank',
+        '3'
+    ])
     monkeypatch.setattr(train_tool, 'get_device', lambda: 'cpu')
     with pytest.raises(ValueError, match='--amp needs an accelerator'):
         train_tool.setup_cfg(args)
@@ -85,8 +89,8 @@ def test_train_amp_resume_launcher(train_tool, toy_cfg, monkeypatch):
     assert cfg.resume is True and cfg.load_from is None  # latest in work dir
     assert cfg.launcher == 'pytorch'
     assert args.local_rank == 3
-    cfg = train_tool.setup_cfg(train_tool.parse_args(
-        [toy_cfg, '--resume', 'some/epoch_3.pth']))
+    cfg = train_tool.setup_cfg(
+        train_tool.parse_args([toy_cfg, '--resume', 'some/epoch_3.pth']))
     assert cfg.resume is True and cfg.load_from == 'some/epoch_3.pth'
     with pytest.raises(SystemExit):
         train_tool.parse_args([toy_cfg, '--launcher', 'nope'])
@@ -94,11 +98,13 @@ def test_train_amp_resume_launcher(train_tool, toy_cfg, monkeypatch):
 
 def test_train_auto_scale_lr(train_tool, toy_cfg):
     with pytest.raises(RuntimeError, match='auto_scale_lr'):
-        train_tool.setup_cfg(train_tool.parse_args([toy_cfg,
-                                                    '--auto-scale-lr']))
-    cfg = train_tool.setup_cfg(train_tool.parse_args(
-        [toy_cfg, '--auto-scale-lr', '--cfg-options',
-         'auto_scale_lr.base_batch_size=4', 'auto_scale_lr.enable=False']))
+        train_tool.setup_cfg(
+            train_tool.parse_args([toy_cfg, '--auto-scale-lr']))
+    cfg = train_tool.setup_cfg(
+        train_tool.parse_args([
+            toy_cfg, '--auto-scale-lr', '--cfg-options',
+            'auto_scale_lr.base_batch_size=4', 'auto_scale_lr.enable=False'
+        ]))
     assert cfg.auto_scale_lr.enable is True
 
 
@@ -107,13 +113,15 @@ def test_test_tool_checkpoint_submission_show_dir(test_tool, toy_cfg,
     logged = []
     monkeypatch.setattr(test_tool, 'print_log',
                         lambda msg, **kw: logged.append(msg))
-    cfg = test_tool.setup_cfg(test_tool.parse_args(
-        [toy_cfg, 'ck.pth', '--submission-dir', 'sub', '--show-dir', 'vis']))
+    cfg = test_tool.setup_cfg(
+        test_tool.parse_args([
+            toy_cfg, 'ck.pth', '--submission-dir', 'sub', '--show-dir', 'vis'
+        ]))
     assert cfg.load_from == 'ck.pth' and cfg.resume is False
     assert cfg.work_dir == osp.join('./work_dirs', 'toy_ssc_1xb2-1e_toy')
     assert cfg.test_evaluator.submission_dir == 'sub'
-    assert cfg.custom_hooks[-1] == dict(type='SSCVisualizationHook',
-                                        out_dir='vis', interval=1)
+    assert cfg.custom_hooks[-1] == dict(
+        type='SSCVisualizationHook', out_dir='vis', interval=1)
 
 
 @pytest.mark.parametrize('evaluator', [
@@ -135,9 +143,11 @@ def test_submission_dir_reaches_the_metric(test_tool, evaluator):
 
 def test_unregistered_type_gives_custom_imports_hint(train_tool, toy_cfg,
                                                      tmp_path):
-    cfg = train_tool.setup_cfg(train_tool.parse_args(
-        [toy_cfg, '--work-dir', str(tmp_path / 'wd'), '--cfg-options',
-         'model.type=NoSuchSSCModel']))
+    cfg = train_tool.setup_cfg(
+        train_tool.parse_args([
+            toy_cfg, '--work-dir',
+            str(tmp_path / 'wd'), '--cfg-options', 'model.type=NoSuchSSCModel'
+        ]))
     with pytest.raises(KeyError) as info:
         train_tool.build_runner(cfg)
     assert 'NoSuchSSCModel is not in the' in str(info.value)
@@ -157,17 +167,21 @@ def test_train_resume_test_end_to_end(toy_cfg, tmp_path):
     assert 'mIoU' in out
     assert list(work_dir.glob('best_mIoU_epoch_1.pth'))  # save_best='mIoU'
 
-    out = run_tool(['train.py', toy_cfg, '--resume', '--cfg-options',
-                    'train_cfg.max_epochs=2'], cwd, toy_dir)
+    out = run_tool([
+        'train.py', toy_cfg, '--resume', '--cfg-options',
+        'train_cfg.max_epochs=2'
+    ], cwd, toy_dir)
     assert 'resumed epoch: 1' in out  # needs the torch>=2.6 loader fix
     assert (work_dir / 'epoch_2.pth').is_file()
 
     # test split (no labels) with a submission
     sub = tmp_path / 'submission'
-    out = run_tool(['test.py', toy_cfg, str(work_dir / 'epoch_2.pth'),
-                    '--submission-dir', str(sub), '--cfg-options',
-                    'test_dataloader.dataset.with_gt=False',
-                    'test_dataloader.dataset.sequence=11'], cwd, toy_dir)
+    out = run_tool([
+        'test.py', toy_cfg,
+        str(work_dir / 'epoch_2.pth'), '--submission-dir',
+        str(sub), '--cfg-options', 'test_dataloader.dataset.with_gt=False',
+        'test_dataloader.dataset.sequence=11'
+    ], cwd, toy_dir)
     assert 'no ground-truth labels' in out
     files = sorted(os.listdir(sub / 'sequences' / '11' / 'predictions'))
     assert files == ['000000.label', '000005.label', '000010.label']

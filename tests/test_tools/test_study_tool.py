@@ -37,17 +37,21 @@ def _study(args, cwd, toy_dir, timeout=300):
     env['PYTHONPATH'] = os.pathsep.join(
         [toy_dir] + ([env['PYTHONPATH']] if env.get('PYTHONPATH') else []))
     env.pop('LOCAL_RANK', None)
-    proc = subprocess.run([sys.executable, osp.join(TOOLS, 'study.py')]
-                          + list(args), cwd=str(cwd), env=env,
-                          capture_output=True, text=True, timeout=timeout)
+    proc = subprocess.run(
+        [sys.executable, osp.join(TOOLS, 'study.py')] + list(args),
+        cwd=str(cwd),
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=timeout)
     return proc.returncode, proc.stdout + proc.stderr
 
 
 def _logged_miou(log_path):
     """The last mIoU of SSCMetric's table in a training log."""
     with open(log_path) as f:
-        values = re.findall(r'^\| mIoU\s+\|\s+([0-9.]+) \|', f.read(),
-                            flags=re.M)
+        values = re.findall(
+            r'^\| mIoU\s+\|\s+([0-9.]+) \|', f.read(), flags=re.M)
     assert values, log_path
     return float(values[-1])
 
@@ -62,10 +66,18 @@ def toy_study(tmp_path_factory):
     study.write_text(STUDY.format(root=str(root), config=config))
     cwd = base / 'elsewhere'
     cwd.mkdir()
-    rc, out = _study([str(study), '--out-dir', str(base / 'out'),
-                      '--heartbeat', '0', '--jobs', '2'], cwd, toy_dir)
-    return dict(base=base, toy_dir=toy_dir, root=root, study=str(study),
-                cwd=cwd, rc=rc, out=out)
+    rc, out = _study([
+        str(study), '--out-dir',
+        str(base / 'out'), '--heartbeat', '0', '--jobs', '2'
+    ], cwd, toy_dir)
+    return dict(
+        base=base,
+        toy_dir=toy_dir,
+        root=root,
+        study=str(study),
+        cwd=cwd,
+        rc=rc,
+        out=out)
 
 
 def test_study_runs_and_writes_table(toy_study):
@@ -74,18 +86,20 @@ def test_study_runs_and_writes_table(toy_study):
     assert '[1/3] Toy / baseline: done in' in out
     assert '[3/3] Toy2 / baseline: FAILED in' in out
     out_dir = toy_study['base'] / 'out'
-    assert sorted(os.listdir(out_dir)) == ['study.csv', 'study.md',
-                                           'teaser.png']
+    assert sorted(
+        os.listdir(out_dir)) == ['study.csv', 'study.md', 'teaser.png']
     assert os.path.getsize(out_dir / 'teaser.png') > 10_000
 
     with open(out_dir / 'study.csv') as f:
         rows = list(csv.DictReader(f))
-    assert [(r['backbone'], r['variant'], r['status']) for r in rows] == [
-        ('Toy', 'baseline', 'ok'), ('Toy', '+lr', 'ok'),
-        ('Toy2', 'baseline', 'failed')]
+    assert [(r['backbone'], r['variant'], r['status'])
+            for r in rows] == [('Toy', 'baseline', 'ok'), ('Toy', '+lr', 'ok'),
+                               ('Toy2', 'baseline', 'failed')]
     # the numbers are those SSCMetric printed in each run's log (2 decimals)
-    logs = [root / 'toy_ssc_1xb2-1e_toy' / 'study_train.log',
-            root / 'toy_lr' / 'study_train.log']
+    logs = [
+        root / 'toy_ssc_1xb2-1e_toy' / 'study_train.log',
+        root / 'toy_lr' / 'study_train.log'
+    ]
     mious = [_logged_miou(p) for p in logs]
     for r, miou in zip(rows, mious):
         assert float(r['mIoU']) == pytest.approx(miou, abs=0.005)
@@ -101,11 +115,16 @@ def test_study_runs_and_writes_table(toy_study):
     shown = [f'{float(r["mIoU"]):.1f}' for r in rows[:2]]
     delta = round(float(shown[1]) - float(shown[0]), 1)
     delta = '+0.0' if delta == 0 else f'{delta:+.1f}'
-    assert re.search(rf'^\| Toy \| baseline \| [0-9.]+ \| – \| '
-                     rf'{re.escape(shown[0])} \| – \|$', md, flags=re.M), md
-    assert re.search(rf'^\| Toy \| \+lr \| [0-9.]+ \| [+-][0-9.]+ \| '
-                     rf'{re.escape(shown[1])} \| {re.escape(delta)} \|$', md,
-                     flags=re.M), md
+    assert re.search(
+        rf'^\| Toy \| baseline \| [0-9.]+ \| – \| '
+        rf'{re.escape(shown[0])} \| – \|$',
+        md,
+        flags=re.M), md
+    assert re.search(
+        rf'^\| Toy \| \+lr \| [0-9.]+ \| [+-][0-9.]+ \| '
+        rf'{re.escape(shown[1])} \| {re.escape(delta)} \|$',
+        md,
+        flags=re.M), md
     assert '| Toy2 | baseline | failed |  | failed |  |' in md
     broken_log = root / 'toy_broken' / 'study_train.log'
     assert 'NoSuchSSCModel is not in the' in broken_log.read_text()
@@ -117,8 +136,8 @@ def test_study_runs_and_writes_table(toy_study):
 def study_tool():
     """tools/study.py as a module (its main() in this process: collecting
     needs no subprocess)."""
-    spec = importlib.util.spec_from_file_location(
-        'sscp_tools_study', osp.join(TOOLS, 'study.py'))
+    spec = importlib.util.spec_from_file_location('sscp_tools_study',
+                                                  osp.join(TOOLS, 'study.py'))
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
@@ -141,9 +160,10 @@ def test_collect_only_stale_and_dry_run(toy_study, study_tool, monkeypatch):
     first = _csv(toy_study['base'] / 'out' / 'study.csv')
     assert [r['mIoU'] for r in rows] == [r['mIoU'] for r in first]
     # other command-line options: every row is stale (never ran with them)
-    assert study_tool.main(args + ['--collect-only', '--cfg-options',
-                                   'train_cfg.max_epochs=1',
-                                   'randomness.seed=5']) == 1
+    assert study_tool.main(args + [
+        '--collect-only', '--cfg-options', 'train_cfg.max_epochs=1',
+        'randomness.seed=5'
+    ]) == 1
     rows = _csv(out_dir / 'study.csv')
     assert [r['status'] for r in rows] == ['stale'] * 3
     assert 'another merged config' in rows[1]['message']

@@ -66,20 +66,25 @@ def test_demo_frame_with_a_prediction_tree(vis_tool, demo_cfg, tmp_path):
     pred = np.zeros_like(gt)
     pred[:100, :, 1] = 1  # a layer of "car" in the near half
     pred_root = tmp_path / 'pred'
-    SubmissionWriter(str(pred_root)).write(dict(
-        pred_ssc=pred, sequence='08', frame_id='000000'))
+    SubmissionWriter(str(pred_root)).write(
+        dict(pred_ssc=pred, sequence='08', frame_id='000000'))
     out = tmp_path / 'out'
-    written = vis_tool.main([demo_cfg, '--token', '08/000000', '--pred',
-                             str(pred_root), '--out', str(out), '--ply',
-                             str(tmp_path / 'ply'), '--backend',
-                             'matplotlib', '--panel-size', '240', '200'])
+    written = vis_tool.main([
+        demo_cfg, '--token', '08/000000', '--pred',
+        str(pred_root), '--out',
+        str(out), '--ply',
+        str(tmp_path / 'ply'), '--backend', 'matplotlib', '--panel-size',
+        '240', '200'
+    ])
     assert written == [str(out / '08_000000.png')]
     arr = _png(written[0])
     assert arr.shape[1] == 4 * 240  # scan | prior | prediction | GT
     assert len({tuple(c) for c in arr.reshape(-1, 3)}) > 100
     ply = sorted(os.listdir(tmp_path / 'ply'))
-    assert ply == ['08_000000_gt.ply', '08_000000_pred.ply',
-                   '08_000000_prior.ply', '08_000000_scan.ply']
+    assert ply == [
+        '08_000000_gt.ply', '08_000000_pred.ply', '08_000000_prior.ply',
+        '08_000000_scan.ply'
+    ]
     pts, cols = _read_ply_points(tmp_path / 'ply' / '08_000000_pred.ply')
     # predicted voxels where the GT is not 255 (the unscored ones hidden)
     assert len(pts) == int(((pred > 0) & (gt != 255)).sum()) > 0
@@ -99,11 +104,13 @@ def test_toy_checkpoint_file_and_errors(vis_tool, tmp_path, monkeypatch):
     model = toy_sscp_plugin.ToySSCModel()
     torch.save(dict(state_dict=model.state_dict(), meta=dict()), ckpt)
     out = tmp_path / 'vis'
-    written = vis_tool.main([cfg, '--index', '0', '2', '--checkpoint',
-                             str(ckpt), '--out', str(out), '--backend',
-                             'matplotlib', '--panel-size', '96', '96'])
-    assert [osp.basename(p) for p in written] == ['08_000000.png',
-                                                  '08_000010.png']
+    written = vis_tool.main([
+        cfg, '--index', '0', '2', '--checkpoint',
+        str(ckpt), '--out',
+        str(out), '--backend', 'matplotlib', '--panel-size', '96', '96'
+    ])
+    assert [osp.basename(p)
+            for p in written] == ['08_000000.png', '08_000010.png']
     assert _png(written[0]).shape[1] == 3 * 96  # prior | prediction | GT
 
     # a single .label prediction file, one frame, --out a .png
@@ -112,37 +119,48 @@ def test_toy_checkpoint_file_and_errors(vis_tool, tmp_path, monkeypatch):
     label = tmp_path / 'p.label'
     write_voxel_labels(str(label), pred)
     png = tmp_path / 'one.png'
-    assert vis_tool.main([cfg, '--pred', str(label), '--out', str(png),
-                          '--backend', 'matplotlib', '--panel-size', '96',
-                          '96', '--panels', 'pred', '--show-unscored',
-                          '--ply', str(tmp_path / 'ply')]) == [str(png)]
+    assert vis_tool.main([
+        cfg, '--pred',
+        str(label), '--out',
+        str(png), '--backend', 'matplotlib', '--panel-size', '96', '96',
+        '--panels', 'pred', '--show-unscored', '--ply',
+        str(tmp_path / 'ply')
+    ]) == [str(png)]
     assert _png(png).shape[1] == 96  # the prediction panel only
     pts, cols = _read_ply_points(tmp_path / 'ply' / '08_000000_pred.ply')
     assert len(pts) == 8 * 8 and (cols == (255, 0, 255)).all()  # road
 
     # errors name what is wrong
-    with pytest.raises(SSCDataError, match='missing.label: prediction file '
-                       'not found'):
-        vis_tool.main([cfg, '--pred', str(tmp_path / 'missing.label'),
-                       '--out', str(tmp_path / 'x'), '--backend',
-                       'matplotlib'])
+    with pytest.raises(
+            SSCDataError, match='missing.label: prediction file '
+            'not found'):
+        vis_tool.main([
+            cfg, '--pred',
+            str(tmp_path / 'missing.label'), '--out',
+            str(tmp_path / 'x'), '--backend', 'matplotlib'
+        ])
     bad = tmp_path / 'bad.label'
     write_voxel_labels(str(bad), np.full((8, 8, 4), 77, np.uint16))
     with pytest.raises(SSCDataError, match=r'bad.label.*\[77\]'):
-        vis_tool.main([cfg, '--pred', str(bad), '--out', str(tmp_path / 'x'),
-                       '--backend', 'matplotlib'])
+        vis_tool.main([
+            cfg, '--pred',
+            str(bad), '--out',
+            str(tmp_path / 'x'), '--backend', 'matplotlib'
+        ])
     with pytest.raises(IndexError, match='3 frames'):
         vis_tool.main([cfg, '--index', '5', '--backend', 'matplotlib'])
     with pytest.raises(ValueError, match='give a directory'):
-        vis_tool.main([cfg, '--index', '0', '1', '--out', str(png),
-                       '--backend', 'matplotlib'])
+        vis_tool.main([
+            cfg, '--index', '0', '1', '--out',
+            str(png), '--backend', 'matplotlib'
+        ])
 
 
 def test_read_prediction_maps_raw_ids_and_applies_flips(vis_tool, tmp_path):
     from sscp_plugin.structures import SSCDataSample
     raw = np.zeros((4, 4, 2), np.uint16)
-    raw[0, 0, 0] = 10    # car
-    raw[0, 3, 1] = 48    # sidewalk
+    raw[0, 0, 0] = 10  # car
+    raw[0, 3, 1] = 48  # sidewalk
     path = tmp_path / 'p.label'
     write_voxel_labels(str(path), raw)
     s = SSCDataSample(metainfo=dict(token='08/000000', flip_y=True))
@@ -152,8 +170,8 @@ def test_read_prediction_maps_raw_ids_and_applies_flips(vis_tool, tmp_path):
     assert int((out > 0).sum()) == 2
     np.save(tmp_path / 'p.npy', np.full((4, 4, 2), 3, np.int64))
     s = SSCDataSample(metainfo=dict(token='08/000000'))
-    assert (vis_tool.read_prediction(str(tmp_path / 'p.npy'), s, (4, 4, 2))
-            == 3).all()
+    assert (vis_tool.read_prediction(str(tmp_path / 'p.npy'), s,
+                                     (4, 4, 2)) == 3).all()
     with pytest.raises(SSCDataError, match='differs from the grid'):
         vis_tool.read_prediction(str(tmp_path / 'p.npy'), s, (4, 4, 3))
 
@@ -168,16 +186,21 @@ def test_tool():
 def test_show_dir_adds_or_updates_the_hook(test_tool):
     cfg = Config(dict())
     test_tool._set_show_dir(cfg, 'vis', 3)
-    assert cfg.custom_hooks == [dict(type='SSCVisualizationHook',
-                                     out_dir='vis', interval=3)]
-    cfg = Config(dict(custom_hooks=[
-        dict(type='EmptyCacheHook'),
-        dict(type='sscp.SSCVisualizationHook', backend='matplotlib')]))
+    assert cfg.custom_hooks == [
+        dict(type='SSCVisualizationHook', out_dir='vis', interval=3)
+    ]
+    cfg = Config(
+        dict(custom_hooks=[
+            dict(type='EmptyCacheHook'),
+            dict(type='sscp.SSCVisualizationHook', backend='matplotlib')
+        ]))
     test_tool._set_show_dir(cfg, 'out', 1)
     assert len(cfg.custom_hooks) == 2
-    assert cfg.custom_hooks[1] == dict(type='sscp.SSCVisualizationHook',
-                                       backend='matplotlib', out_dir='out',
-                                       interval=1)
+    assert cfg.custom_hooks[1] == dict(
+        type='sscp.SSCVisualizationHook',
+        backend='matplotlib',
+        out_dir='out',
+        interval=1)
 
 
 def _toy_checkpoint(tmp_path, monkeypatch):
@@ -186,16 +209,19 @@ def _toy_checkpoint(tmp_path, monkeypatch):
     import toy_sscp_plugin
     ckpt = tmp_path / 'toy.pth'
     torch.manual_seed(0)
-    torch.save(dict(state_dict=toy_sscp_plugin.ToySSCModel().state_dict(),
-                    meta=dict()), ckpt)
+    torch.save(
+        dict(
+            state_dict=toy_sscp_plugin.ToySSCModel().state_dict(),
+            meta=dict()), ckpt)
     return cfg, str(ckpt)
 
 
 def test_test_tool_show_dir_end_to_end(tmp_path, monkeypatch):
     cfg, ckpt = _toy_checkpoint(tmp_path, monkeypatch)
     vis = tmp_path / 'vis'
-    out = run_tool(['test.py', cfg, ckpt, '--show-dir', str(vis),
-                    '--show-interval', '2'], tmp_path, str(tmp_path))
+    out = run_tool(
+        ['test.py', cfg, ckpt, '--show-dir',
+         str(vis), '--show-interval', '2'], tmp_path, str(tmp_path))
     assert 'SSC results over 3 samples' in out
     assert 'SSCVisualizationHook: rank 0 wrote 2 picture(s)' in out
     # 3 test samples, every 2nd: frames 0 and 10
@@ -213,11 +239,15 @@ def test_dist_test_show_dir(tmp_path, monkeypatch):
     with open(cfg, 'a') as f:  # --show-dir updates this hook
         f.write("\ncustom_hooks = [dict(type='SSCVisualizationHook', "
                 "backend='matplotlib', panel_size=(96, 96))]\n")
-    out = run_tool(['dist_test.sh', cfg, ckpt, '2', '--show-dir', str(vis)],
-                   tmp_path, str(tmp_path), env=dict(PORT='29641'))
+    out = run_tool(['dist_test.sh', cfg, ckpt, '2', '--show-dir',
+                    str(vis)],
+                   tmp_path,
+                   str(tmp_path),
+                   env=dict(PORT='29641'))
     assert 'SSC results over 3 samples' in out
     # every rank writes its own samples; rank 1's padded repeat of sample 0
     # rewrites the same file
-    assert sorted(os.listdir(vis)) == ['08_000000.png', '08_000005.png',
-                                       '08_000010.png']
+    assert sorted(os.listdir(vis)) == [
+        '08_000000.png', '08_000005.png', '08_000010.png'
+    ]
     assert not [f for f in os.listdir(vis) if f.endswith('.tmp')]

@@ -83,24 +83,34 @@ def make_demo(root) -> str:
     return ensure_demo_data(str(root), progress=False, **DEMO_PARAMS)
 
 
-def write_tiny_config(path, root: str, max_epochs: int = 3,
-                      train_frames: int = 3, val_frames: int = 1,
+def write_tiny_config(path,
+                      root: str,
+                      max_epochs: int = 3,
+                      train_frames: int = 3,
+                      val_frames: int = 1,
                       extra: str = '') -> str:
     """Write the tiny demo config to ``path``; return the path."""
-    text = TINY.format(base=DEMO_CFG, root=str(root),
-                       max_epochs=max_epochs, train_frames=train_frames,
-                       val_frames=val_frames, **DEMO_PARAMS) + extra
+    text = TINY.format(
+        base=DEMO_CFG,
+        root=str(root),
+        max_epochs=max_epochs,
+        train_frames=train_frames,
+        val_frames=val_frames,
+        **DEMO_PARAMS) + extra
     with open(path, 'w') as f:
         f.write(text)
     return str(path)
 
 
-def tool(command, cwd, timeout: int = 600,
-         env: Optional[dict] = None) -> str:
+def tool(command, cwd, timeout: int = 600, env: Optional[dict] = None) -> str:
     """Run a tools/ script single-threaded (see the module docstring), with
     ``cwd`` on PYTHONPATH; return its output (the test fails on rc != 0)."""
-    return run_tool(command, cwd, str(cwd), timeout=timeout,
-                    env=dict(TOOL_ENV, **(env or {})))
+    return run_tool(
+        command,
+        cwd,
+        str(cwd),
+        timeout=timeout,
+        env=dict(TOOL_ENV, **(env or {})))
 
 
 def tool_argv(script: str, *args: str):
@@ -127,8 +137,10 @@ def final_metrics(out: str) -> Dict[str, str]:
 
 def train_losses(out: str) -> Dict[str, str]:
     """``{'[epoch][iter/n]': loss}`` of every logged train iteration."""
-    return dict(re.findall(r'Epoch\(train\)\s+(\[\d+\]\[\s*\d+/\d+\])'
-                           r'[^\n]*?\bloss: (\S+)', out))
+    return dict(
+        re.findall(
+            r'Epoch\(train\)\s+(\[\d+\]\[\s*\d+/\d+\])'
+            r'[^\n]*?\bloss: (\S+)', out))
 
 
 def load_checkpoint(path) -> dict:
@@ -140,14 +152,18 @@ def differing_tensors(a: dict, b: dict) -> list:
     """Names of the entries of two state dicts that are not equal: tensors
     by ``torch.equal`` (bit-exact values, same shape and dtype), other values
     by ``==``; a name present in only one of them counts as differing."""
+
     def same(x, y):
         if isinstance(x, torch.Tensor) or isinstance(y, torch.Tensor):
-            return (isinstance(x, torch.Tensor) and isinstance(y, torch.Tensor)
-                    and x.dtype == y.dtype and torch.equal(x, y))
+            return (isinstance(x, torch.Tensor)
+                    and isinstance(y, torch.Tensor) and x.dtype == y.dtype
+                    and torch.equal(x, y))
         return x == y
+
     names = sorted(set(a) | set(b), key=str)
-    return [k for k in names if k not in a or k not in b
-            or not same(a[k], b[k])]
+    return [
+        k for k in names if k not in a or k not in b or not same(a[k], b[k])
+    ]
 
 
 def free_port() -> int:

@@ -103,6 +103,8 @@ def load_tool(name: str):
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
+
+
 RUNTIME = osp.join(REPO, 'configs', '_base_', 'default_runtime.py')
 CONFIG_NAME = 'toy_ssc_1xb2-1e_toy.py'
 
@@ -124,16 +126,20 @@ def run_tool(command, cwd, toy_dir, timeout=240, env=None) -> str:
     fresh interpreter with ``toy_dir`` on PYTHONPATH; return its output and
     fail the test with the output tail if it fails."""
     full_env = dict(os.environ)
-    full_env['PYTHONPATH'] = os.pathsep.join(
-        [toy_dir] + ([full_env['PYTHONPATH']]
-                     if full_env.get('PYTHONPATH') else []))
+    full_env['PYTHONPATH'] = os.pathsep.join([toy_dir] + (
+        [full_env['PYTHONPATH']] if full_env.get('PYTHONPATH') else []))
     full_env.pop('LOCAL_RANK', None)
     full_env.update(env or {})
     script = osp.join(TOOLS, command[0])
-    argv = ([sys.executable, script] if script.endswith('.py')
-            else ['bash', script]) + list(command[1:])
-    proc = subprocess.run(argv, cwd=str(cwd), env=full_env,
-                          capture_output=True, text=True, timeout=timeout)
+    argv = ([sys.executable, script] if script.endswith('.py') else
+            ['bash', script]) + list(command[1:])
+    proc = subprocess.run(
+        argv,
+        cwd=str(cwd),
+        env=full_env,
+        capture_output=True,
+        text=True,
+        timeout=timeout)
     out = proc.stdout + proc.stderr
     assert proc.returncode == 0, out[-4000:]
     return out

@@ -15,10 +15,11 @@ from mmengine.runner.checkpoint import CheckpointLoader, _load_checkpoint
 from torch.utils.data import Dataset
 
 import sscp_plugin  # noqa: F401  (activates the loader)
-from sscp_plugin.utils import checkpoint as ckpt_mod
 from sscp_plugin.utils import (WEIGHTS_ONLY_ENV, CheckpointLoadError,
-                               apply_checkpoint_cfg, get_weights_only,
-                               load_external_weights, set_weights_only)
+                               apply_checkpoint_cfg)
+from sscp_plugin.utils import checkpoint as ckpt_mod
+from sscp_plugin.utils import (get_weights_only, load_external_weights,
+                               set_weights_only)
 
 TORCH_GE_26 = tuple(int(v) for v in torch.__version__.split('.')[:2]) >= (2, 6)
 
@@ -35,7 +36,7 @@ class ToyModel(BaseModel):
         x = torch.stack(inputs)
         out = self.lin(x)
         if mode == 'loss':
-            return dict(loss=((out - torch.stack(data_samples)) ** 2).mean())
+            return dict(loss=((out - torch.stack(data_samples))**2).mean())
         return out
 
 
@@ -46,8 +47,9 @@ class ToyDataset(Dataset):
 
     def __getitem__(self, i):
         g = torch.Generator().manual_seed(i)
-        return dict(inputs=torch.rand(3, generator=g),
-                    data_samples=torch.rand(2, generator=g))
+        return dict(
+            inputs=torch.rand(3, generator=g),
+            data_samples=torch.rand(2, generator=g))
 
 
 class RecordHook(Hook):
@@ -64,9 +66,11 @@ class RecordHook(Hook):
             runner.train_loop.stop_training = True
 
     def _snap(self, runner):
-        return dict(epoch=runner.epoch, iter=runner.iter,
-                    state=copy.deepcopy(runner.model.state_dict()),
-                    lr=runner.optim_wrapper.get_lr()['lr'][0])
+        return dict(
+            epoch=runner.epoch,
+            iter=runner.iter,
+            state=copy.deepcopy(runner.model.state_dict()),
+            lr=runner.optim_wrapper.get_lr()['lr'][0])
 
     def before_train(self, runner):
         self.start = self._snap(runner)
@@ -78,20 +82,23 @@ class RecordHook(Hook):
 def make_runner(work_dir, max_epochs=3, stop_after=None, **kwargs):
     hook = RecordHook(stop_after)
     runner = Runner(
-        model=ToyModel(), work_dir=str(work_dir),
-        train_dataloader=dict(dataset=ToyDataset(), batch_size=2,
-                              num_workers=0,
-                              sampler=dict(type='DefaultSampler',
-                                           shuffle=True)),
+        model=ToyModel(),
+        work_dir=str(work_dir),
+        train_dataloader=dict(
+            dataset=ToyDataset(),
+            batch_size=2,
+            num_workers=0,
+            sampler=dict(type='DefaultSampler', shuffle=True)),
         optim_wrapper=dict(optimizer=dict(type='Adam', lr=0.01)),
         param_scheduler=dict(type='ExponentialLR', gamma=0.5, by_epoch=True),
         train_cfg=dict(by_epoch=True, max_epochs=max_epochs),
-        default_hooks=dict(checkpoint=dict(type='CheckpointHook',
-                                           interval=1),
-                           logger=dict(type='LoggerHook', interval=100)),
-        custom_hooks=[hook], randomness=dict(seed=0),
+        default_hooks=dict(
+            checkpoint=dict(type='CheckpointHook', interval=1),
+            logger=dict(type='LoggerHook', interval=100)),
+        custom_hooks=[hook],
+        randomness=dict(seed=0),
         experiment_name=f'exp_{osp.basename(str(work_dir))}_{max_epochs}_'
-                        f'{id(hook)}',
+        f'{id(hook)}',
         **kwargs)
     return runner, hook
 
@@ -153,9 +160,12 @@ def test_resume_continues_with_identical_state(trained, tmp_path):
 
 def test_resume_from_explicit_path(trained, tmp_path):
     work_dir, first = trained
-    runner, hook = make_runner(tmp_path / 'other', 3, stop_after=2,
-                               resume=True,
-                               load_from=osp.join(work_dir, 'epoch_1.pth'))
+    runner, hook = make_runner(
+        tmp_path / 'other',
+        3,
+        stop_after=2,
+        resume=True,
+        load_from=osp.join(work_dir, 'epoch_1.pth'))
     runner.train()
     assert hook.start['epoch'] == 1 and hook.start['iter'] == 4
     assert hook.end['epoch'] == 2
@@ -178,8 +188,9 @@ def test_corrupt_checkpoint_names_the_file(trained, tmp_path, damage):
     work_dir, _ = trained
     data = open(osp.join(work_dir, 'epoch_2.pth'), 'rb').read()
     bad = tmp_path / f'{damage}.pth'
-    bad.write_bytes(data[:len(data) // 2] if damage == 'truncate'
-                    else b'not a checkpoint' * 10)
+    bad.write_bytes(data[:len(data) //
+                         2] if damage == 'truncate' else b'not a checkpoint' *
+                    10)
     runner, _ = make_runner(tmp_path / 'bad', 1, load_from=str(bad))
     with pytest.raises(CheckpointLoadError) as info:
         runner.load_or_resume()
@@ -242,8 +253,8 @@ def test_weights_only_loads_plain_weights_not_code(tmp_path, monkeypatch):
     ext = load_external_weights(str(plain))
     assert set(ext) == set(sd)
     torch.save({f'module.{k}': v for k, v in sd.items()}, tmp_path / 'dp.pth')
-    ext = load_external_weights(str(tmp_path / 'dp.pth'),
-                                strip_prefix='module.')
+    ext = load_external_weights(
+        str(tmp_path / 'dp.pth'), strip_prefix='module.')
     assert set(ext) == set(sd)
     with pytest.raises(CheckpointLoadError, match='evil.pth'):
         load_external_weights(str(evil))

@@ -20,8 +20,8 @@ from sscp_plugin.utils.spconv_compat import (  # noqa: E402
     apply_spconv_cpu_fix, cpu_safe_get_current_stream,
     is_spconv_cpu_fix_applied, make_sparse_tensor, single_thread_on_cpu)
 
-REPO = os.path.dirname(os.path.dirname(os.path.dirname(
-    os.path.abspath(__file__))))
+REPO = os.path.dirname(
+    os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
 @pytest.fixture(autouse=True, scope='module')
@@ -32,18 +32,18 @@ def _fix():
 def _random_sparse(dims, batch, channels, density=0.3, seed=0):
     """Random sparse input: (feats leaf, int64 coords (N, 4), mask)."""
     g = torch.Generator().manual_seed(seed)
-    mask = torch.rand((batch,) + tuple(dims), generator=g) < density
+    mask = torch.rand((batch, ) + tuple(dims), generator=g) < density
     coords = mask.nonzero()
-    feats = torch.randn(coords.shape[0], channels, generator=g,
-                        dtype=torch.float64)
+    feats = torch.randn(
+        coords.shape[0], channels, generator=g, dtype=torch.float64)
     return feats.requires_grad_(True), coords, mask
 
 
 def _densify(feats, coords, batch, dims):
     """Differentiable dense [B, C, *dims] tensor of ``feats`` at coords."""
-    dense = feats.new_zeros((batch,) + tuple(dims) + (feats.shape[1],))
-    dense = dense.index_put((coords[:, 0], coords[:, 1], coords[:, 2],
-                             coords[:, 3]), feats)
+    dense = feats.new_zeros((batch, ) + tuple(dims) + (feats.shape[1], ))
+    dense = dense.index_put(
+        (coords[:, 0], coords[:, 1], coords[:, 2], coords[:, 3]), feats)
     return dense.permute(0, 4, 1, 2, 3)
 
 
@@ -103,8 +103,8 @@ def test_fix_is_installed_everywhere_and_idempotent():
                            False), name
 
 
-@pytest.mark.skipif(torch.cuda.is_available(),
-                    reason='the failure only happens without CUDA')
+@pytest.mark.skipif(
+    torch.cuda.is_available(), reason='the failure only happens without CUDA')
 def test_backward_raises_without_the_fix_and_works_with_it():
     """In a fresh interpreter: plain spconv backward fails on CPU, the fix
     makes the same script pass."""
@@ -121,16 +121,21 @@ def test_backward_raises_without_the_fix_and_works_with_it():
         y.features.sum().backward()
         print('BACKWARD_OK', float(f.grad.abs().sum()) > 0)
     ''')
-    env = dict(os.environ, PYTHONPATH=REPO + os.pathsep
-               + os.environ.get('PYTHONPATH', ''))
+    env = dict(
+        os.environ,
+        PYTHONPATH=REPO + os.pathsep + os.environ.get('PYTHONPATH', ''))
     plain = subprocess.run([sys.executable, '-c', script, 'plain'],
-                           capture_output=True, text=True, env=env,
+                           capture_output=True,
+                           text=True,
+                           env=env,
                            timeout=120)
     assert plain.returncode != 0
     assert 'BACKWARD_OK' not in plain.stdout
     assert 'CUDA' in plain.stderr or 'NVIDIA' in plain.stderr
     fixed = subprocess.run([sys.executable, '-c', script, 'fix'],
-                           capture_output=True, text=True, env=env,
+                           capture_output=True,
+                           text=True,
+                           env=env,
                            timeout=120)
     assert fixed.returncode == 0, fixed.stderr[-2000:]
     assert 'BACKWARD_OK True' in fixed.stdout
@@ -143,7 +148,7 @@ def test_backward_raises_without_the_fix_and_works_with_it():
 def test_subm_conv_matches_dense_conv3d(kernel):
     dims, batch, cin, cout = (6, 5, 7), 2, 3, 4
     feats, coords, _ = _random_sparse(dims, batch, cin, seed=1)
-    ks = (kernel,) * 3 if isinstance(kernel, int) else kernel
+    ks = (kernel, ) * 3 if isinstance(kernel, int) else kernel
     pad = tuple(k // 2 for k in ks)
     conv = spconv.SubMConv3d(cin, cout, ks, padding=pad, bias=False).double()
     y = conv(make_sparse_tensor(feats, coords, dims, batch))
@@ -166,14 +171,18 @@ def test_subm_conv_matches_dense_conv3d(kernel):
     torch.testing.assert_close(gw_sparse, gw_dense, rtol=0, atol=1e-12)
 
 
-@pytest.mark.parametrize('kernel,stride,padding',
-                         [(3, 2, 1),    # SSA-SC pooling conv
-                          (2, 2, 0)])   # JS3C-Net U-Net downsampling
+@pytest.mark.parametrize(
+    'kernel,stride,padding',
+    [
+        (3, 2, 1),  # SSA-SC pooling conv
+        (2, 2, 0)
+    ])  # JS3C-Net U-Net downsampling
 def test_sparse_conv_matches_dense_conv3d(kernel, stride, padding):
     dims, batch, cin, cout = (6, 5, 8), 2, 3, 4
     feats, coords, _ = _random_sparse(dims, batch, cin, seed=2)
-    conv = spconv.SparseConv3d(cin, cout, kernel, stride=stride,
-                               padding=padding, bias=False).double()
+    conv = spconv.SparseConv3d(
+        cin, cout, kernel, stride=stride, padding=padding,
+        bias=False).double()
     y = conv(make_sparse_tensor(feats, coords, dims, batch))
     dense = _densify(feats, coords, batch, dims)
     ref = F.conv3d(dense, _dense_weight(conv), stride=stride, padding=padding)
@@ -190,15 +199,20 @@ def test_sparse_conv_matches_dense_conv3d(kernel, stride, padding):
 
 
 @pytest.mark.parametrize('kernel,stride,padding', [(3, 2, 1), (2, 2, 0)])
-def test_sparse_inverse_conv_matches_dense_conv_transpose3d(kernel, stride,
-                                                            padding):
+def test_sparse_inverse_conv_matches_dense_conv_transpose3d(
+        kernel, stride, padding):
     dims, batch, cin, cmid = (6, 5, 7), 2, 3, 4
     feats, coords, _ = _random_sparse(dims, batch, cin, seed=3)
-    down = spconv.SparseConv3d(cin, cmid, kernel, stride=stride,
-                               padding=padding, bias=False,
-                               indice_key='down').double()
-    up = spconv.SparseInverseConv3d(cmid, cin, kernel, indice_key='down',
-                                    bias=False).double()
+    down = spconv.SparseConv3d(
+        cin,
+        cmid,
+        kernel,
+        stride=stride,
+        padding=padding,
+        bias=False,
+        indice_key='down').double()
+    up = spconv.SparseInverseConv3d(
+        cmid, cin, kernel, indice_key='down', bias=False).double()
     z = up(down(make_sparse_tensor(feats, coords, dims, batch)))
     # the inverse conv restores exactly the input sites
     assert torch.equal(z.indices.long(), coords)
@@ -209,12 +223,17 @@ def test_sparse_inverse_conv_matches_dense_conv_transpose3d(kernel, stride,
 
     dense = _densify(feats, coords, batch, dims)
     mid = F.conv3d(dense, _dense_weight(down), stride=stride, padding=padding)
-    out_pad = [d - ((m - 1) * stride - 2 * padding + kernel)
-               for d, m in zip(dims, mid.shape[2:])]
+    out_pad = [
+        d - ((m - 1) * stride - 2 * padding + kernel)
+        for d, m in zip(dims, mid.shape[2:])
+    ]
     # inverse weight [out=cin, k, k, k, in=cmid] -> transpose [in, out, k..]
-    full = F.conv_transpose3d(mid, up.weight.permute(4, 0, 1, 2, 3),
-                              stride=stride, padding=padding,
-                              output_padding=out_pad)
+    full = F.conv_transpose3d(
+        mid,
+        up.weight.permute(4, 0, 1, 2, 3),
+        stride=stride,
+        padding=padding,
+        output_padding=out_pad)
     ref = _at(full, coords)
     torch.testing.assert_close(z.features, ref, rtol=0, atol=1e-12)
     (ref * g).sum().backward()
@@ -231,8 +250,11 @@ def test_results_are_deterministic_with_two_threads():
         dims, batch, cin, cout = (6, 5, 7), 2, 3, 4
         feats, coords, _ = _random_sparse(dims, batch, cin, seed=4)
         conv = spconv.SubMConv3d(cin, cout, 3, padding=1, bias=False).double()
-        ref = _at(F.conv3d(_densify(feats, coords, batch, dims),
-                           _dense_weight(conv), padding=1), coords).detach()
+        ref = _at(
+            F.conv3d(
+                _densify(feats, coords, batch, dims),
+                _dense_weight(conv),
+                padding=1), coords).detach()
         # without the guard about 1 call in 3 is wrong here; 200 calls
         # (~0.3 s) make a miss practically impossible
         for _ in range(200):
@@ -274,8 +296,11 @@ def test_make_sparse_tensor_fixes_noncontiguous_indices():
     dims, batch, cin = (6, 5, 7), 2, 3
     feats, coords, _ = _random_sparse(dims, batch, cin, seed=5)
     conv = spconv.SubMConv3d(cin, 4, 3, padding=1, bias=False).double()
-    ref = _at(F.conv3d(_densify(feats, coords, batch, dims),
-                       _dense_weight(conv), padding=1), coords).detach()
+    ref = _at(
+        F.conv3d(
+            _densify(feats, coords, batch, dims),
+            _dense_weight(conv),
+            padding=1), coords).detach()
     for idx in (_noncontiguous(coords), coords, coords[::1].short()):
         x = make_sparse_tensor(feats.detach(), idx, dims, batch)
         assert x.indices.dtype == torch.int32 and x.indices.is_contiguous()
@@ -288,8 +313,11 @@ def test_raw_noncontiguous_indices_are_the_trap():
     dims, batch, cin = (6, 5, 7), 2, 3
     feats, coords, _ = _random_sparse(dims, batch, cin, seed=5)
     conv = spconv.SubMConv3d(cin, 4, 3, padding=1, bias=False).double()
-    ref = _at(F.conv3d(_densify(feats, coords, batch, dims),
-                       _dense_weight(conv), padding=1), coords).detach()
+    ref = _at(
+        F.conv3d(
+            _densify(feats, coords, batch, dims),
+            _dense_weight(conv),
+            padding=1), coords).detach()
     raw = spconv.SparseConvTensor(feats.detach(), _noncontiguous(coords),
                                   list(dims), batch)
     err = (conv(raw).features - ref).abs().max().item()
@@ -299,22 +327,22 @@ def test_raw_noncontiguous_indices_are_the_trap():
 
 
 @pytest.mark.parametrize('feats,idx,shape,bs,match', [
-    (torch.zeros(2), torch.zeros(2, 4, dtype=torch.int64), (4, 4, 4), 1,
-     'features must be a 2-D'),
-    (torch.zeros(2, 1), torch.zeros(2, 4), (4, 4, 4), 1,
-     'must be an integer tensor'),
-    (torch.zeros(2, 1), torch.zeros(2, 3, dtype=torch.int64), (4, 4, 4), 1,
-     'must have 1 \\+ 3 columns'),
-    (torch.zeros(3, 1), torch.zeros(2, 4, dtype=torch.int64), (4, 4, 4), 1,
-     '3 feature rows but 2 index rows'),
-    (torch.zeros(1, 1), torch.tensor([[0, 4, 0, 0]]), (4, 4, 4), 1,
-     'out of range'),
-    (torch.zeros(1, 1), torch.tensor([[1, 0, 0, 0]]), (4, 4, 4), 1,
-     'out of range'),
-    (torch.zeros(1, 1), torch.tensor([[0, -1, 0, 0]]), (4, 4, 4), 1,
-     'out of range'),
-    (torch.zeros(1, 1), torch.tensor([[0, 0, 0, 0]]), (4, 4, 4), 0,
-     'batch_size must be >= 1'),
+    (torch.zeros(2), torch.zeros(2, 4, dtype=torch.int64),
+     (4, 4, 4), 1, 'features must be a 2-D'),
+    (torch.zeros(2, 1), torch.zeros(2, 4),
+     (4, 4, 4), 1, 'must be an integer tensor'),
+    (torch.zeros(2, 1), torch.zeros(2, 3, dtype=torch.int64),
+     (4, 4, 4), 1, 'must have 1 \\+ 3 columns'),
+    (torch.zeros(3, 1), torch.zeros(2, 4, dtype=torch.int64),
+     (4, 4, 4), 1, '3 feature rows but 2 index rows'),
+    (torch.zeros(1, 1), torch.tensor([[0, 4, 0, 0]]),
+     (4, 4, 4), 1, 'out of range'),
+    (torch.zeros(1, 1), torch.tensor([[1, 0, 0, 0]]),
+     (4, 4, 4), 1, 'out of range'),
+    (torch.zeros(1, 1), torch.tensor([[0, -1, 0, 0]]),
+     (4, 4, 4), 1, 'out of range'),
+    (torch.zeros(1, 1), torch.tensor([[0, 0, 0, 0]]),
+     (4, 4, 4), 0, 'batch_size must be >= 1'),
 ])
 def test_make_sparse_tensor_rejects_bad_input(feats, idx, shape, bs, match):
     with pytest.raises(ValueError, match=match):

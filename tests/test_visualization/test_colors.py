@@ -4,20 +4,22 @@ import pytest
 
 from sscp_plugin.core.label_map import SEMANTIC_KITTI
 from sscp_plugin.core.prior_states import prior_states
-from sscp_plugin.visualization.colors import (
-    BACKGROUND_COLOR, EMPTY_COLOR, IGNORE_COLOR, OCCUPIED_COLOR, UNKNOWN_COLOR,
-    height_colors, infer_prior_states, label_colors, prior_colors,
-    prior_state_lut, shade)
+from sscp_plugin.visualization.colors import (BACKGROUND_COLOR, EMPTY_COLOR,
+                                              IGNORE_COLOR, OCCUPIED_COLOR,
+                                              UNKNOWN_COLOR, height_colors,
+                                              infer_prior_states, label_colors,
+                                              prior_colors, prior_state_lut,
+                                              shade)
 
 # RGB of some train ids, hand-converted from the BGR ``color_map`` of the
 # official semantic-kitti.yaml (raw id in brackets).
 EXPECTED_RGB = {
-    1: (100, 150, 245),   # car [10]: BGR 245, 150, 100
-    9: (255, 0, 255),     # road [40]: BGR 255, 0, 255
-    11: (75, 0, 75),      # sidewalk [48]: BGR 75, 0, 75
-    13: (255, 200, 0),    # building [50]: BGR 0, 200, 255
-    15: (0, 175, 0),      # vegetation [70]: BGR 0, 175, 0
-    19: (255, 0, 0),      # traffic-sign [81]: BGR 0, 0, 255
+    1: (100, 150, 245),  # car [10]: BGR 245, 150, 100
+    9: (255, 0, 255),  # road [40]: BGR 255, 0, 255
+    11: (75, 0, 75),  # sidewalk [48]: BGR 75, 0, 75
+    13: (255, 200, 0),  # building [50]: BGR 0, 200, 255
+    15: (0, 175, 0),  # vegetation [70]: BGR 0, 175, 0
+    19: (255, 0, 0),  # traffic-sign [81]: BGR 0, 0, 255
 }
 
 
@@ -64,8 +66,8 @@ def test_semantic_prior_states_use_class_colours_and_distinct_specials():
 
 def test_geometry_prior_layouts():
     vis = prior_state_lut(prior_states(semantic=False, visibility=True))
-    assert [tuple(c) for c in vis] == [OCCUPIED_COLOR, EMPTY_COLOR,
-                                       UNKNOWN_COLOR]
+    assert [tuple(c)
+            for c in vis] == [OCCUPIED_COLOR, EMPTY_COLOR, UNKNOWN_COLOR]
     base = prior_state_lut(prior_states(semantic=False, visibility=False))
     assert [tuple(c) for c in base] == [OCCUPIED_COLOR, UNKNOWN_COLOR]
 
@@ -74,14 +76,16 @@ def test_prior_colors_of_a_grid_and_bad_ids():
     states = prior_states(True, True)
     grid = np.array([[[0, 19, 20]]], dtype=np.uint8)
     out = prior_colors(grid, states)
-    assert [tuple(c) for c in out[0, 0]] == [EXPECTED_RGB[1], EMPTY_COLOR,
-                                             UNKNOWN_COLOR]
+    assert [tuple(c)
+            for c in out[0,
+                         0]] == [EXPECTED_RGB[1], EMPTY_COLOR, UNKNOWN_COLOR]
     with pytest.raises(ValueError, match='21 states'):
         prior_colors(np.array([21]), states)
 
 
-@pytest.mark.parametrize('num_states, semantic, empty, unknown', [
-    (21, True, 19, 20), (3, False, 1, 2), (2, False, None, 1)])
+@pytest.mark.parametrize('num_states, semantic, empty, unknown',
+                         [(21, True, 19, 20), (3, False, 1, 2),
+                          (2, False, None, 1)])
 def test_infer_prior_states_from_num_states(num_states, semantic, empty,
                                             unknown):
     s = infer_prior_states(num_states)
@@ -105,5 +109,6 @@ def test_height_colors_and_shade():
     assert rgb[1].tolist() != rgb[2].tolist()
     assert shade(np.array([[200, 100, 10]], np.uint8), 0.5).tolist() == \
         [[100, 50, 5]]
-    assert shade(np.array([[200, 0, 0], [200, 0, 0]], np.uint8),
-                 np.array([1.0, 2.0])).tolist() == [[200, 0, 0], [255, 0, 0]]
+    assert shade(
+        np.array([[200, 0, 0], [200, 0, 0]], np.uint8),
+        np.array([1.0, 2.0])).tolist() == [[200, 0, 0], [255, 0, 0]]

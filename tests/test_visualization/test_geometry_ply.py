@@ -14,7 +14,7 @@ RED = np.array([200, 40, 20], np.uint8)
 
 
 def _colors(shape):
-    return np.broadcast_to(RED, tuple(shape) + (3,)).copy()
+    return np.broadcast_to(RED, tuple(shape) + (3, )).copy()
 
 
 def _mesh(mask, grid=None, **kw):
@@ -47,10 +47,10 @@ def test_vertices_are_metric_and_undo_z_offset():
         grid = VoxelGrid(dims=(2, 2, 3), z_offset=z_offset)
         v, _, _ = _mesh(mask, grid, cull_bottom=False)
         # voxel i=1 spans x 0.2..0.4, j=0 spans y -25.6..-25.4
-        np.testing.assert_allclose(v.min(0), [0.2, -25.6, expect_z[0]],
-                                   atol=1e-9)
-        np.testing.assert_allclose(v.max(0), [0.4, -25.4, expect_z[1]],
-                                   atol=1e-9)
+        np.testing.assert_allclose(
+            v.min(0), [0.2, -25.6, expect_z[0]], atol=1e-9)
+        np.testing.assert_allclose(
+            v.max(0), [0.4, -25.4, expect_z[1]], atol=1e-9)
 
 
 def test_triangles_face_outwards():
@@ -85,8 +85,8 @@ def test_mesh_accepts_per_voxel_colours():
     mask = np.zeros((2, 1, 1), bool)
     mask[:, 0, 0] = True
     cols = np.array([[10, 20, 30], [40, 50, 60]], np.uint8)
-    v, _, c = voxel_surface_mesh(mask, cols, VoxelGrid(dims=(2, 1, 1)),
-                                 shading=False)
+    v, _, c = voxel_surface_mesh(
+        mask, cols, VoxelGrid(dims=(2, 1, 1)), shading=False)
     x = v.reshape(-1, 4, 3)[:, :, 0].mean(1)
     quads = c.reshape(-1, 4, 3)[:, 0]
     assert {tuple(q) for q in quads[x < 0.2]} == {(10, 20, 30)}
@@ -97,8 +97,9 @@ def test_mesh_accepts_per_voxel_colours():
 
 def test_write_ply_header_and_errors(tmp_path):
     path = tmp_path / 'a.ply'
-    write_ply(str(path), np.zeros((2, 3)), np.zeros((2, 3), np.uint8),
-              np.array([[0, 1, 1]]))
+    write_ply(
+        str(path), np.zeros((2, 3)), np.zeros((2, 3), np.uint8),
+        np.array([[0, 1, 1]]))
     data = path.read_bytes()
     head = data[:data.index(b'end_header\n')].decode().splitlines()
     assert head[1] == 'format binary_little_endian 1.0'
@@ -125,26 +126,29 @@ def scene():
     prior[1, :, 2] = 19  # 5 EMPTY voxels
     pts = np.array([[0.1, -25.5, -1.9, 0.0], [0.5, -25.3, -1.5, 0.0],
                     [30.0, 0.0, 0.0, 0.0]], np.float32)  # last: outside
-    return [scan_panel(pts, grid),
-            prior_panel(prior, prior_states(True, True), grid),
-            labels_panel(gt, grid, 'GT', name='gt')]
+    return [
+        scan_panel(pts, grid),
+        prior_panel(prior, prior_states(True, True), grid),
+        labels_panel(gt, grid, 'GT', name='gt')
+    ]
 
 
 def test_ply_round_trip_with_open3d_points(scene, tmp_path):
     o3d = pytest.importorskip('open3d')
     paths = export_panels_ply(scene, str(tmp_path), '08_000000')
     assert [p.split('/')[-1] for p in paths] == [
-        '08_000000_scan.ply', '08_000000_prior.ply', '08_000000_gt.ply']
+        '08_000000_scan.ply', '08_000000_prior.ply', '08_000000_gt.ply'
+    ]
     scan = o3d.io.read_point_cloud(paths[0])
     assert len(scan.points) == 2  # the point outside the grid is dropped
-    np.testing.assert_allclose(np.asarray(scan.points),
-                               [[0.1, -25.5, -1.9], [0.5, -25.3, -1.5]],
-                               atol=1e-6)
+    np.testing.assert_allclose(
+        np.asarray(scan.points), [[0.1, -25.5, -1.9], [0.5, -25.3, -1.5]],
+        atol=1e-6)
     prior = o3d.io.read_point_cloud(paths[1])
     cols = np.round(np.asarray(prior.colors) * 255).astype(int)
     assert len(prior.points) == 1 + 5  # road + EMPTY, no UNKNOWN
-    assert sorted(map(tuple, cols)) == sorted([(255, 0, 255)]
-                                              + [EMPTY_COLOR] * 5)
+    assert sorted(map(tuple,
+                      cols)) == sorted([(255, 0, 255)] + [EMPTY_COLOR] * 5)
     # the road voxel [0, 0, 0] at its centre
     road = np.asarray(prior.points)[(cols == (255, 0, 255)).all(1)][0]
     np.testing.assert_allclose(road, [0.1, -25.5, -1.9], atol=1e-6)

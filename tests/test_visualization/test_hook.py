@@ -20,8 +20,12 @@ CAR = (100, 150, 245)
 
 
 def _sample(i, with_pred=True):
-    s = SSCDataSample(metainfo=dict(sequence='08', frame_id=f'{5 * i:06d}',
-                                    token=f'08/{5 * i:06d}', num_states=21))
+    s = SSCDataSample(
+        metainfo=dict(
+            sequence='08',
+            frame_id=f'{5 * i:06d}',
+            token=f'08/{5 * i:06d}',
+            num_states=21))
     gt = torch.zeros(DIMS, dtype=torch.uint8)
     gt[:, :, 0] = 9
     s.gt_ssc = gt
@@ -35,21 +39,22 @@ def _sample(i, with_pred=True):
 def _batch(n):
     prior = torch.full(DIMS, 20, dtype=torch.uint8)
     prior[:, :, 0] = 8
-    return dict(inputs=dict(prior=[prior.clone() for _ in range(n)]),
-                data_samples=[_sample(i, False) for i in range(n)])
+    return dict(
+        inputs=dict(prior=[prior.clone() for _ in range(n)]),
+        data_samples=[_sample(i, False) for i in range(n)])
 
 
 def _runner(tmp_path):
     return SimpleNamespace(
-        work_dir=str(tmp_path / 'wd'), timestamp='20260101_000000',
-        test_dataloader=SimpleNamespace(dataset=SimpleNamespace(
-            metainfo=SEMANTIC_KITTI.metainfo())))
+        work_dir=str(tmp_path / 'wd'),
+        timestamp='20260101_000000',
+        test_dataloader=SimpleNamespace(
+            dataset=SimpleNamespace(metainfo=SEMANTIC_KITTI.metainfo())))
 
 
 def test_hook_is_registered_and_validates():
     # build_in_scope: whatever default scope an earlier test left behind
-    hook = build_in_scope(HOOKS, dict(type='SSCVisualizationHook',
-                                      interval=3))
+    hook = build_in_scope(HOOKS, dict(type='SSCVisualizationHook', interval=3))
     assert isinstance(hook, SSCVisualizationHook) and hook.interval == 3
     with pytest.raises(ValueError, match='interval'):
         SSCVisualizationHook(interval=0)
@@ -60,8 +65,11 @@ def test_hook_is_registered_and_validates():
 
 
 def test_hook_writes_every_interval_th_sample(tmp_path):
-    hook = SSCVisualizationHook(out_dir=str(tmp_path / 'vis'), interval=2,
-                                backend='matplotlib', panel_size=(120, 100))
+    hook = SSCVisualizationHook(
+        out_dir=str(tmp_path / 'vis'),
+        interval=2,
+        backend='matplotlib',
+        panel_size=(120, 100))
     runner = _runner(tmp_path)
     hook.before_test(runner)
     for b in range(3):  # 3 batches of 2 samples: samples 0..5
@@ -78,21 +86,26 @@ def test_hook_writes_every_interval_th_sample(tmp_path):
 
 
 def test_hook_default_dir_max_samples_and_ply(tmp_path):
-    hook = SSCVisualizationHook(max_samples=1, backend='matplotlib',
-                                panel_size=(80, 80), ply=True,
-                                panels=('pred', 'gt'))
+    hook = SSCVisualizationHook(
+        max_samples=1,
+        backend='matplotlib',
+        panel_size=(80, 80),
+        ply=True,
+        panels=('pred', 'gt'))
     runner = _runner(tmp_path)
     hook.before_test(runner)
     hook.after_test_iter(runner, 0, _batch(2), [_sample(0), _sample(1)])
     out = osp.join(runner.work_dir, runner.timestamp, 'vis')
     assert sorted(os.listdir(out)) == ['08_000000.png', 'ply']
-    assert sorted(os.listdir(osp.join(out, 'ply'))) == [
-        '08_000000_gt.ply', '08_000000_pred.ply']
+    assert sorted(os.listdir(osp.join(
+        out, 'ply'))) == ['08_000000_gt.ply', '08_000000_pred.ply']
 
 
 def test_hook_survives_a_bad_sample(tmp_path):
-    hook = SSCVisualizationHook(out_dir=str(tmp_path / 'vis'),
-                                backend='matplotlib', panel_size=(80, 80))
+    hook = SSCVisualizationHook(
+        out_dir=str(tmp_path / 'vis'),
+        backend='matplotlib',
+        panel_size=(80, 80))
     runner = _runner(tmp_path)
     hook.before_test(runner)
     bad = _sample(0)
@@ -112,15 +125,21 @@ def test_hook_in_a_real_toy_test_run(toy_cfg, tmp_path):
     cfg = Config.fromfile(toy_cfg)
     cfg.work_dir = str(tmp_path / 'wd')
     vis = str(tmp_path / 'vis')
-    cfg.custom_hooks = [dict(type='SSCVisualizationHook', out_dir=vis,
-                             backend='matplotlib', panel_size=(96, 96))]
+    cfg.custom_hooks = [
+        dict(
+            type='SSCVisualizationHook',
+            out_dir=vis,
+            backend='matplotlib',
+            panel_size=(96, 96))
+    ]
     cfg.default_hooks.checkpoint = None
     runner = Runner.from_cfg(cfg)
     metrics = runner.test()
     assert 'mIoU' in metrics
     # toy test set: 3 samples of sequence 08, frames 0, 5, 10
-    assert sorted(os.listdir(vis)) == ['08_000000.png', '08_000005.png',
-                                       '08_000010.png']
+    assert sorted(os.listdir(vis)) == [
+        '08_000000.png', '08_000005.png', '08_000010.png'
+    ]
     for name in os.listdir(vis):
         with Image.open(osp.join(vis, name)) as im:
             arr = np.asarray(im.convert('RGB'))
@@ -129,10 +148,15 @@ def test_hook_in_a_real_toy_test_run(toy_cfg, tmp_path):
 
 
 def test_visualizer_sends_pictures_to_vis_backends(tmp_path):
-    vis = build_in_scope(VISUALIZERS, dict(
-        type='SSCLocalVisualizer', name='test_backends', backend='matplotlib',
-        panel_size=(64, 64), vis_backends=[dict(type='LocalVisBackend')],
-        save_dir=str(tmp_path)))
+    vis = build_in_scope(
+        VISUALIZERS,
+        dict(
+            type='SSCLocalVisualizer',
+            name='test_backends',
+            backend='matplotlib',
+            panel_size=(64, 64),
+            vis_backends=[dict(type='LocalVisBackend')],
+            save_dir=str(tmp_path)))
     frame_inputs = dict(prior=_batch(1)['inputs']['prior'][0])
     img = vis.add_datasample('08_000000', frame_inputs, _sample(0), step=3)
     assert img.shape[1] == 3 * 64  # prior | prediction | GT

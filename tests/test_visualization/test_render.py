@@ -35,9 +35,9 @@ def _colours(img):
 def labels():
     lab = np.zeros(GRID.dims, np.uint8)
     lab[0, 0, 0] = 9
-    lab[0, 0, 2] = 1      # column (0, 0): the car on top wins
-    lab[2, 3, 1] = 9      # a road voxel in the middle layer
-    lab[3, 5, 2] = 255    # ignored: not drawn
+    lab[0, 0, 2] = 1  # column (0, 0): the car on top wins
+    lab[2, 3, 1] = 9  # a road voxel in the middle layer
+    lab[3, 5, 2] = 255  # ignored: not drawn
     return lab
 
 
@@ -47,31 +47,32 @@ def test_bev_shows_the_top_voxel_shaded_by_height(labels):
     assert img.shape == (4, 6, 3)
     # forward (x) is up, left (+y) is left: voxel (i, j) -> row 3 - i,
     # column 5 - j. Shade 0.6 + 0.4 (k + 1) / 3.
-    assert _px(img, 3, 5) == CAR                    # k = 2: factor 1
-    assert _px(img, 1, 2) == (221, 0, 221)          # k = 1: 255 * 0.8667
-    assert _px(img, 0, 0) == WHITE                  # 255 is not drawn
+    assert _px(img, 3, 5) == CAR  # k = 2: factor 1
+    assert _px(img, 1, 2) == (221, 0, 221)  # k = 1: 255 * 0.8667
+    assert _px(img, 0, 0) == WHITE  # 255 is not drawn
     assert (img == 255).all(axis=2).sum() == 4 * 6 - 2
 
 
 def test_prior_bev_distinguishes_empty_and_unknown():
-    prior = np.full(GRID.dims, 20, np.uint8)        # UNKNOWN everywhere
-    prior[1, 1, 2] = 19                             # EMPTY only
+    prior = np.full(GRID.dims, 20, np.uint8)  # UNKNOWN everywhere
+    prior[1, 1, 2] = 19  # EMPTY only
     prior[2, 2, :2] = 19
-    prior[2, 2, 2] = 0                              # car on top of EMPTY
+    prior[2, 2, 2] = 0  # car on top of EMPTY
     img = bev_image(prior_panel(prior, prior_states(True, True), GRID))
-    assert _px(img, 2, 4) == EMPTY_COLOR            # voxel column (1, 1)
-    assert _px(img, 1, 3) == CAR                    # column (2, 2)
-    assert _px(img, 3, 5) == UNKNOWN_COLOR          # column (0, 0)
+    assert _px(img, 2, 4) == EMPTY_COLOR  # voxel column (1, 1)
+    assert _px(img, 1, 3) == CAR  # column (2, 2)
+    assert _px(img, 3, 5) == UNKNOWN_COLOR  # column (0, 0)
     assert len(_colours(img)) == 3
 
 
 def test_side_slice_and_scan_bev(labels):
     sl = side_slice_image(labels_panel(labels, GRID, 'gt'), row=3)
-    assert sl.shape == (3, 4, 3)                    # z rows (top first), x
-    assert _px(sl, 1, 2) == ROAD                    # voxel (2, 3, 1)
+    assert sl.shape == (3, 4, 3)  # z rows (top first), x
+    assert _px(sl, 1, 2) == ROAD  # voxel (2, 3, 1)
     assert _px(sl, 0, 2) == WHITE
-    pts = np.array([[0.1, -25.5, -1.9, 0], [0.1, -25.5, -1.5, 0],
-                    [0.7, -24.5, -1.9, 0]], np.float32)
+    pts = np.array(
+        [[0.1, -25.5, -1.9, 0], [0.1, -25.5, -1.5, 0], [0.7, -24.5, -1.9, 0]],
+        np.float32)
     panel = scan_panel(pts, GRID)
     img = bev_image(panel)
     hi, lo = panel.point_colors(np.array([[0, 0, -1.5], [0, 0, -1.9]]))
@@ -83,16 +84,15 @@ def test_side_slice_and_scan_bev(labels):
 
 
 def test_matplotlib_panel_layout(labels):
-    img = render_panel_matplotlib(labels_panel(labels, GRID, 'gt'),
-                                  (200, 150))
+    img = render_panel_matplotlib(labels_panel(labels, GRID, 'gt'), (200, 150))
     assert img.shape == (150, 200, 3)
     # square voxels of s = min(200 / 6, (150 - 6 gap) / (4 + 3)) = 20.57 px:
     # BEV 82 x 123 px at the top, centred (columns 38..160), the slice
     # (62 px high) below the gap
-    assert _px(img, 81, 160) == CAR          # voxel column (0, 0)
-    assert _px(img, 81, 161) == WHITE        # right of the BEV
+    assert _px(img, 81, 160) == CAR  # voxel column (0, 0)
+    assert _px(img, 81, 161) == WHITE  # right of the BEV
     assert _px(img, 0, 37) == WHITE and _px(img, 0, 38) == WHITE
-    assert (221, 0, 221) in _colours(img)    # the shaded road voxel
+    assert (221, 0, 221) in _colours(img)  # the shaded road voxel
 
 
 def test_compose_rejects_bad_panels():
@@ -101,8 +101,9 @@ def test_compose_rejects_bad_panels():
     with pytest.raises(ValueError, match='titles'):
         compose_panels([np.zeros((4, 4, 3), np.uint8)], ['a', 'b'])
     with pytest.raises(ValueError, match=r'must all be \(4, 4, 3\)'):
-        compose_panels([np.zeros((4, 4, 3), np.uint8),
-                        np.zeros((5, 4, 3), np.uint8)], ['a', 'b'])
+        compose_panels(
+            [np.zeros((4, 4, 3), np.uint8),
+             np.zeros((5, 4, 3), np.uint8)], ['a', 'b'])
 
 
 # --------------------------------------------------------------------------- #
@@ -120,10 +121,14 @@ def _frame(dims=(32, 32, 8)):
     prior[:24, 4:28, 1:6] = 19
     prior[::2, 5:27, 0] = 8
     prior[10, 12:15, 1] = 0
-    pts = np.stack([np.linspace(0.1, 6.3, 300), np.linspace(-25.5, -19.3, 300),
-                    np.linspace(-1.9, -0.8, 300), np.zeros(300)], 1)
-    return dict(points=pts.astype(np.float32), prior=prior, pred=gt.copy(),
-                gt=gt)
+    pts = np.stack([
+        np.linspace(0.1, 6.3, 300),
+        np.linspace(-25.5, -19.3, 300),
+        np.linspace(-1.9, -0.8, 300),
+        np.zeros(300)
+    ], 1)
+    return dict(
+        points=pts.astype(np.float32), prior=prior, pred=gt.copy(), gt=gt)
 
 
 def _check_png(path, size):
@@ -135,9 +140,13 @@ def _check_png(path, size):
 
 def test_render_ssc_matplotlib_png(tmp_path):
     out = tmp_path / 'sub' / 'frame.png'
-    img = vz.render_ssc(str(out), **_frame(), backend='matplotlib',
-                        panel_size=(200, 160), header='08/000000',
-                        num_states=21)
+    img = vz.render_ssc(
+        str(out),
+        **_frame(),
+        backend='matplotlib',
+        panel_size=(200, 160),
+        header='08/000000',
+        num_states=21)
     # 4 panels of 200 px; height = header 30 + title 26 + panel 160 +
     # legend (car, road, sidewalk, building, prior: empty, prior: unknown =
     # 6 entries, 800 // 150 = 5 per row -> 2 rows x 22 + 2 x 10) = 280
@@ -155,8 +164,8 @@ def test_render_ssc_hides_unscored_predictions(tmp_path):
     shown = vz.build_panels(pred=frame['pred'], gt=frame['gt'])[0]
     assert not (shown.data[:, :, 6:] > 0).any()
     assert 'unscored' in shown.title
-    raw = vz.build_panels(pred=frame['pred'], gt=frame['gt'],
-                          hide_unscored=False)[0]
+    raw = vz.build_panels(
+        pred=frame['pred'], gt=frame['gt'], hide_unscored=False)[0]
     assert (raw.data[:, :, 7] == 1).all()
 
 
@@ -164,8 +173,9 @@ def test_render_ssc_input_errors():
     with pytest.raises(ValueError, match='nothing to draw'):
         vz.render_ssc(backend='matplotlib')
     with pytest.raises(ValueError, match='one shape'):
-        vz.build_panels(prior=np.zeros((4, 4, 2), np.uint8),
-                        gt=np.zeros((4, 4, 3), np.uint8))
+        vz.build_panels(
+            prior=np.zeros((4, 4, 2), np.uint8),
+            gt=np.zeros((4, 4, 3), np.uint8))
     with pytest.raises(ValueError, match="panel 'ground truth'.*ids \\[30\\]"):
         vz.build_panels(gt=np.full((4, 4, 2), 30, np.uint8))
     with pytest.raises(ValueError, match='backend must be'):
@@ -198,13 +208,13 @@ def test_probe_times_out_on_a_hanging_renderer(fresh_probe, monkeypatch):
     assert not ok and 'hung for 1 s' in reason
 
 
-def test_auto_falls_back_to_matplotlib_with_a_warning(fresh_probe,
-                                                      monkeypatch, caplog):
-    monkeypatch.setattr(ro, '_probe',
-                        lambda timeout: (False, 'no renderer (test)'))
+def test_auto_falls_back_to_matplotlib_with_a_warning(fresh_probe, monkeypatch,
+                                                      caplog):
+    monkeypatch.setattr(ro, '_probe', lambda timeout:
+                        (False, 'no renderer (test)'))
     logged = []
-    monkeypatch.setattr(vz, 'print_log',
-                        lambda msg, **kw: logged.append((msg, kw)))
+    monkeypatch.setattr(vz, 'print_log', lambda msg, **kw: logged.append(
+        (msg, kw)))
     assert vz.resolve_backend('auto') == 'matplotlib'
     assert vz.resolve_backend('auto') == 'matplotlib'
     assert len(logged) == 1  # warned once per reason
@@ -213,8 +223,8 @@ def test_auto_falls_back_to_matplotlib_with_a_warning(fresh_probe,
     assert kw['level'] == logging.WARNING
     with pytest.raises(RuntimeError, match='no renderer \\(test\\)'):
         vz.resolve_backend('open3d')
-    img = vz.render_ssc(gt=_frame()['gt'], backend='auto',
-                        panel_size=(100, 80))
+    img = vz.render_ssc(
+        gt=_frame()['gt'], backend='auto', panel_size=(100, 80))
     assert img.shape[1] == 100
 
 
@@ -232,8 +242,12 @@ def open3d_ok():
 
 def test_open3d_backend_png(open3d_ok, tmp_path):
     out = tmp_path / 'o3d.png'
-    img = vz.render_ssc(str(out), **_frame(), backend='open3d',
-                        panel_size=(320, 240), num_states=21)
+    img = vz.render_ssc(
+        str(out),
+        **_frame(),
+        backend='open3d',
+        panel_size=(320, 240),
+        num_states=21)
     # 4 x 320 px; header 30 + title 26 + 240 + legend (6 entries, 8 per
     # row -> 1 row: 22 + 20) = 338
     arr = _check_png(out, (1280, 338))
@@ -251,7 +265,7 @@ def test_open3d_backend_png(open3d_ok, tmp_path):
 
 def test_open3d_scan_panel_differs_by_height(open3d_ok):
     pts = _frame()['points']
-    img = ro.render_panel_open3d(scan_panel(pts, VoxelGrid(dims=(32, 32, 8))),
-                                 (160, 120))
+    img = ro.render_panel_open3d(
+        scan_panel(pts, VoxelGrid(dims=(32, 32, 8))), (160, 120))
     assert img.shape == (120, 160, 3) and img.dtype == np.uint8
     assert len(_colours(img)) > 10

@@ -12,8 +12,10 @@ _base_ = ['./semantickitti_ssc.py', '../point_inputs.py']
 def __point_inputs(pipeline, train=False):
     """``pipeline`` packing the point inputs; in training with the
     GT point labels loaded right after the target."""
-    steps = [dict(t, keys=_base_.pack_keys) if t.type == 'PackSSCInputs' else t
-             for t in pipeline]
+    steps = [
+        dict(t, keys=_base_.pack_keys) if t.type == 'PackSSCInputs' else t
+        for t in pipeline
+    ]
     if train:
         at = [t['type'] for t in steps].index('LoadSSCTarget') + 1
         steps.insert(at, _base_.gt_point_labels)
@@ -24,8 +26,6 @@ train_pipeline = __point_inputs(_base_.train_pipeline, train=True)
 val_pipeline = __point_inputs(_base_.val_pipeline)
 test_pipeline = __point_inputs(_base_.test_pipeline)
 
-train_dataloader = dict(
-    batch_size=2,
-    dataset=dict(pipeline=train_pipeline))
+train_dataloader = dict(batch_size=2, dataset=dict(pipeline=train_pipeline))
 val_dataloader = dict(dataset=dict(pipeline=val_pipeline))
 test_dataloader = dict(dataset=dict(pipeline=test_pipeline))

@@ -38,7 +38,9 @@ train_pipeline = [
 ]
 # val: the same priors, no augmentation, labels required.
 val_pipeline = [
-    dict(type='LoadLidarScan'), dict(type='LoadSSCTarget'), *__priors, __pack]
+    dict(type='LoadLidarScan'),
+    dict(type='LoadSSCTarget'), *__priors, __pack
+]
 # test: labels optional, so the same pipeline runs on the test split
 # (--cfg-options test_dataloader.dataset.split=test --submission-dir DIR).
 test_pipeline = [

@@ -7,10 +7,10 @@ _base_ = ['./sscp_demo-pts.py']
 # as in semantickitti_ssc-js3c.py
 pack_keys = ('prior', 'points', 'pts_semantic_mask', 'gt_pts_semantic_mask')
 
-train_pipeline, val_pipeline, test_pipeline = (
-    [dict(t, keys=pack_keys) if t.type == 'PackSSCInputs' else t
-     for t in _base_[f'{s}_pipeline'] if t.type != 'RandomFlipSSC']
-    for s in ('train', 'val', 'test'))
+train_pipeline, val_pipeline, test_pipeline = ([
+    dict(t, keys=pack_keys) if t.type == 'PackSSCInputs' else t
+    for t in _base_[f'{s}_pipeline'] if t.type != 'RandomFlipSSC'
+] for s in ('train', 'val', 'test'))
 
 train_dataloader = dict(dataset=dict(pipeline=train_pipeline))
 val_dataloader = dict(dataset=dict(pipeline=val_pipeline))

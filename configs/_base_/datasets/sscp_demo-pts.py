@@ -9,8 +9,10 @@ _base_ = ['./sscp_demo.py', '../point_inputs.py']
 def __point_inputs(pipeline, train=False):
     """``pipeline`` packing the point inputs, without the crop; in
     training with the GT point labels loaded right after the target."""
-    steps = [dict(t, keys=_base_.pack_keys) if t.type == 'PackSSCInputs' else t
-             for t in pipeline if t.type != 'RandomCropSSC']
+    steps = [
+        dict(t, keys=_base_.pack_keys) if t.type == 'PackSSCInputs' else t
+        for t in pipeline if t.type != 'RandomCropSSC'
+    ]
     if train:
         at = [t['type'] for t in steps].index('LoadSSCTarget') + 1
         steps.insert(at, _base_.gt_point_labels)

@@ -11,14 +11,19 @@
 max_epochs = 100
 optim_wrapper = dict(
     type='OptimWrapper',
-    optimizer=dict(type='Adam', lr=1e-3, betas=(0.9, 0.999),
-                   weight_decay=1e-4))
+    optimizer=dict(
+        type='Adam', lr=1e-3, betas=(0.9, 0.999), weight_decay=1e-4))
 param_scheduler = [
-    dict(type='StepLR', step_size=10, gamma=0.7, by_epoch=True, begin=0,
-         end=max_epochs),
+    dict(
+        type='StepLR',
+        step_size=10,
+        gamma=0.7,
+        by_epoch=True,
+        begin=0,
+        end=max_epochs),
 ]
-train_cfg = dict(type='EpochBasedTrainLoop', max_epochs=max_epochs,
-                 val_interval=1)
+train_cfg = dict(
+    type='EpochBasedTrainLoop', max_epochs=max_epochs, val_interval=1)
 val_cfg = dict(type='ValLoop')
 test_cfg = dict(type='TestLoop')
 auto_scale_lr = dict(enable=False, base_batch_size=2)

@@ -6,11 +6,15 @@ optim_wrapper = dict(
     type='OptimWrapper',
     optimizer=dict(type='Adam', lr=1e-3, betas=(0.9, 0.999), weight_decay=0.))
 param_scheduler = [
-    dict(type='ExponentialLR', gamma=0.98, by_epoch=True, begin=0,
-         end=max_epochs),
+    dict(
+        type='ExponentialLR',
+        gamma=0.98,
+        by_epoch=True,
+        begin=0,
+        end=max_epochs),
 ]
-train_cfg = dict(type='EpochBasedTrainLoop', max_epochs=max_epochs,
-                 val_interval=1)
+train_cfg = dict(
+    type='EpochBasedTrainLoop', max_epochs=max_epochs, val_interval=1)
 val_cfg = dict(type='ValLoop')
 test_cfg = dict(type='TestLoop')
 # --auto-scale-lr scales the lr by (GPUs x batch) / base_batch_size.

@@ -10,9 +10,10 @@ data, so every tool and config runs without downloading anything:
 
 or ``python tools/make_demo_data.py data/sscp_demo``.
 """
-from .generate import (DEFAULT_SEQUENCES, DEMO_VERSION, META_FILE,
-                       demo_params, ensure_demo_data, generate_demo_dataset,
-                       read_demo_meta)
+from .generate import (DEFAULT_SEQUENCES, DEMO_VERSION, META_FILE, demo_params,
+                       ensure_demo_data, generate_demo_dataset, read_demo_meta)
 
-__all__ = ['DEFAULT_SEQUENCES', 'DEMO_VERSION', 'META_FILE', 'demo_params',
-           'ensure_demo_data', 'generate_demo_dataset', 'read_demo_meta']
+__all__ = [
+    'DEFAULT_SEQUENCES', 'DEMO_VERSION', 'META_FILE', 'demo_params',
+    'ensure_demo_data', 'generate_demo_dataset', 'read_demo_meta'
+]

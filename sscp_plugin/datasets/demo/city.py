@@ -43,19 +43,23 @@ import numpy as np
 from ...core.grid import VoxelGrid
 from ...core.label_map import SEMANTIC_KITTI
 
-__all__ = ['RAW', 'StreetWorld', 'Mover', 'Street', 'build_street',
-           'THING_RAW_IDS']
+__all__ = [
+    'RAW', 'StreetWorld', 'Mover', 'Street', 'build_street', 'THING_RAW_IDS'
+]
 
 #: Raw id of every SemanticKITTI class name (``RAW['moving-car'] == 252``).
-RAW: Dict[str, int] = {name: raw for raw, name in
-                       SEMANTIC_KITTI.raw_labels.items()}
+RAW: Dict[str, int] = {
+    name: raw
+    for raw, name in SEMANTIC_KITTI.raw_labels.items()
+}
 
 #: Raw ids whose points carry an instance id in ``labels/*.label``.
-THING_RAW_IDS = frozenset(RAW[n] for n in (
-    'car', 'bicycle', 'bus', 'motorcycle', 'truck', 'other-vehicle',
-    'person', 'bicyclist', 'motorcyclist', 'moving-car', 'moving-bicyclist',
-    'moving-person', 'moving-motorcyclist', 'moving-bus', 'moving-truck',
-    'moving-other-vehicle'))
+THING_RAW_IDS = frozenset(
+    RAW[n]
+    for n in ('car', 'bicycle', 'bus', 'motorcycle', 'truck', 'other-vehicle',
+              'person', 'bicyclist', 'motorcyclist', 'moving-car',
+              'moving-bicyclist', 'moving-person', 'moving-motorcyclist',
+              'moving-bus', 'moving-truck', 'moving-other-vehicle'))
 
 #: A shape: boxes ``(i0, i1, j0, j1, k0, k1, raw)`` in cells relative to an
 #: anchor (x, y along the footprint; k above the base layer).
@@ -111,10 +115,10 @@ class StreetWorld:
         self.shape = (i1 - i0, j1 - j0, int(grid.dims[2]))
         self.labels = np.zeros(self.shape, dtype=np.uint16)
         self.instance = np.zeros(self.shape, dtype=np.uint16)
-        self.ground_height = np.full(self.shape[:2], self.min_bound[2] + 0.3,
-                                     dtype=np.float32)
-        self.ground_raw = np.full(self.shape[:2], RAW['terrain'],
-                                  dtype=np.uint16)
+        self.ground_height = np.full(
+            self.shape[:2], self.min_bound[2] + 0.3, dtype=np.float32)
+        self.ground_raw = np.full(
+            self.shape[:2], RAW['terrain'], dtype=np.uint16)
         self.movers: List[Mover] = []
         self._next_instance = 1
 
@@ -122,18 +126,18 @@ class StreetWorld:
     # coordinates
     def ci(self, x: float) -> int:
         """Cell index along x of a metric x."""
-        return int(math.floor((x - self.min_bound[0]) / self.voxel_size
-                              + 1e-6))
+        return int(
+            math.floor((x - self.min_bound[0]) / self.voxel_size + 1e-6))
 
     def cj(self, y: float) -> int:
         """Cell index along y of a metric y."""
-        return int(math.floor((y - self.min_bound[1]) / self.voxel_size
-                              + 1e-6))
+        return int(
+            math.floor((y - self.min_bound[1]) / self.voxel_size + 1e-6))
 
     def layer(self, z: float) -> int:
         """Layer (cell index along z) containing height ``z``."""
-        return int(math.floor((z - self.min_bound[2]) / self.voxel_size
-                              + 1e-6))
+        return int(
+            math.floor((z - self.min_bound[2]) / self.voxel_size + 1e-6))
 
     def span(self, a: float, b: float, axis: int) -> Tuple[int, int]:
         """Cell range ``[lo, hi)`` covering ``[a, b)`` (at least one cell)."""
@@ -148,8 +152,10 @@ class StreetWorld:
         Only ``cell[0]`` and ``cell[1]`` are used; the sensor height is the
         world's z = 0 (the grid's z layers are the world's).
         """
-        return np.array([self.min_bound[0] + cell[0] * self.voxel_size,
-                         self.min_bound[1] + cell[1] * self.voxel_size, 0.0])
+        return np.array([
+            self.min_bound[0] + cell[0] * self.voxel_size,
+            self.min_bound[1] + cell[1] * self.voxel_size, 0.0
+        ])
 
     def new_instance(self) -> int:
         """A fresh object id (1..65535)."""
@@ -171,8 +177,8 @@ class StreetWorld:
 
     # ------------------------------------------------------------------ #
     # ground
-    def set_ground(self, x0: float, x1: float, y0: float, y1: float,
-                   height, name: str) -> None:
+    def set_ground(self, x0: float, x1: float, y0: float, y1: float, height,
+                   name: str) -> None:
         """Set the ground height (scalar or callable) and class of a box."""
         si, sj = self._slices(x0, x1, y0, y1)
         if si is None:
@@ -193,8 +199,16 @@ class StreetWorld:
 
     # ------------------------------------------------------------------ #
     # solids
-    def fill_cells(self, i0: int, i1: int, j0: int, j1: int, k0: int,
-                   k1: int, raw: int, inst: int, only_air: bool = True,
+    def fill_cells(self,
+                   i0: int,
+                   i1: int,
+                   j0: int,
+                   j1: int,
+                   k0: int,
+                   k1: int,
+                   raw: int,
+                   inst: int,
+                   only_air: bool = True,
                    mask: Optional[np.ndarray] = None):
         """Fill a cell box (clipped to the world); returns an undo record."""
         a0, a1 = max(i0, 0), min(i1, self.shape[0])
@@ -216,9 +230,17 @@ class StreetWorld:
         """Turn a cell box into air (window and door recesses)."""
         self.fill_cells(i0, i1, j0, j1, k0, k1, 0, 0, only_air=False)
 
-    def box(self, x0: float, x1: float, y0: float, y1: float, h0: float,
-            h1: float, name: str, inst: Optional[int] = None,
-            base: Optional[int] = None, only_air: bool = True) -> int:
+    def box(self,
+            x0: float,
+            x1: float,
+            y0: float,
+            y1: float,
+            h0: float,
+            h1: float,
+            name: str,
+            inst: Optional[int] = None,
+            base: Optional[int] = None,
+            only_air: bool = True) -> int:
         """Solid box from ``h0`` to ``h1`` metres above the local ground.
 
         Returns:
@@ -247,10 +269,13 @@ class StreetWorld:
         d = (((x - cx) / rx) ** 2)[:, None, None] + \
             (((y - cy) / ry) ** 2)[None, :, None] + \
             (((z - cz) / rz) ** 2)[None, None, :]
-        self.fill_cells(i0, i1, j0, j1, k0, k1, RAW[name], inst, True,
-                        mask=d <= 1.0)
+        self.fill_cells(
+            i0, i1, j0, j1, k0, k1, RAW[name], inst, True, mask=d <= 1.0)
 
-    def stamp(self, shape: Shape, anchor: Sequence[int], inst: int,
+    def stamp(self,
+              shape: Shape,
+              anchor: Sequence[int],
+              inst: int,
               only_air: bool = True) -> list:
         """Stamp a shape at ``anchor``; returns undo records."""
         undo = []
@@ -278,8 +303,8 @@ class StreetWorld:
 
     # ------------------------------------------------------------------ #
     # SSC crops
-    def ssc_offset(self, ego_cell: Sequence[int], grid: VoxelGrid
-                   ) -> Tuple[int, int, int]:
+    def ssc_offset(self, ego_cell: Sequence[int],
+                   grid: VoxelGrid) -> Tuple[int, int, int]:
         """World cell of voxel ``[0, 0, 0]`` of a frame's SSC volume."""
         v = self.voxel_size
         mx = round(grid.min_bound[0] / v)
@@ -301,8 +326,8 @@ class StreetWorld:
         si, sj = self._crop_slices(ego_cell, grid)
         return np.ascontiguousarray(mask[si, sj, :])
 
-    def crop_labels(self, ego_cell: Sequence[int], grid: VoxelGrid
-                    ) -> np.ndarray:
+    def crop_labels(self, ego_cell: Sequence[int],
+                    grid: VoxelGrid) -> np.ndarray:
         """Raw-id ground truth ``[x, y, z]`` (uint16) of a frame's volume.
 
         A voxel holds the raw id of its solid cell, else the ground class of
@@ -346,8 +371,7 @@ def truck_shape(rng: np.random.Generator, v: float, raw: int) -> Shape:
     L, W = _c(rng.uniform(7.0, 9.5), v), _c(2.5, v)
     cab = _c(2.2, v)
     return [(0, cab, 0, W, 0, _c(2.8, v), raw),
-            (cab + 1, L, 0, W, _c(0.6, v), _c(rng.uniform(3.2, 3.6), v),
-             raw)]
+            (cab + 1, L, 0, W, _c(0.6, v), _c(rng.uniform(3.2, 3.6), v), raw)]
 
 
 def bus_shape(rng: np.random.Generator, v: float, raw: int) -> Shape:
@@ -380,13 +404,15 @@ def person_shape(rng: np.random.Generator, v: float, raw: int) -> Shape:
             (0, 2, 0, 2, H - 1, H, raw)]
 
 
-def rider_shape(rng: np.random.Generator, v: float, raw: int,
+def rider_shape(rng: np.random.Generator,
+                v: float,
+                raw: int,
                 motor: bool = False) -> Shape:
     """Bicyclist / motorcyclist: the two-wheeler plus rider, all ``raw``."""
     base = (motorcycle_shape if motor else bicycle_shape)(rng, v, raw)
     L = max(b[1] for b in base)
-    return base + [(int(0.3 * L), int(0.65 * L), -1, 2, _c(0.9, v),
-                    _c(rng.uniform(1.6, 1.8), v), raw)]
+    return base + [(int(0.3 * L), int(0.65 * L), -1, 2, _c(
+        0.9, v), _c(rng.uniform(1.6, 1.8), v), raw)]
 
 
 def _shape_dims(shape: Shape) -> Tuple[int, int]:
@@ -413,8 +439,12 @@ def _intervals_overlap(a0, a1, intervals, margin=0.0):
     return any(a0 < b1 + margin and a1 > b0 - margin for b0, b1 in intervals)
 
 
-def build_street(rng: np.random.Generator, grid: VoxelGrid, n_frames: int,
-                 *, x_start: float = 0.0, max_range: float = 80.0,
+def build_street(rng: np.random.Generator,
+                 grid: VoxelGrid,
+                 n_frames: int,
+                 *,
+                 x_start: float = 0.0,
+                 max_range: float = 80.0,
                  sensor_height: float = 1.73) -> Street:
     """Lay out one procedural street and an ego trajectory through it.
 
@@ -441,7 +471,7 @@ def build_street(rng: np.random.Generator, grid: VoxelGrid, n_frames: int,
     speed_cells = max(1, int(round(rng.choice([0.8, 1.0, 1.2]) / v)))
     speed = speed_cells * v
     traj_len = speed * max(n_frames - 1, 0)
-    ext = grid.dims[0] * v + grid.min_bound[0]       # SSC reach ahead
+    ext = grid.dims[0] * v + grid.min_bound[0]  # SSC reach ahead
     pad = max(max_range, ext)
     half_y = max(2.0 * abs(grid.min_bound[1]), 30.0)
     world = StreetWorld((x_start - pad, x_start + traj_len + pad),
@@ -459,11 +489,13 @@ def build_street(rng: np.random.Generator, grid: VoxelGrid, n_frames: int,
     road_half = n_lanes * lane_w / 2 + median / 2
     curb = rng.uniform(0.12, 0.16)
     side_z = road_z + curb
-    park_w = {-1: 2.4 if rng.random() < 0.75 else 0.0,
-              +1: 2.4 if rng.random() < 0.55 else 0.0}
+    park_w = {
+        -1: 2.4 if rng.random() < 0.75 else 0.0,
+        +1: 2.4 if rng.random() < 0.55 else 0.0
+    }
     side_w = {s: rng.uniform(2.0, 4.0) for s in (-1, 1)}
-    r1 = {s: road_half + park_w[s] for s in (-1, 1)}       # curb line |y|
-    r2 = {s: r1[s] + side_w[s] for s in (-1, 1)}            # sidewalk edge
+    r1 = {s: road_half + park_w[s] for s in (-1, 1)}  # curb line |y|
+    r2 = {s: r1[s] + side_w[s] for s in (-1, 1)}  # sidewalk edge
     avenue = {s: rng.random() < 0.75 for s in (-1, 1)}
     bh_lo = rng.uniform(5.0, 9.0)
     bh_hi = bh_lo + rng.uniform(4.0, 14.0)
@@ -473,10 +505,10 @@ def build_street(rng: np.random.Generator, grid: VoxelGrid, n_frames: int,
     lam = rng.uniform(6.0, 20.0, 4)
     xs = world.min_bound[0] + (np.arange(world.shape[0]) + 0.5) * v
     ys = world.min_bound[1] + (np.arange(world.shape[1]) + 0.5) * v
-    und = (0.03 * np.sin(2 * np.pi * xs / lam[0] + ph[0])[:, None]
-           * np.sin(2 * np.pi * ys / lam[1] + ph[1])[None, :]
-           + 0.03 * np.sin(2 * np.pi * (xs[:, None] + ys[None, :]) / lam[2]
-                           + ph[2]))
+    und = (0.03 * np.sin(2 * np.pi * xs / lam[0] + ph[0])[:, None] *
+           np.sin(2 * np.pi * ys / lam[1] + ph[1])[None, :] +
+           0.03 * np.sin(2 * np.pi *
+                         (xs[:, None] + ys[None, :]) / lam[2] + ph[2]))
     world.ground_height[:] = (road_z + curb + 0.05 + und).astype(np.float32)
     world.ground_raw[:] = RAW['terrain']
 
@@ -495,8 +527,7 @@ def build_street(rng: np.random.Generator, grid: VoxelGrid, n_frames: int,
         if park_w[s] > 0:
             world.set_ground(x_lo, x_hi, *sy(s, road_half, r1[s]), road_z,
                              'parking')
-        world.set_ground(x_lo, x_hi, *sy(s, r1[s], r2[s]), side_z,
-                         'sidewalk')
+        world.set_ground(x_lo, x_hi, *sy(s, r1[s], r2[s]), side_z, 'sidewalk')
 
     # cross streets
     cross: List[Tuple[float, float]] = []
@@ -508,10 +539,10 @@ def build_street(rng: np.random.Generator, grid: VoxelGrid, n_frames: int,
     cross_sw = rng.uniform(2.0, 3.5)
     for (c0, c1) in cross:
         for s in (-1, 1):
-            world.set_ground(c0 - cross_sw, c0, *sy(s, r1[s], y_edge),
-                             side_z, 'sidewalk')
-            world.set_ground(c1, c1 + cross_sw, *sy(s, r1[s], y_edge),
-                             side_z, 'sidewalk')
+            world.set_ground(c0 - cross_sw, c0, *sy(s, r1[s], y_edge), side_z,
+                             'sidewalk')
+            world.set_ground(c1, c1 + cross_sw, *sy(s, r1[s], y_edge), side_z,
+                             'sidewalk')
             world.set_ground(c0, c1, *sy(s, road_half - 0.01, y_edge), road_z,
                              'road')
     blocked = [(c0 - cross_sw, c1 + cross_sw) for c0, c1 in cross]
@@ -519,8 +550,10 @@ def build_street(rng: np.random.Generator, grid: VoxelGrid, n_frames: int,
     ego_y = -(median / 2 + (n_lanes / 2 - 0.5) * lane_w)
     ego_j = world.cj(ego_y + 1e-9)
     ego_i0 = world.ci(x_start + 1e-9)
-    ego_cells = np.stack([ego_i0 + speed_cells * np.arange(n_frames),
-                          np.full(n_frames, ego_j)], axis=1).astype(np.int64)
+    ego_cells = np.stack(
+        [ego_i0 + speed_cells * np.arange(n_frames),
+         np.full(n_frames, ego_j)],
+        axis=1).astype(np.int64)
     x_ego0 = world.lattice_point(ego_cells[0])[0]
     show_lo, show_hi = x_ego0 + 5.0, x_ego0 + 0.85 * ext
 
@@ -633,27 +666,27 @@ def build_street(rng: np.random.Generator, grid: VoxelGrid, n_frames: int,
                 yb = rng.uniform(y0 + 0.8, max(y0 + 0.9, y1 - 0.8))
                 bush(rng.uniform(x0, x1), s * yb)
             if setback > 4 and rng.random() < 0.6:
-                tree(rng.uniform(x0 + 1, max(x0 + 1.1, x1 - 1)),
-                     s * 0.5 * (y0 + y1))
+                tree(
+                    rng.uniform(x0 + 1, max(x0 + 1.1, x1 - 1)),
+                    s * 0.5 * (y0 + y1))
         elif kind == 'paved':
             world.set_ground(x0, x1, *sy(s, y0, y1), side_z + 0.02,
                              'other-ground')
             for _ in range(int(rng.integers(0, 3))):
                 xb = rng.uniform(x0, x1)
-                world.box(xb, xb + 0.6, *sy(s, y1 - 0.8, y1 - 0.2), 0.0,
-                          1.0, 'other-object')
+                world.box(xb, xb + 0.6, *sy(s, y1 - 0.8, y1 - 0.2), 0.0, 1.0,
+                          'other-object')
             if rng.random() < 0.6:
-                place_shape(bicycle_shape(rng, v, RAW['bicycle']),
-                            rng.uniform(x0 + 1, max(x0 + 1.1, x1 - 1)),
-                            s * (y1 - 1.2))
+                place_shape(
+                    bicycle_shape(rng, v, RAW['bicycle']),
+                    rng.uniform(x0 + 1, max(x0 + 1.1, x1 - 1)), s * (y1 - 1.2))
         elif kind == 'hedge':
             inst = world.new_instance()
             hh = rng.uniform(0.8, 1.6)
             world.box(x0, x1, *sy(s, y0 + 0.2, y0 + rng.uniform(0.6, 1.0)),
                       0.0, hh, 'vegetation', inst)
         elif kind == 'wall':
-            fence_line(x0, x1, s, y0, 'other-structure',
-                       rng.uniform(0.6, 1.2))
+            fence_line(x0, x1, s, y0, 'other-structure', rng.uniform(0.6, 1.2))
 
     for s in (-1, 1):
         x = x_lo
@@ -683,8 +716,9 @@ def build_street(rng: np.random.Generator, grid: VoxelGrid, n_frames: int,
                 if gk == 'garden':
                     tree(0.5 * (x + g1), s * (r2[s] + rng.uniform(2.0, 5.0)))
                     for _ in range(int(rng.integers(1, 4))):
-                        bush(rng.uniform(x, g1),
-                             s * (r2[s] + rng.uniform(1.0, 8.0)))
+                        bush(
+                            rng.uniform(x, g1),
+                            s * (r2[s] + rng.uniform(1.0, 8.0)))
                 elif gk == 'driveway':
                     world.set_ground(x + 0.4, g1 - 0.4, *sy(s, r2[s], y_edge),
                                      side_z + 0.01, 'other-ground')
@@ -708,11 +742,11 @@ def build_street(rng: np.random.Generator, grid: VoxelGrid, n_frames: int,
         return not _intervals_overlap(xc - 0.5, xc + 0.5, blocked)
 
     for s in (-1, 1):
-        for xc in stepped(22.0, 35.0):           # street lights
+        for xc in stepped(22.0, 35.0):  # street lights
             if on_sidewalk(xc):
                 inst = world.box(xc, xc + v,
-                                 *sy(s, r1[s] + 0.4, r1[s] + 0.4 + v),
-                                 0.0, rng.uniform(6.0, 8.0), 'pole')
+                                 *sy(s, r1[s] + 0.4, r1[s] + 0.4 + v), 0.0,
+                                 rng.uniform(6.0, 8.0), 'pole')
                 top = world.base_layer(xc, s * (r1[s] + 0.5)) + _c(6.0, v)
                 ja, jb = world.span(*sy(s, r1[s] - 1.5, r1[s] + 0.4), 1)
                 ia, ib = world.span(xc, xc + v, 0)
@@ -734,7 +768,7 @@ def build_street(rng: np.random.Generator, grid: VoxelGrid, n_frames: int,
             ja, jb = world.span(yv - pw / 2, yv + pw / 2, 1)
             world.fill_cells(ia, ib, ja, jb, top - _c(ph_, v), top,
                              RAW['traffic-sign'], world.new_instance())
-        for xc in stepped(15.0, 40.0):           # bins and benches
+        for xc in stepped(15.0, 40.0):  # bins and benches
             if on_sidewalk(xc):
                 if rng.random() < 0.6:
                     world.box(xc, xc + 0.6, *sy(s, r2[s] - 0.8, r2[s] - 0.2),
@@ -742,44 +776,48 @@ def build_street(rng: np.random.Generator, grid: VoxelGrid, n_frames: int,
                 else:
                     world.box(xc, xc + 1.6, *sy(s, r2[s] - 0.8, r2[s] - 0.2),
                               0.0, 0.5, 'other-object')
-        if rng.random() < 0.6:                     # bus shelter
+        if rng.random() < 0.6:  # bus shelter
             xc = rng.uniform(x_lo + 10, x_hi - 10)
             if on_sidewalk(xc) and on_sidewalk(xc + 3):
                 inst = world.new_instance()
                 ya, yb = sy(s, r2[s] - 1.6, r2[s] - 0.2)
-                world.box(xc, xc + 3.0, *sy(s, r2[s] - 0.4, r2[s] - 0.2),
-                          0.0, 2.4, 'other-structure', inst)
+                world.box(xc, xc + 3.0, *sy(s, r2[s] - 0.4, r2[s] - 0.2), 0.0,
+                          2.4, 'other-structure', inst)
                 world.box(xc, xc + v, ya, yb, 0.0, 2.4, 'other-structure',
                           inst)
                 world.box(xc + 3.0 - v, xc + 3.0, ya, yb, 0.0, 2.4,
                           'other-structure', inst)
                 world.box(xc, xc + 3.0, ya, yb, 2.2, 2.4, 'other-structure',
                           inst)
-        for xc in stepped(15.0, 40.0):           # parked bicycles
+        for xc in stepped(15.0, 40.0):  # parked bicycles
             if on_sidewalk(xc):
-                place_shape(bicycle_shape(rng, v, RAW['bicycle']), xc,
-                            s * (r2[s] - rng.uniform(0.4, 1.0)))
-        for xc in stepped(12.0, 35.0):           # standing persons
+                place_shape(
+                    bicycle_shape(rng, v, RAW['bicycle']), xc,
+                    s * (r2[s] - rng.uniform(0.4, 1.0)))
+        for xc in stepped(12.0, 35.0):  # standing persons
             if on_sidewalk(xc):
-                place_shape(person_shape(rng, v, RAW['person']), xc,
-                            s * (r1[s] + rng.uniform(0.8, side_w[s] - 0.6)))
-        for xc in stepped(20.0, 45.0):           # walking persons
+                place_shape(
+                    person_shape(rng, v, RAW['person']), xc,
+                    s * (r1[s] + rng.uniform(0.8, side_w[s] - 0.6)))
+        for xc in stepped(20.0, 45.0):  # walking persons
             shape = person_shape(rng, v, RAW['moving-person'])
             yc = s * (r1[s] + rng.uniform(0.8, side_w[s] - 0.6))
             vel = rng.choice([-1, 1]) * rng.uniform(0.1, 0.16) / v
-            world.movers.append(Mover(
-                shape, world.new_instance(),
-                (world.ci(xc), world.cj(yc), world.base_layer(xc, yc)),
-                (vel, 0.0)))
+            world.movers.append(
+                Mover(shape, world.new_instance(),
+                      (world.ci(xc), world.cj(yc), world.base_layer(xc, yc)),
+                      (vel, 0.0)))
 
     # ---- parked vehicles ------------------------------------------------- #
     def parked_kind():
         return rng.choice(['car', 'van', 'truck', 'motorcycle'],
                           p=[0.84, 0.07, 0.03, 0.06])
 
-    builders = dict(car=(car_shape, 'car'), van=(van_shape, 'other-vehicle'),
-                    truck=(truck_shape, 'truck'),
-                    motorcycle=(motorcycle_shape, 'motorcycle'))
+    builders = dict(
+        car=(car_shape, 'car'),
+        van=(van_shape, 'other-vehicle'),
+        truck=(truck_shape, 'truck'),
+        motorcycle=(motorcycle_shape, 'motorcycle'))
     for s in (-1, 1):
         if park_w[s] <= 0:
             continue
@@ -804,8 +842,8 @@ def build_street(rng: np.random.Generator, grid: VoxelGrid, n_frames: int,
                 x += 3.0
                 continue
             # parked against the curb
-            yc = s * (road_half + max(0.5 * W * v,
-                                      park_w[s] - 0.5 * W * v - 0.2))
+            yc = s * (
+                road_half + max(0.5 * W * v, park_w[s] - 0.5 * W * v - 0.2))
             place_shape(shape, x + 0.5 * L * v, yc)
             x += L * v + rng.uniform(1.0, 4.0)
 
@@ -821,21 +859,21 @@ def build_street(rng: np.random.Generator, grid: VoxelGrid, n_frames: int,
         fn, name, _ = kind_names[kind]
         shape = fn(rng, v, RAW[name])
         L, W = _shape_dims(shape)
-        world.movers.append(Mover(
-            shape, world.new_instance(),
-            (world.ci(xc) - L // 2, world.cj(yc) - W // 2, road_k),
-            (vel_m / v, 0.0)))
+        world.movers.append(
+            Mover(shape, world.new_instance(),
+                  (world.ci(xc) - L // 2, world.cj(yc) - W // 2, road_k),
+                  (vel_m / v, 0.0)))
 
     moving = [(car_shape, 'moving-car', 0.85),
               (truck_shape, 'moving-truck', 0.05),
               (bus_shape, 'moving-bus', 0.05),
               (van_shape, 'moving-other-vehicle', 0.05)]
     n_onc = max(2, int((ego_x_last - x_ego0 + 2 * ext) / 50))
-    for lane_y in lanes_neg:                       # oncoming traffic
+    for lane_y in lanes_neg:  # oncoming traffic
         for _ in range(n_onc):
             vel = -rng.uniform(0.6, 1.4)
-            x0 = rng.uniform(x_ego0 + 10, ego_x_last + ext
-                             - vel * max(n_frames, 1))
+            x0 = rng.uniform(x_ego0 + 10,
+                             ego_x_last + ext - vel * max(n_frames, 1))
             add_vehicle(x0, lane_y, vel, moving)
     # same direction: one car ahead in the ego lane (never catches up)
     add_vehicle(x_ego0 + rng.uniform(15.0, 35.0), lanes_pos[-1],
@@ -843,8 +881,9 @@ def build_street(rng: np.random.Generator, grid: VoxelGrid, n_frames: int,
                 [(car_shape, 'moving-car', 1.0)])
     for lane_y in lanes_pos[:-1]:
         for _ in range(max(1, n_onc // 2)):
-            add_vehicle(rng.uniform(x_ego0 - 20, ego_x_last + ext), lane_y,
-                        rng.uniform(0.6, 1.6), moving)
+            add_vehicle(
+                rng.uniform(x_ego0 - 20, ego_x_last + ext), lane_y,
+                rng.uniform(0.6, 1.6), moving)
     # bicyclists keep to the road edges: one oncoming on the far edge, others
     # ahead on the ego side, far enough that the ego car never reaches them
     for k in range(int(rng.integers(1, 3))):
@@ -856,26 +895,43 @@ def build_street(rng: np.random.Generator, grid: VoxelGrid, n_frames: int,
         else:
             xc = x_ego0 + 8.0 + (speed - vb) * n_frames + rng.uniform(0, 30)
             yc = -road_half + 0.6
-        world.movers.append(Mover(
-            shape, world.new_instance(),
-            (world.ci(xc), world.cj(yc), road_k), (vb / v, 0.0)))
+        world.movers.append(
+            Mover(shape, world.new_instance(),
+                  (world.ci(xc), world.cj(yc), road_k), (vb / v, 0.0)))
     # a bicyclist waiting at a corner, a motorcyclist in oncoming traffic
     for (c0, _) in cross:
         if rng.random() < 0.5:
-            place_shape(rider_shape(rng, v, RAW['bicyclist']), c0 - 3.0,
-                        road_half - 0.6, raw_base=road_k)
+            place_shape(
+                rider_shape(rng, v, RAW['bicyclist']),
+                c0 - 3.0,
+                road_half - 0.6,
+                raw_base=road_k)
     if rng.random() < 0.5:
         shape = rider_shape(rng, v, RAW['moving-motorcyclist'], motor=True)
-        world.movers.append(Mover(
-            shape, world.new_instance(),
-            (world.ci(rng.uniform(x_ego0, ego_x_last + ext)),
-             world.cj(lanes_neg[0]), road_k), (-rng.uniform(0.8, 1.4) / v, 0)))
+        world.movers.append(
+            Mover(shape, world.new_instance(),
+                  (world.ci(rng.uniform(x_ego0, ego_x_last + ext)),
+                   world.cj(lanes_neg[0]), road_k),
+                  (-rng.uniform(0.8, 1.4) / v, 0)))
 
-    layout = dict(lane_width=round(lane_w, 3), lanes=n_lanes,
-                  median=round(median, 3), median_kind=median_kind,
-                  parking={str(k): w for k, w in park_w.items()},
-                  sidewalk={str(k): round(w, 3) for k, w in side_w.items()},
-                  curb=round(curb, 3), speed=round(speed, 3),
-                  cross_streets=len(cross), tree_avenue={
-                      str(k): bool(a) for k, a in avenue.items()})
+    layout = dict(
+        lane_width=round(lane_w, 3),
+        lanes=n_lanes,
+        median=round(median, 3),
+        median_kind=median_kind,
+        parking={
+            str(k): w
+            for k, w in park_w.items()
+        },
+        sidewalk={
+            str(k): round(w, 3)
+            for k, w in side_w.items()
+        },
+        curb=round(curb, 3),
+        speed=round(speed, 3),
+        cross_streets=len(cross),
+        tree_avenue={
+            str(k): bool(a)
+            for k, a in avenue.items()
+        })
     return Street(world=world, ego_cells=ego_cells, layout=layout)

@@ -54,11 +54,13 @@ from ...fileio import (atomic_write_bytes, layout, write_point_labels,
                        write_scan, write_voxel_labels, write_voxel_mask)
 from .city import THING_RAW_IDS, build_street
 from .lidar import cast_rays, hdl64_elevations, ray_directions, remission_model
-from .segmentor import (NUM_CLASSES, calibrate_alpha, confusion,
-                        draw_segments, miou_from_confusion, predict)
+from .segmentor import (NUM_CLASSES, calibrate_alpha, confusion, draw_segments,
+                        miou_from_confusion, predict)
 
-__all__ = ['DEMO_VERSION', 'DEFAULT_SEQUENCES', 'META_FILE', 'demo_params',
-           'generate_demo_dataset', 'ensure_demo_data', 'read_demo_meta']
+__all__ = [
+    'DEMO_VERSION', 'DEFAULT_SEQUENCES', 'META_FILE', 'demo_params',
+    'generate_demo_dataset', 'ensure_demo_data', 'read_demo_meta'
+]
 
 #: Bump when the generator's output changes for the same parameters.
 DEMO_VERSION = '1.0'
@@ -69,20 +71,22 @@ _INCOMPLETE = '.sscp_demo_incomplete'
 
 #: Plausible KITTI-like velodyne -> camera-0 transform (x fwd, y left,
 #: z up  ->  x right, y down, z fwd) and pinhole projections.
-TR_VELO_TO_CAM = np.array([[0.0, -1.0, 0.0, 0.0],
-                           [0.0, 0.0, -1.0, -0.08],
-                           [1.0, 0.0, 0.0, -0.27],
-                           [0.0, 0.0, 0.0, 1.0]])
+TR_VELO_TO_CAM = np.array([[0.0, -1.0, 0.0, 0.0], [0.0, 0.0, -1.0, -0.08],
+                           [1.0, 0.0, 0.0, -0.27], [0.0, 0.0, 0.0, 1.0]])
 _FOCAL, _CX, _CY = 720.0, 610.0, 185.0
 _CAM_TX = {'P0': 0.0, 'P1': -0.54, 'P2': 0.06, 'P3': -0.48}
 
 
 # --------------------------------------------------------------------------- #
-def demo_params(*, seed: int = 0,
+def demo_params(*,
+                seed: int = 0,
                 sequences: Optional[Mapping[str, int]] = None,
-                frame_stride: int = 5, beams: int = 64,
-                azimuth_steps: int = 2048, max_range: float = 80.0,
-                range_noise: float = 0.02, segmentor_miou: float = 0.70,
+                frame_stride: int = 5,
+                beams: int = 64,
+                azimuth_steps: int = 2048,
+                max_range: float = 80.0,
+                range_noise: float = 0.02,
+                segmentor_miou: float = 0.70,
                 write_all_scans: bool = False,
                 grid: VoxelGrid = SEMANTIC_KITTI_GRID) -> dict:
     """Validated, JSON-ready generation parameters (the defaults filled in).
@@ -124,16 +128,20 @@ def demo_params(*, seed: int = 0,
     if grid.z_offset != 0:
         raise ValueError('the demo writes v1.1-convention voxels; pass a grid '
                          f'with z_offset=0 (got {grid.z_offset})')
-    return dict(seed=int(seed), sequences=norm,
-                frame_stride=pos_int('frame_stride', frame_stride),
-                beams=pos_int('beams', beams),
-                azimuth_steps=pos_int('azimuth_steps', azimuth_steps),
-                max_range=float(max_range), range_noise=float(range_noise),
-                segmentor_miou=float(segmentor_miou),
-                write_all_scans=bool(write_all_scans),
-                grid=dict(min_bound=list(grid.min_bound),
-                          voxel_size=float(grid.voxel_size),
-                          dims=list(grid.dims)))
+    return dict(
+        seed=int(seed),
+        sequences=norm,
+        frame_stride=pos_int('frame_stride', frame_stride),
+        beams=pos_int('beams', beams),
+        azimuth_steps=pos_int('azimuth_steps', azimuth_steps),
+        max_range=float(max_range),
+        range_noise=float(range_noise),
+        segmentor_miou=float(segmentor_miou),
+        write_all_scans=bool(write_all_scans),
+        grid=dict(
+            min_bound=list(grid.min_bound),
+            voxel_size=float(grid.voxel_size),
+            dims=list(grid.dims)))
 
 
 def read_demo_meta(root: str) -> Optional[dict]:
@@ -182,8 +190,9 @@ def _mat_line(m: np.ndarray) -> str:
 def _calib_text() -> str:
     lines = []
     for name, tx in _CAM_TX.items():
-        p = np.array([[_FOCAL, 0, _CX, _FOCAL * tx], [0, _FOCAL, _CY, 0],
-                      [0, 0, 1, 0]], dtype=np.float64)
+        p = np.array(
+            [[_FOCAL, 0, _CX, _FOCAL * tx], [0, _FOCAL, _CY, 0], [0, 0, 1, 0]],
+            dtype=np.float64)
         lines.append(f'{name}: {_mat_line(p)}')
     lines.append(f'Tr: {_mat_line(TR_VELO_TO_CAM)}')
     return '\n'.join(lines) + '\n'
@@ -202,6 +211,7 @@ def _poses_text(velo_xyz: np.ndarray) -> str:
 
 
 class _Progress:
+
     def __init__(self, total: int, enabled: bool) -> None:
         self.bar = ProgressBar(total, file=sys.stdout) if enabled else None
 
@@ -215,7 +225,8 @@ class _Progress:
             self.bar.file.flush()
 
 
-def _hist(counts: np.ndarray, names: List[str],
+def _hist(counts: np.ndarray,
+          names: List[str],
           with_ignore: bool = True) -> Dict[str, int]:
     out = {names[c]: int(counts[c]) for c in range(len(names))}
     if with_ignore:
@@ -228,10 +239,14 @@ def _r(x: float) -> float:
 
 
 # --------------------------------------------------------------------------- #
-def generate_demo_dataset(out_root: str, *, seed: int = 0,
+def generate_demo_dataset(out_root: str,
+                          *,
+                          seed: int = 0,
                           sequences: Optional[Mapping[str, int]] = None,
-                          frame_stride: int = 5, beams: int = 64,
-                          azimuth_steps: int = 2048, max_range: float = 80.0,
+                          frame_stride: int = 5,
+                          beams: int = 64,
+                          azimuth_steps: int = 2048,
+                          max_range: float = 80.0,
                           range_noise: float = 0.02,
                           segmentor_miou: float = 0.70,
                           write_all_scans: bool = False,
@@ -272,12 +287,17 @@ def generate_demo_dataset(out_root: str, *, seed: int = 0,
         ValueError: Bad parameters.
     """
     t_start = time.perf_counter()
-    params = demo_params(seed=seed, sequences=sequences,
-                         frame_stride=frame_stride, beams=beams,
-                         azimuth_steps=azimuth_steps, max_range=max_range,
-                         range_noise=range_noise,
-                         segmentor_miou=segmentor_miou,
-                         write_all_scans=write_all_scans, grid=grid)
+    params = demo_params(
+        seed=seed,
+        sequences=sequences,
+        frame_stride=frame_stride,
+        beams=beams,
+        azimuth_steps=azimuth_steps,
+        max_range=max_range,
+        range_noise=range_noise,
+        segmentor_miou=segmentor_miou,
+        write_all_scans=write_all_scans,
+        grid=grid)
     out_root = os.fspath(out_root)
     _prepare_root(out_root, overwrite)
     lm = SEMANTIC_KITTI
@@ -288,20 +308,24 @@ def generate_demo_dataset(out_root: str, *, seed: int = 0,
     n_rays = elev.size * params['azimuth_steps']
     total = sum(n * stride for n in seqs.values()) + sum(seqs.values())
     bar = _Progress(total, progress)
-    print_log(f'generating the demo dataset in {out_root}: sequences '
-              f'{seqs} (frames with voxels), stride {stride}, '
-              f'{elev.size}x{params["azimuth_steps"]} rays per scan',
-              logger='current')
+    print_log(
+        f'generating the demo dataset in {out_root}: sequences '
+        f'{seqs} (frames with voxels), stride {stride}, '
+        f'{elev.size}x{params["azimuth_steps"]} rays per scan',
+        logger='current')
 
-    frames: List[dict] = []      # every written scan
-    vox_stats: List[dict] = []   # every frame with voxel files
+    frames: List[dict] = []  # every written scan
+    vox_stats: List[dict] = []  # every frame with voxel files
     seq_stats: Dict[str, dict] = {}
     voxel_hist = np.zeros(256, dtype=np.int64)
     point_hist = np.zeros(256, dtype=np.int64)
     for seq, n_vox in seqs.items():
         n_frames = n_vox * stride
-        street = build_street(_rng(params['seed'], seq, 0), grid, n_frames,
-                              max_range=params['max_range'])
+        street = build_street(
+            _rng(params['seed'], seq, 0),
+            grid,
+            n_frames,
+            max_range=params['max_range'])
         world = street.world
         seen = np.zeros(world.shape, dtype=np.uint8)
         vox_frames = []
@@ -332,19 +356,22 @@ def generate_demo_dataset(out_root: str, *, seed: int = 0,
                     np.where(thing, inst, 0))
                 gt_train = lm.raw_to_train(raw).astype(np.int64)
                 point_hist += np.bincount(gt_train, minlength=256)
-                frames.append(dict(
-                    seq=seq, fid=fid, n=int(raw.size),
-                    draws=draw_segments(gt_train, res['points'], inst,
-                                        _rng(params['seed'], seq, 2, f))))
+                frames.append(
+                    dict(
+                        seq=seq,
+                        fid=fid,
+                        n=int(raw.size),
+                        draws=draw_segments(gt_train, res['points'], inst,
+                                            _rng(params['seed'], seq, 2, f))))
             if is_vox:
                 occ = grid.voxelize(pts)
-                write_voxel_mask(layout.voxel_path(out_root, seq, fid, 'bin'),
-                                 occ)
+                write_voxel_mask(
+                    layout.voxel_path(out_root, seq, fid, 'bin'), occ)
                 write_voxel_mask(
                     layout.voxel_path(out_root, seq, fid, 'occluded'),
                     local == 0)
-                vox_frames.append((f, fid, pts, raw, occ,
-                                   float((local == 0).mean())))
+                vox_frames.append(
+                    (f, fid, pts, raw, occ, float((local == 0).mean())))
             bar.update()
         # second pass: the sequence's observations are complete now
         for f, fid, pts, raw, occ, occl_frac in vox_frames:
@@ -369,25 +396,30 @@ def generate_demo_dataset(out_root: str, *, seed: int = 0,
             idx, keep = grid.points_to_voxels(pts)
             ret_gt = target.reshape(-1)[grid.flat_index(idx[keep])]
             ret_cls = lm.raw_to_ssc(raw[keep])
-            vox_stats.append(dict(
-                valid_occupied=float((gt_raw[valid] != 0).mean())
-                if valid.any() else 0.0,
-                input_occupied=float(occ.mean()),
-                invalid=float(invalid.mean()),
-                occluded=occl_frac,
-                agree=int(np.count_nonzero(ret_gt == ret_cls)),
-                returns_in_grid=int(keep.sum())))
+            vox_stats.append(
+                dict(
+                    valid_occupied=float(
+                        (gt_raw[valid] != 0).mean()) if valid.any() else 0.0,
+                    input_occupied=float(occ.mean()),
+                    invalid=float(invalid.mean()),
+                    occluded=occl_frac,
+                    agree=int(np.count_nonzero(ret_gt == ret_cls)),
+                    returns_in_grid=int(keep.sum())))
             bar.update()
         velo_xyz = np.stack([world.lattice_point(c) for c in street.ego_cells])
-        atomic_write_bytes(layout.poses_path(out_root, seq),
-                           _poses_text(velo_xyz).encode())
-        atomic_write_bytes(layout.calib_path(out_root, seq),
-                           _calib_text().encode())
-        atomic_write_bytes(osp.join(layout.sequence_dir(out_root, seq),
-                                    'times.txt'), ''.join(
-            f'{0.1 * i:.6e}\n' for i in range(n_frames)).encode())
-        seq_stats[seq] = dict(frames_with_voxels=n_vox,
-                              frames_simulated=n_frames, layout=street.layout)
+        atomic_write_bytes(
+            layout.poses_path(out_root, seq),
+            _poses_text(velo_xyz).encode())
+        atomic_write_bytes(
+            layout.calib_path(out_root, seq),
+            _calib_text().encode())
+        atomic_write_bytes(
+            osp.join(layout.sequence_dir(out_root, seq), 'times.txt'),
+            ''.join(f'{0.1 * i:.6e}\n' for i in range(n_frames)).encode())
+        seq_stats[seq] = dict(
+            frames_with_voxels=n_vox,
+            frames_simulated=n_frames,
+            layout=street.layout)
         del world, seen, street
     bar.close()
 
@@ -407,51 +439,70 @@ def generate_demo_dataset(out_root: str, *, seed: int = 0,
             train_to_raw[pred].astype(np.uint32).tobytes())
     miou, iou = miou_from_confusion(conf_all)
     if abs(miou - params['segmentor_miou']) > 0.03:
-        print_log(f'emulated segmentor mIoU {miou:.3f} is more than 3 points '
-                  f'from the target {params["segmentor_miou"]:.3f} (too few '
-                  'points to calibrate?)', logger='current', level=30)
+        print_log(
+            f'emulated segmentor mIoU {miou:.3f} is more than 3 points '
+            f'from the target {params["segmentor_miou"]:.3f} (too few '
+            'points to calibrate?)',
+            logger='current',
+            level=30)
 
     # ---- statistics and meta ------------------------------------------- #
     counts = np.array([fr['n'] for fr in frames])
     in_grid = sum(v['returns_in_grid'] for v in vox_stats)
     present = [names[c] for c in range(1, NUM_CLASSES) if voxel_hist[c] > 0]
     stats = dict(
-        frames_with_voxels=len(vox_stats), scans_written=len(frames),
-        points_per_scan=dict(mean=_r(counts.mean()), min=int(counts.min()),
-                             max=int(counts.max())),
-        valid_voxels_occupied_fraction=_r(np.mean(
-            [v['valid_occupied'] for v in vox_stats])),
-        input_voxels_occupied_fraction=_r(np.mean(
-            [v['input_occupied'] for v in vox_stats])),
+        frames_with_voxels=len(vox_stats),
+        scans_written=len(frames),
+        points_per_scan=dict(
+            mean=_r(counts.mean()),
+            min=int(counts.min()),
+            max=int(counts.max())),
+        valid_voxels_occupied_fraction=_r(
+            np.mean([v['valid_occupied'] for v in vox_stats])),
+        input_voxels_occupied_fraction=_r(
+            np.mean([v['input_occupied'] for v in vox_stats])),
         invalid_fraction=_r(np.mean([v['invalid'] for v in vox_stats])),
         occluded_fraction=_r(np.mean([v['occluded'] for v in vox_stats])),
-        return_voxel_agreement=_r(sum(v['agree'] for v in vox_stats)
-                                  / max(in_grid, 1)),
+        return_voxel_agreement=_r(
+            sum(v['agree'] for v in vox_stats) / max(in_grid, 1)),
         voxel_class_hist=_hist(voxel_hist, names),
-        point_class_hist=_hist(point_hist, ['unlabeled'] + names[1:],
-                               with_ignore=False),
-        gt_classes=present, num_gt_classes=len(present),
+        point_class_hist=_hist(
+            point_hist, ['unlabeled'] + names[1:], with_ignore=False),
+        gt_classes=present,
+        num_gt_classes=len(present),
         segmentor=dict(
-            target_miou=params['segmentor_miou'], miou=_r(miou),
+            target_miou=params['segmentor_miou'],
+            miou=_r(miou),
             alpha=_r(alpha),
-            miou_per_sequence={s: _r(miou_from_confusion(c)[0])
-                               for s, c in conf_seq.items()},
-            class_iou={names[c + 1]: (None if np.isnan(iou[c]) else _r(iou[c]))
-                       for c in range(NUM_CLASSES - 1)}),
+            miou_per_sequence={
+                s: _r(miou_from_confusion(c)[0])
+                for s, c in conf_seq.items()
+            },
+            class_iou={
+                names[c + 1]: (None if np.isnan(iou[c]) else _r(iou[c]))
+                for c in range(NUM_CLASSES - 1)
+            }),
         sequences=seq_stats)
-    meta = dict(format='SemanticKITTI', generator='sscp_plugin.datasets.demo',
-                version=DEMO_VERSION, z_offset=0, params=params, stats=stats)
-    atomic_write_bytes(osp.join(out_root, META_FILE),
-                       (json.dumps(meta, indent=2, sort_keys=True) + '\n')
-                       .encode())
+    meta = dict(
+        format='SemanticKITTI',
+        generator='sscp_plugin.datasets.demo',
+        version=DEMO_VERSION,
+        z_offset=0,
+        params=params,
+        stats=stats)
+    atomic_write_bytes(
+        osp.join(out_root, META_FILE),
+        (json.dumps(meta, indent=2, sort_keys=True) + '\n').encode())
     marker = osp.join(out_root, _INCOMPLETE)
     if osp.exists(marker):
         os.remove(marker)
     seconds = time.perf_counter() - t_start
-    print_log(f'demo dataset ready in {out_root} ({seconds:.1f} s): '
-              f'{len(vox_stats)} frames with voxels, '
-              f'{stats["points_per_scan"]["mean"]:.0f} points per scan, '
-              f'segmentor mIoU {miou:.3f}', logger='current')
+    print_log(
+        f'demo dataset ready in {out_root} ({seconds:.1f} s): '
+        f'{len(vox_stats)} frames with voxels, '
+        f'{stats["points_per_scan"]["mean"]:.0f} points per scan, '
+        f'segmentor mIoU {miou:.3f}',
+        logger='current')
     return dict(stats, seconds=seconds)
 
 
@@ -474,8 +525,10 @@ def ensure_demo_data(root: str = 'data/sscp_demo', **kwargs) -> str:
     Examples:
         >>> root = ensure_demo_data('data/sscp_demo')  # doctest: +SKIP
     """
-    gen_only = {k: kwargs.pop(k) for k in ('progress', 'overwrite')
-                if k in kwargs}
+    gen_only = {
+        k: kwargs.pop(k)
+        for k in ('progress', 'overwrite') if k in kwargs
+    }
     params = json.loads(json.dumps(demo_params(**kwargs)))
     meta = read_demo_meta(root)
     if meta is None:
@@ -485,13 +538,13 @@ def ensure_demo_data(root: str = 'data/sscp_demo', **kwargs) -> str:
                   f'{DEMO_VERSION}')
     elif meta.get('params') != params:
         old = meta.get('params') or {}
-        diff = sorted(k for k in set(old) | set(params)
-                      if old.get(k) != params.get(k))
+        diff = sorted(
+            k for k in set(old) | set(params) if old.get(k) != params.get(k))
         reason = f'parameters differ ({", ".join(diff)})'
     else:
         print_log(f'demo data in {root} is up to date', logger='current')
         return root
-    print_log(f'(re)generating the demo data in {root}: {reason}',
-              logger='current')
+    print_log(
+        f'(re)generating the demo data in {root}: {reason}', logger='current')
     generate_demo_dataset(root, **kwargs, **gen_only)
     return root

@@ -28,8 +28,9 @@ from numba import njit, prange
 
 from ...core.label_map import SEMANTIC_KITTI
 
-__all__ = ['hdl64_elevations', 'ray_directions', 'cast_rays',
-           'remission_model']
+__all__ = [
+    'hdl64_elevations', 'ray_directions', 'cast_rays', 'remission_model'
+]
 
 #: Return points are kept this far (metres) inside the faces of their cell.
 CELL_MARGIN = 1e-3
@@ -55,14 +56,16 @@ def hdl64_elevations(beams: int = 64) -> np.ndarray:
     """
     if int(beams) != beams or beams < 2:
         raise ValueError(f'beams must be an integer >= 2, got {beams!r}')
-    table = np.concatenate([np.linspace(2.0, -8.33, 32),
-                            np.linspace(-8.83, -24.8, 32)])
+    table = np.concatenate(
+        [np.linspace(2.0, -8.33, 32),
+         np.linspace(-8.83, -24.8, 32)])
     if beams == 64:
         return table
     return np.interp(np.linspace(0, 63, int(beams)), np.arange(64), table)
 
 
-def ray_directions(elevations_deg: np.ndarray, azimuth_steps: int,
+def ray_directions(elevations_deg: np.ndarray,
+                   azimuth_steps: int,
                    azimuth_phase: float = 0.0) -> np.ndarray:
     """Unit ray directions of one revolution, beam-major.
 
@@ -88,8 +91,11 @@ def ray_directions(elevations_deg: np.ndarray, azimuth_steps: int,
     az = 2 * np.pi * (np.arange(int(azimuth_steps)) + azimuth_phase) / \
         int(azimuth_steps)
     ce, se = np.cos(elev)[:, None], np.sin(elev)[:, None]
-    dirs = np.stack([ce * np.cos(az)[None], ce * np.sin(az)[None],
-                     np.broadcast_to(se, (elev.size, az.size))], axis=-1)
+    dirs = np.stack([
+        ce * np.cos(az)[None], ce * np.sin(az)[None],
+        np.broadcast_to(se, (elev.size, az.size))
+    ],
+                    axis=-1)
     return np.ascontiguousarray(dirs.reshape(-1, 3))
 
 
@@ -162,12 +168,15 @@ def _cast_rays_kernel(origin, dirs, noise, max_range, labels, ground_h,
                     cmin0 = i * voxel + world_min[0]
                     cmin1 = j * voxel + world_min[1]
                     cmin2 = k * voxel + world_min[2]
-                    px = min(max(ox + t * dx, cmin0 + margin),
-                             cmin0 + voxel - margin)
-                    py = min(max(oy + t * dy, cmin1 + margin),
-                             cmin1 + voxel - margin)
-                    pz = min(max(oz + t * dz, cmin2 + margin),
-                             cmin2 + voxel - margin)
+                    px = min(
+                        max(ox + t * dx, cmin0 + margin),
+                        cmin0 + voxel - margin)
+                    py = min(
+                        max(oy + t * dy, cmin1 + margin),
+                        cmin1 + voxel - margin)
+                    pz = min(
+                        max(oz + t * dz, cmin2 + margin),
+                        cmin2 + voxel - margin)
                     points[r, 0] = px - ox
                     points[r, 1] = py - oy
                     points[r, 2] = pz - oz
@@ -195,12 +204,16 @@ def _cast_rays_kernel(origin, dirs, noise, max_range, labels, ground_h,
     return points, raw_out, cell_out
 
 
-def cast_rays(world, origin_cell: Sequence[int], dirs: np.ndarray,
-              noise: np.ndarray, max_range: float = 80.0,
-              seen: Optional[np.ndarray] = None,
-              local_seen: Optional[np.ndarray] = None,
-              local_offset: Sequence[int] = (0, 0, 0)
-              ) -> Dict[str, np.ndarray]:
+def cast_rays(
+    world,
+    origin_cell: Sequence[int],
+    dirs: np.ndarray,
+    noise: np.ndarray,
+    max_range: float = 80.0,
+    seen: Optional[np.ndarray] = None,
+    local_seen: Optional[np.ndarray] = None,
+    local_offset: Sequence[int] = (0, 0, 0)
+) -> Dict[str, np.ndarray]:
     """Cast rays from a lattice point of the world and collect the returns.
 
     Args:
@@ -251,12 +264,27 @@ def cast_rays(world, origin_cell: Sequence[int], dirs: np.ndarray,
 
 #: Mean remission per class name (a weak, noisy cue like the real sensor's).
 _REMISSION_BY_NAME: Dict[str, float] = {
-    'road': 0.22, 'parking': 0.24, 'sidewalk': 0.30, 'other-ground': 0.27,
-    'terrain': 0.36, 'building': 0.33, 'fence': 0.30,
-    'other-structure': 0.31, 'vegetation': 0.42, 'trunk': 0.28, 'pole': 0.35,
-    'traffic-sign': 0.85, 'other-object': 0.30, 'car': 0.18,
-    'bicycle': 0.25, 'bus': 0.22, 'motorcycle': 0.22, 'truck': 0.20,
-    'other-vehicle': 0.21, 'person': 0.27, 'bicyclist': 0.26,
+    'road': 0.22,
+    'parking': 0.24,
+    'sidewalk': 0.30,
+    'other-ground': 0.27,
+    'terrain': 0.36,
+    'building': 0.33,
+    'fence': 0.30,
+    'other-structure': 0.31,
+    'vegetation': 0.42,
+    'trunk': 0.28,
+    'pole': 0.35,
+    'traffic-sign': 0.85,
+    'other-object': 0.30,
+    'car': 0.18,
+    'bicycle': 0.25,
+    'bus': 0.22,
+    'motorcycle': 0.22,
+    'truck': 0.20,
+    'other-vehicle': 0.21,
+    'person': 0.27,
+    'bicyclist': 0.26,
     'motorcyclist': 0.24,
 }
 

@@ -29,16 +29,34 @@ from typing import Dict, List, Sequence, Tuple
 
 import numpy as np
 
-__all__ = ['DIFFICULTY', 'CONFUSIONS', 'SegmentDraws', 'draw_segments',
-           'predict', 'point_miou', 'calibrate_alpha']
+__all__ = [
+    'DIFFICULTY', 'CONFUSIONS', 'SegmentDraws', 'draw_segments', 'predict',
+    'point_miou', 'calibrate_alpha'
+]
 
 NUM_CLASSES = 20  # train ids 0..19 of SemanticKITTI
 
 #: Relative noise rate per train id (1 car ... 19 traffic-sign).
 DIFFICULTY: Dict[int, float] = {
-    1: 0.10, 2: 1.00, 3: 0.60, 4: 0.60, 5: 0.90, 6: 0.50, 7: 0.30, 8: 1.50,
-    9: 0.10, 10: 1.00, 11: 0.40, 12: 1.50, 13: 0.15, 14: 0.70, 15: 0.20,
-    16: 0.60, 17: 0.50, 18: 0.60, 19: 0.90,
+    1: 0.10,
+    2: 1.00,
+    3: 0.60,
+    4: 0.60,
+    5: 0.90,
+    6: 0.50,
+    7: 0.30,
+    8: 1.50,
+    9: 0.10,
+    10: 1.00,
+    11: 0.40,
+    12: 1.50,
+    13: 0.15,
+    14: 0.70,
+    15: 0.20,
+    16: 0.60,
+    17: 0.50,
+    18: 0.60,
+    19: 0.90,
 }
 
 #: Plausible confusions ``{train id: ((target, weight), ...)}``.
@@ -65,8 +83,9 @@ CONFUSIONS: Dict[int, Tuple[Tuple[int, float], ...]] = {
 }
 
 #: What points of train id 0 (other-object, other-structure, unlabeled) get.
-UNLABELED_SUBSTITUTES: Tuple[Tuple[int, float], ...] = (
-    (13, 0.35), (14, 0.25), (18, 0.2), (1, 0.1), (15, 0.1))
+UNLABELED_SUBSTITUTES: Tuple[Tuple[int, float],
+                             ...] = ((13, 0.35), (14, 0.25), (18, 0.2),
+                                     (1, 0.1), (15, 0.1))
 
 
 @dataclass
@@ -91,8 +110,9 @@ class SegmentDraws:
     seg_target: np.ndarray
 
 
-def _choice_table(table: Dict[int, Sequence[Tuple[int, float]]]
-                  ) -> Tuple[np.ndarray, np.ndarray]:
+def _choice_table(
+    table: Dict[int, Sequence[Tuple[int, float]]]
+) -> Tuple[np.ndarray, np.ndarray]:
     """Per-class cumulative weights (C, K) and targets (C, K)."""
     k = max(len(v) for v in table.values())
     cum = np.ones((NUM_CLASSES, k))
@@ -111,9 +131,11 @@ _CUM, _TGT = _choice_table(_CONF_TABLE)
 _DIFF = np.array([0.0] + [DIFFICULTY[c] for c in range(1, NUM_CLASSES)])
 
 
-def draw_segments(gt: np.ndarray, points: np.ndarray, instance: np.ndarray,
-                  rng: np.random.Generator, tile: float = 2.0
-                  ) -> SegmentDraws:
+def draw_segments(gt: np.ndarray,
+                  points: np.ndarray,
+                  instance: np.ndarray,
+                  rng: np.random.Generator,
+                  tile: float = 2.0) -> SegmentDraws:
     """Group a scan's points into segments and draw their noise.
 
     Args:
@@ -153,11 +175,13 @@ def draw_segments(gt: np.ndarray, points: np.ndarray, instance: np.ndarray,
     rank = np.empty(gt.size, dtype=np.float64)
     pos = np.arange(gt.size) - np.repeat(starts, counts)
     rank[order] = (pos + 0.5) / np.repeat(counts, counts)
-    return SegmentDraws(gt=gt.astype(np.uint8), segment=seg.astype(np.int32),
-                        rank=rank.astype(np.float32),
-                        seg_class=seg_class.astype(np.uint8),
-                        seg_u=seg_u.astype(np.float32),
-                        seg_target=seg_target.astype(np.uint8))
+    return SegmentDraws(
+        gt=gt.astype(np.uint8),
+        segment=seg.astype(np.int32),
+        rank=rank.astype(np.float32),
+        seg_class=seg_class.astype(np.uint8),
+        seg_u=seg_u.astype(np.float32),
+        seg_target=seg_target.astype(np.uint8))
 
 
 def predict(draws: SegmentDraws, alpha: float) -> np.ndarray:
@@ -171,13 +195,13 @@ def predict(draws: SegmentDraws, alpha: float) -> np.ndarray:
     return pred.astype(np.int64)
 
 
-def confusion(gt: np.ndarray, pred: np.ndarray,
+def confusion(gt: np.ndarray,
+              pred: np.ndarray,
               num_classes: int = NUM_CLASSES) -> np.ndarray:
     """(C, C) confusion counts, rows = GT, columns = prediction."""
-    return np.bincount(np.asarray(gt, np.int64) * num_classes
-                       + np.asarray(pred, np.int64),
-                       minlength=num_classes ** 2).reshape(num_classes,
-                                                           num_classes)
+    return np.bincount(
+        np.asarray(gt, np.int64) * num_classes + np.asarray(pred, np.int64),
+        minlength=num_classes**2).reshape(num_classes, num_classes)
 
 
 def miou_from_confusion(conf: np.ndarray) -> Tuple[float, np.ndarray]:
@@ -197,7 +221,8 @@ def miou_from_confusion(conf: np.ndarray) -> Tuple[float, np.ndarray]:
     return miou, iou
 
 
-def point_miou(gt: np.ndarray, pred: np.ndarray,
+def point_miou(gt: np.ndarray,
+               pred: np.ndarray,
                num_classes: int = NUM_CLASSES) -> Tuple[float, np.ndarray]:
     """Point mIoU of train-id predictions over the classes present in ``gt``.
 
@@ -209,9 +234,10 @@ def point_miou(gt: np.ndarray, pred: np.ndarray,
     return miou_from_confusion(confusion(gt, pred, num_classes))
 
 
-def calibrate_alpha(draws: List[SegmentDraws], target: float,
-                    tol: float = 0.002, max_iter: int = 40
-                    ) -> Tuple[float, float]:
+def calibrate_alpha(draws: List[SegmentDraws],
+                    target: float,
+                    tol: float = 0.002,
+                    max_iter: int = 40) -> Tuple[float, float]:
     """Bisection on ``alpha`` so the pooled point mIoU is close to ``target``.
 
     Args:

@@ -6,6 +6,8 @@ from .formatting import PackSSCInputs
 from .loading import LoadLidarScan, LoadSSCTarget, LoadVoxelOccupancy
 from .priors import BuildPriorTensor, LoadPseudoLabels, RaycastVisibility
 
-__all__ = ['LoadLidarScan', 'LoadSSCTarget', 'LoadVoxelOccupancy',
-           'LoadPseudoLabels', 'RaycastVisibility', 'BuildPriorTensor',
-           'RandomFlipSSC', 'RandomCropSSC', 'PackSSCInputs', 'CachedPriors']
+__all__ = [
+    'LoadLidarScan', 'LoadSSCTarget', 'LoadVoxelOccupancy', 'LoadPseudoLabels',
+    'RaycastVisibility', 'BuildPriorTensor', 'RandomFlipSSC', 'RandomCropSSC',
+    'PackSSCInputs', 'CachedPriors'
+]

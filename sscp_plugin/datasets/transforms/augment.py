@@ -16,7 +16,7 @@ _DEFAULT_KEYS = ('prior', 'visibility', 'gt_ssc', 'voxel_occupancy')
 
 def _flip_grid(arr, axis: int):
     if isinstance(arr, torch.Tensor):
-        return torch.flip(arr, dims=(axis,)).contiguous()
+        return torch.flip(arr, dims=(axis, )).contiguous()
     return np.ascontiguousarray(np.flip(arr, axis=axis))
 
 
@@ -27,15 +27,15 @@ def _mirror_coord(points, col: int, centre: float):
         if centre == 0.0:
             out[:, col] = -points[:, col]
         else:
-            out[:, col] = (2.0 * centre
-                           - points[:, col].to(torch.float64)).to(points.dtype)
+            out[:, col] = (2.0 * centre - points[:, col].to(torch.float64)).to(
+                points.dtype)
         return out
     out = np.array(points, copy=True)
     if centre == 0.0:
         out[:, col] = -out[:, col]
     else:
-        out[:, col] = (2.0 * centre
-                       - out[:, col].astype(np.float64)).astype(out.dtype)
+        out[:, col] = (2.0 * centre - out[:, col].astype(np.float64)).astype(
+            out.dtype)
     return out
 
 
@@ -94,11 +94,14 @@ class RandomFlipSSC(BaseTransform):
         ([1.0, -2.0, 3.0], True)
     """
 
-    def __init__(self, flip_ratio_y: float = 0.5, flip_ratio_x: float = 0.0,
-                 keys: Sequence[str] = _DEFAULT_KEYS, grid: GridLike = None,
+    def __init__(self,
+                 flip_ratio_y: float = 0.5,
+                 flip_ratio_x: float = 0.0,
+                 keys: Sequence[str] = _DEFAULT_KEYS,
+                 grid: GridLike = None,
                  z_offset: int = 0) -> None:
-        for name, r in (('flip_ratio_y', flip_ratio_y),
-                        ('flip_ratio_x', flip_ratio_x)):
+        for name, r in (('flip_ratio_y', flip_ratio_y), ('flip_ratio_x',
+                                                         flip_ratio_x)):
             if not 0.0 <= float(r) <= 1.0:
                 raise ValueError(f'{name} must lie in [0, 1], got {r}')
         self.flip_ratio_y = float(flip_ratio_y)

@@ -85,8 +85,10 @@ from ...utils.arrays import to_numpy
 from .priors import (BuildPriorTensor, LoadPseudoLabels, RaycastVisibility,
                      resolve_grid)
 
-__all__ = ['PRIOR_TRANSFORMS', 'EXTRA_KEYS', 'CacheLookup', 'CachedPriors',
-           'transform_spec', 'prior_settings_spec']
+__all__ = [
+    'PRIOR_TRANSFORMS', 'EXTRA_KEYS', 'CacheLookup', 'CachedPriors',
+    'transform_spec', 'prior_settings_spec'
+]
 
 #: Transform types a :class:`CachedPriors` may wrap (in pipeline order).
 PRIOR_TRANSFORMS = ('LoadPseudoLabels', 'RaycastVisibility',
@@ -97,9 +99,11 @@ _ADDED_KEYS = ('prior', 'num_states') + EXTRA_KEYS
 _POLICIES = ('recompute', 'error')
 _MAX_LOGS = 5  # full warnings per kind and process, then one notice
 
-_TYPES = {'LoadPseudoLabels': LoadPseudoLabels,
-          'RaycastVisibility': RaycastVisibility,
-          'BuildPriorTensor': BuildPriorTensor}
+_TYPES = {
+    'LoadPseudoLabels': LoadPseudoLabels,
+    'RaycastVisibility': RaycastVisibility,
+    'BuildPriorTensor': BuildPriorTensor
+}
 
 
 class CacheLookup(NamedTuple):
@@ -113,13 +117,14 @@ class CacheLookup(NamedTuple):
     inputs: dict
 
 
-
 # --------------------------------------------------------------------------- #
 # settings and source keys
 def _grid_spec(grid_arg) -> dict:
     g = resolve_grid({}, grid_arg, 0)
-    return dict(min_bound=list(g.min_bound), voxel_size=float(g.voxel_size),
-                dims=list(g.dims))
+    return dict(
+        min_bound=list(g.min_bound),
+        voxel_size=float(g.voxel_size),
+        dims=list(g.dims))
 
 
 def _type_name(t: BaseTransform) -> str:
@@ -156,16 +161,21 @@ def transform_spec(t: BaseTransform) -> dict:
         if t.source in ('npy', 'probs'):
             spec['npz_key'] = t.npz_key
     elif isinstance(t, RaycastVisibility):
-        spec.update(delta=float(t.delta), safety_margin=int(t.safety_margin),
-                    origin=[float(v) for v in t.origin], mode=t.mode,
-                    grid=_grid_spec(t.grid))
+        spec.update(
+            delta=float(t.delta),
+            safety_margin=int(t.safety_margin),
+            origin=[float(v) for v in t.origin],
+            mode=t.mode,
+            grid=_grid_spec(t.grid))
         if t.mode == 'oracle':
             spec['oracle_ignore'] = t.oracle_ignore
     elif isinstance(t, BuildPriorTensor):
-        spec.update(semantic=t.semantic, visibility=t.visibility,
-                    encoding=t.encoding,
-                    origin=[float(v) for v in t.origin],
-                    grid=_grid_spec(t.grid))
+        spec.update(
+            semantic=t.semantic,
+            visibility=t.visibility,
+            encoding=t.encoding,
+            origin=[float(v) for v in t.origin],
+            grid=_grid_spec(t.grid))
     else:
         raise TypeError(f'CachedPriors can only wrap {PRIOR_TRANSFORMS}, '
                         f'got {type(t).__name__}')
@@ -179,8 +189,9 @@ def prior_settings_spec(transforms: Sequence[BaseTransform]) -> dict:
         >>> prior_settings_spec([BuildPriorTensor()])['version']
         1
     """
-    return dict(version=PRIOR_CACHE_VERSION,
-                transforms=[transform_spec(t) for t in transforms])
+    return dict(
+        version=PRIOR_CACHE_VERSION,
+        transforms=[transform_spec(t) for t in transforms])
 
 
 _LABEL_MAP_DIGESTS: Dict[int, Tuple[LabelMap, str]] = {}
@@ -190,15 +201,16 @@ def _label_map_digest(label_map: LabelMap) -> str:
     hit = _LABEL_MAP_DIGESTS.get(id(label_map))
     if hit is not None and hit[0] is label_map:
         return hit[1]
-    digest = spec_key(dict(
-        learning_map=sorted((int(k), int(v))
-                            for k, v in label_map.learning_map.items()),
-        learning_map_inv=sorted((int(k), int(v)) for k, v in
-                                label_map.learning_map_inv.items())))
+    digest = spec_key(
+        dict(
+            learning_map=sorted(
+                (int(k), int(v)) for k, v in label_map.learning_map.items()),
+            learning_map_inv=sorted(
+                (int(k), int(v))
+                for k, v in label_map.learning_map_inv.items())))
     digest = digest[:DIGEST_CHARS]
     _LABEL_MAP_DIGESTS[id(label_map)] = (label_map, digest)
     return digest
-
 
 
 _SAFE = re.compile(r'^[A-Za-z0-9_.\-]+$')
@@ -278,10 +290,15 @@ class CachedPriors(BaseTransform):
         40
     """
 
-    def __init__(self, transforms: Sequence[Union[dict, BaseTransform]],
-                 cache_root: str, write: bool = False,
-                 on_stale: str = 'recompute', on_corrupt: str = 'recompute',
-                 keys: Sequence[str] = ('prior', 'num_states')) -> None:
+    def __init__(
+        self,
+        transforms: Sequence[Union[dict, BaseTransform]],
+        cache_root: str,
+        write: bool = False,
+        on_stale: str = 'recompute',
+        on_corrupt: str = 'recompute',
+        keys: Sequence[str] = ('prior', 'num_states')
+    ) -> None:
         if not cache_root or not isinstance(cache_root, (str, os.PathLike)):
             raise ValueError(f'CachedPriors: cache_root must be a directory '
                              f'path, got {cache_root!r}')
@@ -289,8 +306,10 @@ class CachedPriors(BaseTransform):
             if pol not in _POLICIES:
                 raise ValueError(f'CachedPriors: {name} must be one of '
                                  f'{_POLICIES}, got {pol!r}')
-        built = [build_in_scope(TRANSFORMS, t) if isinstance(t, dict) else t
-                 for t in (transforms or [])]
+        built = [
+            build_in_scope(TRANSFORMS, t) if isinstance(t, dict) else t
+            for t in (transforms or [])
+        ]
         self._check_transforms(built)
         self.transforms = built
         self.cache_root = osp.expanduser(os.fspath(cache_root))
@@ -356,13 +375,18 @@ class CachedPriors(BaseTransform):
         if n <= _MAX_LOGS:
             print_log(msg, logger='current', level=level)
         if n == _MAX_LOGS and kind != 'miss':
-            print_log(f'CachedPriors: further {kind} entries are not logged '
-                      f'(see .stats)', logger='current', level=level)
+            print_log(
+                f'CachedPriors: further {kind} entries are not logged '
+                f'(see .stats)',
+                logger='current',
+                level=level)
 
     # ------------------------------------------------------------------ #
     def _grid_transforms(self):
-        return [t for t in self.transforms
-                if isinstance(t, (RaycastVisibility, BuildPriorTensor))]
+        return [
+            t for t in self.transforms
+            if isinstance(t, (RaycastVisibility, BuildPriorTensor))
+        ]
 
     def source_spec(self, results: dict) -> dict:
         """The frame's source key fields (they select the entry file).
@@ -376,16 +400,17 @@ class CachedPriors(BaseTransform):
             (real path of the label file, when ``LoadPseudoLabels`` is
             wrapped).
         """
-        zs = sorted({resolve_grid(results, t.grid, t.z_offset).z_offset
-                     for t in self._grid_transforms()})
+        zs = sorted({
+            resolve_grid(results, t.grid, t.z_offset).z_offset
+            for t in self._grid_transforms()
+        })
         spec: Dict[str, Any] = dict(
             z_offset=zs[0] if len(zs) == 1 else zs,
             label_map=_label_map_digest(
                 results.get('label_map', SEMANTIC_KITTI)))
         lp = self._find(LoadPseudoLabels)
         if lp is not None:
-            spec['pseudo_labels'] = file_identity(
-                results.get(lp.path_key))[0]
+            spec['pseudo_labels'] = file_identity(results.get(lp.path_key))[0]
         return spec
 
     def inputs_spec(self, results: dict) -> dict:
@@ -402,8 +427,7 @@ class CachedPriors(BaseTransform):
             points=array_digest(to_numpy(results['points'])))
         lp = self._find(LoadPseudoLabels)
         if lp is not None:
-            spec['pseudo_labels'] = file_identity(
-                results.get(lp.path_key))[1]
+            spec['pseudo_labels'] = file_identity(results.get(lp.path_key))[1]
         rv = self._find(RaycastVisibility)
         if rv is not None and rv.mode == 'oracle':
             if results.get('gt_ssc') is None:
@@ -413,8 +437,7 @@ class CachedPriors(BaseTransform):
             spec['gt_ssc'] = array_digest(to_numpy(results['gt_ssc']))
         return spec
 
-    def entry_path(self, results: dict,
-                   source: Optional[dict] = None) -> str:
+    def entry_path(self, results: dict, source: Optional[dict] = None) -> str:
         """Cache file of a frame (``KEY_DIR/sequences/XX/NNNNNN-S.npz``).
 
         Args:
@@ -435,8 +458,8 @@ class CachedPriors(BaseTransform):
         source = self.source_spec(results) if source is None else source
         name = (f'{_safe_name(frame, "frame_id")}-'
                 f'{spec_key(source)[:8]}.npz')
-        return osp.join(self.key_dir, 'sequences',
-                        _safe_name(seq, 'sequence'), name)
+        return osp.join(self.key_dir, 'sequences', _safe_name(seq, 'sequence'),
+                        name)
 
     # ------------------------------------------------------------------ #
     def _expected_shape(self, results: dict) -> Tuple[int, ...]:
@@ -479,14 +502,17 @@ class CachedPriors(BaseTransform):
             return out('corrupt', reason=str(e))
         meta = entry['meta']
         token = results.get('token', '?')
-        stored = dict(settings=meta.get('settings'), source=meta.get('source'),
-                      inputs=meta.get('inputs'))
+        stored = dict(
+            settings=meta.get('settings'),
+            source=meta.get('source'),
+            inputs=meta.get('inputs'))
         current = dict(settings=self.settings, source=source, inputs=inputs)
         diffs = diff_specs(stored, current)
         if diffs:
-            return out('stale', reason=(
-                f'{path}: stale priors cache entry for frame {token}, '
-                f'changed: {"; ".join(diffs)}'))
+            return out(
+                'stale',
+                reason=(f'{path}: stale priors cache entry for frame {token}, '
+                        f'changed: {"; ".join(diffs)}'))
         prior = entry['prior']
         num_states = meta.get('num_states')
         shape = self._expected_shape(results)
@@ -504,13 +530,17 @@ class CachedPriors(BaseTransform):
             problem = (f'visibility has shape {entry["visibility"].shape}, '
                        f'expected {shape}')
         if problem:
-            return out('corrupt', reason=(
-                f'{path}: corrupt priors cache entry for frame {token}: '
-                f'{problem}'))
+            return out(
+                'corrupt',
+                reason=(
+                    f'{path}: corrupt priors cache entry for frame {token}: '
+                    f'{problem}'))
         if 'visibility' in self.keys and 'visibility' not in entry:
-            return out('incomplete', reason=(
-                f'{path}: the entry has no visibility grid (keys asks for '
-                'it)'))
+            return out(
+                'incomplete',
+                reason=(
+                    f'{path}: the entry has no visibility grid (keys asks for '
+                    'it)'))
         return out('hit', entry=entry)
 
     def _compute(self, results: dict) -> dict:
@@ -531,10 +561,13 @@ class CachedPriors(BaseTransform):
         vis = None
         if 'visibility' in self.keys and results.get('visibility') is not None:
             vis = to_numpy(results['visibility'])
-        meta = dict(version=PRIOR_CACHE_VERSION, settings=self.settings,
-                    source=source, inputs=inputs,
-                    token=str(results.get('token', '?')),
-                    num_states=int(results['num_states']))
+        meta = dict(
+            version=PRIOR_CACHE_VERSION,
+            settings=self.settings,
+            source=source,
+            inputs=inputs,
+            token=str(results.get('token', '?')),
+            num_states=int(results['num_states']))
         self.ensure_meta()
         n = write_cache_entry(path, prior, meta, visibility=vis)
         self.stats['written'] += 1
@@ -545,9 +578,12 @@ class CachedPriors(BaseTransform):
         meta_path = osp.join(self.key_dir, CACHE_META_FILE)
         if osp.isfile(meta_path):
             return
-        atomic_write_bytes(meta_path, json.dumps(
-            dict(settings=self.settings, key=self.settings_key),
-            indent=2, sort_keys=True).encode())
+        atomic_write_bytes(
+            meta_path,
+            json.dumps(
+                dict(settings=self.settings, key=self.settings_key),
+                indent=2,
+                sort_keys=True).encode())
 
     def _handle_invalid(self, status: str, reason: str) -> None:
         policy = self.on_stale if status == 'stale' else self.on_corrupt
@@ -555,8 +591,9 @@ class CachedPriors(BaseTransform):
             raise PriorCacheError(
                 f'{reason} (on_{status}=\'error\'; recompute with '
                 'tools/precompute_priors.py, or delete the file)')
-        self._log(status, f'CachedPriors: {reason}; recomputing'
-                  + (' and rewriting it' if self.write else ''))
+        self._log(
+            status, f'CachedPriors: {reason}; recomputing' +
+            (' and rewriting it' if self.write else ''))
 
     def _report_miss(self, path: str, source: dict) -> None:
         """Log (once per process) why the first missing entry is missing."""
@@ -566,10 +603,9 @@ class CachedPriors(BaseTransform):
         if osp.isdir(self.key_dir):
             seq_dir, name = osp.split(path)
             stem = name.rsplit('-', 1)[0]
-            others = sorted(f for f in os.listdir(seq_dir)
-                            if f.startswith(stem + '-')
-                            and f.endswith('.npz')) if osp.isdir(
-                                seq_dir) else []
+            others = sorted(
+                f for f in os.listdir(seq_dir) if f.startswith(stem + '-')
+                and f.endswith('.npz')) if osp.isdir(seq_dir) else []
             for f in others:
                 try:
                     meta = read_cache_entry(osp.join(seq_dir, f))['meta']
@@ -590,15 +626,17 @@ class CachedPriors(BaseTransform):
                 if d and (closest is None or len(d) < len(closest[1])):
                     closest = (osp.dirname(meta_path), d)
         if closest is None:
-            self._log('miss', f'CachedPriors: {path} is not cached; computing '
-                      'the priors (fill the cache with tools/precompute_'
-                      'priors.py or write=True)', logging.INFO)
+            self._log(
+                'miss', f'CachedPriors: {path} is not cached; computing '
+                'the priors (fill the cache with tools/precompute_'
+                'priors.py or write=True)', logging.INFO)
         else:
-            self._log('miss', f'CachedPriors: {path} is not cached for these '
-                      f'settings; the cache holds {closest[0]}, which differs'
-                      f' in: {"; ".join(closest[1])}. Computing the priors '
-                      '(rerun tools/precompute_priors.py for the new '
-                      'settings)')
+            self._log(
+                'miss', f'CachedPriors: {path} is not cached for these '
+                f'settings; the cache holds {closest[0]}, which differs'
+                f' in: {"; ".join(closest[1])}. Computing the priors '
+                '(rerun tools/precompute_priors.py for the new '
+                'settings)')
 
     def _apply_hit(self, results: dict, entry: dict) -> dict:
         results['prior'] = entry['prior']
@@ -638,8 +676,9 @@ class CachedPriors(BaseTransform):
                 self._store(look.path, results, look.source, look.inputs)
             except OSError as e:
                 self.stats['write_failed'] += 1
-                self._log('write_failed', f'CachedPriors: cannot write '
-                          f'{look.path} ({e}); going on without caching it')
+                self._log(
+                    'write_failed', f'CachedPriors: cannot write '
+                    f'{look.path} ({e}); going on without caching it')
         return results
 
     def precompute(self, results: dict) -> Tuple[str, str, int]:
@@ -673,4 +712,3 @@ class CachedPriors(BaseTransform):
         return (f'{type(self).__name__}(cache_root={self.cache_root!r}, '
                 f'key={self.settings_key[:12]}, write={self.write}, '
                 f'keys={self.keys}, transforms=[{inner}])')
-

@@ -49,7 +49,8 @@ class RandomCropSSC(BaseTransform):
 
     MAX_DRAWS = 50
 
-    def __init__(self, crop_size: Sequence[int] = (128, 128, 32),
+    def __init__(self,
+                 crop_size: Sequence[int] = (128, 128, 32),
                  keys: Sequence[str] = _DEFAULT_KEYS,
                  max_ignored_fraction: float = 1.0) -> None:
         crop_size = tuple(int(c) for c in crop_size)
@@ -64,12 +65,13 @@ class RandomCropSSC(BaseTransform):
 
     def _draw(self, dims: Tuple[int, int, int], gt) -> Tuple[int, int, int]:
         for _ in range(self.MAX_DRAWS):
-            start = tuple(int(np.random.randint(0, d - c + 1))
-                          for d, c in zip(dims, self.crop_size))
+            start = tuple(
+                int(np.random.randint(0, d - c + 1))
+                for d, c in zip(dims, self.crop_size))
             if gt is None or self.max_ignored_fraction >= 1.0:
                 return start
-            box = gt[tuple(slice(s, s + c)
-                           for s, c in zip(start, self.crop_size))]
+            box = gt[tuple(
+                slice(s, s + c) for s, c in zip(start, self.crop_size))]
             if (box == 255).mean() <= self.max_ignored_fraction:
                 return start
         return start
@@ -90,12 +92,13 @@ class RandomCropSSC(BaseTransform):
             raise ValueError(f'RandomCropSSC: crop {self.crop_size} larger '
                              f'than the grid {dims}')
         start = self._draw(dims, results.get('gt_ssc'))
-        window = (Ellipsis,) + tuple(slice(s, s + c)
-                                     for s, c in zip(start, self.crop_size))
+        window = (Ellipsis, ) + tuple(
+            slice(s, s + c) for s, c in zip(start, self.crop_size))
         for k in present:
             arr = results[k][window]
-            results[k] = (arr.contiguous() if hasattr(arr, 'contiguous')
-                          else np.ascontiguousarray(arr))
+            results[k] = (
+                arr.contiguous()
+                if hasattr(arr, 'contiguous') else np.ascontiguousarray(arr))
         results['crop_offset'] = start
         return results
 

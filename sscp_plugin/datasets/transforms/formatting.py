@@ -77,7 +77,8 @@ class PackSSCInputs(BaseTransform):
         (torch.uint8, '00/000000')
     """
 
-    def __init__(self, keys: Sequence[str] = ('prior',),
+    def __init__(self,
+                 keys: Sequence[str] = ('prior', ),
                  meta_keys: Sequence[str] = DEFAULT_META_KEYS) -> None:
         self.keys = tuple(keys)
         self.meta_keys = tuple(meta_keys)
@@ -91,9 +92,10 @@ class PackSSCInputs(BaseTransform):
             value = results[key]
             if key == 'prior':
                 dt = getattr(value, 'dtype', None)
-                is_float = (value.is_floating_point()
-                            if isinstance(value, torch.Tensor)
-                            else np.asarray(value).dtype.kind == 'f')
+                is_float = (
+                    value.is_floating_point() if isinstance(
+                        value, torch.Tensor) else np.asarray(value).dtype.kind
+                    == 'f')
                 if is_float or value.ndim != 3:
                     raise ValueError(
                         f"PackSSCInputs: 'prior' is {dt} with shape "

@@ -69,7 +69,9 @@ class LoadLidarScan(BaseTransform):
     NONFINITE = ('warn', 'raise', 'keep')
     EMPTY = ('raise', 'warn')
 
-    def __init__(self, use_dim: int = 4, nonfinite: str = 'warn',
+    def __init__(self,
+                 use_dim: int = 4,
+                 nonfinite: str = 'warn',
                  empty: str = 'raise',
                  backend_args: Optional[dict] = None) -> None:
         if not 3 <= use_dim <= 4:
@@ -104,9 +106,11 @@ class LoadLidarScan(BaseTransform):
                     "'keep') -- such points are skipped by the priors and "
                     'models')
             if num_bad < n:  # all bad: the empty-scan rule below decides
-                print_log(f'{name}: {what}; they are kept (point labels stay '
-                          'aligned) and skipped by the priors and models',
-                          logger='current', level=logging.WARNING)
+                print_log(
+                    f'{name}: {what}; they are kept (point labels stay '
+                    'aligned) and skipped by the priors and models',
+                    logger='current',
+                    level=logging.WARNING)
         if n == num_bad:
             what = (f'{path}: the scan holds no points (0 bytes)' if n == 0
                     else f'{path}: the scan holds no finite point (all {n} '
@@ -116,10 +120,12 @@ class LoadLidarScan(BaseTransform):
                     f'{what}: an interrupted download or copy? Re-create the '
                     "file, or set LoadLidarScan(empty='warn') to accept "
                     'empty scans (their priors are all UNKNOWN)')
-            print_log(f'{name}: {what}; frame '
-                      f'{results.get("token", results.get("sample_idx", "?"))}'
-                      ' gets all-UNKNOWN priors', logger='current',
-                      level=logging.WARNING)
+            print_log(
+                f'{name}: {what}; frame '
+                f'{results.get("token", results.get("sample_idx", "?"))}'
+                ' gets all-UNKNOWN priors',
+                logger='current',
+                level=logging.WARNING)
         results['points'] = points
         return results
 
@@ -155,7 +161,9 @@ class LoadSSCTarget(BaseTransform):
         backend_args: mmengine file backend arguments.
     """
 
-    def __init__(self, with_invalid: bool = True, allow_missing: bool = False,
+    def __init__(self,
+                 with_invalid: bool = True,
+                 allow_missing: bool = False,
                  backend_args: Optional[dict] = None) -> None:
         self.with_invalid = with_invalid
         self.allow_missing = allow_missing
@@ -201,6 +209,7 @@ class LoadVoxelOccupancy(BaseTransform):
 
     def transform(self, results: dict) -> dict:
         path = _require(results, 'voxel_bin_path', type(self).__name__)
-        results['voxel_occupancy'] = read_voxel_mask(
-            path, SEMANTIC_KITTI_GRID.dims, self.backend_args)
+        results['voxel_occupancy'] = read_voxel_mask(path,
+                                                     SEMANTIC_KITTI_GRID.dims,
+                                                     self.backend_args)
         return results

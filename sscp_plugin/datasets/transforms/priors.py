@@ -23,11 +23,11 @@ from typing import Dict, Optional, Sequence, Union
 import numpy as np
 import torch
 from mmcv.transforms import BaseTransform
-from numba import njit
 from mmengine.fileio import get as fileio_get
 from mmengine.logging import print_log
+from numba import njit
 
-from ...core.grid import SEMANTIC_KITTI_GRID, VoxelGrid
+from ...core.grid import VoxelGrid
 from ...core.label_map import SEMANTIC_KITTI
 from ...core.prior_states import num_prior_states
 from ...fileio import SSCDataError, read_point_labels
@@ -38,13 +38,15 @@ from ...ops.voxel_vote import build_prior, prior_to_onehot
 from ...registry import TRANSFORMS
 from ...utils.arrays import to_numpy
 
-__all__ = ['LoadPseudoLabels', 'RaycastVisibility', 'BuildPriorTensor',
-           'resolve_grid']
+__all__ = [
+    'LoadPseudoLabels', 'RaycastVisibility', 'BuildPriorTensor', 'resolve_grid'
+]
 
 GridLike = Optional[Union[VoxelGrid, Dict]]
 
 
-def resolve_grid(results: dict, grid: GridLike = None,
+def resolve_grid(results: dict,
+                 grid: GridLike = None,
                  z_offset: int = 0) -> VoxelGrid:
     """The grid a transform must use for ``results``.
 
@@ -86,8 +88,7 @@ def _scan_in_grid(xyz, lo, voxel_size, dims, z_offset, origin):
     n_valid = 0
     for i in range(xyz.shape[0]):
         px, py, pz = float(xyz[i, 0]), float(xyz[i, 1]), float(xyz[i, 2])
-        if not (math.isfinite(px) and math.isfinite(py)
-                and math.isfinite(pz)):
+        if not (math.isfinite(px) and math.isfinite(py) and math.isfinite(pz)):
             continue
         dx, dy, dz = px - origin[0], py - origin[1], pz - origin[2]
         if not dx * dx + dy * dy + dz * dz > 0:
@@ -113,28 +114,29 @@ def _in_grid_counts(points, grid: VoxelGrid, origin: Sequence[float]):
         xyz = points[:, :3].to(torch.float64)
         org = torch.as_tensor(origin, dtype=torch.float64, device=xyz.device)
         finite = torch.isfinite(xyz).all(dim=1)
-        valid = finite & (((xyz - org) ** 2).sum(dim=1) > 0)
-        lo = torch.as_tensor(grid.min_bound, dtype=torch.float64,
-                             device=xyz.device)
+        valid = finite & (((xyz - org)**2).sum(dim=1) > 0)
+        lo = torch.as_tensor(
+            grid.min_bound, dtype=torch.float64, device=xyz.device)
         rel = torch.floor((xyz - lo) / grid.voxel_size)
-        dims = torch.as_tensor(grid.dims, dtype=torch.float64,
-                               device=xyz.device)
+        dims = torch.as_tensor(
+            grid.dims, dtype=torch.float64, device=xyz.device)
         inside = valid & (rel >= 0).all(dim=1) & (rel < dims).all(dim=1)
         kz = rel[:, 2] + grid.z_offset
         inside &= (kz >= 0) & (kz < grid.dims[2])
         return bool(inside.any()), int(valid.sum())
     xyz = np.ascontiguousarray(to_numpy(points))  # (N, >=3), no copy
-    return _scan_in_grid(
-        xyz, np.asarray(grid.min_bound, np.float64), float(grid.voxel_size),
-        np.asarray(grid.dims, np.int64), int(grid.z_offset),
-        np.asarray(origin, np.float64))
+    return _scan_in_grid(xyz, np.asarray(grid.min_bound, np.float64),
+                         float(grid.voxel_size),
+                         np.asarray(grid.dims, np.int64), int(grid.z_offset),
+                         np.asarray(origin, np.float64))
 
 
 def _span(points) -> str:
     xyz = to_numpy(points)[:, :3].astype(np.float64)
     xyz = xyz[np.isfinite(xyz).all(axis=1)]
-    return ' '.join(f'{a} [{lo:.1f}, {hi:.1f}]' for a, lo, hi in
-                    zip('xyz', xyz.min(axis=0), xyz.max(axis=0)))
+    return ' '.join(
+        f'{a} [{lo:.1f}, {hi:.1f}]'
+        for a, lo, hi in zip('xyz', xyz.min(axis=0), xyz.max(axis=0)))
 
 
 def _check_in_grid(results: dict, points, grid: VoxelGrid,
@@ -166,8 +168,10 @@ def _check_in_grid(results: dict, points, grid: VoxelGrid,
     if policy == 'raise':
         raise SSCDataError(msg + f"; set {owner}(out_of_grid='warn') to "
                            'accept such frames')
-    print_log(msg + '; continuing (out_of_grid=\'warn\')', logger='current',
-              level=logging.WARNING)
+    print_log(
+        msg + '; continuing (out_of_grid=\'warn\')',
+        logger='current',
+        level=logging.WARNING)
 
 
 # --------------------------------------------------------------------------- #
@@ -229,8 +233,11 @@ class LoadPseudoLabels(BaseTransform):
     SOURCES = ('gt', 'label', 'npy', 'probs')
     LABEL_SPACES = ('train', 'train_no_unlabeled')
 
-    def __init__(self, source: str = 'label', label_space: str = 'train',
-                 missing: str = 'raise', npz_key: Optional[str] = None,
+    def __init__(self,
+                 source: str = 'label',
+                 label_space: str = 'train',
+                 missing: str = 'raise',
+                 npz_key: Optional[str] = None,
                  backend_args: Optional[dict] = None) -> None:
         if source not in self.SOURCES:
             raise ValueError(f'source must be one of {self.SOURCES}, got '
@@ -279,8 +286,8 @@ class LoadPseudoLabels(BaseTransform):
         except SSCDataError:
             raise
         except (ValueError, OSError, EOFError) as e:
-            raise SSCDataError(f'{path}: not a valid .npy/.npz file ({e})'
-                               ) from e
+            raise SSCDataError(
+                f'{path}: not a valid .npy/.npz file ({e})') from e
         raise SSCDataError(f'{path}: not a .npy or .npz file (unknown magic '
                            f'bytes {data[:6]!r})')
 
@@ -298,12 +305,16 @@ class LoadPseudoLabels(BaseTransform):
                 f'{type(self).__name__}(source={self.source!r}): {what}; '
                 f"{hint}, or set missing='unknown' to mark the frame's points "
                 'unlabelled (logged)')
-        print_log(f'{type(self).__name__}: {what}; marking all {n} points '
-                  'unlabelled', logger='current', level=30)
+        print_log(
+            f'{type(self).__name__}: {what}; marking all {n} points '
+            'unlabelled',
+            logger='current',
+            level=30)
         results['pts_semantic_mask'] = np.zeros(n, dtype=np.int64)
         if self.source == 'probs':
-            results['pts_semantic_prob'] = np.full(
-                (n, num_classes), 1.0 / num_classes, dtype=np.float32)
+            results['pts_semantic_prob'] = np.full((n, num_classes),
+                                                   1.0 / num_classes,
+                                                   dtype=np.float32)
         return results
 
     def transform(self, results: dict) -> dict:
@@ -315,8 +326,8 @@ class LoadPseudoLabels(BaseTransform):
         if path is None or ('://' not in str(path) and not osp.isfile(path)):
             return self._missing(results, path, n, num_classes)
         if self.source in ('gt', 'label'):
-            raw = read_point_labels(path, num_points=n,
-                                    backend_args=self.backend_args)
+            raw = read_point_labels(
+                path, num_points=n, backend_args=self.backend_args)
             try:
                 labels = label_map.raw_to_train(raw, source=path)
             except ValueError as e:
@@ -453,11 +464,16 @@ class RaycastVisibility(BaseTransform):
     MODES = ('ours', 'oracle')
     BACKENDS = ('auto', 'numba', 'torch')
 
-    def __init__(self, delta: float = 0.2, safety_margin: int = 5,
+    def __init__(self,
+                 delta: float = 0.2,
+                 safety_margin: int = 5,
                  origin: Sequence[float] = (0.0, 0.0, 0.0),
-                 mode: str = 'ours', oracle_ignore: str = 'unknown',
-                 z_offset: int = 0, grid: GridLike = None,
-                 backend: str = 'auto', parallel: bool = True,
+                 mode: str = 'ours',
+                 oracle_ignore: str = 'unknown',
+                 z_offset: int = 0,
+                 grid: GridLike = None,
+                 backend: str = 'auto',
+                 parallel: bool = True,
                  num_threads: Optional[int] = None,
                  out_of_grid: str = 'raise') -> None:
         self.delta, self.safety_margin, self.origin = check_raycast_args(
@@ -497,13 +513,17 @@ class RaycastVisibility(BaseTransform):
                     f"{_frame(results)} has no 'gt_ssc' (add LoadSSCTarget "
                     'before RaycastVisibility)')
             gt = results['gt_ssc']
-        kw = dict(grid=grid, delta=self.delta,
-                  safety_margin=self.safety_margin, origin=self.origin,
-                  gt_ssc=gt, oracle_ignore=self.oracle_ignore)
+        kw = dict(
+            grid=grid,
+            delta=self.delta,
+            safety_margin=self.safety_margin,
+            origin=self.origin,
+            gt_ssc=gt,
+            oracle_ignore=self.oracle_ignore)
         is_tensor = isinstance(points, torch.Tensor)
-        use_torch = self.backend == 'torch' or (
-            self.backend == 'auto' and is_tensor
-            and points.device.type != 'cpu')
+        use_torch = self.backend == 'torch' or (self.backend == 'auto'
+                                                and is_tensor and
+                                                points.device.type != 'cpu')
         try:
             if use_torch:
                 pts = points if is_tensor else torch.from_numpy(
@@ -513,8 +533,8 @@ class RaycastVisibility(BaseTransform):
                     vis = vis.numpy()
             else:
                 set_threads(self.num_threads)
-                vis = raycast_visibility(to_numpy(points),
-                                         parallel=self.parallel, **kw)
+                vis = raycast_visibility(
+                    to_numpy(points), parallel=self.parallel, **kw)
                 if is_tensor:
                     vis = torch.from_numpy(vis)
         except ValueError as e:
@@ -591,10 +611,13 @@ class BuildPriorTensor(BaseTransform):
         2
     """
 
-    def __init__(self, semantic: bool = True, visibility: bool = True,
+    def __init__(self,
+                 semantic: bool = True,
+                 visibility: bool = True,
                  encoding: str = 'index',
                  origin: Sequence[float] = (0.0, 0.0, 0.0),
-                 z_offset: int = 0, grid: GridLike = None,
+                 z_offset: int = 0,
+                 grid: GridLike = None,
                  out_of_grid: str = 'raise') -> None:
         if encoding not in ('index', 'onehot'):
             raise ValueError(f"encoding must be 'index' or 'onehot', got "
@@ -640,10 +663,14 @@ class BuildPriorTensor(BaseTransform):
             labels = to_numpy(results['pts_semantic_mask'])
         try:
             prior = build_prior(
-                grid, points, labels,
+                grid,
+                points,
+                labels,
                 visibility=None if vis is None else to_numpy(vis),
-                semantic=self.semantic, num_classes=num_classes,
-                origin=self.origin, use_empty=self.visibility)
+                semantic=self.semantic,
+                num_classes=num_classes,
+                origin=self.origin,
+                use_empty=self.visibility)
         except ValueError as e:
             raise ValueError(f'{name}: frame {_frame(results)}: {e}') from e
         num_states = num_prior_states(self.semantic, self.visibility,

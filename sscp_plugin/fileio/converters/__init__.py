@@ -63,8 +63,9 @@ from .mmdet3d import convert_mmdet3d
 from .openpcseg import convert_openpcseg
 from .pointcept import convert_pointcept
 
-__all__ = ['ID_SPACES', 'DEFAULT_ID_SPACE', 'to_raw_ids',
-           'parse_sequence_frame', 'prediction_label_path',
-           'scan_point_count', 'id_space_agreement', 'ConversionReport',
-           'convert_pointcept', 'convert_openpcseg', 'convert_mmdet3d',
-           'read_frame_list']
+__all__ = [
+    'ID_SPACES', 'DEFAULT_ID_SPACE', 'to_raw_ids', 'parse_sequence_frame',
+    'prediction_label_path', 'scan_point_count', 'id_space_agreement',
+    'ConversionReport', 'convert_pointcept', 'convert_openpcseg',
+    'convert_mmdet3d', 'read_frame_list'
+]

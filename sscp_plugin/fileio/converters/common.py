@@ -18,17 +18,18 @@ from .. import layout
 from ..semantickitti import (SSCDataError, read_point_labels, scan_num_points,
                              write_point_labels)
 
-__all__ = ['ID_SPACES', 'DEFAULT_ID_SPACE', 'to_raw_ids', 'scan_point_count',
-           'id_space_agreement', 'read_frame_list', 'ConversionReport',
-           'Item', 'run_conversion', 'list_sources', 'npy_loader',
-           'scan_frames']
+__all__ = [
+    'ID_SPACES', 'DEFAULT_ID_SPACE', 'to_raw_ids', 'scan_point_count',
+    'id_space_agreement', 'read_frame_list', 'ConversionReport', 'Item',
+    'run_conversion', 'list_sources', 'npy_loader', 'scan_frames'
+]
 
 #: Supported id spaces and what they mean.
 ID_SPACES: Dict[str, str] = {
     'learning_map': '0 = unlabeled, 1..C-1 = classes (semantic-kitti.yaml '
-                    'train ids)',
+    'train ids)',
     'zero_based': '0..C-2 = classes 1..C-1 (car = 0); -1 and C-1 = '
-                  'unlabeled',
+    'unlabeled',
     'raw': 'raw SemanticKITTI ids (lower 16 bits)',
 }
 
@@ -42,7 +43,8 @@ DEFAULT_ID_SPACE: Dict[str, str] = {
 
 # --------------------------------------------------------------------------- #
 # ids and frame lists
-def to_raw_ids(values: np.ndarray, id_space: str,
+def to_raw_ids(values: np.ndarray,
+               id_space: str,
                label_map: Optional[LabelMap] = None,
                source: Optional[str] = None) -> np.ndarray:
     """Per-point class ids of ``id_space`` -> raw SemanticKITTI ids.
@@ -127,9 +129,10 @@ def scan_point_count(data_root: str, sequence: str, frame: str) -> int:
     return scan_num_points(path)
 
 
-def id_space_agreement(values: np.ndarray, gt_raw: np.ndarray,
-                       label_map: Optional[LabelMap] = None
-                       ) -> Dict[str, float]:
+def id_space_agreement(
+        values: np.ndarray,
+        gt_raw: np.ndarray,
+        label_map: Optional[LabelMap] = None) -> Dict[str, float]:
     """Fraction of scored GT points each id space would label correctly.
 
     Spaces under which ``values`` are invalid are left out. Used to catch an
@@ -162,8 +165,9 @@ def id_space_agreement(values: np.ndarray, gt_raw: np.ndarray,
         if raw.size != gt.size:
             continue
         pred = label_map.raw_to_train(raw)
-        out[space] = (float((pred[scored] == gt[scored]).mean())
-                      if scored.any() else 0.0)
+        out[space] = (
+            float(
+                (pred[scored] == gt[scored]).mean()) if scored.any() else 0.0)
     return out
 
 
@@ -188,13 +192,14 @@ def read_frame_list(path: str) -> List[Tuple[str, str]]:
     return frames
 
 
-def scan_frames(data_root: str, sequences: Sequence[Union[str, int]]
-                ) -> List[Tuple[str, str]]:
+def scan_frames(data_root: str,
+                sequences: Sequence[Union[str, int]]) -> List[Tuple[str, str]]:
     """Scans of ``sequences`` sorted by sequence, then frame."""
     frames = []
     for seq in sorted(layout.sequence_id(s) for s in sequences):
-        frames.extend((seq, f) for f in layout.list_sequence_frames(
-            data_root, seq, 'velodyne'))
+        frames.extend(
+            (seq, f)
+            for f in layout.list_sequence_frames(data_root, seq, 'velodyne'))
     return frames
 
 
@@ -204,7 +209,7 @@ def scan_frames(data_root: str, sequences: Sequence[Union[str, int]]
 class Item:
     """One frame to convert: where it comes from and how to load it."""
 
-    source: str                       # file (and entry) the labels come from
+    source: str  # file (and entry) the labels come from
     sequence: str
     frame: str
     load: Callable[[], np.ndarray]
@@ -244,16 +249,17 @@ class ConversionReport:
     def summary(self) -> str:
         """One-paragraph human-readable summary."""
         seqs = ', '.join(f'{s}: {n}' for s, n in self.per_sequence().items())
-        lines = [f'{self.fmt}: wrote {len(self.written)} prediction files '
-                 f'under {layout.sequences_root(self.out_root)} ({seqs}); '
-                 f'ids read as {self.id_space!r} ({ID_SPACES[self.id_space]})'
-                 ]
+        lines = [
+            f'{self.fmt}: wrote {len(self.written)} prediction files '
+            f'under {layout.sequences_root(self.out_root)} ({seqs}); '
+            f'ids read as {self.id_space!r} ({ID_SPACES[self.id_space]})'
+        ]
         if self.replaced:
             lines.append(f'{self.replaced} existing files were replaced')
         if self.id_check:
-            lines.append('id-space check vs GT labels (point agreement): '
-                         + ', '.join(f'{k} {v:.1%}'
-                                     for k, v in self.id_check.items()))
+            lines.append('id-space check vs GT labels (point agreement): ' +
+                         ', '.join(f'{k} {v:.1%}'
+                                   for k, v in self.id_check.items()))
         if not self.lengths_checked:
             lines.append('lengths were not checked against the scans (give '
                          '--data-root to check them)')
@@ -316,8 +322,8 @@ def run_conversion(items: List[Item], fmt: str, out_root: str,
         raise SSCDataError(f'{fmt}: nothing to convert')
     _check_duplicates(items)
     items = sorted(items, key=lambda it: (it.sequence, it.frame))
-    report = ConversionReport(fmt, id_space, out_root,
-                              lengths_checked=data_root is not None)
+    report = ConversionReport(
+        fmt, id_space, out_root, lengths_checked=data_root is not None)
     bar = None
     if progress:
         from mmengine.utils import ProgressBar
@@ -334,8 +340,7 @@ def run_conversion(items: List[Item], fmt: str, out_root: str,
                     'points; predictions must cover every point of the scan '
                     'in file order (wrong frame mapping, or a subsampled '
                     'cloud?)')
-            gt_path = layout.point_label_path(data_root, it.sequence,
-                                              it.frame)
+            gt_path = layout.point_label_path(data_root, it.sequence, it.frame)
             if check_ids and report.id_check is None and osp.isfile(gt_path):
                 report.id_check = _check_id_space(values, gt_path, id_space,
                                                   label_map, it.source)
@@ -354,11 +359,13 @@ def run_conversion(items: List[Item], fmt: str, out_root: str,
 
 def npy_loader(path: str) -> Callable[[], np.ndarray]:
     """A loader of one ``.npy`` file (read when the frame is written)."""
+
     def load() -> np.ndarray:
         try:
             return np.load(path, allow_pickle=False)
         except (OSError, ValueError) as e:
             raise SSCDataError(f'{path}: cannot read as .npy ({e})') from e
+
     return load
 
 
@@ -368,8 +375,9 @@ def list_sources(src: str, pattern: str, what: str) -> List[str]:
         return [src]
     if not osp.isdir(src):
         raise SSCDataError(f'{src}: no such file or directory')
-    files = sorted(f for f in glob.glob(osp.join(src, pattern))
-                   if not osp.basename(f).startswith('.'))
+    files = sorted(
+        f for f in glob.glob(osp.join(src, pattern))
+        if not osp.basename(f).startswith('.'))
     if not files:
         raise SSCDataError(f'{src}: no {pattern} files ({what})')
     return files

@@ -83,7 +83,8 @@ def _single_json_mask(path: str, key: Tuple[str, str],
     return _as_label_array(entries[0]['pts_semantic_mask'], path)
 
 
-def convert_mmdet3d(src: str, out_root: str,
+def convert_mmdet3d(src: str,
+                    out_root: str,
                     data_root: Optional[str] = None,
                     sequence: Optional[Union[str, int]] = None,
                     id_space: str = DEFAULT_ID_SPACE['mmdet3d'],
@@ -139,20 +140,28 @@ def convert_mmdet3d(src: str, out_root: str,
         except SSCDataError as err:
             name_error = err
         else:
-            items.append(Item(f, seq, frame,
-                              lambda f=f, key=(seq, frame):
-                              _single_json_mask(f, key, sequence)))
+            items.append(
+                Item(
+                    f,
+                    seq,
+                    frame,
+                    lambda f=f, key=(seq, frame): _single_json_mask(
+                        f, key, sequence)))
             continue
         entries = _json_entries(f)
         if len(entries) == 1 and _lidar_path(entries[0]) is None:
             raise name_error
         if len(entries) == 1:
-            seq, frame = parse_sequence_frame(_lidar_path(entries[0]),
-                                              sequence)
+            seq, frame = parse_sequence_frame(
+                _lidar_path(entries[0]), sequence)
             del entries  # re-read when writing, to bound memory
-            items.append(Item(f, seq, frame,
-                              lambda f=f, key=(seq, frame):
-                              _single_json_mask(f, key, sequence)))
+            items.append(
+                Item(
+                    f,
+                    seq,
+                    frame,
+                    lambda f=f, key=(seq, frame): _single_json_mask(
+                        f, key, sequence)))
             continue
         for i, e in enumerate(entries):
             lidar = _lidar_path(e)
@@ -169,6 +178,5 @@ def convert_mmdet3d(src: str, out_root: str,
                 raise SSCDataError(f'{f}: entry {i}: {err}') from err
             mask = _as_label_array(e['pts_semantic_mask'], f'{f}[{i}]')
             items.append(Item(f'{f}[{i}]', seq, frame, lambda m=mask: m))
-    return run_conversion(items, 'mmdet3d', out_root, data_root,
-                          id_space, label_map or SEMANTIC_KITTI, check_ids,
-                          progress)
+    return run_conversion(items, 'mmdet3d', out_root, data_root, id_space,
+                          label_map or SEMANTIC_KITTI, check_ids, progress)

@@ -9,8 +9,7 @@ from ...core.label_map import SEMANTIC_KITTI, LabelMap
 from ..layout import parse_sequence_frame
 from ..semantickitti import SSCDataError
 from .common import (DEFAULT_ID_SPACE, ConversionReport, Item, list_sources,
-                     npy_loader, read_frame_list, run_conversion,
-                     scan_frames)
+                     npy_loader, read_frame_list, run_conversion, scan_frames)
 
 __all__ = ['convert_openpcseg']
 
@@ -18,12 +17,13 @@ __all__ = ['convert_openpcseg']
 _INDEX_STEM = re.compile(r'^\d{10}$')
 
 
-def convert_openpcseg(src: str, out_root: str,
+def convert_openpcseg(src: str,
+                      out_root: str,
                       data_root: Optional[str] = None,
                       sequences: Optional[Sequence[Union[str, int]]] = None,
-                      frame_list: Optional[Union[str, Sequence[Tuple[str,
-                                                                     str]]]]
-                      = None,
+                      frame_list: Optional[Union[str,
+                                                 Sequence[Tuple[str,
+                                                                str]]]] = None,
                       sequence: Optional[Union[str, int]] = None,
                       id_space: str = DEFAULT_ID_SPACE['openpcseg'],
                       label_map: Optional[LabelMap] = None,
@@ -68,8 +68,9 @@ def convert_openpcseg(src: str, out_root: str,
     """
     files = list_sources(src, '*.npy', 'OpenPCSeg infer.py writes '
                          '<10-digit index>.npy')
-    indexed = [f for f in files
-               if _INDEX_STEM.match(osp.basename(f)[:-len('.npy')])]
+    indexed = [
+        f for f in files if _INDEX_STEM.match(osp.basename(f)[:-len('.npy')])
+    ]
     named = [f for f in files if f not in indexed]
     if indexed and named:
         raise SSCDataError(
@@ -79,11 +80,12 @@ def convert_openpcseg(src: str, out_root: str,
     items = []
     if indexed:
         if frame_list is not None:
-            order = (read_frame_list(frame_list)
-                     if isinstance(frame_list, str) else
-                     [parse_sequence_frame(f'{s}_{f}') for s, f in frame_list])
-            origin = (frame_list if isinstance(frame_list, str)
-                      else 'the frame list')
+            order = (
+                read_frame_list(frame_list) if isinstance(frame_list, str) else
+                [parse_sequence_frame(f'{s}_{f}') for s, f in frame_list])
+            origin = (
+                frame_list
+                if isinstance(frame_list, str) else 'the frame list')
         elif data_root is not None and sequences:
             order = scan_frames(data_root, sequences)
             origin = (f'the sorted scans of sequences {list(sequences)} '
@@ -105,13 +107,14 @@ def convert_openpcseg(src: str, out_root: str,
             seq, frame = order[idx]
             items.append(Item(f, seq, frame, npy_loader(f)))
         if len(indexed) != len(order):
-            print_log(f'{src}: {len(indexed)} index files for {len(order)} '
-                      f'frames in {origin}; only those present are converted',
-                      logger='current', level=30)
+            print_log(
+                f'{src}: {len(indexed)} index files for {len(order)} '
+                f'frames in {origin}; only those present are converted',
+                logger='current',
+                level=30)
     else:
         for f in named:
             seq, frame = parse_sequence_frame(osp.basename(f), sequence)
             items.append(Item(f, seq, frame, npy_loader(f)))
-    return run_conversion(items, 'openpcseg', out_root, data_root,
-                          id_space, label_map or SEMANTIC_KITTI, check_ids,
-                          progress)
+    return run_conversion(items, 'openpcseg', out_root, data_root, id_space,
+                          label_map or SEMANTIC_KITTI, check_ids, progress)

@@ -10,7 +10,8 @@ from .common import (DEFAULT_ID_SPACE, ConversionReport, Item, list_sources,
 __all__ = ['convert_pointcept']
 
 
-def convert_pointcept(src: str, out_root: str,
+def convert_pointcept(src: str,
+                      out_root: str,
                       data_root: Optional[str] = None,
                       id_space: str = DEFAULT_ID_SPACE['pointcept'],
                       label_map: Optional[LabelMap] = None,
@@ -50,6 +51,5 @@ def convert_pointcept(src: str, out_root: str,
     for f in files:
         seq, frame = parse_sequence_frame(osp.basename(f))
         items.append(Item(f, seq, frame, npy_loader(f)))
-    return run_conversion(items, 'pointcept', out_root, data_root,
-                          id_space, label_map or SEMANTIC_KITTI, check_ids,
-                          progress)
+    return run_conversion(items, 'pointcept', out_root, data_root, id_space,
+                          label_map or SEMANTIC_KITTI, check_ids, progress)

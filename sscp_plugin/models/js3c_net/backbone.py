@@ -93,16 +93,20 @@ from ...utils.spconv_compat import apply_spconv_cpu_fix, make_sparse_tensor
 from ..layers import batch_norm_rows
 from ..utils import points_to_voxel_coords
 
-__all__ = ['JS3CNetBackbone', 'JS3CSegmentationNet', 'SparseUNet',
-           'SSCNetDecoder', 'PointVoxelInteraction', 'PixelShuffle3d',
-           'knn_indices', 'pool_points_to_voxels', 'pseudo_label_onehot',
-           'js3cnet_parameter_breakdown']
+__all__ = [
+    'JS3CNetBackbone', 'JS3CSegmentationNet', 'SparseUNet', 'SSCNetDecoder',
+    'PointVoxelInteraction', 'PixelShuffle3d', 'knn_indices',
+    'pool_points_to_voxels', 'pseudo_label_onehot',
+    'js3cnet_parameter_breakdown'
+]
 
 
 # --------------------------------------------------------------------------
 # torch-op helpers
 # --------------------------------------------------------------------------
-def knn_indices(query: torch.Tensor, support: torch.Tensor, k: int,
+def knn_indices(query: torch.Tensor,
+                support: torch.Tensor,
+                k: int,
                 chunk_elems: int = 1 << 24) -> torch.Tensor:
     """Indices of the ``k`` nearest support points of every query point.
 
@@ -138,9 +142,10 @@ def knn_indices(query: torch.Tensor, support: torch.Tensor, k: int,
     return torch.cat(out)
 
 
-def pool_points_to_voxels(feats: torch.Tensor, keys: torch.Tensor,
-                          max_points: int = 5
-                          ) -> Tuple[torch.Tensor, torch.Tensor]:
+def pool_points_to_voxels(
+        feats: torch.Tensor,
+        keys: torch.Tensor,
+        max_points: int = 5) -> Tuple[torch.Tensor, torch.Tensor]:
     """Mean of the first ``max_points`` rows of every key (scan order).
 
     Args:
@@ -166,13 +171,14 @@ def pool_points_to_voxels(feats: torch.Tensor, keys: torch.Tensor,
     sk = keys[order]
     uniq, counts = torch.unique_consecutive(sk, return_counts=True)
     first = torch.cumsum(counts, 0) - counts
-    rank = torch.arange(n, device=keys.device) - torch.repeat_interleave(
-        first, counts)
+    rank = torch.arange(
+        n, device=keys.device) - torch.repeat_interleave(first, counts)
     group = torch.repeat_interleave(
         torch.arange(uniq.shape[0], device=keys.device), counts)
     sel = rank < max_points
-    summed = feats.new_zeros(uniq.shape[0], feats.shape[1]).index_add(
-        0, group[sel], feats[order[sel]])
+    summed = feats.new_zeros(uniq.shape[0],
+                             feats.shape[1]).index_add(0, group[sel],
+                                                       feats[order[sel]])
     num = torch.clamp(counts, max=max_points).to(feats.dtype)
     return uniq, summed / num[:, None]
 
@@ -228,12 +234,12 @@ class PixelShuffle3d(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         b, c, d, h, w = x.shape
         r = self.r
-        if c % r ** 3:
+        if c % r**3:
             raise ValueError(f'PixelShuffle3d: {c} channels is not divisible '
                              f'by {r ** 3}')
-        x = x.reshape(b, c // r ** 3, r, r, r, d, h, w)
+        x = x.reshape(b, c // r**3, r, r, r, d, h, w)
         x = x.permute(0, 1, 5, 2, 6, 3, 7, 4)
-        return x.reshape(b, c // r ** 3, d * r, h * r, w * r)
+        return x.reshape(b, c // r**3, d * r, h * r, w * r)
 
 
 # --------------------------------------------------------------------------
@@ -258,16 +264,16 @@ class _SparseBlock(nn.Module):
         import spconv.pytorch as spconv
         self.residual = residual
         self.bnrelu1 = _BNReLU(cin)
-        self.conv1 = spconv.SubMConv3d(cin, cout, 3, padding=1, bias=False,
-                                       indice_key=key)
+        self.conv1 = spconv.SubMConv3d(
+            cin, cout, 3, padding=1, bias=False, indice_key=key)
         if residual:
             self.bnrelu2 = _BNReLU(cout)
-            self.conv2 = spconv.SubMConv3d(cout, cout, 3, padding=1,
-                                           bias=False, indice_key=key)
+            self.conv2 = spconv.SubMConv3d(
+                cout, cout, 3, padding=1, bias=False, indice_key=key)
             # "network in network" 1x1 shortcut as a Linear on the features
             # (spconv's own 1x1 conv reads its weight as view(in, out))
-            self.shortcut = None if cin == cout else nn.Linear(cin, cout,
-                                                               bias=False)
+            self.shortcut = None if cin == cout else nn.Linear(
+                cin, cout, bias=False)
 
     def forward(self, x):
         y = self.conv1(self.bnrelu1(x))
@@ -300,7 +306,9 @@ class SparseUNet(nn.Module):
         2688192
     """
 
-    def __init__(self, planes: Sequence[int], reps: int = 1,
+    def __init__(self,
+                 planes: Sequence[int],
+                 reps: int = 1,
                  residual_blocks: bool = False) -> None:
         super().__init__()
         import spconv.pytorch as spconv
@@ -313,23 +321,31 @@ class SparseUNet(nn.Module):
         self.post = nn.ModuleList()
         for lvl, a in enumerate(self.planes):
             key = f'subm{lvl}'
-            self.pre.append(nn.Sequential(*[
-                _SparseBlock(a, a, key, residual_blocks)
-                for _ in range(reps)]))
+            self.pre.append(
+                nn.Sequential(*[
+                    _SparseBlock(a, a, key, residual_blocks)
+                    for _ in range(reps)
+                ]))
             if lvl == n - 1:
                 break
             b = self.planes[lvl + 1]
-            self.down.append(nn.Sequential(
-                _BNReLU(a),
-                spconv.SparseConv3d(a, b, 2, stride=2, bias=False,
-                                    indice_key=f'down{lvl}')))
-            self.up.append(nn.Sequential(
-                _BNReLU(b),
-                spconv.SparseInverseConv3d(b, a, 2, bias=False,
-                                           indice_key=f'down{lvl}')))
-            self.post.append(nn.Sequential(*[
-                _SparseBlock(2 * a if i == 0 else a, a, key, residual_blocks)
-                for i in range(reps)]))
+            self.down.append(
+                nn.Sequential(
+                    _BNReLU(a),
+                    spconv.SparseConv3d(
+                        a, b, 2, stride=2, bias=False,
+                        indice_key=f'down{lvl}')))
+            self.up.append(
+                nn.Sequential(
+                    _BNReLU(b),
+                    spconv.SparseInverseConv3d(
+                        b, a, 2, bias=False, indice_key=f'down{lvl}')))
+            self.post.append(
+                nn.Sequential(*[
+                    _SparseBlock(2 *
+                                 a if i == 0 else a, a, key, residual_blocks)
+                    for i in range(reps)
+                ]))
 
     @property
     def num_levels(self) -> int:
@@ -342,8 +358,8 @@ class SparseUNet(nn.Module):
             return x
         y = self.up[lvl](self._level(self.down[lvl](x), lvl + 1))
         # the inverse conv restores exactly x's sites in x's order
-        return self.post[lvl](x.replace_feature(
-            torch.cat([x.features, y.features], dim=1)))
+        return self.post[lvl](
+            x.replace_feature(torch.cat([x.features, y.features], dim=1)))
 
     def forward(self, x):
         """SparseConvTensor (planes[0] channels) → same sites, planes[0]."""
@@ -368,8 +384,12 @@ class JS3CSegmentationNet(nn.Module):
         tuple: ``(logits (N, num_classes), feat (N, m))``.
     """
 
-    def __init__(self, in_channels: int = 1, num_classes: int = 19,
-                 m: int = 16, num_levels: int = 7, reps: int = 1,
+    def __init__(self,
+                 in_channels: int = 1,
+                 num_classes: int = 19,
+                 m: int = 16,
+                 num_levels: int = 7,
+                 reps: int = 1,
                  residual_blocks: bool = False,
                  shape_embedding: bool = True) -> None:
         super().__init__()
@@ -377,10 +397,10 @@ class JS3CSegmentationNet(nn.Module):
         apply_spconv_cpu_fix()
         self.in_channels = int(in_channels)
         self.m = int(m)
-        self.input_conv = spconv.SubMConv3d(in_channels, m, 3, padding=1,
-                                            bias=False, indice_key='subm0')
-        self.unet = SparseUNet([m * (i + 1) for i in range(num_levels)],
-                               reps, residual_blocks)
+        self.input_conv = spconv.SubMConv3d(
+            in_channels, m, 3, padding=1, bias=False, indice_key='subm0')
+        self.unet = SparseUNet([m * (i + 1) for i in range(num_levels)], reps,
+                               residual_blocks)
         self.out_bn = nn.BatchNorm1d(m)
         self.shape_embedding = None
         if shape_embedding:
@@ -392,7 +412,7 @@ class JS3CSegmentationNet(nn.Module):
     @property
     def stride(self) -> int:
         """Spatial divisor the sparse volume must respect (2^(levels-1))."""
-        return 2 ** (self.unet.num_levels - 1)
+        return 2**(self.unet.num_levels - 1)
 
     def forward(self, feats: torch.Tensor, coords: torch.Tensor,
                 batch_size: int) -> Tuple[torch.Tensor, torch.Tensor]:
@@ -417,11 +437,16 @@ class JS3CSegmentationNet(nn.Module):
         vfeat = feats.new_zeros(vox.shape[0], feats.shape[1]).index_add(
             0, inv, feats) / counts[:, None]
         extent = vox[:, 1:].amax(dim=0) + 1
-        shape = [int(math.ceil(int(e) / self.stride) * self.stride)
-                 for e in extent]
-        x = make_sparse_tensor(vfeat, vox, shape, batch_size,
-                               name='JS3C-Net segmentation voxels',
-                               check_bounds=False)
+        shape = [
+            int(math.ceil(int(e) / self.stride) * self.stride) for e in extent
+        ]
+        x = make_sparse_tensor(
+            vfeat,
+            vox,
+            shape,
+            batch_size,
+            name='JS3C-Net segmentation voxels',
+            check_bounds=False)
         x = self.unet(self.input_conv(x))
         pfeat = F.relu(batch_norm_rows(self.out_bn, x.features))[inv]
         if self.shape_embedding is not None:
@@ -433,12 +458,14 @@ class JS3CSegmentationNet(nn.Module):
 # --------------------------------------------------------------------------
 # completion branch
 # --------------------------------------------------------------------------
-def _cbr(cin: int, cout: int, k: int = 3, stride: int = 1,
+def _cbr(cin: int,
+         cout: int,
+         k: int = 3,
+         stride: int = 1,
          dilation: int = 1) -> nn.Sequential:
     pad = dilation * (k // 2)
     return nn.Sequential(
-        nn.Conv3d(cin, cout, k, stride=stride, padding=pad,
-                  dilation=dilation),
+        nn.Conv3d(cin, cout, k, stride=stride, padding=pad, dilation=dilation),
         nn.BatchNorm3d(cout), nn.ReLU(inplace=True))
 
 
@@ -456,7 +483,9 @@ class SSCNetDecoder(nn.Module):
         torch.Size([1, 20, 4, 4, 2])
     """
 
-    def __init__(self, in_channels: int, m: int = 32,
+    def __init__(self,
+                 in_channels: int,
+                 m: int = 32,
                  num_classes: int = 20) -> None:
         super().__init__()
         self.stem = _cbr(in_channels, 16, k=7, stride=2)
@@ -465,11 +494,11 @@ class SSCNetDecoder(nn.Module):
         self.res2_main = nn.Sequential(_cbr(m, m), _cbr(m, m))
         self.res2_skip = _cbr(m, m)
         self.blocks = nn.ModuleList(
-            nn.ModuleList([_cbr(m, m, dilation=d), _cbr(m, m, dilation=d)])
-            for d in (1, 2, 2))
+            nn.ModuleList([_cbr(m, m, dilation=d),
+                           _cbr(m, m, dilation=d)]) for d in (1, 2, 2))
         hidden = (3 * m) * 2 // 3
-        self.pred = nn.Sequential(_cbr(3 * m, hidden, k=1),
-                                  nn.Conv3d(hidden, num_classes, 1))
+        self.pred = nn.Sequential(
+            _cbr(3 * m, hidden, k=1), nn.Conv3d(hidden, num_classes, 1))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """(B, in, X, Y, Z) → (B, num_classes, X/2, Y/2, Z/2)."""
@@ -494,8 +523,11 @@ class PointVoxelInteraction(nn.Module):
         chunk_elems: Memory bound of one kNN distance block.
     """
 
-    def __init__(self, feat_channels: int = 16, num_classes: int = 20,
-                 k: int = 8, chunk_elems: int = 1 << 24) -> None:
+    def __init__(self,
+                 feat_channels: int = 16,
+                 num_classes: int = 20,
+                 k: int = 8,
+                 chunk_elems: int = 1 << 24) -> None:
         super().__init__()
         self.k = int(k)
         self.chunk_elems = int(chunk_elems)
@@ -506,9 +538,10 @@ class PointVoxelInteraction(nn.Module):
             nn.Linear(feat_channels + num_classes, num_classes, bias=False),
             nn.BatchNorm1d(num_classes), nn.LeakyReLU(0.2))
 
-    def forward(self, logits: torch.Tensor, query_xyz: torch.Tensor,
-                support: Sequence[Tuple[torch.Tensor, torch.Tensor]]
-                ) -> torch.Tensor:
+    def forward(
+            self, logits: torch.Tensor, query_xyz: torch.Tensor,
+            support: Sequence[Tuple[torch.Tensor,
+                                    torch.Tensor]]) -> torch.Tensor:
         """Fuse point-voxel features into the half-resolution logits.
 
         Args:
@@ -532,11 +565,13 @@ class PointVoxelInteraction(nn.Module):
             else:
                 k = min(self.k, n_s)
                 idx = knn_indices(query_xyz, s_xyz, k, self.chunk_elems)
-                nbr = s_xyz[idx]                              # M k 3
+                nbr = s_xyz[idx]  # M k 3
                 centre = query_xyz[:, None, :].expand_as(nbr)
                 offset = nbr - centre
-                rel = torch.cat([offset, centre, nbr,
-                                 offset.norm(dim=-1, keepdim=True)], dim=-1)
+                rel = torch.cat(
+                    [offset, centre, nbr,
+                     offset.norm(dim=-1, keepdim=True)],
+                    dim=-1)
                 w = self.relation(rel.reshape(-1, 10)).reshape(
                     idx.shape[0], k, -1)
                 upd = (w * s_feat[idx]).mean(dim=1)
@@ -583,13 +618,21 @@ class JS3CNetBackbone(nn.Module):
         36
     """
 
-    def __init__(self, grid: VoxelGrid = SEMANTIC_KITTI_GRID,
+    def __init__(self,
+                 grid: VoxelGrid = SEMANTIC_KITTI_GRID,
                  pseudo_label_channels: int = 0,
-                 use_visibility: bool = False, num_seg_classes: int = 19,
-                 num_classes: int = 20, m_seg: int = 16,
-                 m_completion: int = 32, num_levels: int = 7, reps: int = 1,
-                 residual_blocks: bool = False, seg_scale: float = 10.0,
-                 fuse_k: int = 5, knn_k: int = 8, interaction: bool = True,
+                 use_visibility: bool = False,
+                 num_seg_classes: int = 19,
+                 num_classes: int = 20,
+                 m_seg: int = 16,
+                 m_completion: int = 32,
+                 num_levels: int = 7,
+                 reps: int = 1,
+                 residual_blocks: bool = False,
+                 seg_scale: float = 10.0,
+                 fuse_k: int = 5,
+                 knn_k: int = 8,
+                 interaction: bool = True,
                  seg_augment: bool = True,
                  knn_chunk_elems: int = 1 << 24) -> None:
         super().__init__()
@@ -611,8 +654,13 @@ class JS3CNetBackbone(nn.Module):
         self.fuse_k = int(fuse_k)
         self.seg_augment = bool(seg_augment)
         self.seg_net = JS3CSegmentationNet(
-            1 + self.pseudo_label_channels, num_seg_classes, m_seg,
-            num_levels, reps, residual_blocks, shape_embedding=interaction)
+            1 + self.pseudo_label_channels,
+            num_seg_classes,
+            m_seg,
+            num_levels,
+            reps,
+            residual_blocks,
+            shape_embedding=interaction)
         self.voxel_channels = num_seg_classes + m_seg
         self.decoder = SSCNetDecoder(
             self.voxel_channels + int(self.use_visibility), m_completion,
@@ -655,7 +703,7 @@ class JS3CNetBackbone(nn.Module):
                     f'{self.pseudo_label_channels}, so pseudo_labels must be '
                     f'a list of {len(points)} (N,) label tensors')
             for i, (p, lab) in enumerate(zip(points, pseudo_labels)):
-                if lab.shape != (p.shape[0],):
+                if lab.shape != (p.shape[0], ):
                     raise ValueError(
                         f'JS3CNetBackbone: pseudo_labels[{i}] must have shape '
                         f'({p.shape[0]},) (one per point), got '
@@ -663,7 +711,7 @@ class JS3CNetBackbone(nn.Module):
         elif pseudo_labels is not None:
             raise ValueError('JS3CNetBackbone: pseudo_labels given but the '
                              'network was built with pseudo_label_channels=0')
-        expected = (len(points),) + tuple(self.grid.dims)  # z_offset-free
+        expected = (len(points), ) + tuple(self.grid.dims)  # z_offset-free
         if self.use_visibility:
             got = None if empty_mask is None else tuple(empty_mask.shape)
             if empty_mask is None or tuple(empty_mask.shape) != expected:
@@ -689,11 +737,13 @@ class JS3CNetBackbone(nn.Module):
         q = torch.floor(xyz * self.seg_scale).long()
         return q - q.amin(dim=0) if q.shape[0] else q
 
-    def forward(self, points: Sequence[torch.Tensor],
-                pseudo_labels: Optional[Sequence[torch.Tensor]] = None,
-                empty_mask: Optional[torch.Tensor] = None,
-                grid: Optional[VoxelGrid] = None
-                ) -> Dict[str, Union[torch.Tensor, List[torch.Tensor]]]:
+    def forward(
+        self,
+        points: Sequence[torch.Tensor],
+        pseudo_labels: Optional[Sequence[torch.Tensor]] = None,
+        empty_mask: Optional[torch.Tensor] = None,
+        grid: Optional[VoxelGrid] = None
+    ) -> Dict[str, Union[torch.Tensor, List[torch.Tensor]]]:
         """Run JS3C-Net.
 
         Args:
@@ -736,8 +786,9 @@ class JS3CNetBackbone(nn.Module):
             p = p[keep].float()
             f = [p[:, 3:4]]
             if self.pseudo_label_channels:
-                f.append(pseudo_label_onehot(pseudo_labels[b][keep].to(
-                    device), self.pseudo_label_channels))
+                f.append(
+                    pseudo_label_onehot(pseudo_labels[b][keep].to(device),
+                                        self.pseudo_label_channels))
             feats.append(torch.cat(f, dim=1))
             q = self._seg_coords(p[:, :3])
             coords.append(torch.cat([torch.full_like(q[:, :1], b), q], 1))
@@ -749,9 +800,10 @@ class JS3CNetBackbone(nn.Module):
 
         # ---- point -> SSC voxel pooling of [logits, feat]
         xyz = torch.cat(xyzs)
-        bids = torch.cat([torch.full((x.shape[0],), b, dtype=torch.long,
-                                     device=device)
-                          for b, x in enumerate(xyzs)])
+        bids = torch.cat([
+            torch.full((x.shape[0], ), b, dtype=torch.long, device=device)
+            for b, x in enumerate(xyzs)
+        ])
         vidx, inside = points_to_voxel_coords(xyz, grid)
         key = ((bids * nx + vidx[:, 0]) * ny + vidx[:, 1]) * nz + vidx[:, 2]
         feeding = torch.cat([seg_logits, seg_feat], dim=1)
@@ -771,9 +823,11 @@ class JS3CNetBackbone(nn.Module):
                                     self._support(vkeys, vfeat, bsz, grid))
         logits = self.upsample(half)
         counts = [int(k.sum()) for k in keeps]
-        return {'ssc_logits': logits,
-                'seg_logits': list(torch.split(seg_logits, counts)),
-                'seg_keep': keeps}
+        return {
+            'ssc_logits': logits,
+            'seg_logits': list(torch.split(seg_logits, counts)),
+            'seg_keep': keeps
+        }
 
     def _half_centres(self, device, grid: VoxelGrid) -> torch.Tensor:
         """Metric centres of the half-resolution voxels (z fastest).
@@ -783,10 +837,11 @@ class JS3CNetBackbone(nn.Module):
         voxels' centres do.
         """
         nx, ny, nz = (d // 2 for d in grid.dims)
-        ii, jj, kk = torch.meshgrid(torch.arange(nx, device=device),
-                                    torch.arange(ny, device=device),
-                                    torch.arange(nz, device=device),
-                                    indexing='ij')
+        ii, jj, kk = torch.meshgrid(
+            torch.arange(nx, device=device),
+            torch.arange(ny, device=device),
+            torch.arange(nz, device=device),
+            indexing='ij')
         idx = torch.stack([ii, jj, kk], dim=-1).reshape(-1, 3).float()
         lo = torch.tensor(grid.min_bound, device=device)
         xyz = lo + (idx + 0.5) * (2 * grid.voxel_size)
@@ -823,6 +878,7 @@ def js3cnet_parameter_breakdown(net: JS3CNetBackbone) -> Dict[str, int]:
         >>> js3cnet_parameter_breakdown(JS3CNetBackbone())['unet']
         2688192
     """
+
     def count(m: Optional[nn.Module]) -> int:
         return 0 if m is None else sum(p.numel() for p in m.parameters())
 

@@ -41,24 +41,27 @@ class JS3CUncertaintyLoss(nn.Module):
         ['loss', 'loss_seg', 'loss_ssc']
     """
 
-    def __init__(self, seg_class_weights: Union[str, Sequence[float], None]
-                 = 'js3c', ssc_class_weights: Union[str, Sequence[float], None]
-                 = 'js3c', ignore_index: int = 255, uncertainty: bool = True,
-                 loss_weights: Sequence[float] = (1.0, 0.8)) -> None:
+    def __init__(
+        self,
+        seg_class_weights: Union[str, Sequence[float], None] = 'js3c',
+        ssc_class_weights: Union[str, Sequence[float], None] = 'js3c',
+        ignore_index: int = 255,
+        uncertainty: bool = True,
+        loss_weights: Sequence[float] = (1.0, 0.8)
+    ) -> None:
         super().__init__()
         if isinstance(seg_class_weights, str):
-            seg_class_weights = cube_root_inverse_weights(
-                JS3C_SEG_FREQUENCIES)
+            seg_class_weights = cube_root_inverse_weights(JS3C_SEG_FREQUENCIES)
         if isinstance(ssc_class_weights, str):
             ssc_class_weights = cube_root_inverse_weights(JS3C_FREQUENCIES)
         self.register_buffer(
-            'seg_weight', None if seg_class_weights is None else
-            torch.as_tensor(np.asarray(seg_class_weights),
-                            dtype=torch.float32))
+            'seg_weight',
+            None if seg_class_weights is None else torch.as_tensor(
+                np.asarray(seg_class_weights), dtype=torch.float32))
         self.register_buffer(
-            'ssc_weight', None if ssc_class_weights is None else
-            torch.as_tensor(np.asarray(ssc_class_weights),
-                            dtype=torch.float32))
+            'ssc_weight',
+            None if ssc_class_weights is None else torch.as_tensor(
+                np.asarray(ssc_class_weights), dtype=torch.float32))
         self.ignore_index = int(ignore_index)
         self.uncertainty = bool(uncertainty)
         self.loss_weights = tuple(float(w) for w in loss_weights)
@@ -66,8 +69,8 @@ class JS3CUncertaintyLoss(nn.Module):
             self.sigma = nn.Parameter(torch.empty(2).uniform_(0.2, 1.0))
 
     def forward(self, seg_logits: torch.Tensor, seg_target: torch.Tensor,
-                ssc_logits: torch.Tensor, ssc_target: torch.Tensor
-                ) -> Dict[str, torch.Tensor]:
+                ssc_logits: torch.Tensor,
+                ssc_target: torch.Tensor) -> Dict[str, torch.Tensor]:
         """Compute the loss.
 
         Args:
@@ -86,13 +89,18 @@ class JS3CUncertaintyLoss(nn.Module):
             self.ssc_weight.to(ssc_logits.dtype)
         seg_target = seg_target.long()
         if bool((seg_target != self.ignore_index).any()):
-            loss_seg = F.cross_entropy(seg_logits, seg_target, weight=w_seg,
-                                       ignore_index=self.ignore_index)
+            loss_seg = F.cross_entropy(
+                seg_logits,
+                seg_target,
+                weight=w_seg,
+                ignore_index=self.ignore_index)
         else:  # no labelled point: a zero that keeps the graph
             loss_seg = seg_logits.sum() * 0.0
-        loss_ssc = F.cross_entropy(ssc_logits, ssc_target.long(),
-                                   weight=w_ssc,
-                                   ignore_index=self.ignore_index)
+        loss_ssc = F.cross_entropy(
+            ssc_logits,
+            ssc_target.long(),
+            weight=w_ssc,
+            ignore_index=self.ignore_index)
         if self.uncertainty:
             s_seg, s_c = self.sigma[0], self.sigma[1]
             loss = loss_seg / s_seg ** 2 + loss_ssc / s_c ** 2 \

@@ -103,19 +103,21 @@ class JS3CNet(GridSSCModel):
 
     default_one_hot = False
 
-    def __init__(self, num_states: int, num_classes: int = 20,
+    def __init__(self,
+                 num_states: int,
+                 num_classes: int = 20,
                  semantic_prior: Optional[bool] = None,
                  visibility_prior: Optional[bool] = None,
                  pseudo_label_channels: int = 19,
                  grid: Union[None, dict, VoxelGrid] = None,
-                 num_seg_classes: int = 19, seg_scale: float = 10.0,
-                 residual_blocks: bool = False, seg_augment: bool = True,
+                 num_seg_classes: int = 19,
+                 seg_scale: float = 10.0,
+                 residual_blocks: bool = False,
+                 seg_augment: bool = True,
                  uncertainty_loss: bool = True,
                  loss_weights: Sequence[float] = (1.0, 0.8),
-                 seg_class_weights: Union[None, str,
-                                          Sequence[float]] = 'js3c',
-                 ssc_class_weights: Union[None, str,
-                                          Sequence[float]] = 'js3c',
+                 seg_class_weights: Union[None, str, Sequence[float]] = 'js3c',
+                 ssc_class_weights: Union[None, str, Sequence[float]] = 'js3c',
                  seg_label_key: str = 'gt_pts_semantic_mask',
                  pseudo_label_key: str = 'pts_semantic_mask',
                  knn_chunk_elems: int = 1 << 24,
@@ -149,13 +151,17 @@ class JS3CNet(GridSSCModel):
             grid=self.grid,
             pseudo_label_channels=int(pseudo_label_channels)
             if self.semantic_prior else 0,
-            use_visibility=self.visibility_prior, num_seg_classes=c,
-            num_classes=self.num_classes, residual_blocks=residual_blocks,
-            seg_scale=seg_scale, seg_augment=seg_augment,
+            use_visibility=self.visibility_prior,
+            num_seg_classes=c,
+            num_classes=self.num_classes,
+            residual_blocks=residual_blocks,
+            seg_scale=seg_scale,
+            seg_augment=seg_augment,
             knn_chunk_elems=knn_chunk_elems)
-        self.criterion = JS3CUncertaintyLoss(
-            seg_class_weights, ssc_class_weights, self.ignore_index,
-            uncertainty_loss, loss_weights)
+        self.criterion = JS3CUncertaintyLoss(seg_class_weights,
+                                             ssc_class_weights,
+                                             self.ignore_index,
+                                             uncertainty_loss, loss_weights)
 
     # ------------------------------------------------------------------ #
     def _run(self, inputs: dict) -> dict:
@@ -212,10 +218,12 @@ class JS3CNet(GridSSCModel):
             t[(t < 0) | (t >= self.backbone.num_seg_classes)] = \
                 self.ignore_index
             seg_t.append(t)
-        res = self.criterion(torch.cat(out['seg_logits']), torch.cat(seg_t),
-                             logits, target)
-        losses = dict(loss_js3c=res['loss'], seg_ce=res['loss_seg'].detach(),
-                      ssc_ce=res['loss_ssc'].detach())
+        res = self.criterion(
+            torch.cat(out['seg_logits']), torch.cat(seg_t), logits, target)
+        losses = dict(
+            loss_js3c=res['loss'],
+            seg_ce=res['loss_seg'].detach(),
+            ssc_ce=res['loss_ssc'].detach())
         if self.criterion.uncertainty:
             losses['sigma_seg'] = self.criterion.sigma[0].detach()
             losses['sigma_ssc'] = self.criterion.sigma[1].detach()

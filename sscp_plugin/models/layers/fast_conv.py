@@ -19,9 +19,12 @@ from torch import nn
 __all__ = ['phase_dilated_conv3d', 'PhaseDilatedConv3d']
 
 
-def phase_dilated_conv3d(x: torch.Tensor, weight: torch.Tensor,
-                         bias: torch.Tensor = None,
-                         dilation: Sequence[int] = (1, 1, 1)) -> torch.Tensor:
+def phase_dilated_conv3d(
+    x: torch.Tensor,
+    weight: torch.Tensor,
+    bias: torch.Tensor = None,
+    dilation: Sequence[int] = (1, 1, 1)
+) -> torch.Tensor:
     """``F.conv3d(x, w, b, padding=d*(k//2), dilation=d)`` via phase folding.
 
     Args:
@@ -55,13 +58,17 @@ def phase_dilated_conv3d(x: torch.Tensor, weight: torch.Tensor,
     sub = [n // di for n, di in zip(full, d)]
     # [B, C, s0, d0, s1, d1, s2, d2] -> [B, d0, d1, d2, C, s0, s1, s2]
     xp = x.reshape(b, c, sub[0], d[0], sub[1], d[1], sub[2], d[2])
-    xp = xp.permute(0, 3, 5, 7, 1, 2, 4, 6).reshape(
-        b * d[0] * d[1] * d[2], c, *sub)
+    xp = xp.permute(0, 3, 5, 7, 1, 2, 4, 6).reshape(b * d[0] * d[1] * d[2], c,
+                                                    *sub)
     xp = xp.contiguous(memory_format=torch.channels_last_3d)
-    y = F.conv3d(xp, weight.contiguous(memory_format=torch.channels_last_3d),
-                 bias, padding=pad_same)
+    y = F.conv3d(
+        xp,
+        weight.contiguous(memory_format=torch.channels_last_3d),
+        bias,
+        padding=pad_same)
     co = y.shape[1]
-    y = y.reshape(b, d[0], d[1], d[2], co, *sub).permute(0, 4, 5, 1, 6, 2, 7, 3)
+    y = y.reshape(b, d[0], d[1], d[2], co,
+                  *sub).permute(0, 4, 5, 1, 6, 2, 7, 3)
     y = y.reshape(b, co, *full)
     if any(extra):
         y = y[:, :, :size[0], :size[1], :size[2]]
@@ -78,16 +85,18 @@ class PhaseDilatedConv3d(nn.Conv3d):
     """
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        same = all(p == d * (k // 2) for p, d, k in zip(
-            self.padding, self.dilation, self.kernel_size))
+        same = all(
+            p == d * (k // 2)
+            for p, d, k in zip(self.padding, self.dilation, self.kernel_size))
         if (x.device.type != 'cpu' or self.groups != 1 or not same
-                or self.padding_mode != 'zeros' or any(
-                    s != 1 for s in self.stride)):
+                or self.padding_mode != 'zeros'
+                or any(s != 1 for s in self.stride)):
             return super().forward(x)
         if all(d == 1 for d in self.dilation):
             y = F.conv3d(
                 x.contiguous(memory_format=torch.channels_last_3d),
                 self.weight.contiguous(memory_format=torch.channels_last_3d),
-                self.bias, padding=self.padding)
+                self.bias,
+                padding=self.padding)
             return y.contiguous()
         return phase_dilated_conv3d(x, self.weight, self.bias, self.dilation)

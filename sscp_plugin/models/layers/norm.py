@@ -26,6 +26,6 @@ def batch_norm_rows(bn: nn.BatchNorm1d, feats: torch.Tensor) -> torch.Tensor:
         torch.Size([1, 3])
     """
     if bn.training and feats.shape[0] < 2:
-        return F.batch_norm(feats, bn.running_mean, bn.running_var,
-                            bn.weight, bn.bias, False, 0.0, bn.eps)
+        return F.batch_norm(feats, bn.running_mean, bn.running_var, bn.weight,
+                            bn.bias, False, 0.0, bn.eps)
     return bn(feats)

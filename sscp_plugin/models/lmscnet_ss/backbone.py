@@ -51,20 +51,26 @@ class SegmentationHead3D(nn.Module):
         torch.Size([1, 20, 4, 8, 8])
     """
 
-    def __init__(self, in_channels: int = 1, planes: int = 8,
-                 num_classes: int = 20,
-                 dilations: Sequence[int] = (1, 2, 3)) -> None:
+    def __init__(
+        self,
+        in_channels: int = 1,
+        planes: int = 8,
+        num_classes: int = 20,
+        dilations: Sequence[int] = (1, 2, 3)) -> None:
         super().__init__()
         self.conv0 = Conv3d(in_channels, planes, kernel_size=3, padding=1)
         self.branches = nn.ModuleList()
         for d in dilations:
-            self.branches.append(nn.Sequential(
-                Conv3d(planes, planes, 3, padding=d, dilation=d, bias=False),
-                nn.BatchNorm3d(planes), nn.ReLU(),
-                Conv3d(planes, planes, 3, padding=d, dilation=d, bias=False),
-                nn.BatchNorm3d(planes)))
-        self.conv_classes = Conv3d(planes, num_classes, kernel_size=3,
-                                   padding=1)
+            self.branches.append(
+                nn.Sequential(
+                    Conv3d(
+                        planes, planes, 3, padding=d, dilation=d, bias=False),
+                    nn.BatchNorm3d(planes), nn.ReLU(),
+                    Conv3d(
+                        planes, planes, 3, padding=d, dilation=d, bias=False),
+                    nn.BatchNorm3d(planes)))
+        self.conv_classes = Conv3d(
+            planes, num_classes, kernel_size=3, padding=1)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """``[B, in, D0, D1, D2]`` → ``[B, num_classes, D0, D1, D2]``."""
@@ -101,9 +107,13 @@ class LMSCNetSSBackbone(nn.Module):
         torch.Size([1, 20, 32, 16, 16])
     """
 
-    def __init__(self, in_channels: int = 32, height: int = 32,
-                 num_classes: int = 20, head_planes: int = 8,
-                 head_dilations: Sequence[int] = (1, 2, 3)) -> None:
+    def __init__(
+        self,
+        in_channels: int = 32,
+        height: int = 32,
+        num_classes: int = 20,
+        head_planes: int = 8,
+        head_dilations: Sequence[int] = (1, 2, 3)) -> None:
         super().__init__()
         f = int(height)
         if f < 8 or f % 8:
@@ -115,30 +125,27 @@ class LMSCNetSSBackbone(nn.Module):
         o8, o4, o2 = f // 8, f // 4, f // 2
         self.enc1 = nn.Sequential(*_conv_relu(in_channels, f),
                                   *_conv_relu(f, f))
-        self.enc2 = nn.Sequential(nn.MaxPool2d(2), *_conv_relu(f, c2),
-                                  *_conv_relu(c2, c2))
-        self.enc3 = nn.Sequential(nn.MaxPool2d(2), *_conv_relu(c2, c3),
-                                  *_conv_relu(c3, c3))
-        self.enc4 = nn.Sequential(nn.MaxPool2d(2), *_conv_relu(c3, c4),
-                                  *_conv_relu(c4, c4))
+        self.enc2 = nn.Sequential(
+            nn.MaxPool2d(2), *_conv_relu(f, c2), *_conv_relu(c2, c2))
+        self.enc3 = nn.Sequential(
+            nn.MaxPool2d(2), *_conv_relu(c2, c3), *_conv_relu(c3, c3))
+        self.enc4 = nn.Sequential(
+            nn.MaxPool2d(2), *_conv_relu(c3, c4), *_conv_relu(c4, c4))
         # 1/8 output and its upsamplings to 1/2 and 1/1.
         self.conv_out_1_8 = nn.Conv2d(c4, o8, 3, padding=1)
         self.up_1_8_to_1_2 = nn.ConvTranspose2d(o8, o8, 4, stride=4)
         self.up_1_8_to_1_1 = nn.ConvTranspose2d(o8, o8, 8, stride=8)
         # 1/4
-        self.up_1_8_to_1_4 = nn.ConvTranspose2d(o8, o8, 6, stride=2,
-                                                padding=2)
+        self.up_1_8_to_1_4 = nn.ConvTranspose2d(o8, o8, 6, stride=2, padding=2)
         self.conv_1_4 = nn.Conv2d(c3 + o8, c3, 3, padding=1)
         self.conv_out_1_4 = nn.Conv2d(c3, o4, 3, padding=1)
         self.up_1_4_to_1_1 = nn.ConvTranspose2d(o4, o4, 4, stride=4)
         # 1/2
-        self.up_1_4_to_1_2 = nn.ConvTranspose2d(o4, o4, 6, stride=2,
-                                                padding=2)
+        self.up_1_4_to_1_2 = nn.ConvTranspose2d(o4, o4, 6, stride=2, padding=2)
         self.conv_1_2 = nn.Conv2d(c2 + o4 + o8, c2, 3, padding=1)
         self.conv_out_1_2 = nn.Conv2d(c2, o2, 3, padding=1)
         # 1/1
-        self.up_1_2_to_1_1 = nn.ConvTranspose2d(o2, o2, 6, stride=2,
-                                                padding=2)
+        self.up_1_2_to_1_1 = nn.ConvTranspose2d(o2, o2, 6, stride=2, padding=2)
         self.conv_1_1 = nn.Conv2d(o8 + o4 + o2 + f, f, 3, padding=1)
         self.head = SegmentationHead3D(1, head_planes, num_classes,
                                        head_dilations)
@@ -162,7 +169,10 @@ class LMSCNetSSBackbone(nn.Module):
         h = torch.cat([self.up_1_4_to_1_2(out4), s2,
                        self.up_1_8_to_1_2(out8)], 1)
         out2 = self.conv_out_1_2(F.relu(self.conv_1_2(h)))
-        h = torch.cat([self.up_1_2_to_1_1(out2), s1,
-                       self.up_1_4_to_1_1(out4), self.up_1_8_to_1_1(out8)], 1)
+        h = torch.cat([
+            self.up_1_2_to_1_1(out2), s1,
+            self.up_1_4_to_1_1(out4),
+            self.up_1_8_to_1_1(out8)
+        ], 1)
         out1 = F.relu(self.conv_1_1(h))  # [B, f = Z, X, Y]
         return self.head(out1.unsqueeze(1))  # [B, classes, Z, X, Y]

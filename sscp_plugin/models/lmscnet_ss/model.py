@@ -95,8 +95,11 @@ class LMSCNetSS(BaseSSCModel):
 
     default_one_hot = True
 
-    def __init__(self, num_states: int, num_classes: int = 20,
-                 height: int = 32, binary_baseline: bool = True,
+    def __init__(self,
+                 num_states: int,
+                 num_classes: int = 20,
+                 height: int = 32,
+                 binary_baseline: bool = True,
                  class_weights: Union[None, str, Sequence[float],
                                       dict] = 'lmscnet',
                  loss_weight: float = 1.0,
@@ -109,16 +112,18 @@ class LMSCNetSS(BaseSSCModel):
                          data_preprocessor, init_cfg)
         self.height = int(height)
         self.unknown_as_zero = bool(unknown_as_zero)
-        layout = (states_from_count(self.num_states, self.num_classes - 1)
-                  if self.num_states > 2 else None)
-        self.shared_occupancy = (bool(shared_occupancy)
-                                 and self.unknown_as_zero
-                                 and layout is not None and layout.semantic)
+        layout = (
+            states_from_count(self.num_states, self.num_classes -
+                              1) if self.num_states > 2 else None)
+        self.shared_occupancy = (
+            bool(shared_occupancy) and self.unknown_as_zero
+            and layout is not None and layout.semantic)
         self.binary_baseline = bool(binary_baseline) and self.num_states == 2
         states_in = 1 if self.binary_baseline else self.num_states
-        self.backbone = LMSCNetSSBackbone(in_channels=states_in * self.height,
-                                          height=self.height,
-                                          num_classes=self.num_classes)
+        self.backbone = LMSCNetSSBackbone(
+            in_channels=states_in * self.height,
+            height=self.height,
+            num_classes=self.num_classes)
         weight = class_weight_tensor(class_weights, self.num_classes)
         self.register_buffer('class_weight', weight, persistent=False)
         self.loss_weight = float(loss_weight)
@@ -133,8 +138,9 @@ class LMSCNetSS(BaseSSCModel):
         if self.binary_baseline:  # one state: occupied, channel = height
             occ = self._prior_index(inputs) == OCCUPIED_STATE
             return prior_to_bev(occ[:, None].float())
-        zero = (reference_state(self.num_states, self.num_classes)
-                if self.unknown_as_zero else None)
+        zero = (
+            reference_state(self.num_states, self.num_classes)
+            if self.unknown_as_zero else None)
         one_hot = self._prior_one_hot(inputs)
         if self.shared_occupancy:  # classes are states 0 .. C-1
             coded = one_hot.clone()

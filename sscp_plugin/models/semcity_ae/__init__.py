@@ -5,7 +5,9 @@ from .backbone import (SemCityTriplaneAE, SkipConcatMLP, TriplaneEncoder,
 from .model import (SemCityAE, dense_voxel_coords, near_surface_free_mask,
                     sample_training_queries)
 
-__all__ = ['SemCityAE', 'SemCityTriplaneAE', 'TriplaneEncoder',
-           'TriplaneGroupResBlock', 'SkipConcatMLP', 'normalize_voxel_coords',
-           'positional_encoding', 'sample_training_queries',
-           'near_surface_free_mask', 'dense_voxel_coords']
+__all__ = [
+    'SemCityAE', 'SemCityTriplaneAE', 'TriplaneEncoder',
+    'TriplaneGroupResBlock', 'SkipConcatMLP', 'normalize_voxel_coords',
+    'positional_encoding', 'sample_training_queries', 'near_surface_free_mask',
+    'dense_voxel_coords'
+]

@@ -34,9 +34,10 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-
-__all__ = ['SemCityTriplaneAE', 'TriplaneEncoder', 'TriplaneGroupResBlock',
-           'SkipConcatMLP', 'positional_encoding', 'normalize_voxel_coords']
+__all__ = [
+    'SemCityTriplaneAE', 'TriplaneEncoder', 'TriplaneGroupResBlock',
+    'SkipConcatMLP', 'positional_encoding', 'normalize_voxel_coords'
+]
 
 Planes = Tuple[torch.Tensor, torch.Tensor, torch.Tensor]
 
@@ -56,8 +57,8 @@ def normalize_voxel_coords(coords: torch.Tensor,
         >>> normalize_voxel_coords(torch.tensor([[0, 1, 3]]), (2, 2, 4))
         tensor([[-0.5000,  0.5000,  0.7500]])
     """
-    size = torch.as_tensor(list(dims), dtype=torch.float32,
-                           device=coords.device)
+    size = torch.as_tensor(
+        list(dims), dtype=torch.float32, device=coords.device)
     return (coords.float() + 0.5) * (2.0 / size) - 1.0
 
 
@@ -77,7 +78,7 @@ def positional_encoding(x: torch.Tensor, num_freqs: int = 6) -> torch.Tensor:
     """
     feats = []
     for k in range(num_freqs):
-        feats += [torch.sin(x * (2.0 ** k)), torch.cos(x * (2.0 ** k))]
+        feats += [torch.sin(x * (2.0**k)), torch.cos(x * (2.0**k))]
     return torch.cat(feats, dim=-1)
 
 
@@ -89,12 +90,19 @@ class _ResBlock3d(nn.Module):
         super().__init__()
         pad = tuple(k // 2 for k in kernel_size)
         self.body = nn.Sequential(
-            nn.Conv3d(channels, channels, kernel_size, padding=pad,
-                      padding_mode=padding_mode),
-            nn.InstanceNorm3d(channels), nn.LeakyReLU(0.1),
-            nn.Conv3d(channels, channels, kernel_size, padding=pad,
-                      padding_mode=padding_mode),
-            nn.InstanceNorm3d(channels))
+            nn.Conv3d(
+                channels,
+                channels,
+                kernel_size,
+                padding=pad,
+                padding_mode=padding_mode), nn.InstanceNorm3d(channels),
+            nn.LeakyReLU(0.1),
+            nn.Conv3d(
+                channels,
+                channels,
+                kernel_size,
+                padding=pad,
+                padding_mode=padding_mode), nn.InstanceNorm3d(channels))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Residual update of ``[B, C, X, Y, Z]``."""
@@ -117,15 +125,21 @@ class TriplaneEncoder(nn.Module):
         [(1, 16, 4, 3), (1, 16, 4, 4), (1, 16, 3, 4)]
     """
 
-    def __init__(self, num_states: int, channels: int = 16,
+    def __init__(self,
+                 num_states: int,
+                 channels: int = 16,
                  kernel_size: Sequence[int] = (5, 5, 3),
                  padding_mode: str = 'replicate') -> None:
         super().__init__()
         self.num_states = int(num_states)
         self.embedding = nn.Embedding(self.num_states, channels)
         pad = tuple(k // 2 for k in kernel_size)
-        self.conv_in = nn.Conv3d(channels, channels, tuple(kernel_size),
-                                 padding=pad, padding_mode=padding_mode)
+        self.conv_in = nn.Conv3d(
+            channels,
+            channels,
+            tuple(kernel_size),
+            padding=pad,
+            padding_mode=padding_mode)
         self.block1 = _ResBlock3d(channels, tuple(kernel_size), padding_mode)
         self.down = nn.Sequential(
             nn.Conv3d(channels, channels, (2, 2, 1), stride=(2, 2, 1)),
@@ -147,16 +161,17 @@ def _compose(planes: Sequence[torch.Tensor]) -> Tuple[torch.Tensor, list]:
     """Zero-pad three planes to a common size and stack them channel-wise."""
     h = max(p.shape[2] for p in planes)
     w = max(p.shape[3] for p in planes)
-    padded = [F.pad(p, (0, w - p.shape[3], 0, h - p.shape[2]))
-              for p in planes]
+    padded = [F.pad(p, (0, w - p.shape[3], 0, h - p.shape[2])) for p in planes]
     return torch.cat(padded, dim=1), [tuple(p.shape[2:]) for p in planes]
 
 
 def _decompose(stacked: torch.Tensor, sizes: list) -> List[torch.Tensor]:
     """Inverse of :func:`_compose`: crop the three planes back out."""
     c = stacked.shape[1] // 3
-    return [stacked[:, i * c:(i + 1) * c, :hh, :ww]
-            for i, (hh, ww) in enumerate(sizes)]
+    return [
+        stacked[:, i * c:(i + 1) * c, :hh, :ww]
+        for i, (hh, ww) in enumerate(sizes)
+    ]
 
 
 class TriplaneGroupResBlock(nn.Module):
@@ -176,7 +191,9 @@ class TriplaneGroupResBlock(nn.Module):
         388032
     """
 
-    def __init__(self, in_channels: int = 16, out_channels: int = 64,
+    def __init__(self,
+                 in_channels: int = 16,
+                 out_channels: int = 64,
                  kernel_size: int = 5) -> None:
         super().__init__()
         if kernel_size % 2 == 0:
@@ -190,8 +207,9 @@ class TriplaneGroupResBlock(nn.Module):
         self.conv2 = nn.Conv2d(cout, cout, kernel_size, padding=pad, groups=3)
         nn.init.zeros_(self.conv2.weight)
         nn.init.zeros_(self.conv2.bias)
-        self.shortcut = (nn.Conv2d(cin, cout, 1, groups=3)
-                         if cin != cout else nn.Identity())
+        self.shortcut = (
+            nn.Conv2d(cin, cout, 1, groups=3)
+            if cin != cout else nn.Identity())
 
     def forward(self, planes: Sequence[torch.Tensor]) -> Planes:
         """Three planes ``[B, in, H_i, W_i]`` → ``[B, out, H_i, W_i]``."""
@@ -222,8 +240,11 @@ class SkipConcatMLP(nn.Module):
         319764
     """
 
-    def __init__(self, in_channels: int = 100, out_channels: int = 20,
-                 hidden_channels: int = 256, hidden_layers: int = 4) -> None:
+    def __init__(self,
+                 in_channels: int = 100,
+                 out_channels: int = 20,
+                 hidden_channels: int = 256,
+                 hidden_layers: int = 4) -> None:
         super().__init__()
         if hidden_layers < 2 or hidden_layers % 2:
             raise ValueError('SkipConcatMLP: hidden_layers must be even and '
@@ -231,8 +252,10 @@ class SkipConcatMLP(nn.Module):
         first = [nn.Linear(in_channels, hidden_channels), nn.ReLU()]
         for _ in range(hidden_layers // 2):
             first += [nn.Linear(hidden_channels, hidden_channels), nn.ReLU()]
-        second = [nn.Linear(in_channels + hidden_channels, hidden_channels),
-                  nn.ReLU()]
+        second = [
+            nn.Linear(in_channels + hidden_channels, hidden_channels),
+            nn.ReLU()
+        ]
         for _ in range(hidden_layers // 2 - 1):
             second += [nn.Linear(hidden_channels, hidden_channels), nn.ReLU()]
         second.append(nn.Linear(hidden_channels, out_channels))
@@ -271,9 +294,13 @@ class SemCityTriplaneAE(nn.Module):
         torch.Size([1, 7, 20])
     """
 
-    def __init__(self, num_states: int, num_classes: int = 20,
-                 feat_channels: int = 16, up_channels: int = 64,
-                 mlp_hidden: int = 256, mlp_layers: int = 4,
+    def __init__(self,
+                 num_states: int,
+                 num_classes: int = 20,
+                 feat_channels: int = 16,
+                 up_channels: int = 64,
+                 mlp_hidden: int = 256,
+                 mlp_layers: int = 4,
                  pos_freqs: int = 6,
                  kernel_size: Sequence[int] = (5, 5, 3),
                  plane_kernel: int = 5,
@@ -284,8 +311,8 @@ class SemCityTriplaneAE(nn.Module):
                                        padding_mode)
         self.plane_block = TriplaneGroupResBlock(feat_channels, up_channels,
                                                  plane_kernel)
-        self.mlp = SkipConcatMLP(up_channels + 6 * self.pos_freqs,
-                                 num_classes, mlp_hidden, mlp_layers)
+        self.mlp = SkipConcatMLP(up_channels + 6 * self.pos_freqs, num_classes,
+                                 mlp_hidden, mlp_layers)
 
     def encode(self, index: torch.Tensor) -> Planes:
         """Prior ``[B, X, Y, Z]`` → decoder planes (``up_channels`` wide).
@@ -311,9 +338,12 @@ class SemCityTriplaneAE(nn.Module):
         feat = 0
         for plane, (w, h) in zip(planes, pairs):
             grid = torch.stack([w, h], dim=-1).view(b, 1, n, 2)
-            sampled = F.grid_sample(plane, grid.to(plane.dtype),
-                                    mode='bilinear', padding_mode='border',
-                                    align_corners=False)  # [B, C, 1, N]
+            sampled = F.grid_sample(
+                plane,
+                grid.to(plane.dtype),
+                mode='bilinear',
+                padding_mode='border',
+                align_corners=False)  # [B, C, 1, N]
             feat = feat + sampled[:, :, 0].transpose(1, 2)
         return feat
 

@@ -31,15 +31,17 @@ from ..losses import (class_weight_tensor, lovasz_softmax,
 from ..ssc_model import BaseSSCModel
 from .backbone import SemCityTriplaneAE, normalize_voxel_coords
 
-__all__ = ['SemCityAE', 'sample_training_queries', 'near_surface_free_mask',
-           'dense_voxel_coords']
+__all__ = [
+    'SemCityAE', 'sample_training_queries', 'near_surface_free_mask',
+    'dense_voxel_coords'
+]
 
 
 def _ball_kernel(radius: float, device: torch.device) -> torch.Tensor:
     """``[1, 1, k, k, k]`` indicator of the offsets with norm ``<= radius``."""
     r = int(math.floor(radius))
     ax = torch.arange(-r, r + 1, device=device, dtype=torch.float32)
-    d2 = ax[:, None, None] ** 2 + ax[None, :, None] ** 2 + ax[None, None] ** 2
+    d2 = ax[:, None, None]**2 + ax[None, :, None]**2 + ax[None, None]**2
     return (d2 <= radius * radius + 1e-6).float()[None, None]
 
 
@@ -80,16 +82,18 @@ def _randperm(n: int, generator: Optional[torch.Generator],
     """A random permutation of ``0..n-1`` on ``device``."""
     if generator is None:
         return torch.randperm(n, device=device)
-    return torch.randperm(n, generator=generator,
-                          device=generator.device).to(device)
+    return torch.randperm(
+        n, generator=generator, device=generator.device).to(device)
 
 
-def sample_training_queries(target: torch.Tensor, num_queries: Optional[int],
-                            trunc: float = 2.0,
-                            num_classes: int = 20,
-                            ignore_index: int = IGNORE_INDEX,
-                            generator: Optional[torch.Generator] = None
-                            ) -> Tuple[torch.Tensor, torch.Tensor, int]:
+def sample_training_queries(
+    target: torch.Tensor,
+    num_queries: Optional[int],
+    trunc: float = 2.0,
+    num_classes: int = 20,
+    ignore_index: int = IGNORE_INDEX,
+    generator: Optional[torch.Generator] = None
+) -> Tuple[torch.Tensor, torch.Tensor, int]:
     """Draw SemCity's training queries from one target grid.
 
     Order of the result: every occupied voxel (labels ``1..C-1``), the
@@ -147,8 +151,7 @@ def sample_training_queries(target: torch.Tensor, num_queries: Optional[int],
                              f'>= 1 or None, got {num_queries}')
         room = num_queries - occ.numel()
         if near.numel() > max(room, 0):
-            near = near[_randperm(near.numel(), generator, dev)[:max(room,
-                                                                      0)]]
+            near = near[_randperm(near.numel(), generator, dev)[:max(room, 0)]]
         room -= near.numel()
         parts = [occ, near]
         if room > 0:
@@ -164,12 +167,15 @@ def sample_training_queries(target: torch.Tensor, num_queries: Optional[int],
             reps = pool.repeat(math.ceil(room / pool.numel()))[:room]
             idx = torch.cat([idx, reps])
     dims = t.shape
-    coords = torch.stack([idx // (dims[1] * dims[2]),
-                          (idx // dims[2]) % dims[1], idx % dims[2]], dim=1)
+    coords = torch.stack([
+        idx // (dims[1] * dims[2]), (idx // dims[2]) % dims[1], idx % dims[2]
+    ],
+                         dim=1)
     return coords, flat[idx], int(num_unique)
 
 
-def dense_voxel_coords(dims: Sequence[int], start: int = 0,
+def dense_voxel_coords(dims: Sequence[int],
+                       start: int = 0,
                        stop: Optional[int] = None,
                        device: Optional[torch.device] = None) -> torch.Tensor:
     """Indices ``[N, 3]`` of the voxels ``start..stop`` in flat (x-major,
@@ -230,25 +236,29 @@ class SemCityAE(BaseSSCModel):
 
     default_one_hot = False
 
-    def __init__(self, num_states: int, num_classes: int = 20,
-                 feat_channels: int = 16, up_channels: int = 64,
-                 mlp_hidden: int = 256, mlp_layers: int = 4,
+    def __init__(self,
+                 num_states: int,
+                 num_classes: int = 20,
+                 feat_channels: int = 16,
+                 up_channels: int = 64,
+                 mlp_hidden: int = 256,
+                 mlp_layers: int = 4,
                  pos_freqs: int = 6,
                  num_train_queries: Optional[int] = 400_000,
                  tdf_trunc: float = 2.0,
-                 class_weights: Union[None, str,
-                                      Sequence[float]] = 'semcity',
-                 ce_weight: float = 1.0, lovasz_weight: float = 1.0,
+                 class_weights: Union[None, str, Sequence[float]] = 'semcity',
+                 ce_weight: float = 1.0,
+                 lovasz_weight: float = 1.0,
                  lovasz_unqueried_as_empty: bool = True,
-                 inference_chunk: int = 2 ** 18,
+                 inference_chunk: int = 2**18,
                  ignore_index: int = IGNORE_INDEX,
                  data_preprocessor: Optional[Union[dict, nn.Module]] = None,
                  init_cfg: Optional[dict] = None) -> None:
         super().__init__(num_states, num_classes, ignore_index,
                          data_preprocessor, init_cfg)
-        self.backbone = SemCityTriplaneAE(
-            self.num_states, self.num_classes, feat_channels, up_channels,
-            mlp_hidden, mlp_layers, pos_freqs)
+        self.backbone = SemCityTriplaneAE(self.num_states, self.num_classes,
+                                          feat_channels, up_channels,
+                                          mlp_hidden, mlp_layers, pos_freqs)
         if num_train_queries is not None and int(num_train_queries) < 1:
             raise ValueError('SemCityAE: num_train_queries must be >= 1 or '
                              f'None, got {num_train_queries}')
@@ -287,8 +297,8 @@ class SemCityAE(BaseSSCModel):
             coords = dense_voxel_coords(dims, start, stop, device)
             query = normalize_voxel_coords(coords, dims)[None]
             logits = self.backbone.decode(planes_b, query)[0]  # [n, C]
-            outs.append(logits.argmax(-1).to(torch.uint8)
-                        if reduce_argmax else logits)
+            outs.append(
+                logits.argmax(-1).to(torch.uint8) if reduce_argmax else logits)
         out = torch.cat(outs, 0)
         if reduce_argmax:
             return out.view(*dims)
@@ -299,8 +309,10 @@ class SemCityAE(BaseSSCModel):
         index = self._prior_index(inputs)
         planes = self.backbone.encode(index)
         dims = tuple(index.shape[1:])
-        return torch.stack([self._dense_decode(planes, dims, b, False)
-                            for b in range(index.shape[0])])
+        return torch.stack([
+            self._dense_decode(planes, dims, b, False)
+            for b in range(index.shape[0])
+        ])
 
     def predict_labels(self, inputs: dict) -> torch.Tensor:
         """Dense argmax labels uint8 ``[B, X, Y, Z]``, chunked (the full
@@ -308,8 +320,10 @@ class SemCityAE(BaseSSCModel):
         index = self._prior_index(inputs)
         planes = self.backbone.encode(index)
         dims = tuple(index.shape[1:])
-        return torch.stack([self._dense_decode(planes, dims, b, True)
-                            for b in range(index.shape[0])])
+        return torch.stack([
+            self._dense_decode(planes, dims, b, True)
+            for b in range(index.shape[0])
+        ])
 
     def loss(self, inputs: dict,
              data_samples: List[SSCDataSample]) -> Dict[str, torch.Tensor]:
@@ -334,8 +348,8 @@ class SemCityAE(BaseSSCModel):
                 targets[b], self.num_train_queries, self.tdf_trunc,
                 self.num_classes, self.ignore_index)
             query = normalize_voxel_coords(coords, dims)[None]
-            logits = self.backbone.decode(tuple(p[b:b + 1] for p in planes),
-                                          query)[0]
+            logits = self.backbone.decode(
+                tuple(p[b:b + 1] for p in planes), query)[0]
             all_logits.append(logits)
             all_labels.append(labels)
             uniq_logits.append(logits[:n_unique])

@@ -82,8 +82,10 @@ from ...utils.spconv_compat import apply_spconv_cpu_fix, make_sparse_tensor
 from ..layers import batch_norm_rows
 from ..utils import points_to_voxel_coords
 
-__all__ = ['SSASCBackbone', 'PointNetFeatureNet', 'AsymmetricSparseEncoder',
-           'BEVCompletionUNet', 'scatter_max', 'ssasc_parameter_breakdown']
+__all__ = [
+    'SSASCBackbone', 'PointNetFeatureNet', 'AsymmetricSparseEncoder',
+    'BEVCompletionUNet', 'scatter_max', 'ssasc_parameter_breakdown'
+]
 
 #: Channel-sum group sizes of the 1/2, 1/4, 1/8 3D features (512 → 128/256/512
 #: on the SemanticKITTI grid).
@@ -93,8 +95,8 @@ SEG_GROUPS = (4, 2, 1)
 # --------------------------------------------------------------------------
 # helpers (torch ops only)
 # --------------------------------------------------------------------------
-def scatter_max(src: torch.Tensor, index: torch.Tensor, num_segments: int
-                ) -> torch.Tensor:
+def scatter_max(src: torch.Tensor, index: torch.Tensor,
+                num_segments: int) -> torch.Tensor:
     """Per-segment maximum of rows (``torch_scatter.scatter_max`` values).
 
     Args:
@@ -115,8 +117,12 @@ def scatter_max(src: torch.Tensor, index: torch.Tensor, num_segments: int
         [[5.0], [3.0]]
     """
     out = src.new_full((num_segments, src.shape[1]), float('-inf'))
-    out = out.scatter_reduce(0, index[:, None].expand(-1, src.shape[1]), src,
-                             reduce='amax', include_self=False)
+    out = out.scatter_reduce(
+        0,
+        index[:, None].expand(-1, src.shape[1]),
+        src,
+        reduce='amax',
+        include_self=False)
     return torch.where(torch.isfinite(out), out, torch.zeros_like(out))
 
 
@@ -136,8 +142,10 @@ class PointNetFeatureNet(nn.Module):
         torch.Size([5, 512])
     """
 
-    def __init__(self, in_channels: int = 7,
-                 widths: Sequence[int] = (64, 128, 256, 512)) -> None:
+    def __init__(
+        self,
+        in_channels: int = 7,
+        widths: Sequence[int] = (64, 128, 256, 512)) -> None:
         super().__init__()
         layers: List[nn.Module] = [nn.BatchNorm1d(in_channels)]
         prev = in_channels
@@ -159,9 +167,13 @@ class PointNetFeatureNet(nn.Module):
 # --------------------------------------------------------------------------
 def _subm(cin: int, cout: int, kernel: Tuple[int, int, int], key: str):
     import spconv.pytorch as spconv
-    return spconv.SubMConv3d(cin, cout, kernel,
-                             padding=tuple(k // 2 for k in kernel),
-                             bias=False, indice_key=key)
+    return spconv.SubMConv3d(
+        cin,
+        cout,
+        kernel,
+        padding=tuple(k // 2 for k in kernel),
+        bias=False,
+        indice_key=key)
 
 
 K133 = (1, 3, 3)
@@ -192,18 +204,20 @@ class SparseResContextBlock(nn.Module):
         level: Resolution level (used for spconv ``indice_key``\\ s).
     """
 
-    def __init__(self, in_channels: int, out_channels: int,
+    def __init__(self,
+                 in_channels: int,
+                 out_channels: int,
                  level: int = 0) -> None:
         super().__init__()
         k_a, k_b = f'l{level}_133', f'l{level}_313'
-        self.short1 = _ConvBNAct(_subm(in_channels, out_channels, K133, k_a),
-                                 out_channels)
-        self.short2 = _ConvBNAct(_subm(out_channels, out_channels, K313, k_b),
-                                 out_channels)
-        self.res1 = _ConvBNAct(_subm(in_channels, out_channels, K313, k_b),
-                               out_channels)
-        self.res2 = _ConvBNAct(_subm(out_channels, out_channels, K133, k_a),
-                               out_channels)
+        self.short1 = _ConvBNAct(
+            _subm(in_channels, out_channels, K133, k_a), out_channels)
+        self.short2 = _ConvBNAct(
+            _subm(out_channels, out_channels, K313, k_b), out_channels)
+        self.res1 = _ConvBNAct(
+            _subm(in_channels, out_channels, K313, k_b), out_channels)
+        self.res2 = _ConvBNAct(
+            _subm(out_channels, out_channels, K133, k_a), out_channels)
 
     def forward(self, x):
         s = self.short2(self.short1(x))
@@ -225,17 +239,22 @@ class SparseResBlock(nn.Module):
         super().__init__()
         import spconv.pytorch as spconv
         k_a, k_b = f'l{level}_133', f'l{level}_313'
-        self.short1 = _ConvBNAct(_subm(in_channels, out_channels, K313, k_b),
-                                 out_channels)
-        self.short2 = _ConvBNAct(_subm(out_channels, out_channels, K133, k_a),
-                                 out_channels)
-        self.res1 = _ConvBNAct(_subm(in_channels, out_channels, K133, k_a),
-                               out_channels)
-        self.res2 = _ConvBNAct(_subm(out_channels, out_channels, K313, k_b),
-                               out_channels)
-        self.pool = spconv.SparseConv3d(out_channels, out_channels, 3,
-                                        stride=2, padding=1, bias=False,
-                                        indice_key=f'down{level}')
+        self.short1 = _ConvBNAct(
+            _subm(in_channels, out_channels, K313, k_b), out_channels)
+        self.short2 = _ConvBNAct(
+            _subm(out_channels, out_channels, K133, k_a), out_channels)
+        self.res1 = _ConvBNAct(
+            _subm(in_channels, out_channels, K133, k_a), out_channels)
+        self.res2 = _ConvBNAct(
+            _subm(out_channels, out_channels, K313, k_b), out_channels)
+        self.pool = spconv.SparseConv3d(
+            out_channels,
+            out_channels,
+            3,
+            stride=2,
+            padding=1,
+            bias=False,
+            indice_key=f'down{level}')
 
     def forward(self, x):
         s = self.short2(self.short1(x))
@@ -257,12 +276,14 @@ class AsymmetricSparseEncoder(nn.Module):
         full, 1/2, 1/4 and 1/8 resolution.
     """
 
-    def __init__(self, in_channels: int = 32, init_channels: int = 16,
+    def __init__(self,
+                 in_channels: int = 32,
+                 init_channels: int = 16,
                  num_down: int = 3) -> None:
         super().__init__()
         apply_spconv_cpu_fix()
         self.context = SparseResContextBlock(in_channels, init_channels, 0)
-        widths = [init_channels * 2 ** i for i in range(num_down + 1)]
+        widths = [init_channels * 2**i for i in range(num_down + 1)]
         self.downs = nn.ModuleList(
             SparseResBlock(widths[i], widths[i + 1], level=i)
             for i in range(num_down))
@@ -293,13 +314,14 @@ class DoubleConv(nn.Sequential):
 
 
 class _Up(nn.Module):
+
     def __init__(self, in_channels: int, out_channels: int) -> None:
         super().__init__()
         self.conv = DoubleConv(in_channels, out_channels)
 
     def forward(self, x: torch.Tensor, skip: torch.Tensor) -> torch.Tensor:
-        x = F.interpolate(x, size=skip.shape[-2:], mode='bilinear',
-                          align_corners=True)
+        x = F.interpolate(
+            x, size=skip.shape[-2:], mode='bilinear', align_corners=True)
         return self.conv(torch.cat([skip, x], dim=1))
 
 
@@ -323,9 +345,11 @@ class BEVCompletionUNet(nn.Module):
         26860928
     """
 
-    def __init__(self, in_channels: int,
+    def __init__(self,
+                 in_channels: int,
                  seg_channels: Sequence[int] = (128, 256, 512),
-                 num_classes: int = 20, grid_z: int = 32,
+                 num_classes: int = 20,
+                 grid_z: int = 32,
                  dropout: float = 0.5) -> None:
         super().__init__()
         s1, s2, s3 = (int(c) for c in seg_channels)
@@ -345,8 +369,8 @@ class BEVCompletionUNet(nn.Module):
         self.dropout = nn.Dropout(dropout)
         self.head = nn.Conv2d(128, num_classes * grid_z, 1)
 
-    def forward(self, x: torch.Tensor, seg_feats: Sequence[torch.Tensor]
-                ) -> torch.Tensor:
+    def forward(self, x: torch.Tensor,
+                seg_feats: Sequence[torch.Tensor]) -> torch.Tensor:
         """Run the U-Net.
 
         Args:
@@ -368,8 +392,8 @@ class BEVCompletionUNet(nn.Module):
         u = self.up4(u, x1)
         out = self.head(self.dropout(u))
         b, _, h, w = out.shape
-        return out.view(b, self.num_classes, self.grid_z, h, w).permute(
-            0, 1, 3, 4, 2)
+        return out.view(b, self.num_classes, self.grid_z, h,
+                        w).permute(0, 1, 3, 4, 2)
 
 
 # --------------------------------------------------------------------------
@@ -403,10 +427,14 @@ class SSASCBackbone(nn.Module):
         64
     """
 
-    def __init__(self, grid: VoxelGrid = SEMANTIC_KITTI_GRID,
-                 num_states: Optional[int] = None, num_classes: int = 20,
-                 point_feat_channels: int = 32, init_channels: int = 16,
-                 dropout: float = 0.5, point_seg_head: bool = False) -> None:
+    def __init__(self,
+                 grid: VoxelGrid = SEMANTIC_KITTI_GRID,
+                 num_states: Optional[int] = None,
+                 num_classes: int = 20,
+                 point_feat_channels: int = 32,
+                 init_channels: int = 16,
+                 dropout: float = 0.5,
+                 point_seg_head: bool = False) -> None:
         super().__init__()
         grid = VoxelGrid.coerce(grid, 'SSASCBackbone')
         nx, ny, nz = grid.dims
@@ -428,19 +456,21 @@ class SSASCBackbone(nn.Module):
         self.voxel_compress = nn.Sequential(
             nn.Linear(self.point_net.out_channels, point_feat_channels),
             nn.ReLU(inplace=True))
-        self.encoder = AsymmetricSparseEncoder(point_feat_channels,
-                                               init_channels, num_down=3)
+        self.encoder = AsymmetricSparseEncoder(
+            point_feat_channels, init_channels, num_down=3)
         # flattened width of level l: C_l * Z / 2^l, then group-summed
-        flat = [c * nz // 2 ** (i + 1)
-                for i, c in enumerate(self.encoder.out_channels)]
+        flat = [
+            c * nz // 2**(i + 1)
+            for i, c in enumerate(self.encoder.out_channels)
+        ]
         if any(f % g for f, g in zip(flat, SEG_GROUPS)):
             raise ValueError(f'SSASCBackbone: flattened 3D widths {flat} are '
                              f'not divisible by the group sizes '
                              f'{SEG_GROUPS}')
         self.seg_channels = [f // g for f, g in zip(flat, SEG_GROUPS)]
-        self.unet = BEVCompletionUNet(
-            self.bev_channels + point_feat_channels, self.seg_channels,
-            num_classes, nz, dropout)
+        self.unet = BEVCompletionUNet(self.bev_channels + point_feat_channels,
+                                      self.seg_channels, num_classes, nz,
+                                      dropout)
         self.point_head = None
         if point_seg_head:
             width = init_channels + sum(self.encoder.out_channels)
@@ -465,8 +495,8 @@ class SSASCBackbone(nn.Module):
         if not isinstance(bev, torch.Tensor) or bev.ndim != 4:
             raise ValueError(f'SSASCBackbone: bev input must be (B, C, X, Y), '
                              f'got {tuple(getattr(bev, "shape", ()))}')
-        if bev.shape[1] != self.bev_channels or tuple(bev.shape[2:]) != (
-                nx, ny):
+        if bev.shape[1] != self.bev_channels or tuple(
+                bev.shape[2:]) != (nx, ny):
             what = (f'{self.num_states} states x {self.grid.dims[2]} heights'
                     if self.num_states else
                     f'{self.grid.dims[2]} occupancy heights (baseline)')
@@ -484,8 +514,7 @@ class SSASCBackbone(nn.Module):
                     f'[x, y, z, intensity], got '
                     f'{tuple(getattr(p, "shape", ()))}')
 
-    def _point_features(self, points: Sequence[torch.Tensor],
-                        grid: VoxelGrid):
+    def _point_features(self, points: Sequence[torch.Tensor], grid: VoxelGrid):
         """In-grid points → 7-d features, batch ids, voxel coords, masks."""
         feats, batch_ids, coords, keeps = [], [], [], []
         vs = grid.voxel_size
@@ -496,19 +525,25 @@ class SSASCBackbone(nn.Module):
             p, idx = p[keep], idx[keep]
             centre_idx = idx.double()
             centre_idx[:, 2] -= grid.z_offset
-            centre = (p.new_tensor(grid.min_bound, dtype=torch.float64)
-                      + (centre_idx + 0.5) * vs).float()
-            feats.append(torch.cat([p[:, :3] - centre, p[:, :3], p[:, 3:4]],
-                                   dim=1))
-            batch_ids.append(torch.full((p.shape[0],), b, dtype=torch.long,
-                                        device=p.device))
+            centre = (p.new_tensor(grid.min_bound, dtype=torch.float64) +
+                      (centre_idx + 0.5) * vs).float()
+            feats.append(
+                torch.cat([p[:, :3] - centre, p[:, :3], p[:, 3:4]], dim=1))
+            batch_ids.append(
+                torch.full((p.shape[0], ),
+                           b,
+                           dtype=torch.long,
+                           device=p.device))
             coords.append(idx)
         return (torch.cat(feats), torch.cat(batch_ids), torch.cat(coords),
                 keeps)
 
-    def forward(self, bev: torch.Tensor, points: Sequence[torch.Tensor],
-                grid: Optional[VoxelGrid] = None
-                ) -> Dict[str, Union[torch.Tensor, List[torch.Tensor]]]:
+    def forward(
+        self,
+        bev: torch.Tensor,
+        points: Sequence[torch.Tensor],
+        grid: Optional[VoxelGrid] = None
+    ) -> Dict[str, Union[torch.Tensor, List[torch.Tensor]]]:
         """Run SSA-SC.
 
         Args:
@@ -549,8 +584,8 @@ class SSASCBackbone(nn.Module):
         # ---- BEV pooling of point features
         bev_key = (bids * nx + coords[:, 0]) * ny + coords[:, 1]
         cells, cell_inv = torch.unique(bev_key, return_inverse=True)
-        cell_feat = self.bev_compress(scatter_max(pfeat, cell_inv,
-                                                  cells.numel()))
+        cell_feat = self.bev_compress(
+            scatter_max(pfeat, cell_inv, cells.numel()))
         bev_pts = bev.new_zeros(bsz * nx * ny, cell_feat.shape[1])
         bev_pts = bev_pts.index_copy(0, cells, cell_feat.to(bev.dtype))
         bev_pts = bev_pts.view(bsz, nx, ny, -1).permute(0, 3, 1, 2)
@@ -559,15 +594,17 @@ class SSASCBackbone(nn.Module):
         # ---- voxel pooling + sparse 3D branch
         vox_key = bev_key * nz + coords[:, 2]
         voxels, vox_inv = torch.unique(vox_key, return_inverse=True)
-        vox_feat = self.voxel_compress(scatter_max(pfeat, vox_inv,
-                                                   voxels.numel()))
+        vox_feat = self.voxel_compress(
+            scatter_max(pfeat, vox_inv, voxels.numel()))
         seg_bev, gathered = self._semantic_branch(vox_feat, voxels, bsz,
                                                   vox_inv, coords, bids)
 
         # ---- completion
         logits = self.unet(torch.cat([bev, bev_pts], dim=1), seg_bev)
         out: Dict[str, Union[torch.Tensor, List[torch.Tensor]]] = {
-            'ssc_logits': logits, 'point_keep': keeps}
+            'ssc_logits': logits,
+            'point_keep': keeps
+        }
         if self.point_head is not None:
             plog = self.point_head(gathered)
             counts = [int(k.sum()) for k in keeps]
@@ -594,18 +631,22 @@ class SSASCBackbone(nn.Module):
         nx, ny, nz = self.grid.dims
         widths = self.encoder.out_channels
         if voxels.numel() == 0:  # no point in the whole batch
-            seg_bev = [vox_feat.new_zeros(bsz, c, nx // 2 ** (i + 1),
-                                          ny // 2 ** (i + 1))
-                       for i, c in enumerate(self.seg_channels)]
+            seg_bev = [
+                vox_feat.new_zeros(bsz, c, nx // 2**(i + 1), ny // 2**(i + 1))
+                for i, c in enumerate(self.seg_channels)
+            ]
             gathered = vox_feat.new_zeros(0, sum(widths) + self.init_channels)
             return seg_bev, gathered
         z = voxels % nz
         y = (voxels // nz) % ny
         x = (voxels // (nz * ny)) % nx
         b = voxels // (nz * ny * nx)
-        sp = make_sparse_tensor(vox_feat, torch.stack([b, x, y, z], dim=1),
-                                (nx, ny, nz), bsz, name='SSA-SC voxels',
-                                check_bounds=False)
+        sp = make_sparse_tensor(
+            vox_feat,
+            torch.stack([b, x, y, z], dim=1), (nx, ny, nz),
+            bsz,
+            name='SSA-SC voxels',
+            check_bounds=False)
         ctx, downs = self.encoder(sp)
         seg_bev, dense_levels = [], []
         for i, (t, g) in enumerate(zip(downs, SEG_GROUPS)):
@@ -619,9 +660,9 @@ class SSASCBackbone(nn.Module):
             # ctx rows follow the voxel order (SubM keeps the input indices)
             parts = [ctx.features[vox_inv]]
             for i, d in enumerate(dense_levels):
-                c = coords // 2 ** (i + 1)
-                parts.append(d.permute(0, 2, 3, 4, 1)[bids, c[:, 0], c[:, 1],
-                                                      c[:, 2]])
+                c = coords // 2**(i + 1)
+                parts.append(
+                    d.permute(0, 2, 3, 4, 1)[bids, c[:, 0], c[:, 1], c[:, 2]])
             gathered = torch.cat(parts, dim=1)
         return seg_bev, gathered
 
@@ -640,15 +681,20 @@ def ssasc_parameter_breakdown(net: SSASCBackbone) -> Dict[str, int]:
         >>> ssasc_parameter_breakdown(SSASCBackbone())['encoder']
         1176960
     """
+
     def count(m: Optional[nn.Module]) -> int:
         return 0 if m is None else sum(p.numel() for p in m.parameters())
 
     parts = {
-        'point_net': count(net.point_net) + count(net.bev_compress)
-        + count(net.voxel_compress),
-        'encoder': count(net.encoder),
-        'bev_unet': count(net.unet),
-        'point_head': count(net.point_head),
+        'point_net':
+        count(net.point_net) + count(net.bev_compress) +
+        count(net.voxel_compress),
+        'encoder':
+        count(net.encoder),
+        'bev_unet':
+        count(net.unet),
+        'point_head':
+        count(net.point_head),
     }
     parts['total'] = count(net)
     return parts

@@ -104,11 +104,14 @@ class SSASC(GridSSCModel):
 
     default_one_hot = True
 
-    def __init__(self, num_states: int, num_classes: int = 20,
+    def __init__(self,
+                 num_states: int,
+                 num_classes: int = 20,
                  grid: Union[None, dict, VoxelGrid] = None,
                  binary_baseline: bool = True,
                  class_weights: Union[None, str, Sequence[float]] = 'ssasc',
-                 ce_weight: float = 1.0, lovasz_weight: float = 1.0,
+                 ce_weight: float = 1.0,
+                 lovasz_weight: float = 1.0,
                  point_seg_loss_weight: float = 0.0,
                  point_seg_class_weights: Optional[Sequence[float]] = None,
                  point_label_key: str = 'gt_pts_semantic_mask',
@@ -125,7 +128,8 @@ class SSASC(GridSSCModel):
         self.backbone = SSASCBackbone(
             grid=self.grid,
             num_states=None if self.binary_baseline else self.num_states,
-            num_classes=self.num_classes, dropout=dropout,
+            num_classes=self.num_classes,
+            dropout=dropout,
             point_seg_head=self.point_seg_loss_weight > 0)
         weight = class_weight_tensor(class_weights, self.num_classes)
         self.register_buffer('class_weight', weight, persistent=False)
@@ -143,8 +147,9 @@ class SSASC(GridSSCModel):
         if self.binary_baseline:  # one state: occupied, channel = height
             occ = self._prior_index(inputs) == OCCUPIED_STATE
             return prior_to_bev(occ[:, None].float())
-        zero = (reference_state(self.num_states, self.num_classes)
-                if self.unknown_as_zero else None)
+        zero = (
+            reference_state(self.num_states, self.num_classes)
+            if self.unknown_as_zero else None)
         return prior_to_bev(self._prior_one_hot(inputs), zero)
 
     def _run(self, inputs: dict) -> dict:
@@ -191,9 +196,8 @@ class SSASC(GridSSCModel):
             for lab, keep, lg in zip(labels, out['point_keep'],
                                      out['point_logits']):
                 if lab.shape[0] != keep.shape[0]:
-                    raise ValueError(
-                        f'SSASC: {lab.shape[0]} point labels for '
-                        f'{keep.shape[0]} points')
+                    raise ValueError(f'SSASC: {lab.shape[0]} point labels for '
+                                     f'{keep.shape[0]} points')
                 t = lab.to(lg.device)[keep].long() - 1
                 t[(t < 0) | (t >= lg.shape[1])] = self.ignore_index
                 plog.append(lg)

@@ -17,12 +17,21 @@ DIMS = SEMANTIC_KITTI_GRID.dims
 
 def full_frame(seed=0):
     rng = np.random.default_rng(seed)
-    pts = np.hstack([rng.uniform([0, -25, -2], [50, 25, 4], (120000, 3)),
-                     rng.random((120000, 1))]).astype(np.float32)
-    res = dict(points=pts, pts_semantic_mask=rng.integers(0, 20, len(pts)),
-               token='00/000000', sequence='00', frame_id='000000',
-               sample_idx=0, z_offset=1, flip_y=True, flip_x=False,
-               gt_ssc=rng.choice(np.array([0, 9, 255], np.uint8), DIMS))
+    pts = np.hstack([
+        rng.uniform([0, -25, -2], [50, 25, 4], (120000, 3)),
+        rng.random((120000, 1))
+    ]).astype(np.float32)
+    res = dict(
+        points=pts,
+        pts_semantic_mask=rng.integers(0, 20, len(pts)),
+        token='00/000000',
+        sequence='00',
+        frame_id='000000',
+        sample_idx=0,
+        z_offset=1,
+        flip_y=True,
+        flip_x=False,
+        gt_ssc=rng.choice(np.array([0, 9, 255], np.uint8), DIMS))
     res = RaycastVisibility()(res)
     return BuildPriorTensor()(res)
 
@@ -39,17 +48,22 @@ def test_pack_types_and_metainfo():
     assert isinstance(sample, SSCDataSample)
     assert sample.gt_ssc.dtype == torch.uint8
     np.testing.assert_array_equal(sample.gt_ssc.numpy(), res['gt_ssc'])
-    assert sample.metainfo == dict(token='00/000000', sequence='00',
-                                   frame_id='000000', sample_idx=0,
-                                   num_states=21, flip_y=True, flip_x=False,
-                                   z_offset=1)   # lidar_path is absent
+    assert sample.metainfo == dict(
+        token='00/000000',
+        sequence='00',
+        frame_id='000000',
+        sample_idx=0,
+        num_states=21,
+        flip_y=True,
+        flip_x=False,
+        z_offset=1)  # lidar_path is absent
 
 
 def test_packed_sample_is_at_most_8_mib():
     out = PackSSCInputs()(full_frame())
     tensors = list(out['inputs'].values()) + [out['data_samples'].gt_ssc]
     nbytes = sum(t.numel() * t.element_size() for t in tensors)
-    assert nbytes == 2 * 256 * 256 * 32            # two uint8 grids, 4 MiB
+    assert nbytes == 2 * 256 * 256 * 32  # two uint8 grids, 4 MiB
     assert nbytes <= 8 * MIB
     # what a data-loader worker sends to the main process
     assert len(pickle.dumps(out, protocol=pickle.HIGHEST_PROTOCOL)) <= 8 * MIB
@@ -57,11 +71,13 @@ def test_packed_sample_is_at_most_8_mib():
 
 def test_pack_optional_keys_and_collate():
     res = full_frame()
-    t = PackSSCInputs(keys=('prior', 'points', 'pts_semantic_mask',
-                            'visibility', 'missing_key'))
+    t = PackSSCInputs(
+        keys=('prior', 'points', 'pts_semantic_mask', 'visibility',
+              'missing_key'))
     out = t(dict(res))
-    assert set(out['inputs']) == {'prior', 'points', 'pts_semantic_mask',
-                                  'visibility'}
+    assert set(out['inputs']) == {
+        'prior', 'points', 'pts_semantic_mask', 'visibility'
+    }
     assert out['inputs']['points'].dtype == torch.float32
     assert out['inputs']['points'].shape == (120000, 4)
     assert out['inputs']['pts_semantic_mask'].dtype == torch.int64
@@ -81,5 +97,7 @@ def test_pack_rejects_float_onehot_prior():
     with pytest.raises(ValueError, match="encoding='index'"):
         PackSSCInputs()(dict(prior=torch.zeros(4, 4, 2)))
     with pytest.raises(ValueError, match='gt_ssc'):
-        PackSSCInputs()(dict(prior=np.zeros((4, 4, 2), np.uint8),
-                             gt_ssc=np.zeros((4, 4), np.uint8)))
+        PackSSCInputs()(
+            dict(
+                prior=np.zeros((4, 4, 2), np.uint8),
+                gt_ssc=np.zeros((4, 4), np.uint8)))

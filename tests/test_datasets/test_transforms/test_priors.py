@@ -5,8 +5,8 @@ import os.path as osp
 import numpy as np
 import pytest
 import torch
-from mmcv.transforms import Compose
 from mmcv.transforms import TRANSFORMS as MMCV_TRANSFORMS
+from mmcv.transforms import Compose
 from mmengine.registry import DefaultScope
 
 import sscp_plugin  # noqa: F401  (registers the sscp scope)
@@ -56,16 +56,16 @@ def test_gt_and_label_read_their_own_key(tmp_path):
     write_point_labels(gt, RAW)
     write_point_labels(pred, np.full(len(RAW), 50, np.uint32))  # building
     info = frame(tmp_path, pts_semantic_mask_path=gt, pseudo_label_path=pred)
-    assert (LoadPseudoLabels('label')(dict(info))['pts_semantic_mask']
-            == 13).all()
+    assert (LoadPseudoLabels('label')(
+        dict(info))['pts_semantic_mask'] == 13).all()
     np.testing.assert_array_equal(
         LoadPseudoLabels('gt')(dict(info))['pts_semantic_mask'], TRAIN)
 
 
 @pytest.mark.parametrize('space, values, expect', [
     ('train', [0, 3, 19, 1, 0, 9, 9, 2], [0, 3, 19, 1, 0, 9, 9, 2]),
-    ('train_no_unlabeled', [0, 18, 5, 0, 1, 2, 3, 4],
-     [1, 19, 6, 1, 2, 3, 4, 5]),
+    ('train_no_unlabeled', [0, 18, 5, 0, 1, 2, 3, 4
+                            ], [1, 19, 6, 1, 2, 3, 4, 5]),
 ])
 def test_load_npy_label_spaces(tmp_path, space, values, expect):
     path = str(tmp_path / '000000_pred.npy')
@@ -75,8 +75,9 @@ def test_load_npy_label_spaces(tmp_path, space, values, expect):
     assert out['pts_semantic_mask'].dtype == np.int64
     assert out['pts_semantic_mask'].tolist() == expect
     atomic_save_npy(path, np.array(values, np.uint8)[:, None])  # (N, 1)
-    assert t(frame(tmp_path, pseudo_label_path=path)
-             )['pts_semantic_mask'].tolist() == expect
+    assert t(
+        frame(tmp_path,
+              pseudo_label_path=path))['pts_semantic_mask'].tolist() == expect
 
 
 @pytest.mark.parametrize('fmt', ['npy', 'npz'])
@@ -145,8 +146,9 @@ def test_missing_file(tmp_path, source, monkeypatch):
     logged = []
     monkeypatch.setattr(priors_mod, 'print_log',
                         lambda msg, **kw: logged.append((msg, kw)))
-    out = LoadPseudoLabels(source=source, missing='unknown')(
-        frame(tmp_path, **{key: path}))
+    out = LoadPseudoLabels(
+        source=source, missing='unknown')(
+            frame(tmp_path, **{key: path}))
     assert out['pts_semantic_mask'].dtype == np.int64
     assert (out['pts_semantic_mask'] == 0).all() and \
         out['pts_semantic_mask'].shape == (8,)
@@ -165,8 +167,9 @@ def test_bad_contents(tmp_path):
     p = str(tmp_path / 'range.npy')
     atomic_save_npy(p, np.array([0, 1, 2, 3, 4, 5, 6, 19]))
     with pytest.raises(SSCDataError, match=r'range\.npy.*0\.\.18'):
-        LoadPseudoLabels('npy', label_space='train_no_unlabeled')(
-            dict(info, pseudo_label_path=p))
+        LoadPseudoLabels(
+            'npy', label_space='train_no_unlabeled')(
+                dict(info, pseudo_label_path=p))
     p = str(tmp_path / 'float.npy')
     atomic_save_npy(p, np.zeros(8, np.float32))
     with pytest.raises(SSCDataError, match=r'float\.npy.*integers'):
@@ -213,8 +216,8 @@ def test_raycast_transform_grid_and_z_offset():
 
 def test_raycast_transform_backends_and_types():
     rng = np.random.default_rng(2)
-    pts = rng.uniform([-1, -2, -1, 0], [4, 2, 1, 1], (300, 4)).astype(
-        np.float32)
+    pts = rng.uniform([-1, -2, -1, 0], [4, 2, 1, 1],
+                      (300, 4)).astype(np.float32)
     ref = reference_visibility(pts, SMALL_GRID)
     for backend in ('auto', 'numba', 'torch'):
         t = RaycastVisibility(grid=SMALL, backend=backend)
@@ -235,15 +238,18 @@ def test_raycast_transform_oracle():
     t = RaycastVisibility(safety_margin=0, grid=SMALL, mode='oracle')
     v = t(dict(points=pts, gt_ssc=gt))['visibility']
     assert v[:6, 8, 4].tolist() == [1, 1, 0, 1, 0, 1]
-    v = RaycastVisibility(safety_margin=0, grid=SMALL, mode='oracle',
-                          oracle_ignore='keep')(
-        dict(points=pts, gt_ssc=gt))['visibility']
+    v = RaycastVisibility(
+        safety_margin=0, grid=SMALL, mode='oracle',
+        oracle_ignore='keep')(dict(points=pts, gt_ssc=gt))['visibility']
     assert v[:6, 8, 4].tolist() == [1, 1, 0, 1, 1, 1]
     with pytest.raises(KeyError, match="00/000001.*gt_ssc.*LoadSSCTarget"):
         t(dict(points=pts, token='00/000001'))
     with pytest.raises(ValueError, match="00/000001.*gt_ssc.*shape"):
-        t(dict(points=pts, token='00/000001',
-               gt_ssc=np.zeros((2, 2, 2), np.uint8)))
+        t(
+            dict(
+                points=pts,
+                token='00/000001',
+                gt_ssc=np.zeros((2, 2, 2), np.uint8)))
 
 
 def test_raycast_transform_errors():
@@ -265,7 +271,7 @@ def _scene():
     # voxel (10, 8, 4): 2 car + 1 road; ray through x 0..9 at (y 8, z 4)
     pts = np.array([[2.1, 0.1, 0.1, 0], [2.12, 0.12, 0.12, 0],
                     [2.15, 0.11, 0.13, 0], [1.1, 1.1, 0.5, 0]], np.float32)
-    lab = np.array([1, 9, 1, 0])   # the last point is unlabelled
+    lab = np.array([1, 9, 1, 0])  # the last point is unlabelled
     return pts, lab
 
 
@@ -279,8 +285,9 @@ def test_build_prior_layouts(semantic, visibility, num_states, row, lone):
     pts, lab = _scene()
     res = dict(points=pts, pts_semantic_mask=lab)
     res = RaycastVisibility(safety_margin=0, grid=SMALL)(res)
-    out = BuildPriorTensor(semantic=semantic, visibility=visibility,
-                           grid=SMALL)(dict(res))
+    out = BuildPriorTensor(
+        semantic=semantic, visibility=visibility, grid=SMALL)(
+            dict(res))
     prior = out['prior']
     assert out['num_states'] == num_states
     assert prior.dtype == np.uint8 and prior.shape == (16, 16, 8)
@@ -291,22 +298,22 @@ def test_build_prior_layouts(semantic, visibility, num_states, row, lone):
     # without the visibility grid in results the same prior comes out
     if not visibility:
         res.pop('visibility')
-        again = BuildPriorTensor(semantic=semantic, visibility=False,
-                                 grid=SMALL)(dict(res))['prior']
+        again = BuildPriorTensor(
+            semantic=semantic, visibility=False,
+            grid=SMALL)(dict(res))['prior']
         np.testing.assert_array_equal(again, prior)
 
 
 def test_build_prior_onehot_and_z_offset():
     pts, lab = _scene()
-    res = RaycastVisibility(grid=SMALL)(dict(points=pts, pts_semantic_mask=lab,
-                                            z_offset=1))
+    res = RaycastVisibility(grid=SMALL)(
+        dict(points=pts, pts_semantic_mask=lab, z_offset=1))
     idx = BuildPriorTensor(grid=SMALL)(dict(res))
     assert idx['prior'][10, 8, 5] == 0 and idx['prior'][10, 8, 4] == 20
     oh = BuildPriorTensor(grid=SMALL, encoding='onehot')(dict(res))
     assert oh['prior'].dtype == np.float32
     assert oh['prior'].shape == (21, 16, 16, 8)
-    np.testing.assert_array_equal(np.argmax(oh['prior'], axis=0),
-                                  idx['prior'])
+    np.testing.assert_array_equal(np.argmax(oh['prior'], axis=0), idx['prior'])
 
 
 def test_build_prior_errors():
@@ -316,9 +323,12 @@ def test_build_prior_errors():
     with pytest.raises(KeyError, match="pts_semantic_mask.*LoadPseudoLabels"):
         BuildPriorTensor(visibility=False, grid=SMALL)(dict(points=pts))
     with pytest.raises(ValueError, match=r'00/000003.*0\.\.19'):
-        BuildPriorTensor(visibility=False, grid=SMALL)(
-            dict(points=pts, pts_semantic_mask=np.array([1, 2, 3, 40]),
-                 token='00/000003'))
+        BuildPriorTensor(
+            visibility=False, grid=SMALL)(
+                dict(
+                    points=pts,
+                    pts_semantic_mask=np.array([1, 2, 3, 40]),
+                    token='00/000003'))
     with pytest.raises(ValueError, match='encoding'):
         BuildPriorTensor(encoding='bits')
 
@@ -340,7 +350,7 @@ def test_cross_scope_compose(tmp_path):
             dict(type='sscp.LoadPseudoLabels', source='label'),
             dict(type='sscp.RaycastVisibility', safety_margin=0, grid=SMALL),
             dict(type='sscp.BuildPriorTensor', grid=SMALL),
-            dict(type='RandomFlip', prob=0.0),          # mmcv's own
+            dict(type='RandomFlip', prob=0.0),  # mmcv's own
             dict(type='sscp.RandomFlipSSC', flip_ratio_y=0.0, grid=SMALL),
             dict(type='sscp.PackSSCInputs'),
         ])
@@ -354,14 +364,17 @@ def test_cross_scope_compose(tmp_path):
 
 def test_real_frame_pipeline_matches_reference(real_root):
     seq = osp.join(real_root, 'sequences', '00')
-    info = dict(lidar_path=osp.join(seq, 'velodyne', '000000.bin'),
-                pts_semantic_mask_path=osp.join(seq, 'labels',
-                                                '000000.label'),
-                z_offset=1, token='00/000000')
-    pipe = Compose([dict(type='sscp.LoadLidarScan'),
-                    dict(type='sscp.LoadPseudoLabels', source='gt'),
-                    dict(type='sscp.RaycastVisibility'),
-                    dict(type='sscp.BuildPriorTensor')])
+    info = dict(
+        lidar_path=osp.join(seq, 'velodyne', '000000.bin'),
+        pts_semantic_mask_path=osp.join(seq, 'labels', '000000.label'),
+        z_offset=1,
+        token='00/000000')
+    pipe = Compose([
+        dict(type='sscp.LoadLidarScan'),
+        dict(type='sscp.LoadPseudoLabels', source='gt'),
+        dict(type='sscp.RaycastVisibility'),
+        dict(type='sscp.BuildPriorTensor')
+    ])
     out = pipe(info)
     grid = SEMANTIC_KITTI_GRID.with_z_offset(1)
     vis = reference_visibility(out['points'], grid)
@@ -371,5 +384,5 @@ def test_real_frame_pipeline_matches_reference(real_root):
     np.testing.assert_array_equal(out['visibility'], vis)
     np.testing.assert_array_equal(out['prior'], ref)
     counts = np.bincount(out['prior'].ravel(), minlength=21)
-    assert counts[19] > 50000 and counts[8] > 500   # empty, road
+    assert counts[19] > 50000 and counts[8] > 500  # empty, road
     assert out['num_states'] == 21

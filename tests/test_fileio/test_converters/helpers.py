@@ -9,8 +9,10 @@ from sscp_plugin.fileio import (read_point_labels, write_point_labels,
                                 write_scan)
 
 #: Raw id of train ids 0..19 (semantic-kitti.yaml learning_map_inv).
-RAW_OF_TRAIN = [0, 10, 11, 15, 18, 20, 30, 31, 32, 40, 44, 48, 49, 50, 51,
-                70, 71, 72, 80, 81]
+RAW_OF_TRAIN = [
+    0, 10, 11, 15, 18, 20, 30, 31, 32, 40, 44, 48, 49, 50, 51, 70, 71, 72, 80,
+    81
+]
 
 
 def sample_raw(n, seed, with_unlabeled=True):

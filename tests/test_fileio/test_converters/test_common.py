@@ -11,8 +11,9 @@ import pytest
 
 from sscp_plugin.fileio import SSCDataError, parse_sequence_frame, to_raw_ids
 from sscp_plugin.fileio.converters import id_space_agreement
-from tests.test_fileio.test_converters.helpers import (
-    RAW_OF_TRAIN, sample_raw, zero_based_of)
+from tests.test_fileio.test_converters.helpers import (RAW_OF_TRAIN,
+                                                       sample_raw,
+                                                       zero_based_of)
 
 
 def test_id_spaces_against_the_yaml_table():
@@ -65,4 +66,4 @@ def test_agreement_detects_an_off_by_one_space():
     raw = sample_raw(200, 0, with_unlabeled=False)
     ag = id_space_agreement(zero_based_of(raw), raw)
     assert ag['zero_based'] == 1.0 and ag['learning_map'] < 0.2
-    assert 'raw' not in ag   # small ints are not valid raw ids here
+    assert 'raw' not in ag  # small ints are not valid raw ids here

@@ -4,15 +4,17 @@ import pytest
 
 from sscp_plugin.fileio import SSCDataError, convert_openpcseg
 from sscp_plugin.fileio.converters import read_frame_list
-from tests.test_fileio.test_converters.helpers import (
-    make_scans, read_pred, sample_raw, train_of)
+from tests.test_fileio.test_converters.helpers import (make_scans, read_pred,
+                                                       sample_raw, train_of)
 
 
 def test_openpcseg_running_index_follows_sorted_scans(tmp_path):
     # index order: 08/000000, 08/000001, 10/000000 (sorted seq, then frame)
-    frames = {('10', '000000'): sample_raw(40, 5),
-              ('08', '000001'): sample_raw(30, 6),
-              ('08', '000000'): sample_raw(20, 7)}
+    frames = {
+        ('10', '000000'): sample_raw(40, 5),
+        ('08', '000001'): sample_raw(30, 6),
+        ('08', '000000'): sample_raw(20, 7)
+    }
     data = make_scans(str(tmp_path / 'data'), frames)
     src = tmp_path / 'infer'
     src.mkdir()
@@ -20,8 +22,8 @@ def test_openpcseg_running_index_follows_sorted_scans(tmp_path):
     for i, key in enumerate(order):
         np.save(src / f'{i:010d}.npy', train_of(frames[key]))
     out = str(tmp_path / 'out')
-    rep = convert_openpcseg(str(src), out, data_root=data,
-                            sequences=['08', '10'], progress=False)
+    rep = convert_openpcseg(
+        str(src), out, data_root=data, sequences=['08', '10'], progress=False)
     for key in order:
         np.testing.assert_array_equal(read_pred(out, *key), frames[key])
     assert rep.id_space == 'learning_map' and len(rep.written) == 3
@@ -61,6 +63,6 @@ def test_openpcseg_named_files_in_raw_space(tmp_path):
     raw = sample_raw(50, 9)
     np.save(src / '000007.npy', raw.astype(np.int32))
     out = str(tmp_path / 'out')
-    convert_openpcseg(str(src), out, sequence='08', id_space='raw',
-                      progress=False)
+    convert_openpcseg(
+        str(src), out, sequence='08', id_space='raw', progress=False)
     np.testing.assert_array_equal(read_pred(out, '08', '000007'), raw)

@@ -6,11 +6,16 @@ from sscp_plugin.core.grid import VoxelGrid
 
 
 def small_grid(dims=(32, 32, 16), z_offset=0) -> VoxelGrid:
-    return VoxelGrid(min_bound=(0.0, -dims[1] * 0.1, -2.0), voxel_size=0.2,
-                     dims=dims, z_offset=z_offset)
+    return VoxelGrid(
+        min_bound=(0.0, -dims[1] * 0.1, -2.0),
+        voxel_size=0.2,
+        dims=dims,
+        z_offset=z_offset)
 
 
-def random_points(grid: VoxelGrid, n: int, seed: int,
+def random_points(grid: VoxelGrid,
+                  n: int,
+                  seed: int,
                   margin: float = 0.0) -> torch.Tensor:
     g = torch.Generator().manual_seed(seed)
     lo = torch.tensor(grid.min_bound) - margin
@@ -26,19 +31,22 @@ def make_frames(grid, num_states, n=2, seed=0, z_offset=None, n_points=500):
 
     from sscp_plugin.datasets.transforms.formatting import PackSSCInputs
     g = np.random.default_rng(seed)
-    pack = PackSSCInputs(keys=('prior', 'points', 'pts_semantic_mask',
-                               'gt_pts_semantic_mask'))
+    pack = PackSSCInputs(
+        keys=('prior', 'points', 'pts_semantic_mask', 'gt_pts_semantic_mask'))
     frames = []
     for i in range(n):
-        gt = np.where(g.random(grid.dims) < 0.15,
-                      g.integers(1, 20, grid.dims), 0).astype(np.uint8)
+        gt = np.where(
+            g.random(grid.dims) < 0.15, g.integers(1, 20, grid.dims),
+            0).astype(np.uint8)
         gt[g.random(grid.dims) < 0.1] = 255
         res = dict(
             prior=g.integers(0, num_states, grid.dims).astype(np.uint8),
             points=random_points(grid, n_points, seed + i, 1.0).numpy(),
             pts_semantic_mask=g.integers(0, 20, n_points),
             gt_pts_semantic_mask=g.integers(0, 20, n_points),
-            gt_ssc=gt, token=f'08/{i:06d}', num_states=num_states)
+            gt_ssc=gt,
+            token=f'08/{i:06d}',
+            num_states=num_states)
         if z_offset is not None:
             res['z_offset'] = z_offset
         frames.append(pack(res))

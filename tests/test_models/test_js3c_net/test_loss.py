@@ -12,16 +12,18 @@ def test_uncertainty_loss_formula_and_class_weights():
     loss_fn = JS3CUncertaintyLoss()
     assert torch.all((loss_fn.sigma >= 0.2) & (loss_fn.sigma <= 1.0))
     seg = torch.randn(30, 19)
-    seg_t = torch.randint(0, 19, (30,))
+    seg_t = torch.randint(0, 19, (30, ))
     seg_t[:3] = 255
     ssc = torch.randn(2, 20, 3, 3, 2)
     ssc_t = torch.randint(0, 20, (2, 3, 3, 2))
     ssc_t[0, 0] = 255
     out = loss_fn(seg, seg_t, ssc, ssc_t)
-    w_seg = torch.tensor((JS3C_SEG_FREQUENCIES.max() / JS3C_SEG_FREQUENCIES)
-                         ** (1 / 3), dtype=torch.float32)
-    w_ssc = torch.tensor((JS3C_FREQUENCIES.max() / JS3C_FREQUENCIES)
-                         ** (1 / 3), dtype=torch.float32)
+    w_seg = torch.tensor(
+        (JS3C_SEG_FREQUENCIES.max() / JS3C_SEG_FREQUENCIES)**(1 / 3),
+        dtype=torch.float32)
+    w_ssc = torch.tensor(
+        (JS3C_FREQUENCIES.max() / JS3C_FREQUENCIES)**(1 / 3),
+        dtype=torch.float32)
     l_seg = F.cross_entropy(seg, seg_t, weight=w_seg, ignore_index=255)
     l_ssc = F.cross_entropy(ssc, ssc_t, weight=w_ssc, ignore_index=255)
     s1, s2 = loss_fn.sigma.detach()

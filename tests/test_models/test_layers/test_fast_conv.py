@@ -10,7 +10,7 @@ from sscp_plugin.models.layers import PhaseDilatedConv3d, phase_dilated_conv3d
 def test_matches_native_dilated_conv(dilation, shape):
     """Forward and gradients equal F.conv3d, incl. sizes not divisible by d."""
     torch.manual_seed(0)
-    d = (dilation,) * 3 if isinstance(dilation, int) else dilation
+    d = (dilation, ) * 3 if isinstance(dilation, int) else dilation
     conv = PhaseDilatedConv3d(shape[1], 4, 3, padding=d, dilation=d).double()
     x = torch.randn(*shape, dtype=torch.float64, requires_grad=True)
     ref = F.conv3d(x, conv.weight, conv.bias, padding=d, dilation=d)
@@ -38,11 +38,13 @@ def test_state_dict_is_plain_conv3d():
 def test_non_same_padding_falls_back():
     conv = PhaseDilatedConv3d(1, 1, 3, padding=0, dilation=2)
     x = torch.randn(1, 1, 9, 9, 9)
-    torch.testing.assert_close(conv(x), F.conv3d(x, conv.weight, conv.bias,
-                                                  dilation=2))
+    torch.testing.assert_close(
+        conv(x), F.conv3d(x, conv.weight, conv.bias, dilation=2))
 
 
 def test_even_kernel_rejected():
     with pytest.raises(ValueError, match='odd kernel'):
-        phase_dilated_conv3d(torch.zeros(1, 1, 4, 4, 4),
-                             torch.zeros(1, 1, 2, 2, 2), dilation=(2, 2, 2))
+        phase_dilated_conv3d(
+            torch.zeros(1, 1, 4, 4, 4),
+            torch.zeros(1, 1, 2, 2, 2),
+            dilation=(2, 2, 2))

@@ -5,11 +5,12 @@ import torch
 
 pytest.importorskip('spconv.pytorch')
 
+# isort: off
 from sscp_plugin.core.grid import SEMANTIC_KITTI_GRID  # noqa: E402
 from sscp_plugin.models.ssa_sc.backbone import (  # noqa: E402
     SSASCBackbone, scatter_max, ssasc_parameter_breakdown)
+# isort: on
 from sscp_plugin.models.utils import points_to_voxel_coords  # noqa: E402
-
 from ._common import bev_of, random_points, small_grid  # noqa: E402
 
 
@@ -43,9 +44,9 @@ def test_true_voxel_size_not_the_original_0_2008():
 
 def test_scatter_max_matches_a_loop_and_routes_gradients():
     g = torch.Generator().manual_seed(0)
-    src = torch.randn(40, 3, generator=g, dtype=torch.float64,
-                      requires_grad=True)
-    index = torch.randint(0, 7, (40,), generator=g)
+    src = torch.randn(
+        40, 3, generator=g, dtype=torch.float64, requires_grad=True)
+    index = torch.randint(0, 7, (40, ), generator=g)
     index[:7] = torch.arange(7)  # every segment is hit
     out = scatter_max(src, index, 7)
     ref = torch.stack([src[index == s].max(dim=0).values for s in range(7)])
@@ -69,11 +70,11 @@ def _double_conv(i, o):
 
 
 def _unet(cin):
-    return (2 * cin + _double_conv(cin, 64) + _double_conv(64, 128)
-            + _double_conv(128 + 128, 256) + _double_conv(256 + 256, 512)
-            + _double_conv(512 + 512, 512) + _double_conv(1536, 512)
-            + _double_conv(1024, 256) + _double_conv(512, 128)
-            + _double_conv(192, 128) + 128 * 640 + 640)
+    return (2 * cin + _double_conv(cin, 64) + _double_conv(64, 128) +
+            _double_conv(128 + 128, 256) + _double_conv(256 + 256, 512) +
+            _double_conv(512 + 512, 512) + _double_conv(1536, 512) +
+            _double_conv(1024, 256) + _double_conv(512, 128) +
+            _double_conv(192, 128) + 128 * 640 + 640)
 
 
 def _pointnet():
@@ -87,6 +88,7 @@ def _encoder():
 
     def res(i, o):
         return 9 * (2 * i * o + 2 * o * o) + 4 * 2 * o + 27 * o * o
+
     return ctx + res(16, 32) + res(32, 64) + res(64, 128)
 
 
@@ -96,12 +98,12 @@ def test_parameter_counts(num_states, unet_in, paper_m):
     parts = ssasc_parameter_breakdown(SSASCBackbone(num_states=num_states))
     assert parts['bev_unet'] == _unet(unet_in)
     assert abs(parts['bev_unet'] / 1e6 - paper_m) <= 0.02 * paper_m
-    assert parts['point_net'] == _pointnet()           # 0.21 M
-    assert parts['encoder'] == _encoder()              # 1.18 M (no decoder)
+    assert parts['point_net'] == _pointnet()  # 0.21 M
+    assert parts['encoder'] == _encoder()  # 1.18 M (no decoder)
     assert parts['point_head'] == 0
     assert parts['total'] == _unet(unet_in) + _pointnet() + _encoder()
-    assert abs(parts['total'] / 1e6 - (28.25 if num_states is None
-                                        else 28.61)) < 0.01
+    assert abs(parts['total'] / 1e6 -
+               (28.25 if num_states is None else 28.61)) < 0.01
 
 
 def test_input_width_adaptation_changes_only_the_first_bn_and_conv():
@@ -112,9 +114,11 @@ def test_input_width_adaptation_changes_only_the_first_bn_and_conv():
     assert base['unet.inc.0.weight'].shape[1] == 32 + 32
     assert vis.unet.inc[0].in_channels == 3 * 32 + 32
     changed = {k for k in base if base[k].shape != prior[k].shape}
-    assert changed == {'unet.input_bn.weight', 'unet.input_bn.bias',
-                       'unet.input_bn.running_mean',
-                       'unet.input_bn.running_var', 'unet.inc.0.weight'}
+    assert changed == {
+        'unet.input_bn.weight', 'unet.input_bn.bias',
+        'unet.input_bn.running_mean', 'unet.input_bn.running_var',
+        'unet.inc.0.weight'
+    }
     assert set(base) == set(prior)
 
 
@@ -126,8 +130,9 @@ def test_forward_backward_with_prior_and_point_head():
     torch.manual_seed(0)
     net = SSASCBackbone(grid=grid, num_states=21, point_seg_head=True)
     pts = [random_points(grid, 1500, 1), random_points(grid, 900, 2)]
-    pts[1] = torch.cat([pts[1], torch.tensor([[60.0, 0.0, 0.0, 0.1],
-                                              [-1.0, 0.0, 0.0, 0.1]])])
+    pts[1] = torch.cat(
+        [pts[1],
+         torch.tensor([[60.0, 0.0, 0.0, 0.1], [-1.0, 0.0, 0.0, 0.1]])])
     prior = torch.randint(0, 21, (2, 32, 32, 32))
     out = net(bev_of(prior, 21), pts)
     logits = out['ssc_logits']
@@ -138,12 +143,14 @@ def test_forward_backward_with_prior_and_point_head():
     assert [p.shape for p in out['point_logits']] == [(1500, 19), (900, 19)]
     target = torch.randint(0, 20, (2, 32, 32, 32))
     loss = torch.nn.functional.cross_entropy(logits, target) + sum(
-        torch.nn.functional.cross_entropy(p, torch.randint(0, 19, (len(p),)))
+        torch.nn.functional.cross_entropy(p, torch.randint(0, 19, (len(p), )))
         for p in out['point_logits'])
     loss.backward()
     # every built layer takes part (no dead layers)
-    missing = [n for n, p in net.named_parameters()
-               if p.grad is None or not torch.isfinite(p.grad).all()]
+    missing = [
+        n for n, p in net.named_parameters()
+        if p.grad is None or not torch.isfinite(p.grad).all()
+    ]
     assert missing == []
     assert net.encoder.downs[2].pool.weight.grad.abs().sum() > 0
     assert net.point_net.mlp[1].weight.grad.abs().sum() > 0
