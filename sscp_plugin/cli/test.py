@@ -20,21 +20,24 @@ offscreen, or the matplotlib bird's-eye view without a renderer). Multi-GPU:
 ``tools/dist_test.sh CONFIG CHECKPOINT GPUS [args]``.
 """
 import argparse
-import os
-import os.path as osp
 from typing import List, Optional
 
-from mmengine.config import Config, DictAction
+from mmengine.config import Config
 from mmengine.logging import print_log
-from mmengine.registry import RUNNERS
-from mmengine.runner import Runner
 
-from sscp_plugin.cli.configs import resolve_config
+from sscp_plugin.cli.common import (add_runner_args, build_runner,
+                                    default_work_dir, load_config,
+                                    parse_runner_args)
 from sscp_plugin.utils import (apply_checkpoint_cfg, prepare_demo_data,
                                registry_hint, setup_cpu_distributed)
 
 METRIC_TYPES = ('SSCMetric', 'sscp.SSCMetric')
 VIS_HOOK_TYPES = ('SSCVisualizationHook', 'sscp.SSCVisualizationHook')
+
+__all__ = [
+    'build_runner', 'console_main', 'default_work_dir', 'main', 'parse_args',
+    'setup_cfg'
+]
 
 
 def parse_args(argv: Optional[List[str]] = None) -> argparse.Namespace:
@@ -57,26 +60,8 @@ def parse_args(argv: Optional[List[str]] = None) -> argparse.Namespace:
         type=int,
         default=1,
         help='with --show-dir: draw every N-th sample')
-    parser.add_argument(
-        '--cfg-options',
-        nargs='+',
-        action=DictAction,
-        help='override config settings, KEY=VALUE pairs (xxx=yyy)')
-    parser.add_argument(
-        '--launcher',
-        choices=['none', 'pytorch', 'slurm', 'mpi'],
-        default='none',
-        help='job launcher')
-    parser.add_argument('--local_rank', '--local-rank', type=int, default=0)
-    args = parser.parse_args(argv)
-    if 'LOCAL_RANK' not in os.environ:
-        os.environ['LOCAL_RANK'] = str(args.local_rank)
-    return args
-
-
-def default_work_dir(config: str) -> str:
-    """``./work_dirs/<config stem>`` (relative to the current directory)."""
-    return osp.join('./work_dirs', osp.splitext(osp.basename(config))[0])
+    add_runner_args(parser)
+    return parse_runner_args(parser, argv)
 
 
 def _set_submission_dir(cfg: Config, out_dir: str) -> None:
@@ -138,15 +123,7 @@ def setup_cfg(args: argparse.Namespace) -> Config:
     Returns:
         Config: ready for ``Runner.from_cfg``.
     """
-    cfg = Config.fromfile(resolve_config(args.config))
-    cfg.launcher = args.launcher
-    if args.cfg_options is not None:
-        cfg.merge_from_dict(args.cfg_options)
-
-    if args.work_dir is not None:
-        cfg.work_dir = args.work_dir
-    elif cfg.get('work_dir', None) is None:
-        cfg.work_dir = default_work_dir(args.config)
+    cfg = load_config(args)
 
     cfg.load_from = args.checkpoint
     cfg.resume = False
@@ -155,14 +132,6 @@ def setup_cfg(args: argparse.Namespace) -> Config:
     if args.show_dir:
         _set_show_dir(cfg, args.show_dir, args.show_interval)
     return cfg
-
-
-def build_runner(cfg: Config) -> Runner:
-    """``Runner.from_cfg`` (or ``RUNNERS.build`` with ``runner_type``)."""
-    with registry_hint():
-        if 'runner_type' not in cfg:
-            return Runner.from_cfg(cfg)
-        return RUNNERS.build(cfg)
 
 
 def main(argv: Optional[List[str]] = None) -> dict:

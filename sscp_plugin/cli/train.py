@@ -29,20 +29,24 @@ uninterrupted one.
 """
 import argparse
 import logging
-import os
-import os.path as osp
 from typing import List, Optional
 
-from mmengine.config import Config, DictAction
+from mmengine.config import Config
 from mmengine.device import get_device
 from mmengine.logging import print_log
-from mmengine.registry import RUNNERS
 from mmengine.runner import Runner
 
-from sscp_plugin.cli.configs import resolve_config
+from sscp_plugin.cli.common import (add_runner_args, build_runner,
+                                    default_work_dir, load_config,
+                                    parse_runner_args)
 from sscp_plugin.utils import (add_epoch_seed_hook, apply_checkpoint_cfg,
                                prepare_demo_data, registry_hint,
                                setup_cpu_distributed)
+
+__all__ = [
+    'build_runner', 'console_main', 'default_work_dir', 'main', 'parse_args',
+    'setup_cfg'
+]
 
 
 def parse_args(argv: Optional[List[str]] = None) -> argparse.Namespace:
@@ -67,28 +71,8 @@ def parse_args(argv: Optional[List[str]] = None) -> argparse.Namespace:
         const='auto',
         help='resume from the given checkpoint; without a path, from the '
         'latest checkpoint in the work dir')
-    parser.add_argument(
-        '--cfg-options',
-        nargs='+',
-        action=DictAction,
-        help='override config settings, KEY=VALUE pairs (xxx=yyy); lists as '
-        'KEY=[a,b] or KEY=a,b, nested lists/tuples as KEY="[(a,b),(c,d)]"')
-    parser.add_argument(
-        '--launcher',
-        choices=['none', 'pytorch', 'slurm', 'mpi'],
-        default='none',
-        help='job launcher')
-    # torch.distributed.launch passes --local-rank (torchrun sets LOCAL_RANK)
-    parser.add_argument('--local_rank', '--local-rank', type=int, default=0)
-    args = parser.parse_args(argv)
-    if 'LOCAL_RANK' not in os.environ:
-        os.environ['LOCAL_RANK'] = str(args.local_rank)
-    return args
-
-
-def default_work_dir(config: str) -> str:
-    """``./work_dirs/<config stem>`` (relative to the current directory)."""
-    return osp.join('./work_dirs', osp.splitext(osp.basename(config))[0])
+    add_runner_args(parser)
+    return parse_runner_args(parser, argv)
 
 
 def setup_cfg(args: argparse.Namespace) -> Config:
@@ -100,15 +84,7 @@ def setup_cfg(args: argparse.Namespace) -> Config:
     Returns:
         Config: ready for ``Runner.from_cfg``.
     """
-    cfg = Config.fromfile(resolve_config(args.config))
-    cfg.launcher = args.launcher
-    if args.cfg_options is not None:
-        cfg.merge_from_dict(args.cfg_options)
-
-    if args.work_dir is not None:
-        cfg.work_dir = args.work_dir
-    elif cfg.get('work_dir', None) is None:
-        cfg.work_dir = default_work_dir(args.config)
+    cfg = load_config(args)
 
     if args.amp:
         if get_device() == 'cpu':
@@ -146,14 +122,6 @@ def setup_cfg(args: argparse.Namespace) -> Config:
     # uninterrupted one (opt out: --cfg-options reseed_every_epoch=False)
     add_epoch_seed_hook(cfg)
     return cfg
-
-
-def build_runner(cfg: Config) -> Runner:
-    """``Runner.from_cfg`` (or ``RUNNERS.build`` with ``runner_type``)."""
-    with registry_hint():
-        if 'runner_type' not in cfg:
-            return Runner.from_cfg(cfg)
-        return RUNNERS.build(cfg)
 
 
 def main(argv: Optional[List[str]] = None) -> Runner:
