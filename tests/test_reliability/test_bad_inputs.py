@@ -19,7 +19,7 @@ out-of-grid scans with ``'warn'``; missing pseudo-labels with
 output (an independent clean run, or the definition of UNKNOWN).
 
 With ``SSCP_CATALOG_OUT=FILE`` the messages met here are written to FILE
-(JSON, ``{case: [type, message]}``): the README's troubleshooting table is
+(JSON, ``{case: [type, message]}``): docs/reliability.md's bad-input table is
 copied from a real run.
 """
 import json
@@ -78,7 +78,7 @@ def _write_catalog():
 
 def record(case: str, value, kind: str = 'warning') -> None:
     """Keep the message of ``case`` (an exception, or a logged/printed text
-    of ``kind``) for the README table."""
+    of ``kind``) for the docs/reliability.md table."""
     if isinstance(value, BaseException):
         CATALOG[case] = [type(value).__name__, str(value)]
     else:

@@ -122,7 +122,7 @@ def test_parameter_counts(pseudo, vis):
     parts = js3cnet_parameter_breakdown(
         JS3CNetBackbone(pseudo_label_channels=pseudo, use_visibility=vis))
     assert parts['segmentation'] == _seg(1 + pseudo)
-    # the README's 2.69 M is the segmentation network
+    # docs/priors.md's 2.69 M is the segmentation network
     assert abs(parts['segmentation'] / 1e6 - 2.69) <= 0.05 * 2.69
     assert parts['completion'] == _completion(35 + int(vis))
     assert parts['total'] == _seg(1 + pseudo) + _completion(35 + int(vis))
