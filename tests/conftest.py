@@ -1,8 +1,14 @@
-"""Shared fixtures: the real SemanticKITTI sample (skipped when absent)."""
+"""Shared fixtures: the real SemanticKITTI sample.
+
+Tests that need the sample skip when it is absent, or fail with
+``SSCP_REQUIRE_REAL_SAMPLE=1`` (CI, where it always lies beside the clone).
+"""
 import os
 import os.path as osp
 
 import pytest
+
+from tests._switches import require_real_sample
 
 _HERE = osp.dirname(osp.abspath(__file__))
 _CANDIDATES = [
@@ -18,9 +24,10 @@ REAL_ROOT = next(
 
 @pytest.fixture(scope='session')
 def real_root() -> str:
-    """Root of the real sample tree (``sequences/00``), or skip the test."""
+    """Root of the real sample tree (``sequences/00``), or skip the test
+    (fail under ``SSCP_REQUIRE_REAL_SAMPLE=1``)."""
     if not osp.isdir(osp.join(REAL_ROOT, 'sequences', '00')):
-        pytest.skip(f'real SemanticKITTI sample not found at {REAL_ROOT}')
+        _missing(f'real SemanticKITTI sample not found at {REAL_ROOT}')
     return REAL_ROOT
 
 
@@ -28,8 +35,14 @@ def real_root() -> str:
 def real_yaml(real_root) -> str:
     path = osp.join(real_root, 'config', 'semantic-kitti.yaml')
     if not osp.isfile(path):
-        pytest.skip(f'{path} not found')
+        _missing(f'{path} not found')
     return path
+
+
+def _missing(reason: str) -> None:
+    if require_real_sample():
+        pytest.fail(f'SSCP_REQUIRE_REAL_SAMPLE=1: {reason}')
+    pytest.skip(reason)
 
 
 @pytest.fixture(autouse=True)

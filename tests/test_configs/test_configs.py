@@ -25,13 +25,6 @@ NAME_RE = re.compile(r'^(?P<model>lmscnet-ss|semcity-ae|ssa-sc|js3c-net)_'
                      r'(?P<priors>[a-z0-9-]+)_'
                      r'(?P<gpus>\d+)xb(?P<batch>\d+)-(?P<epochs>\d+)e_'
                      r'semantickitti\.py$')
-# Types another part of issue 3/4 provides; tests skip (not fail) while they
-# are not registered yet. Any other unknown type is a config error.
-PENDING = {
-    'LoadPseudoLabels', 'RaycastVisibility', 'BuildPriorTensor',
-    'RandomFlipSSC', 'RandomCropSSC', 'PackSSCInputs', 'LMSCNetSS',
-    'SemCityAE', 'SSCDataPreprocessor'
-}
 AUGMENTATIONS = ('RandomFlipSSC', 'RandomCropSSC')
 # train-only steps besides the augmentation: the point models' GT point labels
 # for the loss (LoadPseudoLabels(source='gt') under a KeyMapper)
@@ -225,21 +218,16 @@ def _check_args(cls, item, where):
 
 @pytest.mark.parametrize('path', CONFIGS, ids=rel)
 def test_only_registered_types_with_valid_arguments(path):
+    # Every type must be registered: an unknown one is a config error or a
+    # lost ``register_module`` (issue 18), never a skip.
     cfg = Config.fromfile(path)
-    pending = set()
     for section, registry, item in _entries(cfg):
         name = item['type']
         cls = registry.get(name)
-        if cls is None:
-            assert name in PENDING, (
-                f'{rel(path)}: {section} type {name!r} is not registered in '
-                f'the sscp {registry.name} registry (nor its parents)')
-            pending.add(name)
-            continue
+        assert cls is not None, (
+            f'{rel(path)}: {section} type {name!r} is not registered in '
+            f'the sscp {registry.name} registry (nor its parents)')
         _check_args(cls, item, f'{rel(path)} {section}')
-    if pending:
-        pytest.skip(f'types of other parts not registered yet: '
-                    f'{sorted(pending)}')
     # the values are accepted too: build every transform and the model
     for split in ('train', 'val', 'test'):
         for t in cfg[f'{split}_dataloader'].dataset.pipeline:

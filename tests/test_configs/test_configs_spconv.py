@@ -33,6 +33,7 @@ pytest.importorskip('spconv.pytorch')
 
 from sscp_plugin import registry as R  # noqa: E402
 from sscp_plugin.utils import register_all_modules  # noqa: E402
+from tests._switches import slow_requested  # noqa: E402
 
 REPO = osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__))))
 CONFIG_DIR = osp.join(REPO, 'configs')
@@ -465,9 +466,7 @@ def test_train_without_data_says_how_to_point_at_it(tmp_path):
 # --------------------------------------------------------------------------- #
 # the 2-iteration run of the product config
 def _skip_unless_slow_enabled(config):
-    expr = config.getoption('markexpr', '') or ''
-    if (os.environ.get('SSCP_RUN_SLOW') or torch.cuda.is_available()
-            or ('slow' in expr and 'not slow' not in expr)):
+    if slow_requested(config) or torch.cuda.is_available():
         return
     pytest.skip('slow on CPU (SSA-SC at full 256x256x32: 2 train iterations '
                 '+ 1 val frame, ~60 s); run with -m slow or '

@@ -323,10 +323,23 @@ def _ddp_worker(rank, world_size, port, frames, out_dir):
 
 
 def test_ddp_collect_sums_each_sample_once(tmp_path):
+    """2 ranks, 5 frames: the sampler pads rank 1 with frame 0 again.
+
+    Catches any sample counted twice (or dropped): the padded copy of frame
+    0 surviving mmengine's truncation to the dataset size, an entry gathered
+    from both ranks, or a metric that counts one sample twice — with one
+    frame doubled the scores move by far more than the tolerance (checked
+    below, and shown with a doubled entry in ``compute_metrics``:
+    docs/testing.md).
+    """
     rng = np.random.default_rng(4)
     raw = [random_frame(rng) for _ in range(5)]
     frames = [(p, fold_invalid(t, inv)) for p, t, inv in raw]
     ref, _ = official_scores(raw)
+    keys = ('mIoU', 'IoU', 'Precision')
+    for twice in (0, 4):  # the padded frame, and another one
+        doubled, _ = official_scores(raw + raw[twice:twice + 1])
+        assert max(abs(doubled[k] - ref[k]) for k in keys) > 1e-3
     mp.spawn(
         _ddp_worker,
         args=(2, _free_port(), frames, str(tmp_path)),

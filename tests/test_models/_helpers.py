@@ -1,11 +1,11 @@
 """Small shared builders for the model tests (reduced grids)."""
-import os
 
 import pytest
 import torch
 from mmengine.dataset import pseudo_collate
 
 from sscp_plugin.structures import SSCDataSample
+from tests._switches import slow_requested
 
 
 def make_batch(dims, num_states, n=2, seed=0, with_gt=True, occ_frac=0.15):
@@ -33,8 +33,7 @@ def make_batch(dims, num_states, n=2, seed=0, with_gt=True, occ_frac=0.15):
 
 def run_slow(request) -> None:
     """Skip unless asked for (``-m slow`` or ``SSCP_RUN_SLOW=1``)."""
-    expr = request.config.getoption('markexpr', '') or ''
-    if 'slow' not in expr and os.environ.get('SSCP_RUN_SLOW') != '1':
+    if not slow_requested(request.config):
         pytest.skip('slow (full resolution); run with -m slow')
 
 

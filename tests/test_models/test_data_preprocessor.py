@@ -84,11 +84,20 @@ def test_points_and_index_mode():
 
 
 def test_numpy_priors_accepted():
+    # the numpy path must give exactly the tensor path's one-hot and index
     frames = _frames(num_states=3, with_points=False)
+    pre = SSCDataPreprocessor()
+    want = pre(pseudo_collate(frames))['inputs']
     for f in frames:
         f['inputs']['prior'] = f['inputs']['prior'].numpy()
-    out = SSCDataPreprocessor()(pseudo_collate(frames))
-    assert out['inputs']['prior'].shape == (2, 3) + DIMS
+    out = pre(pseudo_collate(frames))['inputs']
+    assert out['prior'].shape == (2, 3) + DIMS
+    assert out['prior'].dtype == want['prior'].dtype == torch.float32
+    assert torch.equal(out['prior'], want['prior'])
+    assert torch.equal(out['prior_index'], want['prior_index'])
+    assert torch.equal(
+        out['prior_index'],
+        torch.from_numpy(np.stack([f['inputs']['prior'] for f in frames])))
 
 
 def test_num_states_mismatch_is_a_clear_error():

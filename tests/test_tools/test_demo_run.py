@@ -11,7 +11,6 @@
   shared CPU cores, so it is opt-in on CPU (``-m slow`` or
   ``SSCP_RUN_SLOW=1``); it runs by default when CUDA is available.
 """
-import importlib.util
 import os
 import os.path as osp
 import subprocess
@@ -20,6 +19,8 @@ import sys
 import pytest
 import torch
 
+from tests._switches import slow_requested
+
 REPO = osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__))))
 TOOLS = osp.join(REPO, 'tools')
 DEMO_CFG = osp.join(REPO, 'configs', 'demo', 'lmscnet-ss_prior_demo.py')
@@ -27,9 +28,7 @@ DEMO_CFG = osp.join(REPO, 'configs', 'demo', 'lmscnet-ss_prior_demo.py')
 
 def _skip_unless_slow_enabled(config):
     """Run with ``-m slow``, ``SSCP_RUN_SLOW=1`` or on a CUDA machine."""
-    expr = config.getoption('markexpr', '') or ''
-    if (os.environ.get('SSCP_RUN_SLOW') or torch.cuda.is_available()
-            or ('slow' in expr and 'not slow' not in expr)):
+    if slow_requested(config) or torch.cuda.is_available():
         return
     pytest.skip('slow on CPU (LMSCNet-SS train + full-grid test, 1-2 min); '
                 'run with -m slow or SSCP_RUN_SLOW=1')
@@ -53,13 +52,6 @@ test_dataloader = dict(dataset=dict(data_root=root, pseudo_label_root=root,
 '''
 
 
-def _missing():
-    for mod in ('sscp_plugin.datasets.demo', 'sscp_plugin.models'):
-        if importlib.util.find_spec(mod) is None:
-            return mod
-    return None
-
-
 def _run(script, args, cwd):
     env = dict(os.environ)
     env.pop('LOCAL_RANK', None)
@@ -77,8 +69,6 @@ def _run(script, args, cwd):
 
 @pytest.fixture(scope='module')
 def tiny_demo(tmp_path_factory):
-    if _missing():
-        pytest.skip(f'{_missing()} not available yet')
     from sscp_plugin.datasets.demo import ensure_demo_data
     root = str(tmp_path_factory.mktemp('demo') / 'sscp_demo')
     return ensure_demo_data(
@@ -171,8 +161,6 @@ def test_test_split_without_labels_writes_submission(tiny_demo, tmp_path):
 @pytest.mark.slow
 def test_demo_prior_config_two_iterations(tmp_path, request):
     _skip_unless_slow_enabled(request.config)
-    if _missing():
-        pytest.skip(f'{_missing()} not available yet')
     cfg = tmp_path / 'tiny_prior_demo.py'
     cfg.write_text(TINY.format(base=DEMO_CFG, root=str(tmp_path / 'demo')))
     out = _run('train.py', [str(cfg)], str(tmp_path))

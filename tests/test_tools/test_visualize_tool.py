@@ -12,6 +12,7 @@ from PIL import Image
 from sscp_plugin.core.label_map import SEMANTIC_KITTI
 from sscp_plugin.evaluation import SubmissionWriter
 from sscp_plugin.fileio import SSCDataError, write_voxel_labels
+from tests._switches import import_open3d, slow_requested
 from tests.test_tools.toy_plugin import (REPO, load_tool, run_tool,
                                          write_toy_files)
 
@@ -52,7 +53,7 @@ def _png(path):
 
 
 def _read_ply_points(path):
-    o3d = pytest.importorskip('open3d')
+    o3d = import_open3d()
     pc = o3d.io.read_point_cloud(str(path))
     return (np.asarray(pc.points),
             np.round(np.asarray(pc.colors) * 255).astype(int))
@@ -231,8 +232,8 @@ def test_test_tool_show_dir_end_to_end(tmp_path, monkeypatch):
     assert len({tuple(c) for c in arr.reshape(-1, 3)}) > 20
 
 
-def test_dist_test_show_dir(tmp_path, monkeypatch):
-    if not os.environ.get('SSCP_RUN_SLOW'):
+def test_dist_test_show_dir(tmp_path, monkeypatch, request):
+    if not slow_requested(request.config):
         pytest.skip('2-process torchrun run; set SSCP_RUN_SLOW=1')
     cfg, ckpt = _toy_checkpoint(tmp_path, monkeypatch)
     vis = tmp_path / 'vis'

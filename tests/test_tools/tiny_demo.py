@@ -22,6 +22,7 @@ from typing import Dict, Optional
 import pytest
 import torch
 
+from tests._switches import slow_requested
 from tests.test_tools.toy_plugin import REPO, TOOLS, run_tool
 
 DEMO_CFG = osp.join(REPO, 'configs', 'demo', 'lmscnet-ss_prior_demo.py')
@@ -68,9 +69,7 @@ _TIMING = ('data_time', 'time', 'eta')
 def skip_unless_slow(config) -> None:
     """The repository's convention for long tests: run them with
     ``SSCP_RUN_SLOW=1``, ``-m slow`` or on a CUDA machine, else skip."""
-    expr = config.getoption('markexpr', '') or ''
-    if (os.environ.get('SSCP_RUN_SLOW') or torch.cuda.is_available()
-            or ('slow' in expr and 'not slow' not in expr)):
+    if slow_requested(config) or torch.cuda.is_available():
         return
     pytest.skip('several real demo trainings in subprocesses; run with '
                 '-m slow or SSCP_RUN_SLOW=1')

@@ -9,6 +9,7 @@ from sscp_plugin.visualization.geometry import voxel_surface_mesh
 from sscp_plugin.visualization.ply import export_panels_ply, write_ply
 from sscp_plugin.visualization.scene import (labels_panel, prior_panel,
                                              scan_panel)
+from tests._switches import import_open3d
 
 RED = np.array([200, 40, 20], np.uint8)
 
@@ -134,7 +135,7 @@ def scene():
 
 
 def test_ply_round_trip_with_open3d_points(scene, tmp_path):
-    o3d = pytest.importorskip('open3d')
+    o3d = import_open3d()
     paths = export_panels_ply(scene, str(tmp_path), '08_000000')
     assert [p.split('/')[-1] for p in paths] == [
         '08_000000_scan.ply', '08_000000_prior.ply', '08_000000_gt.ply'
@@ -160,7 +161,7 @@ def test_ply_round_trip_with_open3d_points(scene, tmp_path):
 
 
 def test_ply_round_trip_with_open3d_cubes(scene, tmp_path):
-    o3d = pytest.importorskip('open3d')
+    o3d = import_open3d()
     paths = export_panels_ply(scene[2:], str(tmp_path), 's', mode='cubes')
     mesh = o3d.io.read_triangle_mesh(paths[0])
     # road slab 6 x 5 x 1 with a car voxel on top: slab surface 2*30 + 2*6

@@ -1,7 +1,6 @@
 """Renderers: the matplotlib BEV/slice fallback, open3d offscreen, the
 backend probe (crash / hang / fallback) and the composed PNG."""
 import logging
-import os
 
 import numpy as np
 import pytest
@@ -17,6 +16,7 @@ from sscp_plugin.visualization.render_matplotlib import (
     bev_image, render_panel_matplotlib, side_slice_image)
 from sscp_plugin.visualization.scene import (labels_panel, prior_panel,
                                              scan_panel)
+from tests._switches import import_open3d, require_open3d
 
 CAR, ROAD = (100, 150, 245), (255, 0, 255)
 WHITE = (255, 255, 255)
@@ -192,7 +192,7 @@ def fresh_probe():
 
 
 def test_probe_reports_a_crashing_renderer(fresh_probe, monkeypatch):
-    pytest.importorskip('open3d')
+    import_open3d()
     monkeypatch.setattr(ro, '_PROBE', 'import os; os.abort()')
     ok, reason = ro.open3d_status()
     assert not ok and 'crashed with SIGABRT' in reason
@@ -202,7 +202,7 @@ def test_probe_reports_a_crashing_renderer(fresh_probe, monkeypatch):
 
 
 def test_probe_times_out_on_a_hanging_renderer(fresh_probe, monkeypatch):
-    pytest.importorskip('open3d')
+    import_open3d()
     monkeypatch.setattr(ro, '_PROBE', 'import time; time.sleep(30)')
     ok, reason = ro.open3d_status(timeout=1)
     assert not ok and 'hung for 1 s' in reason
@@ -230,13 +230,15 @@ def test_auto_falls_back_to_matplotlib_with_a_warning(fresh_probe, monkeypatch,
 
 @pytest.fixture(scope='module')
 def open3d_ok():
-    """open3d must render here in CI (the apt packages of .ci/run); on a
-    developer machine without them the 3-D tests skip, saying why."""
+    """open3d must render with ``SSCP_REQUIRE_OPEN3D=1`` (.ci/run installs
+    the apt packages and sets it); elsewhere the 3-D tests skip, saying
+    why."""
     ok, reason = ro.open3d_status()
     if not ok:
-        if os.environ.get('CI') or os.environ.get('SSCP_REQUIRE_OPEN3D'):
-            pytest.fail(f'open3d offscreen rendering must work in CI: '
-                        f'{reason}')
+        if require_open3d():
+            pytest.fail(
+                f'SSCP_REQUIRE_OPEN3D=1 but open3d offscreen rendering '
+                f'fails: {reason}')
         pytest.skip(reason)
 
 

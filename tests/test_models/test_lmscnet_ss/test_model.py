@@ -147,7 +147,13 @@ def test_full_resolution_forward():
         make_batch((256, 256, 32), 21, n=1, with_gt=False))
     with torch.no_grad():
         out = model(**data, mode='predict')
-    assert out[0].pred_ssc.shape == (256, 256, 32)
+        logits = model(data['inputs'], mode='tensor')
+    pred = out[0].pred_ssc
+    assert pred.shape == (256, 256, 32) and pred.dtype == torch.uint8
+    assert logits.shape == (1, model.num_classes, 256, 256, 32)
+    # the labels are the logits' argmax, in the class range
+    assert torch.equal(pred, logits[0].argmax(0).to(torch.uint8))
+    assert int(pred.max()) < model.num_classes
 
 
 @pytest.mark.slow
