@@ -145,9 +145,15 @@ def test_full_resolution_forward():
     model = LMSCNetSS(num_states=21).eval()
     data = model.data_preprocessor(
         make_batch((256, 256, 32), 21, n=1, with_gt=False))
+    # Record the logits of the predict pass itself ('tensor' mode returns
+    # the same _forward): one full-resolution forward instead of two.
+    seen = []
+    forward = model._forward
+    model._forward = lambda inputs: seen.append(forward(inputs)) or seen[-1]
     with torch.no_grad():
         out = model(**data, mode='predict')
-        logits = model(data['inputs'], mode='tensor')
+    assert len(seen) == 1
+    logits = seen[0]
     pred = out[0].pred_ssc
     assert pred.shape == (256, 256, 32) and pred.dtype == torch.uint8
     assert logits.shape == (1, model.num_classes, 256, 256, 32)
