@@ -12,8 +12,8 @@ voxelization rule (:meth:`VoxelGrid.points_to_voxels`):
    ``o + t_k·u``, voxelize, keep in-grid ones;
 4. EMPTY = marked and not occupied and outside the occupied voxels dilated
    by the ``safety_margin``³ cube (a literal OR of all cube offsets);
-5. oracle: EMPTY voxels with GT != 0 (GT 255 too unless ``'keep'``) →
-   UNKNOWN;
+5. denoised oracle (``gt_ssc`` given): EMPTY voxels with GT != 0 (GT 255
+   too unless ``'keep'``) → UNKNOWN;
 6. semantics: per occupied voxel, count the labels 1..C of its points and
    take the first maximum (``np.argmax`` → smallest id on ties); no labelled
    point → UNKNOWN.

@@ -15,7 +15,7 @@ collected, not rerun (``--rerun`` reruns them; ``--collect-only`` runs
 nothing). Then ``<out_dir>/study.md``, ``study.csv`` and ``teaser.png`` are
 written (``out_dir`` defaults to the work root). A study with
 ``seeds=[...]`` runs every row once per seed and reports mean ± std and the
-paired per-seed Δ (``configs/studies/study_demo_seeds.py``); with ``--jobs N``
+paired per-seed Δ (``configs/studies/study_demo.py``); with ``--jobs N``
 each run gets ``OMP_NUM_THREADS = cpus // N`` unless it is set.
 
 ``--cfg-options`` apply to every row's config after the study's and the

@@ -1,4 +1,6 @@
-# JS3C-Net: visibility oracle (GT) -- beyond the paper tables.
+# JS3C-Net: the ICIP visibility oracle (GT-empty voxels EMPTY, return voxels
+# OCCUPIED, the rest UNKNOWN; RaycastVisibility(mode="oracle")) -- beyond the
+# paper tables.
 _base_ = [
     '../_base_/models/js3c-net.py',
     '../_base_/datasets/semantickitti_ssc-js3c.py',

@@ -1,4 +1,6 @@
-# LMSCNet-SS: visibility oracle (GT) -- paper Tab. 2 (c).
+# LMSCNet-SS: the ICIP visibility oracle, "perfect knowledge of empty space"
+# (GT-empty voxels EMPTY, return voxels OCCUPIED, the rest UNKNOWN;
+# RaycastVisibility(mode="oracle")) -- paper Tab. 2 (c).
 _base_ = [
     '../_base_/models/lmscnet-ss.py',
     '../_base_/datasets/semantickitti_ssc.py',

@@ -12,7 +12,11 @@ model = dict(num_states=21)
 pseudo_label_root = 'data/semantickitti/pseudo_labels/waffleiron-tta'
 # prior variant (configs/README.md): the base's prior steps, each dropped
 # (None) or updated
-__prior = dict(RaycastVisibility=None, BuildPriorTensor=dict(visibility=False))
+__prior = dict(
+    RaycastVisibility=None,
+    BuildPriorTensor=dict(visibility=False),
+    # no rays in the input: flip x and y, as the original does
+    RandomFlipSSC=dict(flip_ratio_x=0.5))
 train_pipeline, val_pipeline, test_pipeline = ([
     dict(t, **__prior.get(t.type, {})) for t in _base_[f'{s}_pipeline']
     if __prior.get(t.type, {}) is not None

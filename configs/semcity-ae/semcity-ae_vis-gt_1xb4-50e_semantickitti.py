@@ -1,4 +1,6 @@
-# SemCity-AE: visibility oracle (GT) -- paper Tab. 2 (f).
+# SemCity-AE: the ICIP visibility oracle, "perfect knowledge of empty space"
+# (GT-empty voxels EMPTY, return voxels OCCUPIED, the rest UNKNOWN;
+# RaycastVisibility(mode="oracle")) -- paper Tab. 2 (f).
 _base_ = [
     '../_base_/models/semcity-ae.py',
     '../_base_/datasets/semantickitti_ssc.py',

@@ -13,7 +13,9 @@ model = dict(num_states=21)
 __prior = dict(
     LoadPseudoLabels=dict(source='gt'),
     RaycastVisibility=None,
-    BuildPriorTensor=dict(visibility=False))
+    BuildPriorTensor=dict(visibility=False),
+    # no rays in the input: flip x and y, as the original does
+    RandomFlipSSC=dict(flip_ratio_x=0.5))
 train_pipeline, val_pipeline, test_pipeline = ([
     dict(t, **__prior.get(t.type, {})) for t in _base_[f'{s}_pipeline']
     if __prior.get(t.type, {}) is not None

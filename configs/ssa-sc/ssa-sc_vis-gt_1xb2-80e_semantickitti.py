@@ -1,4 +1,6 @@
-# SSA-SC: visibility oracle (GT) -- beyond the paper tables.
+# SSA-SC: the ICIP visibility oracle (GT-empty voxels EMPTY, return voxels
+# OCCUPIED, the rest UNKNOWN; RaycastVisibility(mode="oracle")) -- beyond the
+# paper tables.
 _base_ = [
     '../_base_/models/ssa-sc.py',
     '../_base_/datasets/semantickitti_ssc-pts.py',

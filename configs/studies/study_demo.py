@@ -1,9 +1,14 @@
-# Demo study: LMSCNet-SS without priors, with the visibility prior only and
-# with both priors (emulated segmentor + our visibility) -- the rows of the
-# paper's Table 2 that fit a CPU budget -- on the built-in synthetic demo
-# data (data/sscp_demo), each with the main job's schedule (60 epochs x 12
-# steps, ~7 min per row on 2 CPU cores; about 21 min in all).
-#   python tools/study.py configs/studies/study_demo.py
+# The demo recipe study (README "Demo results"): LMSCNet-SS on the built-in
+# synthetic demo data (data/sscp_demo), every row with the main job's
+# schedule (lmscnet-ss_prior_demo.py: 90 epochs x 6 steps of 4 crops),
+# the original LMSCNet initialisation and, unless the row says otherwise,
+# the paper's literal one-hot input; three seeds per row (randomness.seed =
+# 0, 1, 2). Rows: the paper's Tab. 1-3 variants that fit a CPU budget, the
+# semantic oracle as an upper bound, and the shared-occupancy input coding
+# against the literal one-hot of the main job. (The ICIP visibility oracle,
+# configs/demo/lmscnet-ss_vis-gt_demo.py, is left out for time: 3 more runs.)
+#   python tools/study.py configs/studies/study_demo.py --jobs 2
+# (two runs at a time, one thread each; 18 runs, ~2 h on 2 CPU cores)
 # writes work_dirs/study_demo/{study.md,study.csv,teaser.png}. The numbers
 # are demo numbers (synthetic scenes, a few frames), NOT SemanticKITTI ones.
 # A quick end-to-end check of the machinery (minutes, not a result):
@@ -15,18 +20,12 @@
 # Not listed: SSA-SC / JS3C-Net (their demo configs are smoke-test sized:
 # a full-grid step costs ~30-60 s on CPU, so no meaningful demo schedule
 # fits) and SemCity-AE (no demo config at CPU cost).
-_vis_only = {
-    'model.num_states': 3,  # OCCUPIED, EMPTY, UNKNOWN
-    'train_dataloader.dataset.pipeline.4.semantic': False,
-    'val_dataloader.dataset.pipeline.4.semantic': False,
-    'test_dataloader.dataset.pipeline.4.semantic': False,
-}
 study = dict(
     name='demo',
     title='Demo study (synthetic demo data, CPU; not SemanticKITTI numbers)',
     work_root='work_dirs/study_demo',
-    cfg_options=dict(),  # applied to every row, e.g. {'randomness.seed': 1}
-    teaser=dict(metric='mIoU', variants='each'),
+    seeds=[0, 1, 2],
+    teaser=dict(metric='mIoU', variants=['+vis', '+sem', '+sem+vis']),
     rows=[
         dict(
             backbone='LMSCNet-SS',
@@ -35,13 +34,28 @@ study = dict(
             config='configs/demo/lmscnet-ss_baseline_demo.py'),
         dict(
             backbone='LMSCNet-SS',
-            variant='+vis',
-            config='configs/demo/lmscnet-ss_prior_demo.py',
-            name='lmscnet-ss_vis_demo',
-            cfg_options=_vis_only),
-        dict(
-            backbone='LMSCNet-SS',
             variant='+sem+vis',
             config='configs/demo/lmscnet-ss_prior_demo.py'),
+        dict(
+            backbone='LMSCNet-SS',
+            variant='+vis',
+            config='configs/demo/lmscnet-ss_vis_demo.py'),
+        dict(
+            backbone='LMSCNet-SS',
+            variant='+sem',
+            config='configs/demo/lmscnet-ss_sem_demo.py'),
+        dict(
+            backbone='LMSCNet-SS',
+            variant='+sem+vis (shared occupancy)',
+            config='configs/demo/lmscnet-ss_prior_demo.py',
+            name='lmscnet-ss_prior_demo_shared-occupancy',
+            cfg_options={
+                'model.unknown_as_zero': True,
+                'model.shared_occupancy': True
+            }),
+        dict(
+            backbone='LMSCNet-SS',
+            variant='+sem(oracle)+vis',
+            config='configs/demo/lmscnet-ss_sem-gt-vis_demo.py'),
     ],
 )

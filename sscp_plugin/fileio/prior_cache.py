@@ -35,7 +35,9 @@ __all__ = [
 ]
 
 #: Bumped whenever the entry format or the meaning of a key field changes.
-PRIOR_CACHE_VERSION = 1
+#: 2: ``RaycastVisibility(mode='oracle')`` became the ICIP paper's oracle (the
+#: old meaning is ``mode='denoised'``), so version-1 oracle entries are stale.
+PRIOR_CACHE_VERSION = 2
 #: Per settings-key directory: the settings spec as JSON.
 CACHE_META_FILE = 'cache_meta.json'
 #: Hex digits kept of the content digests stored in an entry.

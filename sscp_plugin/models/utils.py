@@ -16,13 +16,27 @@ from ..core.prior_states import states_from_count
 
 __all__ = [
     'OCCUPIED_STATE', 'prior_to_bev', 'reference_state', 'grid_of_batch',
-    'points_of_batch', 'points_to_voxel_coords'
+    'points_of_batch', 'points_to_voxel_coords', 'CONV2D_KAIMING_INIT'
 ]
 
 #: State 0 is "occupied / first class" in every encoding
 #: (:mod:`sscp_plugin.core.prior_states`: BASELINE_OCCUPIED =
 #: GEOMETRY_OCCUPIED = 0).
 OCCUPIED_STATE = 0
+
+#: The ``weights_init`` of the LMSCNet and SSA-SC originals, run before
+#: training from scratch: every ``nn.Conv2d`` gets kaiming-uniform weights
+#: (``nn.init.kaiming_uniform_`` defaults: a = 0, fan-in, leaky-ReLU gain
+#: sqrt(2)) and zero biases. ``layer='Conv2d'`` matches ``nn.Conv2d`` only,
+#: not ``ConvTranspose2d``, 3D or sparse convolutions, as in the originals.
+CONV2D_KAIMING_INIT = dict(
+    type='Kaiming',
+    layer='Conv2d',
+    a=0,
+    mode='fan_in',
+    nonlinearity='leaky_relu',
+    distribution='uniform',
+    bias=0)
 
 
 def prior_to_bev(one_hot: torch.Tensor,

@@ -10,16 +10,18 @@ from ..core.prior_states import (BASELINE_OCCUPIED, BASELINE_UNKNOWN,
                                  VISIBILITY_OCCUPIED, VISIBILITY_UNKNOWN,
                                  PriorStates, num_prior_states, prior_states)
 from .raycast import (ORACLE_IGNORE_MODES, check_raycast_args,
-                      occupancy_from_points, raycast_visibility,
-                      raycast_visibility_torch, set_threads, valid_point_mask)
+                      occupancy_from_points, oracle_visibility,
+                      raycast_visibility, raycast_visibility_torch,
+                      set_threads, valid_point_mask)
 from .voxel_vote import build_prior, majority_vote, prior_to_onehot
 
 __all__ = [
     'raycast_visibility', 'raycast_visibility_torch', 'valid_point_mask',
-    'check_raycast_args', 'occupancy_from_points', 'set_threads',
-    'ORACLE_IGNORE_MODES', 'build_prior', 'majority_vote', 'prior_to_onehot',
-    'PriorStates', 'prior_states', 'num_prior_states', 'VISIBILITY_UNKNOWN',
-    'VISIBILITY_EMPTY', 'VISIBILITY_OCCUPIED', 'SEMANTIC_EMPTY',
-    'SEMANTIC_UNKNOWN', 'GEOMETRY_OCCUPIED', 'GEOMETRY_EMPTY',
-    'GEOMETRY_UNKNOWN', 'BASELINE_OCCUPIED', 'BASELINE_UNKNOWN'
+    'check_raycast_args', 'occupancy_from_points', 'oracle_visibility',
+    'set_threads', 'ORACLE_IGNORE_MODES', 'build_prior', 'majority_vote',
+    'prior_to_onehot', 'PriorStates', 'prior_states', 'num_prior_states',
+    'VISIBILITY_UNKNOWN', 'VISIBILITY_EMPTY', 'VISIBILITY_OCCUPIED',
+    'SEMANTIC_EMPTY', 'SEMANTIC_UNKNOWN', 'GEOMETRY_OCCUPIED',
+    'GEOMETRY_EMPTY', 'GEOMETRY_UNKNOWN', 'BASELINE_OCCUPIED',
+    'BASELINE_UNKNOWN'
 ]

@@ -65,13 +65,14 @@ from ..core.prior_states import (VISIBILITY_EMPTY, VISIBILITY_OCCUPIED,
 
 __all__ = [
     'raycast_visibility', 'raycast_visibility_torch', 'valid_point_mask',
-    'check_raycast_args', 'occupancy_from_points', 'ORACLE_IGNORE_MODES',
-    'set_threads'
+    'check_raycast_args', 'occupancy_from_points', 'oracle_visibility',
+    'ORACLE_IGNORE_MODES', 'set_threads'
 ]
 
-#: What ``oracle`` mode does with GT-ignored (255) voxels that the rays mark
-#: empty: ``'unknown'`` demotes them (an oracle EMPTY is confirmed by a GT
-#: empty voxel), ``'keep'`` leaves them EMPTY.
+#: What the *denoised* oracle (``gt_ssc`` given to the ray cast) does with
+#: GT-ignored (255) voxels that the rays mark empty: ``'unknown'`` demotes
+#: them (an EMPTY voxel is confirmed by a GT empty voxel), ``'keep'`` leaves
+#: them EMPTY.
 ORACLE_IGNORE_MODES = ('unknown', 'keep')
 
 # Marker steps are clipped to the grid box grown by this many voxels, and the
@@ -492,6 +493,63 @@ def occupancy_from_points(
     return out.view(bool).reshape(grid.dims)
 
 
+def oracle_visibility(
+    points: Union[np.ndarray, torch.Tensor],
+    gt_ssc: Union[np.ndarray, torch.Tensor],
+    grid: VoxelGrid = SEMANTIC_KITTI_GRID,
+    origin: Sequence[float] = (0.0, 0.0, 0.0)
+) -> Union[np.ndarray, torch.Tensor]:
+    """The ICIP paper's visibility oracle: perfect knowledge of empty space.
+
+    No rays: a voxel holding a valid return is OCCUPIED (2); every other
+    voxel whose GT is empty (``gt_ssc == 0``) is EMPTY (1), whether a ray
+    crossed it or not; the rest (GT-occupied voxels without a return,
+    GT-ignored 255 voxels) is UNKNOWN (0). A return in a GT-empty voxel (a
+    moving object, a mislabelled point) stays OCCUPIED: the occupied state
+    always means "holds a return", in every prior variant. No safety margin
+    applies, so no GT-empty voxel is ever UNKNOWN.
+
+    Contrast: :func:`raycast_visibility` with ``gt_ssc`` is the journal
+    extension's *denoised* oracle, which only purges the ray-cast EMPTY
+    voxels that GT marks occupied.
+
+    Args:
+        points: (N, >=3) velodyne-frame points (array or tensor); returns
+            are voxelized exactly as in :func:`raycast_visibility`.
+        gt_ssc: uint8 ``[x, y, z]`` SSC ground truth (0 empty, 1..19
+            classes, 255 ignored / invalid).
+        grid: Grid geometry (``z_offset`` honoured for the returns).
+        origin: Sensor position (zero-range points are not returns).
+
+    Returns:
+        uint8 ``[x, y, z]`` grid, a tensor on ``points.device`` when
+        ``points`` is a tensor, else an array.
+
+    Raises:
+        ValueError: malformed points or a ``gt_ssc`` of the wrong shape.
+
+    Examples:
+        >>> grid = VoxelGrid((0., 0., 0.), 1.0, (3, 1, 1))
+        >>> gt = np.array([0, 3, 255], np.uint8).reshape(3, 1, 1)
+        >>> oracle_visibility(np.zeros((0, 3)), gt, grid).ravel().tolist()
+        [1, 0, 0]
+        >>> pts = np.array([[0.5, 0.5, 0.5]])
+        >>> oracle_visibility(pts, gt, grid).ravel().tolist()
+        [2, 0, 0]
+    """
+    device = points.device if isinstance(points, torch.Tensor) else None
+    occ = occupancy_from_points(
+        points.detach().cpu().numpy() if device is not None else points, grid,
+        origin)
+    gt = _check_gt(gt_ssc, grid)
+    vis = np.where(gt == 0, np.uint8(VISIBILITY_EMPTY),
+                   np.uint8(VISIBILITY_UNKNOWN))
+    vis[occ] = VISIBILITY_OCCUPIED
+    if device is not None:
+        return torch.from_numpy(vis).to(device)
+    return vis
+
+
 def raycast_visibility(points: np.ndarray,
                        grid: VoxelGrid = SEMANTIC_KITTI_GRID,
                        delta: float = 0.2,
@@ -508,9 +566,11 @@ def raycast_visibility(points: np.ndarray,
         delta: Marker spacing in metres.
         safety_margin: Safety-cube edge in voxels (0/1 = none, odd otherwise).
         origin: Sensor position in metres.
-        gt_ssc: If given (oracle mode), uint8 ``[x, y, z]`` SSC ground truth;
-            EMPTY voxels whose GT is a class (1..254) become UNKNOWN, and so
-            do GT-ignored (255) voxels unless ``oracle_ignore='keep'``.
+        gt_ssc: If given (the journal's *denoised* oracle), uint8
+            ``[x, y, z]`` SSC ground truth; EMPTY voxels whose GT is a class
+            (1..254) become UNKNOWN, and so do GT-ignored (255) voxels unless
+            ``oracle_ignore='keep'``. The ICIP paper's oracle is
+            :func:`oracle_visibility`.
         oracle_ignore: ``'unknown'`` or ``'keep'`` (see ``gt_ssc``).
         parallel: Use the multi-threaded marker kernel (numba threads; a
             fork-safe threading layer is selected unless the user chose one
@@ -589,7 +649,8 @@ def raycast_visibility_torch(
         delta: Marker spacing in metres.
         safety_margin: Safety-cube edge in voxels (0/1 = none, odd otherwise).
         origin: Sensor position in metres.
-        gt_ssc: Oracle mode ground truth (tensor or array, ``[x, y, z]``).
+        gt_ssc: Ground truth of the denoised oracle (tensor or array,
+            ``[x, y, z]``; see :func:`raycast_visibility`).
         oracle_ignore: ``'unknown'`` or ``'keep'``.
         max_markers: Marker budget per chunk (memory bound, about 100 bytes
             per marker); default 4M on CPU, 32M on CUDA.

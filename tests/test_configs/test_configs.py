@@ -113,8 +113,16 @@ def test_name_matches_content(path):
         assert sem is None
     if 'vis' in priors.split('-'):
         assert vis is not None
-        assert vis.mode == ('oracle' if priors.endswith('vis-gt') else 'ours')
-        assert (vis.delta, vis.safety_margin) == (0.2, 5)
+        # vis-gt: the ICIP oracle; vis-dn: the journal's denoised oracle,
+        # without the safety dilation, as the journal ran it
+        mode = {
+            'gt': 'oracle',
+            'dn': 'denoised'
+        }.get(priors.split('vis')[-1].lstrip('-'), 'ours')
+        assert vis.mode == mode
+        assert vis.delta == 0.2
+        if mode != 'oracle':  # the ICIP oracle casts no rays
+            assert vis.safety_margin == (0 if mode == 'denoised' else 5)
     else:
         assert vis is None
     prior = pipe['BuildPriorTensor']
@@ -138,10 +146,18 @@ def test_pipelines_consistent_and_num_states(path):
     assert [t.type for t in pipes['test']] == [t.type for t in train_wo_aug]
     for a, b in zip(train_wo_aug, pipes['val']):
         assert a == b
-    # JS3C-Net's recipe has no completion-grid flips
-    assert [t for t in pipes['train'] if t.type == 'RandomFlipSSC'
-            ] == ([] if cfg.model.type == 'JS3CNet' else
-                  [dict(type='RandomFlipSSC', flip_ratio_y=0.5)])
+    # JS3C-Net's recipe has no completion-grid flips; the others flip x and y
+    # as the originals do, unless the input carries rays from the sensor
+    flips = [t for t in pipes['train'] if t.type == 'RandomFlipSSC']
+    rays = any(t.type == 'RaycastVisibility' for t in pipes['train'])
+    if cfg.model.type == 'JS3CNet':
+        assert flips == []
+    elif rays:
+        assert flips == [dict(type='RandomFlipSSC', flip_ratio_y=0.5)]
+    else:
+        assert flips == [
+            dict(type='RandomFlipSSC', flip_ratio_y=0.5, flip_ratio_x=0.5)
+        ]
     if '/demo/' not in path or cfg.model.type in POINT_MODELS:
         # paper configs and point models train on the full grid
         assert 'RandomCropSSC' not in [t.type for t in pipes['train']]

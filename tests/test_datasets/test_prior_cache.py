@@ -122,8 +122,8 @@ def tmp_files(root):
 
 # --------------------------------------------------------------------------- #
 # hits
-@pytest.mark.parametrize('variant',
-                         ['sem+vis', 'vis', 'sem', 'baseline', 'oracle'])
+@pytest.mark.parametrize(
+    'variant', ['sem+vis', 'vis', 'sem', 'baseline', 'oracle', 'denoised'])
 def test_hit_returns_exactly_the_fresh_prior(tmp_path, frame, variant,
                                              monkeypatch):
     cfgs = dict(
@@ -132,7 +132,8 @@ def test_hit_returns_exactly_the_fresh_prior(tmp_path, frame, variant,
             'vis': prior_cfgs(semantic=False),
             'sem': prior_cfgs(visibility=False),
             'baseline': prior_cfgs(semantic=False, visibility=False),
-            'oracle': prior_cfgs(mode='oracle', source='gt')
+            'oracle': prior_cfgs(mode='oracle', source='gt'),
+            'denoised': prior_cfgs(mode='denoised', source='gt')
         })[variant]
     expected = fresh(cfgs, frame)
     t = cached(tmp_path, cfgs, write=True)
@@ -193,6 +194,7 @@ CHANGES = {
     'delta': (dict(cfgs=prior_cfgs(delta=0.1)), {}),
     'safety_margin': (dict(cfgs=prior_cfgs(margin=5)), {}),
     'mode': (dict(cfgs=prior_cfgs(mode='oracle')), {}),
+    'mode_denoised': (dict(cfgs=prior_cfgs(mode='denoised')), {}),
     'source': (dict(cfgs=prior_cfgs(source='gt')), {}),
     'origin': (dict(cfgs=prior_cfgs(origin=(0.0, 0.0, 0.2))), {}),
     'grid': (dict(cfgs=prior_cfgs(grid=dict(GRID, dims=(32, 32, 16)))), {}),
@@ -262,10 +264,14 @@ def test_missing_policy_is_not_in_the_key_but_never_hides_the_error(
         b(copy.deepcopy(frame))
 
 
-def test_oracle_ignore_matters_in_oracle_mode(tmp_path):
-    a = cached(tmp_path, prior_cfgs(mode='oracle'))
-    b = cached(tmp_path, prior_cfgs(mode='oracle', oracle_ignore='keep'))
+def test_oracle_ignore_matters_in_denoised_mode(tmp_path):
+    a = cached(tmp_path, prior_cfgs(mode='denoised'))
+    b = cached(tmp_path, prior_cfgs(mode='denoised', oracle_ignore='keep'))
     assert a.settings_key != b.settings_key
+    # the ICIP oracle has no such option; neither has our prior
+    c = cached(tmp_path, prior_cfgs(mode='oracle'))
+    d = cached(tmp_path, prior_cfgs(mode='oracle', oracle_ignore='keep'))
+    assert c.settings_key == d.settings_key != a.settings_key
 
 
 def test_two_label_sources_live_side_by_side(tmp_path, frame):
@@ -339,8 +345,9 @@ def test_stale_points_raise_with_on_stale_error(tmp_path, frame):
     assert 'inputs.points' in str(e.value)
 
 
-def test_oracle_entry_is_stale_when_the_target_changes(tmp_path, frame):
-    cfgs = prior_cfgs(mode='oracle')
+@pytest.mark.parametrize('mode', ['oracle', 'denoised'])
+def test_oracle_entry_is_stale_when_the_target_changes(tmp_path, frame, mode):
+    cfgs = prior_cfgs(mode=mode)
     cached(tmp_path, cfgs, write=True)(copy.deepcopy(frame))
     other = copy.deepcopy(frame)
     other['gt_ssc'][other['gt_ssc'] == 255] = 0  # e.g. with_invalid=False

@@ -173,7 +173,7 @@ def test_empty_scan_is_all_unknown(scan):
     assert (vt == U).all()
 
 
-def test_oracle_demotes_gt_occupied_and_ignored():
+def test_denoised_oracle_demotes_gt_occupied_and_ignored():
     p = pts((2.1, 0.1, 0.1))
     gt = np.zeros(SMALL.dims, np.uint8)
     gt[3, 8, 4] = 9  # a class on a marked voxel

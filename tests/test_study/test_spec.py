@@ -121,23 +121,30 @@ def test_demo_study_file_is_valid(monkeypatch):
     monkeypatch.chdir(repo)
     spec = load_study(osp.join('configs', 'studies', 'study_demo.py'))
     assert spec.work_root == osp.join(repo, 'work_dirs', 'study_demo')
+    assert spec.seeds == [0, 1, 2] and len(spec.rows) == 6 * 3
     backbones = {r.backbone for r in spec.rows}
     assert all(
-        sum(r.baseline for r in spec.rows if r.backbone == b) == 1
+        sum(r.baseline for r in spec.rows if r.backbone == b) == 3
         for b in backbones)
+    main_job = 'configs/demo/lmscnet-ss_prior_demo.py'
     for row in spec.rows:
         plan = plan_row(spec, row)
         assert plan.final_step == plan.cfg.train_cfg.max_epochs
+        assert plan.cfg.randomness.seed == row.seed
         assert (plan.cfg.model.num_states == 2) == row.baseline
-        if row.variant == '+vis':  # the prior config, semantics switched off
-            assert plan.cfg.model.num_states == 3
-            for split in ('train', 'val', 'test'):
-                steps = plan.cfg[f'{split}_dataloader'].dataset.pipeline
-                build = [t for t in steps if t.type == 'BuildPriorTensor']
-                assert len(build) == 1 and build[0].semantic is False
-                assert build[0].visibility is True
-        else:
-            assert plan.options == {}  # the configs run as they are
+        # every row has the main job's schedule and model (its own config or
+        # the main job's with one coding option)
+        assert plan.cfg.train_cfg.max_epochs == 90
+        assert plan.cfg.model.type == 'LMSCNetSS'
+        if 'shared occupancy' in row.variant:
+            assert row.config.endswith(main_job)
+            assert plan.options == {
+                'model.unknown_as_zero': True,
+                'model.shared_occupancy': True,
+                'randomness.seed': row.seed
+            }
+        else:  # the configs run as they are, only the seed set
+            assert plan.options == {'randomness.seed': row.seed}
 
 
 def test_parse_seed_sweep_expands_rows(cfg_file, tmp_path, monkeypatch):
@@ -183,21 +190,6 @@ def test_parse_seed_sweep_errors(cfg_file, change, match):
     change(study)
     with pytest.raises(StudySpecError, match=match):
         parse_study(study)
-
-
-def test_demo_seed_study_file_is_valid(monkeypatch):
-    repo = osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__))))
-    monkeypatch.chdir(repo)
-    spec = load_study(osp.join('configs', 'studies', 'study_demo_seeds.py'))
-    assert spec.seeds == [0, 1, 2] and len(spec.rows) == 6
-    for row in spec.rows:
-        plan = plan_row(spec, row)
-        # exactly the main job / its baseline, with only the seed changed
-        assert plan.options == {'randomness.seed': row.seed}
-        assert plan.cfg.randomness.seed == row.seed
-        assert (plan.cfg.model.num_states == 2) == row.baseline
-        assert row.config.endswith('lmscnet-ss_baseline_demo.py' if row.
-                                   baseline else 'lmscnet-ss_prior_demo.py')
 
 
 def test_study_row_validates_and_names_the_spec_file(tmp_path, cfg_file):

@@ -18,7 +18,7 @@ What a key covers (everything that changes the grid, nothing else):
   ``LoadPseudoLabels``: ``source``, ``label_space`` (``'npy'`` only),
   ``npz_key`` (``'npy'``/``'probs'`` only); ``RaycastVisibility``:
   ``delta``, ``safety_margin``, ``origin``, ``mode``, ``oracle_ignore``
-  (``mode='oracle'`` only), the grid; ``BuildPriorTensor``: ``semantic``,
+  (``mode='denoised'`` only), the grid; ``BuildPriorTensor``: ``semantic``,
   ``visibility``, ``encoding``, ``origin``, the grid. Grid = ``min_bound``,
   ``voxel_size``, ``dims``. Not covered (they do not change the grid):
   ``backend``, ``parallel``, ``num_threads``, ``backend_args``, the
@@ -38,8 +38,8 @@ What a key covers (everything that changes the grid, nothing else):
   1.5-3 ms; any change counts, even of the unused remission column or
   ``use_dim``), the label file's size and ``mtime_ns`` (the usual make-style
   cache identity: its content is exactly what a hit avoids reading; remote
-  ``scheme://`` files are content-hashed instead) and, for
-  ``mode='oracle'``, a digest of ``gt_ssc`` (it depends on
+  ``scheme://`` files are content-hashed instead) and, for the oracles
+  (``mode='oracle'`` or ``'denoised'``), a digest of ``gt_ssc`` (it depends on
   ``LoadSSCTarget``'s arguments, which the cache cannot see).
 
 A changed *setting* or *source* selects another entry (a miss); the first miss
@@ -167,7 +167,7 @@ def transform_spec(t: BaseTransform) -> dict:
             origin=[float(v) for v in t.origin],
             mode=t.mode,
             grid=_grid_spec(t.grid))
-        if t.mode == 'oracle':
+        if t.mode == 'denoised':
             spec['oracle_ignore'] = t.oracle_ignore
     elif isinstance(t, BuildPriorTensor):
         spec.update(
@@ -187,7 +187,7 @@ def prior_settings_spec(transforms: Sequence[BaseTransform]) -> dict:
 
     Examples:
         >>> prior_settings_spec([BuildPriorTensor()])['version']
-        1
+        2
     """
     return dict(
         version=PRIOR_CACHE_VERSION,
@@ -247,7 +247,7 @@ class CachedPriors(BaseTransform):
         - points (content-keyed), label_map (optional), z_offset (optional)
         - sequence + frame_id (or token ``'XX/NNNNNN'``): the entry's name
         - the wrapped transforms' Required Keys on a miss (pseudo-label path,
-          ``gt_ssc`` for ``mode='oracle'`` — also needed on a hit then)
+          ``gt_ssc`` for the oracle modes — also needed on a hit then)
 
     Added Keys:
         - prior: uint8 ``[x, y, z]`` state-id grid.
@@ -429,9 +429,9 @@ class CachedPriors(BaseTransform):
         if lp is not None:
             spec['pseudo_labels'] = file_identity(results.get(lp.path_key))[1]
         rv = self._find(RaycastVisibility)
-        if rv is not None and rv.mode == 'oracle':
+        if rv is not None and rv.mode != 'ours':
             if results.get('gt_ssc') is None:
-                raise KeyError(f"CachedPriors(mode='oracle'): frame "
+                raise KeyError(f'CachedPriors(mode={rv.mode!r}): frame '
                                f"{results.get('token', '?')} has no 'gt_ssc'"
                                ' (add LoadSSCTarget before it)')
             spec['gt_ssc'] = array_digest(to_numpy(results['gt_ssc']))

@@ -32,8 +32,8 @@ from ...core.label_map import SEMANTIC_KITTI
 from ...core.prior_states import num_prior_states
 from ...fileio import SSCDataError, read_point_labels
 from ...ops.raycast import (ORACLE_IGNORE_MODES, check_raycast_args,
-                            raycast_visibility, raycast_visibility_torch,
-                            set_threads)
+                            oracle_visibility, raycast_visibility,
+                            raycast_visibility_torch, set_threads)
 from ...ops.voxel_vote import build_prior, prior_to_onehot
 from ...registry import TRANSFORMS
 from ...utils.arrays import to_numpy
@@ -405,17 +405,31 @@ class RaycastVisibility(BaseTransform):
     frame and scan file, with the points' extent and the grid's bounds.
     ``out_of_grid='warn'`` logs that message as a warning and goes on.
 
-    ``safety_margin=5`` is the ICIP paper's 5×5×5 safety volume; the journal
-    extension's default is dense markers *without* dilation
-    (``safety_margin=0``), which it found slightly better.
+    Modes (which one each config uses: ``configs/README.md``):
 
-    ``mode='oracle'`` (the paper's visibility oracle) additionally turns EMPTY
-    voxels that GT marks occupied (``gt_ssc`` in 1..19) into UNKNOWN. GT
-    voxels of 255 mix invalid (never observed) voxels with occupied voxels of
-    ignored classes, so by default (``oracle_ignore='unknown'``) they are
-    demoted too: an oracle EMPTY voxel is one GT confirms empty.
-    ``oracle_ignore='keep'`` leaves them EMPTY. The oracle leaks GT: use it for
-    upper bounds only, never to train a model evaluated without it.
+    * ``'ours'`` — the ray cast above, the paper's visibility prior
+      (``safety_margin`` default 5: the ICIP paper's 5×5×5 safety volume).
+    * ``'oracle'`` — the ICIP paper's visibility oracle (Tab. 2 rows (c),
+      (f): "perfect knowledge of empty space"), the ``vis-gt`` configs. No
+      rays: every voxel whose GT is empty (``gt_ssc == 0``) is EMPTY whether
+      a ray crossed it or not, voxels holding a return are OCCUPIED (also
+      where GT says empty), everything else (GT-occupied without a return,
+      GT-ignored 255) is UNKNOWN. ``delta`` and ``safety_margin`` play no
+      part: no margin can turn a GT-empty voxel into UNKNOWN
+      (:func:`~sscp_plugin.ops.oracle_visibility`).
+    * ``'denoised'`` — the journal extension's oracle, the ``vis-dn``
+      configs: the ray cast of ``'ours'``, then EMPTY voxels that GT marks
+      occupied (``gt_ssc`` in 1..19) become UNKNOWN ("GT only purges
+      false-empty markers"). GT voxels of 255 mix invalid (never observed)
+      voxels with occupied voxels of ignored classes, so by default
+      (``oracle_ignore='unknown'``) they are demoted too;
+      ``oracle_ignore='keep'`` leaves them EMPTY. ``safety_margin`` default
+      0: the journal ran it without the dilation, as its default prior
+      (dense, no dilation), which it found slightly better than the ICIP
+      paper's 5×5×5 volume.
+
+    Both oracles leak GT: use them for upper bounds only, never to train a
+    model evaluated without them.
 
     If ``points`` is a CUDA tensor the torch path runs on that device and
     ``visibility`` is a CUDA uint8 tensor; a CPU tensor gives a CPU tensor;
@@ -424,17 +438,20 @@ class RaycastVisibility(BaseTransform):
     Required Keys:
         - points
         - z_offset (optional)
-        - gt_ssc (``mode='oracle'`` only)
+        - gt_ssc (``mode='oracle'`` or ``'denoised'``)
 
     Added Keys:
         - visibility: uint8 ``[x, y, z]``; 0 unknown, 1 empty, 2 occupied.
 
     Args:
         delta: Marker spacing in metres (the paper: 0.2 = the voxel size).
-        safety_margin: Safety-cube edge in voxels (odd, or 0/1 for none).
+        safety_margin: Safety-cube edge in voxels (odd, or 0/1 for none);
+            ``None`` = the mode's default (5 ``'ours'``, 0 ``'denoised'``;
+            unused by ``'oracle'``).
         origin: Sensor position in the velodyne frame.
-        mode: ``'ours'`` or ``'oracle'``.
-        oracle_ignore: ``'unknown'`` or ``'keep'`` (see above).
+        mode: ``'ours'``, ``'oracle'`` (ICIP) or ``'denoised'`` (journal).
+        oracle_ignore: ``'unknown'`` or ``'keep'`` (``'denoised'`` only,
+            see above).
         z_offset: Grid layer shift used when ``results`` has no ``z_offset``.
         grid: Grid geometry (VoxelGrid or dict of its fields); default
             ``SEMANTIC_KITTI_GRID``.
@@ -461,12 +478,15 @@ class RaycastVisibility(BaseTransform):
         [1, 1, 1, 1, 1, 2]
     """
 
-    MODES = ('ours', 'oracle')
+    MODES = ('ours', 'oracle', 'denoised')
+    #: ``safety_margin=None`` resolves to these (the ICIP paper's 5×5×5
+    #: volume for our prior, the journal's no-dilation for its oracle).
+    DEFAULT_SAFETY_MARGIN = dict(ours=5, oracle=0, denoised=0)
     BACKENDS = ('auto', 'numba', 'torch')
 
     def __init__(self,
                  delta: float = 0.2,
-                 safety_margin: int = 5,
+                 safety_margin: Optional[int] = None,
                  origin: Sequence[float] = (0.0, 0.0, 0.0),
                  mode: str = 'ours',
                  oracle_ignore: str = 'unknown',
@@ -476,14 +496,18 @@ class RaycastVisibility(BaseTransform):
                  parallel: bool = True,
                  num_threads: Optional[int] = None,
                  out_of_grid: str = 'raise') -> None:
+        if mode not in self.MODES:
+            raise ValueError(f'mode must be one of {self.MODES}, got {mode!r}')
+        if safety_margin is None or mode == 'oracle':
+            # the ICIP oracle casts no rays: a margin (e.g. the dataset
+            # base's 5) has nothing to act on
+            safety_margin = self.DEFAULT_SAFETY_MARGIN[mode]
         self.delta, self.safety_margin, self.origin = check_raycast_args(
             delta, safety_margin, origin)
         if out_of_grid not in OUT_OF_GRID_MODES:
             raise ValueError(f'out_of_grid must be one of '
                              f'{OUT_OF_GRID_MODES}, got {out_of_grid!r}')
         self.out_of_grid = out_of_grid
-        if mode not in self.MODES:
-            raise ValueError(f'mode must be one of {self.MODES}, got {mode!r}')
         if oracle_ignore not in ORACLE_IGNORE_MODES:
             raise ValueError(f'oracle_ignore must be one of '
                              f'{ORACLE_IGNORE_MODES}, got {oracle_ignore!r}')
@@ -506,13 +530,21 @@ class RaycastVisibility(BaseTransform):
         _check_in_grid(results, points, grid, self.origin,
                        type(self).__name__, self.out_of_grid)
         gt = None
-        if self.mode == 'oracle':
+        if self.mode != 'ours':
             if results.get('gt_ssc') is None:
                 raise KeyError(
-                    f"RaycastVisibility(mode='oracle'): frame "
+                    f'RaycastVisibility(mode={self.mode!r}): frame '
                     f"{_frame(results)} has no 'gt_ssc' (add LoadSSCTarget "
                     'before RaycastVisibility)')
             gt = results['gt_ssc']
+        if self.mode == 'oracle':
+            try:
+                results['visibility'] = oracle_visibility(
+                    points, gt, grid, self.origin)
+            except ValueError as e:
+                raise ValueError(f'RaycastVisibility: frame '
+                                 f'{_frame(results)}: {e}') from e
+            return results
         kw = dict(
             grid=grid,
             delta=self.delta,

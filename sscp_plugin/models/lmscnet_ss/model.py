@@ -12,32 +12,38 @@ OCCUPIED channel is fed — exactly the original binary occupancy input with
 ``Z = 32`` channels and the original 348,044 parameters. Set
 ``binary_baseline=False`` to feed both channels (64 inputs) instead.
 
-UNKNOWN as the reference state (``unknown_as_zero=True``, the default): the
-S channels of a height bin are one-hot, so the UNKNOWN channel is exactly
-``1 - (sum of the others)`` — it carries no information beyond a per-bin
-bias, but it is 1 in ~90 % of the voxels. Fed as is, its weights act as a
-dense bias with a 288-fold fan-in that Adam moves by ``lr`` per weight and
-step, and the network learns much more slowly (demo, same schedule: 69.5 /
-10.3 IoU / mIoU with it, 78.3 / 14.7 without). With ``unknown_as_zero``
-UNKNOWN is fed as the all-zero vector (reference coding) — the same coding
-as the binary baseline, whose only channel is OCCUPIED. The first conv keeps
-the published ``S · 32`` input width (532,364 parameters for 21 states); the
-UNKNOWN slice of its kernel multiplies zeros and keeps its initial values.
-``unknown_as_zero=False`` feeds the literal one-hot vector.
+Input coding (default: the paper's literal one-hot). The paper says every
+height bin carries "the complete one-hot vector", so by default
+(``unknown_as_zero=False``) all S channels of a bin are fed, UNKNOWN
+included. Two re-codings of the same information stay available (measured
+on the demo data: README "Demo results", docs/demo_recipe.md):
 
-Shared occupancy (``shared_occupancy=True``, the default with semantics):
-the UNKNOWN slot of each height bin -- zero under reference coding --
-carries "occupied by any class" (the sum of the C class channels), so an
-occupied voxel of class c activates channel c *and* the shared occupancy
-channel. This is a fixed linear re-coding of the one-hot vector, so the
-first conv computes exactly the same family of functions (weights ``W``
-here equal weights ``W_c + W_occ`` under reference coding, tested), but the
-geometry is learned through one set of weights shared by every class, as in
-the binary baseline, instead of separately for each (class, height) pair:
-a rare class's voxels no longer start as holes. Demo, same recipe, 3 seeds
-(README "Demo results"): the reference coding left the prior model's IoU
-below the baseline's in 2 of 3 runs. Without semantics (3 states) the
-OCCUPIED state is shared already and nothing changes.
+* ``unknown_as_zero=True`` (reference coding): the S channels of a bin are
+  one-hot, so the UNKNOWN channel is exactly ``1 - (sum of the others)``: it
+  carries no information beyond a per-bin bias, but it is 1 in ~90 % of the
+  voxels. With this option UNKNOWN is fed as the all-zero vector -- the
+  coding of the binary baseline, whose only channel is OCCUPIED. The first
+  conv keeps the published ``S · 32`` input width (532,364 parameters for 21
+  states); the UNKNOWN slice of its kernel multiplies zeros.
+* ``shared_occupancy=True`` (with ``unknown_as_zero`` and semantics): the
+  UNKNOWN slot of each bin -- zero under reference coding -- carries
+  "occupied by any class" (the sum of the C class channels), so an occupied
+  voxel of class c activates channel c *and* the shared occupancy channel.
+  A fixed linear re-coding: the first conv computes exactly the same family
+  of functions (weights ``W`` here equal ``W_c + W_occ`` under reference
+  coding, tested), but geometry is learned through one set of weights
+  shared by every class, as in the binary baseline. Without semantics
+  (3 states) OCCUPIED is shared already and nothing changes.
+
+Initialisation (default, as the original): before training from scratch
+LMSCNet re-initialises every ``Conv2d`` with He / kaiming-uniform weights
+(``nn.init.kaiming_uniform_`` defaults: fan-in, gain sqrt(2)) and zero
+biases (its ``weights_init``); the ``ConvTranspose2d`` and 3D head layers
+keep PyTorch's defaults. The 2D U-Net has no batch norm, so this changes
+convergence. It is the wrapper's default ``init_cfg``
+(:data:`LMSCNET_INIT_CFG`), applied by ``init_weights()`` -- which mmengine's
+Runner calls before training; ``init_cfg=dict()`` keeps PyTorch's default
+initialisation.
 """
 from typing import Dict, List, Optional, Sequence, Union
 
@@ -50,10 +56,14 @@ from ...registry import MODELS
 from ...structures import SSCDataSample
 from ..losses import class_weight_tensor, weighted_cross_entropy
 from ..ssc_model import BaseSSCModel
-from ..utils import OCCUPIED_STATE, prior_to_bev, reference_state
+from ..utils import (CONV2D_KAIMING_INIT, OCCUPIED_STATE, prior_to_bev,
+                     reference_state)
 from .backbone import LMSCNetSSBackbone
 
-__all__ = ['LMSCNetSS']
+__all__ = ['LMSCNetSS', 'LMSCNET_INIT_CFG']
+
+#: The original's ``weights_init`` (kaiming-uniform ``Conv2d``, zero bias).
+LMSCNET_INIT_CFG = CONV2D_KAIMING_INIT
 
 
 @MODELS.register_module()
@@ -68,11 +78,11 @@ class LMSCNetSS(BaseSSCModel):
             network derive from it, as in the original.
         binary_baseline: With 2 states, feed only the OCCUPIED channel.
         unknown_as_zero: Feed UNKNOWN as the all-zero vector (reference
-            coding, see the module docstring); False feeds the literal
-            one-hot vector.
+            coding, see the module docstring); False (default) feeds the
+            paper's literal one-hot vector.
         shared_occupancy: With semantic states and ``unknown_as_zero``,
             feed "occupied by any class" in the UNKNOWN slot (see the module
-            docstring); ignored otherwise.
+            docstring); ignored otherwise. Default False.
         class_weights: CE class weights: ``'lmscnet'`` (``1/ln(f+0.001)``
             of LMSCNet's frequencies), another name, a list, None, or
             ``dict(counts=[...], scheme='cube_root')`` -- the weights of
@@ -81,7 +91,9 @@ class LMSCNetSS(BaseSSCModel):
         ignore_index: Ignored target label (255).
         data_preprocessor: Preprocessor config (default
             ``SSCDataPreprocessor(one_hot=True, num_states=num_states)``).
-        init_cfg: mmengine weight-init config.
+        init_cfg: mmengine weight-init config; ``None`` =
+            :data:`LMSCNET_INIT_CFG` (the original's), ``dict()`` = PyTorch's
+            default initialisation.
 
     Examples:
         >>> model = LMSCNetSS(num_states=2)
@@ -104,10 +116,12 @@ class LMSCNetSS(BaseSSCModel):
                                       dict] = 'lmscnet',
                  loss_weight: float = 1.0,
                  ignore_index: int = IGNORE_INDEX,
-                 unknown_as_zero: bool = True,
-                 shared_occupancy: bool = True,
+                 unknown_as_zero: bool = False,
+                 shared_occupancy: bool = False,
                  data_preprocessor: Optional[Union[dict, nn.Module]] = None,
                  init_cfg: Optional[dict] = None) -> None:
+        if init_cfg is None:
+            init_cfg = dict(LMSCNET_INIT_CFG)
         super().__init__(num_states, num_classes, ignore_index,
                          data_preprocessor, init_cfg)
         self.height = int(height)

@@ -48,11 +48,33 @@ far edge — a known bug. Here the point branch uses the true SSC grid
 (:class:`~sscp_plugin.core.grid.VoxelGrid`, 0.2 m, with its ``z_offset``),
 so points, occupancy and targets share one voxelization.
 
-Unstated details we chose (documented, not taken from the original): every
-conv is followed by BN then LeakyReLU(0.01) in the 3D blocks and in the
-U-Net double convs; the bilinear up-sampling uses ``align_corners=True``;
-the dropout (p = 0.5) sits right before the 1×1 head; the 640 head channels
-are read as ``[class, height]`` (channel = ``class · Z + z``).
+Layer order and kernels of the 3D blocks, as the original computes them:
+
+* every sparse conv is followed by LeakyReLU(0.01) **then** BatchNorm
+  (the Cylinder3D order of the original's ``ResContextBlock`` / ``ResBlock``);
+  the U-Net double convs are conv → BN → LeakyReLU, as there.
+* **Shared rulebook** (``shared_rulebook=True``, the default). The original
+  (spconv 1.x) gives all four SubM convs of a block one ``indice_key``
+  (``"prebef"``, ``"down2bef"``, ...). spconv 1.x builds the block's rulebook
+  for the kernel of the conv that runs first and every later conv with that
+  key reuses it without checking its own kernel shape. So in the context
+  block (first conv 1×3×3) the two 3×1×3 convs apply their 9 weights at the
+  9 offsets of the 1×3×3 kernel, and in the res blocks (first conv 3×1×3)
+  the two 1×3×3 convs act as 3×1×3 convs: each block is one kernel shape,
+  not the asymmetric pair its code reads as. The weight ``W[a, 0, c]`` of a
+  "3×1×3" conv meets the offset ``(0, a - 1, c - 1)``: exactly a 1×3×3 conv
+  with the same 9 weights. spconv 2 refuses a shared key across kernel
+  shapes, so we build that computation directly: every conv of a block has
+  the block's first kernel and the block's one key (same parameter count).
+  ``shared_rulebook=False`` builds the asymmetric kernels the code names
+  (one key per kernel shape) -- the Cylinder3D design as intended, not what
+  the published SSA-SC numbers were trained with.
+
+Unstated details we chose: the bilinear up-sampling resizes to the skip's
+size with ``align_corners=True`` (= the original's ``scale_factor=2`` on
+these even sizes); the dropout (p = 0.5) sits right before the 1×1 head;
+the 640 head channels are read as ``[class, height]`` (channel =
+``class · Z + z``).
 
 Examples:
     >>> import torch
@@ -180,44 +202,68 @@ K133 = (1, 3, 3)
 K313 = (3, 1, 3)
 
 
-class _ConvBNAct(nn.Module):
-    """Sparse conv → BN → LeakyReLU on the features of a SparseConvTensor."""
+class _ConvActBN(nn.Module):
+    """Sparse conv → LeakyReLU → BN (the original's order) on a sparse tensor.
+    """
 
     def __init__(self, conv: nn.Module, channels: int) -> None:
         super().__init__()
         self.conv = conv
-        self.bn = nn.BatchNorm1d(channels)
         self.act = nn.LeakyReLU(0.01)
+        self.bn = nn.BatchNorm1d(channels)
 
     def forward(self, x):
         x = self.conv(x)
         return x.replace_feature(
-            self.act(batch_norm_rows(self.bn, x.features)))
+            batch_norm_rows(self.bn, self.act(x.features)))
+
+
+def _block_kernels(first: Tuple[int, int, int], second: Tuple[int, int, int],
+                   level: int, shared_rulebook: bool):
+    """Kernels and keys of a block's four convs (short1, short2, res1, res2).
+
+    The code names ``first, second, second, first``; with the original's
+    shared rulebook all four compute with ``first`` (module docstring).
+    """
+    if shared_rulebook:
+        key = f'l{level}_block'
+        return [(first, key)] * 4
+    keys = {
+        first: f'l{level}_{"".join(map(str, first))}',
+        second: f'l{level}_{"".join(map(str, second))}'
+    }
+    return [(k, keys[k]) for k in (first, second, second, first)]
 
 
 class SparseResContextBlock(nn.Module):
-    """Asymmetric residual context block: (1,3,3)→(3,1,3) ‖ (3,1,3)→(1,3,3).
+    """Residual context block: (1,3,3)→(3,1,3) ‖ (3,1,3)→(1,3,3) as written.
+
+    With ``shared_rulebook`` (default) every conv computes with the 1×3×3
+    kernel, as the original does on spconv 1.x (module docstring).
 
     Args:
         in_channels: Input width.
         out_channels: Output width.
         level: Resolution level (used for spconv ``indice_key``\\ s).
+        shared_rulebook: The original's computation (see above).
     """
 
     def __init__(self,
                  in_channels: int,
                  out_channels: int,
-                 level: int = 0) -> None:
+                 level: int = 0,
+                 shared_rulebook: bool = True) -> None:
         super().__init__()
-        k_a, k_b = f'l{level}_133', f'l{level}_313'
-        self.short1 = _ConvBNAct(
-            _subm(in_channels, out_channels, K133, k_a), out_channels)
-        self.short2 = _ConvBNAct(
-            _subm(out_channels, out_channels, K313, k_b), out_channels)
-        self.res1 = _ConvBNAct(
-            _subm(in_channels, out_channels, K313, k_b), out_channels)
-        self.res2 = _ConvBNAct(
-            _subm(out_channels, out_channels, K133, k_a), out_channels)
+        (k1, s1), (k2, s2), (k3, s3), (k4, s4) = _block_kernels(
+            K133, K313, level, shared_rulebook)
+        self.short1 = _ConvActBN(
+            _subm(in_channels, out_channels, k1, s1), out_channels)
+        self.short2 = _ConvActBN(
+            _subm(out_channels, out_channels, k2, s2), out_channels)
+        self.res1 = _ConvActBN(
+            _subm(in_channels, out_channels, k3, s3), out_channels)
+        self.res2 = _ConvActBN(
+            _subm(out_channels, out_channels, k4, s4), out_channels)
 
     def forward(self, x):
         s = self.short2(self.short1(x))
@@ -226,27 +272,35 @@ class SparseResContextBlock(nn.Module):
 
 
 class SparseResBlock(nn.Module):
-    """Asymmetric residual block followed by a stride-2 ``SparseConv3d``.
+    """Residual block (3,1,3)→(1,3,3) ‖ (1,3,3)→(3,1,3) + stride-2 conv.
+
+    With ``shared_rulebook`` (default) every SubM conv computes with the
+    3×1×3 kernel, as the original does on spconv 1.x (module docstring).
 
     Args:
         in_channels: Input width.
         out_channels: Output width.
         level: Resolution level of the input (output is ``level + 1``).
+        shared_rulebook: The original's computation (see above).
     """
 
-    def __init__(self, in_channels: int, out_channels: int,
-                 level: int) -> None:
+    def __init__(self,
+                 in_channels: int,
+                 out_channels: int,
+                 level: int,
+                 shared_rulebook: bool = True) -> None:
         super().__init__()
         import spconv.pytorch as spconv
-        k_a, k_b = f'l{level}_133', f'l{level}_313'
-        self.short1 = _ConvBNAct(
-            _subm(in_channels, out_channels, K313, k_b), out_channels)
-        self.short2 = _ConvBNAct(
-            _subm(out_channels, out_channels, K133, k_a), out_channels)
-        self.res1 = _ConvBNAct(
-            _subm(in_channels, out_channels, K133, k_a), out_channels)
-        self.res2 = _ConvBNAct(
-            _subm(out_channels, out_channels, K313, k_b), out_channels)
+        (k1, s1), (k2, s2), (k3, s3), (k4, s4) = _block_kernels(
+            K313, K133, level, shared_rulebook)
+        self.short1 = _ConvActBN(
+            _subm(in_channels, out_channels, k1, s1), out_channels)
+        self.short2 = _ConvActBN(
+            _subm(out_channels, out_channels, k2, s2), out_channels)
+        self.res1 = _ConvActBN(
+            _subm(in_channels, out_channels, k3, s3), out_channels)
+        self.res2 = _ConvActBN(
+            _subm(out_channels, out_channels, k4, s4), out_channels)
         self.pool = spconv.SparseConv3d(
             out_channels,
             out_channels,
@@ -270,6 +324,8 @@ class AsymmetricSparseEncoder(nn.Module):
         init_channels: Width of the context block (16); the res blocks
             double it each level (32, 64, 128).
         num_down: Number of stride-2 res blocks (3).
+        shared_rulebook: One kernel shape per block, as the original
+            computes (module docstring); False = the asymmetric kernels.
 
     Returns (forward):
         tuple: ``(context, [down_1, down_2, down_3])`` SparseConvTensors at
@@ -279,13 +335,15 @@ class AsymmetricSparseEncoder(nn.Module):
     def __init__(self,
                  in_channels: int = 32,
                  init_channels: int = 16,
-                 num_down: int = 3) -> None:
+                 num_down: int = 3,
+                 shared_rulebook: bool = True) -> None:
         super().__init__()
         apply_spconv_cpu_fix()
-        self.context = SparseResContextBlock(in_channels, init_channels, 0)
+        self.context = SparseResContextBlock(in_channels, init_channels, 0,
+                                             shared_rulebook)
         widths = [init_channels * 2**i for i in range(num_down + 1)]
         self.downs = nn.ModuleList(
-            SparseResBlock(widths[i], widths[i + 1], level=i)
+            SparseResBlock(widths[i], widths[i + 1], i, shared_rulebook)
             for i in range(num_down))
         self.out_channels = widths[1:]
 
@@ -418,6 +476,9 @@ class SSASCBackbone(nn.Module):
             branch's features gathered at every point's voxel, all four
             resolutions). Off by default: the original gives the
             segmentation branch no direct loss and has no such head.
+        shared_rulebook: The 3D blocks compute as the original does on
+            spconv 1.x, one kernel shape per block (module docstring);
+            False builds the asymmetric kernels its code names.
 
     Examples:
         >>> net = SSASCBackbone(num_states=21)
@@ -434,7 +495,8 @@ class SSASCBackbone(nn.Module):
                  point_feat_channels: int = 32,
                  init_channels: int = 16,
                  dropout: float = 0.5,
-                 point_seg_head: bool = False) -> None:
+                 point_seg_head: bool = False,
+                 shared_rulebook: bool = True) -> None:
         super().__init__()
         grid = VoxelGrid.coerce(grid, 'SSASCBackbone')
         nx, ny, nz = grid.dims
@@ -457,7 +519,10 @@ class SSASCBackbone(nn.Module):
             nn.Linear(self.point_net.out_channels, point_feat_channels),
             nn.ReLU(inplace=True))
         self.encoder = AsymmetricSparseEncoder(
-            point_feat_channels, init_channels, num_down=3)
+            point_feat_channels,
+            init_channels,
+            num_down=3,
+            shared_rulebook=shared_rulebook)
         # flattened width of level l: C_l * Z / 2^l, then group-summed
         flat = [
             c * nz // 2**(i + 1)

@@ -7,8 +7,17 @@ channel ``z · S + state`` (the same layout as LMSCNet-SS,
 32 PointNet BEV channels — 704 inputs for 21 states. The vanilla baseline
 (``num_states == 2``: OCCUPIED = 0, UNKNOWN = 1) feeds the binary occupancy
 (state 0), 32 channels + 32 = the original's 64 (``binary_baseline=True``).
-UNKNOWN is fed as the zero vector by default (``unknown_as_zero``; reference
-coding, see :mod:`sscp_plugin.models.lmscnet_ss.model`).
+By default the prior is the paper's literal one-hot (``unknown_as_zero=True``
+feeds UNKNOWN as the zero vector instead; reference coding, see
+:mod:`sscp_plugin.models.lmscnet_ss.model`).
+
+As the original: before training from scratch every ``Conv2d`` (the BEV
+U-Net's) is re-initialised kaiming-uniform with zero biases (its
+``weights_init``; the default ``init_cfg``,
+:data:`~sscp_plugin.models.utils.CONV2D_KAIMING_INIT`, applied by
+``init_weights()``, which mmengine's Runner calls); the sparse 3D blocks run
+conv → LeakyReLU → BN with one kernel shape per block (the original's shared
+spconv 1.x rulebook, :mod:`sscp_plugin.models.ssa_sc.backbone`).
 The PointNet and the 3D segmentation branch are unchanged and read the raw
 scan, so the pipeline must pack ``points``.
 
@@ -55,8 +64,8 @@ from ...structures import SSCDataSample
 from ..losses import (class_weight_tensor, lovasz_softmax,
                       weighted_cross_entropy)
 from ..ssc_model import GridSSCModel
-from ..utils import (OCCUPIED_STATE, points_of_batch, prior_to_bev,
-                     reference_state)
+from ..utils import (CONV2D_KAIMING_INIT, OCCUPIED_STATE, points_of_batch,
+                     prior_to_bev, reference_state)
 from .backbone import SSASCBackbone
 
 __all__ = ['SSASC']
@@ -90,9 +99,14 @@ class SSASC(GridSSCModel):
         unknown_as_zero: Feed UNKNOWN as the all-zero vector (reference
             coding, as :class:`~sscp_plugin.models.LMSCNetSS`; the input
             width and parameter count stay those of the full one-hot).
+            Default False: the paper's literal one-hot.
+        shared_rulebook: The 3D blocks compute as the original on spconv
+            1.x (default True; see the backbone's module docstring).
         data_preprocessor: Preprocessor config (default
             ``SSCDataPreprocessor(one_hot=True, num_states=num_states)``).
-        init_cfg: mmengine weight-init config.
+        init_cfg: mmengine weight-init config; ``None`` = the original's
+            (:data:`~sscp_plugin.models.utils.CONV2D_KAIMING_INIT`),
+            ``dict()`` = PyTorch's default initialisation.
 
     Examples:
         >>> m = SSASC(num_states=21)
@@ -117,9 +131,12 @@ class SSASC(GridSSCModel):
                  point_label_key: str = 'gt_pts_semantic_mask',
                  dropout: float = 0.5,
                  ignore_index: int = IGNORE_INDEX,
-                 unknown_as_zero: bool = True,
+                 unknown_as_zero: bool = False,
+                 shared_rulebook: bool = True,
                  data_preprocessor: Optional[Union[dict, nn.Module]] = None,
                  init_cfg: Optional[dict] = None) -> None:
+        if init_cfg is None:
+            init_cfg = dict(CONV2D_KAIMING_INIT)
         super().__init__(num_states, num_classes, grid, ignore_index,
                          data_preprocessor, init_cfg)
         self.unknown_as_zero = bool(unknown_as_zero)
@@ -130,7 +147,8 @@ class SSASC(GridSSCModel):
             num_states=None if self.binary_baseline else self.num_states,
             num_classes=self.num_classes,
             dropout=dropout,
-            point_seg_head=self.point_seg_loss_weight > 0)
+            point_seg_head=self.point_seg_loss_weight > 0,
+            shared_rulebook=shared_rulebook)
         weight = class_weight_tensor(class_weights, self.num_classes)
         self.register_buffer('class_weight', weight, persistent=False)
         pweight = class_weight_tensor(point_seg_class_weights,

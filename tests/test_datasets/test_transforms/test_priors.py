@@ -231,25 +231,20 @@ def test_raycast_transform_backends_and_types():
     np.testing.assert_array_equal(serial(dict(points=pts))['visibility'], ref)
 
 
-def test_raycast_transform_oracle():
+def test_raycast_transform_denoised_oracle():
     pts = np.array([[2.1, 0.1, 0.1, 0]], np.float32)
     gt = np.zeros(SMALL_GRID.dims, np.uint8)
     gt[2, 8, 4], gt[4, 8, 4] = 13, 255
-    t = RaycastVisibility(safety_margin=0, grid=SMALL, mode='oracle')
+    t = RaycastVisibility(safety_margin=0, grid=SMALL, mode='denoised')
     v = t(dict(points=pts, gt_ssc=gt))['visibility']
     assert v[:6, 8, 4].tolist() == [1, 1, 0, 1, 0, 1]
     v = RaycastVisibility(
-        safety_margin=0, grid=SMALL, mode='oracle',
+        safety_margin=0, grid=SMALL, mode='denoised',
         oracle_ignore='keep')(dict(points=pts, gt_ssc=gt))['visibility']
     assert v[:6, 8, 4].tolist() == [1, 1, 0, 1, 1, 1]
-    with pytest.raises(KeyError, match="00/000001.*gt_ssc.*LoadSSCTarget"):
-        t(dict(points=pts, token='00/000001'))
-    with pytest.raises(ValueError, match="00/000001.*gt_ssc.*shape"):
-        t(
-            dict(
-                points=pts,
-                token='00/000001',
-                gt_ssc=np.zeros((2, 2, 2), np.uint8)))
+    # the journal's default: no safety dilation
+    assert RaycastVisibility(mode='denoised').safety_margin == 0
+    assert RaycastVisibility().safety_margin == 5
 
 
 def test_raycast_transform_errors():

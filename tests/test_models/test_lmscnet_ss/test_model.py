@@ -175,8 +175,8 @@ def test_full_resolution_forward_backward(request):
 def test_unknown_is_fed_as_the_zero_vector(num_states, unknown):
     torch.manual_seed(0)
     model = LMSCNetSS(
-        num_states=num_states, height=8, shared_occupancy=False).eval()
-    assert model.unknown_as_zero  # the default
+        num_states=num_states, height=8, unknown_as_zero=True).eval()
+    assert model.unknown_as_zero and not model.shared_occupancy
     index = torch.randint(0, num_states, (1, 8, 8, 8))
     bev = model._bev_input(dict(prior_index=index))
     z, state = 8, num_states
@@ -188,16 +188,20 @@ def test_unknown_is_fed_as_the_zero_vector(num_states, unknown):
         if s != unknown:
             expected[0, :, s] = (index[0] == s).permute(2, 0, 1).float()
     assert torch.equal(bev, expected)
-    literal = LMSCNetSS(num_states=num_states, height=8, unknown_as_zero=False)
+    literal = LMSCNetSS(num_states=num_states, height=8)  # the default
+    assert not literal.unknown_as_zero and not literal.shared_occupancy
     full = literal._bev_input(dict(prior_index=index)).view(1, z, state, 8, 8)
     assert torch.equal(full.sum(2), torch.ones(1, z, 8, 8))
+    # the paper's literal one-hot: UNKNOWN's own channel is 1 where it occurs
+    assert torch.equal(full[:, :, unknown],
+                       (index == unknown).permute(0, 3, 1, 2).float())
     # same parameter count either way (the published first-conv width)
     assert n_params(model) == n_params(literal)
 
 
 def test_reference_coding_ignores_the_unknown_weights():
     torch.manual_seed(0)
-    model = LMSCNetSS(num_states=21, height=8, shared_occupancy=False).eval()
+    model = LMSCNetSS(num_states=21, height=8, unknown_as_zero=True).eval()
     index = torch.randint(0, 21, (1, 8, 8, 8))
     with torch.no_grad():
         before = model(dict(prior_index=index))
@@ -212,9 +216,11 @@ def test_reference_coding_ignores_the_unknown_weights():
 
 def test_shared_occupancy_coding():
     """The UNKNOWN slot carries "occupied by any class"; the rest stays
-    one-hot; UNKNOWN voxels are all zeros (the default with semantics)."""
+    one-hot; UNKNOWN voxels are all zeros (an option, with semantics)."""
     torch.manual_seed(0)
-    model = LMSCNetSS(num_states=21, height=8).eval()
+    model = LMSCNetSS(
+        num_states=21, height=8, unknown_as_zero=True,
+        shared_occupancy=True).eval()
     assert model.shared_occupancy
     index = torch.randint(0, 21, (1, 8, 8, 8))
     bev = model._bev_input(dict(prior_index=index)).view(1, 8, 21, 8, 8)
@@ -224,12 +230,15 @@ def test_shared_occupancy_coding():
     assert torch.equal(bev[0, :, 20], (zyx < 19).float())  # any class
     assert not bev[0].permute(1, 0, 2, 3)[:, zyx == 20].any()  # UNKNOWN: 0
     # no semantics, no change: visibility-only and the baseline
-    assert not LMSCNetSS(num_states=3, height=8).shared_occupancy
-    assert not LMSCNetSS(num_states=2, height=8).shared_occupancy
+    for states in (3, 2):
+        assert not LMSCNetSS(
+            num_states=states,
+            height=8,
+            unknown_as_zero=True,
+            shared_occupancy=True).shared_occupancy
     assert not LMSCNetSS(
-        num_states=21, height=8, unknown_as_zero=False).shared_occupancy
-    assert n_params(model) == n_params(
-        LMSCNetSS(num_states=21, height=8, shared_occupancy=False))
+        num_states=21, height=8, shared_occupancy=True).shared_occupancy
+    assert n_params(model) == n_params(LMSCNetSS(num_states=21, height=8))
 
 
 def test_shared_occupancy_is_a_reparametrisation():
@@ -237,8 +246,10 @@ def test_shared_occupancy_is_a_reparametrisation():
     weights W equals a reference-coding model whose class weights are
     W_c + W_occ (and whose UNKNOWN weights are irrelevant)."""
     torch.manual_seed(0)
-    shared = LMSCNetSS(num_states=21, height=8).eval()
-    ref = LMSCNetSS(num_states=21, height=8, shared_occupancy=False).eval()
+    shared = LMSCNetSS(
+        num_states=21, height=8, unknown_as_zero=True,
+        shared_occupancy=True).eval()
+    ref = LMSCNetSS(num_states=21, height=8, unknown_as_zero=True).eval()
     ref.load_state_dict(shared.state_dict())
     with torch.no_grad():
         w = ref.backbone.enc1[0].weight.view(8, 8, 21, 3, 3)

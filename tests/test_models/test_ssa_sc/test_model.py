@@ -92,11 +92,12 @@ def test_wrapper_errors_name_the_fix():
         SSASC(num_states=3, grid=small_grid((32, 32, 8)))(data['inputs'])
 
 
-def test_ssasc_feeds_unknown_as_zero():
+def test_ssasc_feeds_the_literal_one_hot_or_unknown_as_zero():
     grid = dict(min_bound=(0., -3.2, -2.), voxel_size=0.2, dims=(32, 32, 32))
     index = torch.randint(0, 21, (1, 32, 32, 32))
-    ref = SSASC(num_states=21, grid=grid)
-    lit = SSASC(num_states=21, grid=grid, unknown_as_zero=False)
+    ref = SSASC(num_states=21, grid=grid, unknown_as_zero=True)
+    lit = SSASC(num_states=21, grid=grid)  # the default: the paper's
+    assert not lit.unknown_as_zero
     bev = ref._bev_input(dict(prior_index=index)).view(1, 32, 21, 32, 32)
     full = lit._bev_input(dict(prior_index=index)).view(1, 32, 21, 32, 32)
     assert not bev[:, :, 20].any()

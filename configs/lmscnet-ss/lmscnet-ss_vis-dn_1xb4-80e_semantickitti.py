@@ -1,0 +1,26 @@
+# LMSCNet-SS: the journal extension's *denoised* visibility oracle (beyond the
+# ICIP tables): our ray cast, then ray-cast EMPTY voxels that GT marks
+# occupied or ignored become UNKNOWN; no safety dilation, as the journal
+# ran it. Not the ICIP oracle of Tab. 2 (c)/(f): that is the vis-gt config.
+_base_ = [
+    '../_base_/models/lmscnet-ss.py',
+    '../_base_/datasets/semantickitti_ssc.py',
+    '../_base_/schedules/lmscnet-ss_adam-exp_80e.py',
+    '../_base_/default_runtime.py',
+]
+
+model = dict(num_states=3)
+
+# prior variant (configs/README.md): the base's prior steps, each dropped
+# (None) or updated
+__prior = dict(
+    LoadPseudoLabels=None,
+    RaycastVisibility=dict(mode='denoised', safety_margin=0),
+    BuildPriorTensor=dict(semantic=False))
+train_pipeline, val_pipeline, test_pipeline = ([
+    dict(t, **__prior.get(t.type, {})) for t in _base_[f'{s}_pipeline']
+    if __prior.get(t.type, {}) is not None
+] for s in ('train', 'val', 'test'))
+train_dataloader, val_dataloader, test_dataloader = (
+    dict(dataset=dict(pipeline=p, pseudo_label_root=None))
+    for p in (train_pipeline, val_pipeline, test_pipeline))
