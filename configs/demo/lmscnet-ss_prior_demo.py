@@ -7,8 +7,8 @@
 #
 # CPU budget (<= 10 min on 2 cores for install + generation + training +
 # validation): 90 epochs x 6 steps of batch 4 on random 48 x 48 x 32 crops
-# (~0.7 s per step on a quiet 2-core machine), validation on the 8
-# full-grid val frames.
+# (0.6-1.4 s per step on a quiet 2-core machine, see README), validation on
+# the 8 full-grid val frames.
 #
 # Demo recipe (shared by the baseline), measured on the demo val split
 # (README "Demo results"): 540 steps instead of the paper's ~77k, so
@@ -19,8 +19,13 @@
 # * 4 crops per step (not 2 larger ones) and lr 2e-3 (x 0.99 per epoch):
 #   with 2 crops of 64 x 64 per step the prior model's result swung from
 #   15 to 21 mIoU across seeds -- a class (fence, vegetation) is learned or
-#   not depending on the seed; more crops per step steady the gradient.
-#   The full configs keep the paper's recipe.
+#   not depending on the seed; more crops per step steady the gradient;
+# * input coding: the shared-occupancy re-coding of the one-hot prior
+#   (unknown_as_zero + shared_occupancy; docs/priors.md), not the paper's
+#   literal one-hot: with the original LMSCNet init the literal one-hot fell
+#   below the baseline here (README "Demo results", seeds 0-2: 12.3 vs 17.3
+#   mIoU), the re-coding did not (19.0).
+#   The full configs keep the paper's recipe (literal one-hot).
 _base_ = [
     '../_base_/models/lmscnet-ss.py',
     '../_base_/datasets/sscp_demo.py',
@@ -28,7 +33,11 @@ _base_ = [
     '../_base_/default_runtime.py',
 ]
 
-model = dict(num_states=21, class_weights='semcity')
+model = dict(
+    num_states=21,
+    class_weights='semcity',
+    unknown_as_zero=True,
+    shared_occupancy=True)
 
 max_epochs = 90
 train_cfg = dict(max_epochs=max_epochs, val_interval=max_epochs)

@@ -1,14 +1,14 @@
 # The demo recipe study (README "Demo results"): LMSCNet-SS on the built-in
 # synthetic demo data (data/sscp_demo), every row with the main job's
-# schedule (lmscnet-ss_prior_demo.py: 90 epochs x 6 steps of 4 crops),
-# the original LMSCNet initialisation and, unless the row says otherwise,
-# the paper's literal one-hot input; three seeds per row (randomness.seed =
-# 0, 1, 2). Rows: the paper's Tab. 1-3 variants that fit a CPU budget, the
-# semantic oracle as an upper bound, and the shared-occupancy input coding
-# against the literal one-hot of the main job. (The ICIP visibility oracle,
-# configs/demo/lmscnet-ss_vis-gt_demo.py, is left out for time: 3 more runs.)
+# schedule and model (lmscnet-ss_prior_demo.py: 90 epochs x 6 steps of 4
+# crops, the original LMSCNet initialisation, the shared-occupancy input
+# coding), three seeds per row (randomness.seed = 0, 1, 2). Rows: the
+# paper's Tab. 1-3 variants that fit a CPU budget, the semantic oracle as an
+# upper bound, and the paper's literal one-hot input against the main job's
+# coding. (The ICIP visibility oracle, configs/demo/lmscnet-ss_vis-gt_demo.py,
+# is not listed: 3 more runs.)
 #   python tools/study.py configs/studies/study_demo.py --jobs 2
-# (two runs at a time, one thread each; 18 runs, ~2 h on 2 CPU cores)
+# (two runs at a time, one thread each; 18 runs, ~2-3 h on 2 CPU cores)
 # writes work_dirs/study_demo/{study.md,study.csv,teaser.png}. The numbers
 # are demo numbers (synthetic scenes, a few frames), NOT SemanticKITTI ones.
 # A quick end-to-end check of the machinery (minutes, not a result):
@@ -38,21 +38,21 @@ study = dict(
             config='configs/demo/lmscnet-ss_prior_demo.py'),
         dict(
             backbone='LMSCNet-SS',
+            variant='+sem+vis (literal one-hot)',
+            config='configs/demo/lmscnet-ss_prior_demo.py',
+            name='lmscnet-ss_prior_demo_literal-one-hot',
+            cfg_options={
+                'model.unknown_as_zero': False,
+                'model.shared_occupancy': False
+            }),
+        dict(
+            backbone='LMSCNet-SS',
             variant='+vis',
             config='configs/demo/lmscnet-ss_vis_demo.py'),
         dict(
             backbone='LMSCNet-SS',
             variant='+sem',
             config='configs/demo/lmscnet-ss_sem_demo.py'),
-        dict(
-            backbone='LMSCNet-SS',
-            variant='+sem+vis (shared occupancy)',
-            config='configs/demo/lmscnet-ss_prior_demo.py',
-            name='lmscnet-ss_prior_demo_shared-occupancy',
-            cfg_options={
-                'model.unknown_as_zero': True,
-                'model.shared_occupancy': True
-            }),
         dict(
             backbone='LMSCNet-SS',
             variant='+sem(oracle)+vis',

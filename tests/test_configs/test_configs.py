@@ -317,5 +317,13 @@ def test_prior_steps_are_written_once():
     for step in ("type='LoadPseudoLabels'", "type='RaycastVisibility'",
                  "type='BuildPriorTensor'", 'delta=', 'safety_margin='):
         homes = [name for name, src in text.items() if step in src]
+        if step == 'safety_margin=':
+            # the journal's denoised oracle runs without the dilation: the
+            # vis-dn leaves set exactly that, and nothing else
+            dn = [h for h in homes if '_vis-dn_' in h]
+            assert len(dn) == 2 and all(text[h].count(
+                step) == 1 and "mode='denoised', safety_margin=0)" in text[h]
+                                        for h in dn), dn
+            homes = [h for h in homes if h not in dn]
         assert homes == ['_base_/datasets/semantickitti_ssc.py'], (step, homes)
         assert text[homes[0]].count(step) == 1, step

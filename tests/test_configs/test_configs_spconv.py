@@ -365,6 +365,11 @@ def test_config_model_trains_on_its_pipeline_output(tiny_demo, model, priors,
     from mmengine.optim import build_optim_wrapper
     cfg = on_tree(
         Config.fromfile(leaf(model, priors)), tiny_demo, splits=('train', ))
+    # no random flip: the cut-out box near the sensor must hold the points
+    cfg.train_dataloader.dataset.pipeline = [
+        t for t in cfg.train_dataloader.dataset.pipeline
+        if t.type != 'RandomFlipSSC'
+    ]
     dataset = R.DATASETS.build(cfg.train_dataloader.dataset)
     sample, grid, n = _cut_out(dataset[0])
     assert n > 200

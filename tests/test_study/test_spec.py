@@ -136,11 +136,11 @@ def test_demo_study_file_is_valid(monkeypatch):
         # the main job's with one coding option)
         assert plan.cfg.train_cfg.max_epochs == 90
         assert plan.cfg.model.type == 'LMSCNetSS'
-        if 'shared occupancy' in row.variant:
+        if 'literal one-hot' in row.variant:
             assert row.config.endswith(main_job)
             assert plan.options == {
-                'model.unknown_as_zero': True,
-                'model.shared_occupancy': True,
+                'model.unknown_as_zero': False,
+                'model.shared_occupancy': False,
                 'randomness.seed': row.seed
             }
         else:  # the configs run as they are, only the seed set

@@ -219,14 +219,16 @@ class _ConvActBN(nn.Module):
 
 
 def _block_kernels(first: Tuple[int, int, int], second: Tuple[int, int, int],
-                   level: int, shared_rulebook: bool):
+                   level: int, shared_rulebook: bool, block: str):
     """Kernels and keys of a block's four convs (short1, short2, res1, res2).
 
     The code names ``first, second, second, first``; with the original's
-    shared rulebook all four compute with ``first`` (module docstring).
+    shared rulebook all four compute with ``first`` (module docstring) under
+    one key of the block's own (``block``: the context block and the first
+    res block share a resolution but not a kernel).
     """
     if shared_rulebook:
-        key = f'l{level}_block'
+        key = f'{block}{level}_rulebook'
         return [(first, key)] * 4
     keys = {
         first: f'l{level}_{"".join(map(str, first))}',
@@ -255,7 +257,7 @@ class SparseResContextBlock(nn.Module):
                  shared_rulebook: bool = True) -> None:
         super().__init__()
         (k1, s1), (k2, s2), (k3, s3), (k4, s4) = _block_kernels(
-            K133, K313, level, shared_rulebook)
+            K133, K313, level, shared_rulebook, 'context')
         self.short1 = _ConvActBN(
             _subm(in_channels, out_channels, k1, s1), out_channels)
         self.short2 = _ConvActBN(
@@ -292,7 +294,7 @@ class SparseResBlock(nn.Module):
         super().__init__()
         import spconv.pytorch as spconv
         (k1, s1), (k2, s2), (k3, s3), (k4, s4) = _block_kernels(
-            K313, K133, level, shared_rulebook)
+            K313, K133, level, shared_rulebook, 'res')
         self.short1 = _ConvActBN(
             _subm(in_channels, out_channels, k1, s1), out_channels)
         self.short2 = _ConvActBN(

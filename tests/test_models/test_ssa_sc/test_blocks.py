@@ -122,6 +122,21 @@ def test_bn_before_act_would_be_caught():
             ref_unit(feats, coords, unit, kernel), swapped)
 
 
+def test_encoder_runs_with_one_rulebook_per_block():
+    """Context block (1x3x3) and first res block (3x1x3) share the input
+    resolution: their rulebooks need keys of their own."""
+    enc = AsymmetricSparseEncoder(CIN, 4, 3).double().eval()
+    keys = [{c.indice_key
+             for c in subm_convs(b)} for b in [enc.context, *enc.downs]]
+    assert all(len(k) == 1 for k in keys)
+    assert len(set.union(*keys)) == 4
+    feats, coords = random_input()
+    with torch.no_grad():
+        ctx, downs = enc(make_sparse_tensor(feats, coords, DIMS, 1))
+    assert ctx.features.shape == (coords.shape[0], 4)
+    assert [d.features.shape[1] for d in downs] == [8, 16, 32]
+
+
 def test_asymmetric_kernels_on_request_same_parameter_count():
     shared = AsymmetricSparseEncoder(32, 16, 3)
     asym = AsymmetricSparseEncoder(32, 16, 3, shared_rulebook=False)
