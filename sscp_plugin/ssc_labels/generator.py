@@ -80,10 +80,15 @@ class VoxelizerRules:
     def __post_init__(self) -> None:
         for name in ('window', 'stride'):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(
-                    value, (int, np.integer)) or value < (name == 'stride'):
-                raise ValueError(f'VoxelizerRules.{name} must be an int >= '
-                                 f'{int(name == "stride")}, got {value!r}')
+            if isinstance(
+                    value,
+                    bool) or not isinstance(value,
+                                            (int, np.integer)) or value < 1:
+                raise ValueError(
+                    f'VoxelizerRules.{name} must be an int >= 1, got '
+                    f'{value!r}' + (' (a frame needs later scans: the '
+                                    'official tool skips a frame without '
+                                    'them)' if name == 'window' else ''))
         if not 0 <= self.min_range < self.max_range:
             raise ValueError('VoxelizerRules: need 0 <= min_range < '
                              f'max_range, got {self.min_range}, '
@@ -347,13 +352,17 @@ def voxelize_frame(
             invalid=t4 - t3))
 
 
-def frame_is_complete(out_root: str, sequence, frame) -> bool:
+def frame_is_complete(out_root: str,
+                      sequence,
+                      frame,
+                      grid: VoxelGrid = SEMANTIC_KITTI_GRID) -> bool:
     """All four ``voxels/`` files of the frame exist with their sizes."""
+    n_vox = int(np.prod(grid.dims))
     sizes = dict(
-        bin=8192 * 32,
-        label=256 * 256 * 32 * 2,
-        invalid=8192 * 32,
-        occluded=8192 * 32)
+        bin=n_vox // 8,
+        label=n_vox * 2,
+        invalid=n_vox // 8,
+        occluded=n_vox // 8)
     for kind, size in sizes.items():
         path = layout.voxel_path(out_root, sequence, frame, kind)
         if not osp.isfile(path) or osp.getsize(path) != size:
@@ -464,7 +473,7 @@ def make_ssc_labels(data_root: str,
                     f'outside the {seq_obj.num_scans} scans of the sequence')
             name = f'{seq_obj.sequence}/{layout.frame_id(f)}'
             if not overwrite and frame_is_complete(out_root, seq_obj.sequence,
-                                                   f):
+                                                   f, grid):
                 skipped.append(name)
                 continue
             have = _existing(out_root, seq_obj.sequence, f)
