@@ -6,7 +6,7 @@ Usage::
     python tools/make_ssc_labels.py DATA_ROOT --sequences 00 01 ...
         [--out OUT_ROOT] [--window 70] [--stride 5] [--dense]
         [--workers N] [--layout v1.1|v1.0] [--frames 0 5 ...]
-        [--overwrite] [--no-progress]
+        [--overwrite] [--link-inputs] [--no-progress]
 
 DATA_ROOT holds ``sequences/XX/{velodyne,labels}/``, ``poses.txt`` and
 ``calib.txt`` (with ``Tr``). For every selected frame the tool writes
@@ -67,6 +67,11 @@ def parse_args(argv: Optional[List[str]] = None) -> argparse.Namespace:
         action='store_true',
         help='rewrite frames that already have voxels/ files')
     p.add_argument(
+        '--link-inputs',
+        action='store_true',
+        help='symlink velodyne/, labels/, poses.txt, calib.txt into --out '
+        'so that it is a complete tree to train on')
+    p.add_argument(
         '--no-progress', action='store_true', help='no progress bar')
     return p.parse_args(argv)
 
@@ -92,7 +97,8 @@ def main(argv: Optional[List[str]] = None) -> int:
             frames=args.frames,
             workers=args.workers,
             overwrite=args.overwrite,
-            progress=not args.no_progress)
+            progress=not args.no_progress,
+            link_inputs=args.link_inputs)
     except SSCDataError as e:
         print(f'make_ssc_labels: {e}', file=sys.stderr)
         return 2

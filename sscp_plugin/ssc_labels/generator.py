@@ -27,6 +27,7 @@ by one element of the flat ``[x, y, z]`` array: one layer up, the top layer
 wrapping to the next column), which is what ``tools/check_dataset.py``
 detects as ``z_offset = 1``.
 """
+import os
 import os.path as osp
 import time
 from collections import OrderedDict
@@ -200,7 +201,8 @@ class ScanSequence:
         if frames != expected:
             gap = next(e for f, e in zip(frames + [None], expected) if f != e)
             raise SSCDataError(
-                f'{osp.join(seq_dir, "velodyne")}: scans must be numbered '
+                f'{osp.join(seq_dir, "velodyne")}: the {len(frames)} scans '
+                f'must be numbered '
                 f'000000 .. {len(frames) - 1:06d} without gaps (the poses '
                 f'are matched by position); {gap}.bin is missing')
         self.num_scans = len(frames)
@@ -377,6 +379,16 @@ def _existing(out_root: str, sequence, frame) -> List[str]:
     ]
 
 
+def _link_inputs(data_root: str, out_root: str, seq: str) -> None:
+    src = osp.abspath(layout.sequence_dir(data_root, seq))
+    dst = layout.sequence_dir(out_root, seq)
+    os.makedirs(dst, exist_ok=True)
+    for name in ('velodyne', 'labels', 'poses.txt', 'calib.txt', 'times.txt'):
+        target, link = osp.join(src, name), osp.join(dst, name)
+        if osp.exists(target) and not osp.lexists(link):
+            os.symlink(target, link)
+
+
 def write_frame(result: SSCFrame,
                 out_root: str,
                 sequence,
@@ -425,7 +437,8 @@ def make_ssc_labels(data_root: str,
                     workers: int = 1,
                     overwrite: bool = False,
                     grid: VoxelGrid = SEMANTIC_KITTI_GRID,
-                    progress: bool = True) -> Dict[str, object]:
+                    progress: bool = True,
+                    link_inputs: bool = False) -> Dict[str, object]:
     """Write ``OUT_ROOT/sequences/XX/voxels/NNNNNN.{bin,label,invalid,
     occluded}`` for the selected frames of ``sequences``.
 
@@ -445,6 +458,10 @@ def make_ssc_labels(data_root: str,
         overwrite: Rewrite frames whose files exist.
         grid: Target geometry (SemanticKITTI's).
         progress: Show a progress bar.
+        link_inputs: Symlink each sequence's inputs (``velodyne/``,
+            ``labels/``, ``poses.txt``, ``calib.txt``, ``times.txt``) into
+            ``out_root`` so it is a complete, trainable tree (an existing
+            entry is left alone).
 
     Returns:
         dict: ``written``, ``skipped_existing``, ``skipped_unlabelled``
@@ -488,6 +505,9 @@ def make_ssc_labels(data_root: str,
             'without .label or a run killed mid-frame. Pass --overwrite to '
             'rewrite them (and every selected frame), or --out for a new '
             'tree')
+    if link_inputs and osp.abspath(out_root) != osp.abspath(data_root):
+        for seq in sequences:
+            _link_inputs(data_root, out_root, layout.sequence_id(seq))
     summary = dict(
         written=[],
         skipped_existing=skipped,

@@ -437,7 +437,7 @@ def _broken(tmp_path, how):
     ('count mismatch', r'labels/000001.label: 10 labels for a scan of'),
     ('no labels', r'labels: 1 of 3 scans have no point labels \(first: '
      r'000002.label\)'),
-    ('gap', r'velodyne: scans must be numbered 000000 .. 000001 without '
+    ('gap', r'velodyne: the 2 scans must be numbered 000000 .. 000001 without '
      r'gaps .*000001.bin is missing'),
 ])
 def test_bad_input_is_named(tmp_path, how, message):
