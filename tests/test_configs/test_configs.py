@@ -19,8 +19,10 @@ CONFIG_DIR = osp.join(REPO, 'configs')
 CONFIGS = sorted(
     p for p in glob.glob(osp.join(CONFIG_DIR, '*', '*.py'))
     if osp.basename(osp.dirname(p)) not in ('_base_', 'studies'))
-PAPER_CONFIGS = [p for p in CONFIGS if '/demo/' not in p]
-DEMO_CONFIGS = [p for p in CONFIGS if '/demo/' in p]
+# CPU-budget configs: the synthetic demo and the real-data mini benchmark
+CPU_DIRS = ('/demo/', '/real_mini/')
+PAPER_CONFIGS = [p for p in CONFIGS if not any(d in p for d in CPU_DIRS)]
+DEMO_CONFIGS = [p for p in CONFIGS if any(d in p for d in CPU_DIRS)]
 NAME_RE = re.compile(r'^(?P<model>lmscnet-ss|semcity-ae|ssa-sc|js3c-net)_'
                      r'(?P<priors>[a-z0-9-]+)_'
                      r'(?P<gpus>\d+)xb(?P<batch>\d+)-(?P<epochs>\d+)e_'
@@ -158,7 +160,8 @@ def test_pipelines_consistent_and_num_states(path):
         assert flips == [
             dict(type='RandomFlipSSC', flip_ratio_y=0.5, flip_ratio_x=0.5)
         ]
-    if '/demo/' not in path or cfg.model.type in POINT_MODELS:
+    if not any(d in path for d in CPU_DIRS) or (cfg.model.type
+                                                in POINT_MODELS):
         # paper configs and point models train on the full grid
         assert 'RandomCropSSC' not in [t.type for t in pipes['train']]
     else:  # crops come after the priors and the flip
