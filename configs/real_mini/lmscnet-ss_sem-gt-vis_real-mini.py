@@ -1,4 +1,5 @@
-# LMSCNet-SS, the semantic oracle (GT point labels) + our visibility prior, on real SemanticKITTI scans: the
+# LMSCNet-SS, the semantic oracle (GT point labels) + our visibility prior,
+# on real SemanticKITTI scans: the
 # semantickitti_mini sample (first 10 scans of sequences 00-03) with SSC
 # targets built by tools/make_ssc_labels.py from those 10 scans
 # (docs/ssc_labels.md#real-data-mini-benchmark):

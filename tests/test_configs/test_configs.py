@@ -160,8 +160,8 @@ def test_pipelines_consistent_and_num_states(path):
         assert flips == [
             dict(type='RandomFlipSSC', flip_ratio_y=0.5, flip_ratio_x=0.5)
         ]
-    if not any(d in path for d in CPU_DIRS) or (cfg.model.type
-                                                in POINT_MODELS):
+    if not any(d in path
+               for d in CPU_DIRS) or (cfg.model.type in POINT_MODELS):
         # paper configs and point models train on the full grid
         assert 'RandomCropSSC' not in [t.type for t in pipes['train']]
     else:  # crops come after the priors and the flip
