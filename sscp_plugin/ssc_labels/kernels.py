@@ -104,65 +104,70 @@ def _f32(x):
 
 
 @njit(cache=True, error_model='numpy')
+def _axis_setup(p, e, o, res, half, size):
+    """Next crossing, its increment, step and exit index along one axis
+    for a walk from voxel ``p`` toward coordinate ``e``."""
+    # voxel centre: float (offset + index * res), then + 0.5 * res in
+    # double, stored as float
+    start = _f32(np.float64(_f32(o + _f32(_f32(p) * res))) + half)
+    d = _f32(e - start)
+    if d < 0:
+        return _f32(-half / np.float64(d)), _f32(-res / d), -1, 0
+    return _f32(half / np.float64(d)), _f32(res / d), 1, size
+
+
+@njit(cache=True, error_model='numpy')
 def _occluded_by(i, j, k, end, occupied, memo, traversed, nx, ny, nz, off,
                  res):
     """The official ``occludedBy``: occluder index of voxel (i, j, k) seen
     from ``end``, or -1; writes the answer into ``memo`` for every voxel the
-    ray passed through (float32 as the official, double where it is)."""
+    ray passed through (float32 as the official, double where it is).
+    Scalars only: this runs millions of times per frame."""
     half = 0.5 * np.float64(res)
-    pos = np.empty(3, np.int64)
-    pos[0], pos[1], pos[2] = i, j, k
-    size = np.empty(3, np.int64)
-    size[0], size[1], size[2] = nx, ny, nz
-    nxt = np.empty(3, np.float32)
-    dlt = np.empty(3, np.float32)
-    step = np.empty(3, np.int64)
-    out = np.empty(3, np.int64)
-    end_v = np.empty(3, np.int64)
-    for a in range(3):
-        # voxel centre: float (offset + index * res), then + 0.5 * res in
-        # double, stored as float
-        start = _f32(
-            np.float64(_f32(off[a] + _f32(_f32(pos[a]) * res))) + half)
-        d = _f32(end[a] - start)
-        if d < 0:
-            nxt[a] = _f32(-half / np.float64(d))
-            dlt[a] = _f32(-res / d)
-            step[a] = -1
-            out[a] = 0
-        else:
-            nxt[a] = _f32(half / np.float64(d))
-            dlt[a] = _f32(res / d)
-            step[a] = 1
-            out[a] = size[a]
-        # the sensor's voxel: truncation toward zero (an int conversion)
-        end_v[a] = np.int64(_f32(_f32(end[a] - off[a]) / res))
+    n0, d0, s0, o0 = _axis_setup(i, end[0], off[0], res, half, nx)
+    n1, d1, s1, o1 = _axis_setup(j, end[1], off[1], res, half, ny)
+    n2, d2, s2, o2 = _axis_setup(k, end[2], off[2], res, half, nz)
+    # the sensor's voxel: truncation toward zero (an int conversion)
+    e0 = np.int64(_f32(_f32(end[0] - off[0]) / res))
+    e1 = np.int64(_f32(_f32(end[1] - off[1]) / res))
+    e2 = np.int64(_f32(_f32(end[2] - off[2]) / res))
+    p0, p1, p2 = np.int64(i), np.int64(j), np.int64(k)
     n_trav = 0
     result = _VISIBLE
     while True:
-        if pos[0] < 0 or pos[1] < 0 or pos[2] < 0:
+        if p0 < 0 or p1 < 0 or p2 < 0 or p0 >= nx or p1 >= ny or p2 >= nz:
             break
-        if pos[0] >= nx or pos[1] >= ny or pos[2] >= nz:
-            break
-        idx = (pos[0] * ny + pos[1]) * nz + pos[2]
+        idx = (p0 * ny + p1) * nz + p2
         if occupied[idx]:
             result = idx
             break
         traversed[n_trav] = idx
         n_trav += 1
+        # the official branch-free choice (_CMP_TO_AXIS), spelled out
         bits = 0
-        if nxt[0] < nxt[1]:
+        if n0 < n1:
             bits += 4
-        if nxt[0] < nxt[2]:
+        if n0 < n2:
             bits += 2
-        if nxt[1] < nxt[2]:
+        if n1 < n2:
             bits += 1
         a = _CMP_TO_AXIS[bits]
-        pos[a] += step[a]
-        nxt[a] = _f32(nxt[a] + dlt[a])
-        if pos[a] == out[a]:
-            break
-        if pos[0] == end_v[0] and pos[1] == end_v[1] and pos[2] == end_v[2]:
+        if a == 0:
+            p0 += s0
+            n0 = _f32(n0 + d0)
+            if p0 == o0:
+                break
+        elif a == 1:
+            p1 += s1
+            n1 = _f32(n1 + d1)
+            if p1 == o1:
+                break
+        else:
+            p2 += s2
+            n2 = _f32(n2 + d2)
+            if p2 == o2:
+                break
+        if p0 == e0 and p1 == e1 and p2 == e2:
             break
     for t in range(n_trav):
         memo[traversed[t]] = result
