@@ -459,3 +459,43 @@ def test_bad_window_and_frame_are_named(tmp_path):
     res = _run(root, '--sequences', '00', '--frames', '7')
     assert res.returncode == 2
     assert 'frame 7 is outside the 3 scans of the sequence' in res.stderr
+
+
+def test_link_inputs_makes_a_trainable_tree(tmp_path):
+    root, out = str(tmp_path / 'data'), str(tmp_path / 'out')
+    write_sequence(root, n=3, seed=10)
+    make_ssc_labels(
+        root, ['00'],
+        out_root=out,
+        rules=VoxelizerRules(window=1, stride=1),
+        grid=SMALL,
+        progress=False,
+        link_inputs=True)
+    seq_dir = layout.sequence_dir(out, '00')
+    for name in ('velodyne', 'labels', 'poses.txt', 'calib.txt'):
+        link = osp.join(seq_dir, name)
+        assert osp.islink(link)
+        assert osp.realpath(link) == osp.realpath(
+            osp.join(layout.sequence_dir(root, '00'), name))
+    # the output tree reads like the input one, plus voxels/
+    assert layout.list_frames(seq_dir,
+                              'velodyne') == ['000000', '000001', '000002']
+    assert layout.list_frames(seq_dir,
+                              'label') == ['000000', '000001', '000002']
+    # the source tree is not written
+    assert not osp.exists(osp.join(layout.sequence_dir(root, '00'), 'voxels'))
+
+
+def test_tool_end_to_end_and_rerun(tmp_path):
+    root, out = str(tmp_path / 'data'), str(tmp_path / 'out')
+    write_sequence(root, n=6, seed=11)
+    res = _run(root, '--sequences', '00', '--out', out, '--window', '2')
+    assert res.returncode == 0, res.stderr
+    assert 'written 2 frame(s) to' in res.stdout
+    assert sorted(os.listdir(layout.sequence_dir(out, '00') + '/voxels')) == [
+        f'{f:06d}.{k}' for f in (0, 5)
+        for k in ('bin', 'invalid', 'label', 'occluded')
+    ]
+    res = _run(root, '--sequences', '00', '--out', out, '--window', '2')
+    assert res.returncode == 0
+    assert '2 frame(s) complete, skipped: 00/000000, 00/000005' in res.stdout
