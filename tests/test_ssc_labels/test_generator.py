@@ -8,10 +8,9 @@ import sys
 import numpy as np
 import pytest
 
-from sscp_plugin.core.grid import SEMANTIC_KITTI_GRID, VoxelGrid
+from sscp_plugin.core.grid import VoxelGrid
 from sscp_plugin.fileio import layout
-from sscp_plugin.fileio.semantickitti import (SSCDataError, read_scan,
-                                              read_voxel_labels,
+from sscp_plugin.fileio.semantickitti import (SSCDataError, read_voxel_labels,
                                               read_voxel_mask,
                                               write_point_labels, write_scan)
 from sscp_plugin.ssc_labels import (ScanSequence, VoxelizerRules, invalid_grid,
@@ -388,14 +387,20 @@ def test_real_sample_bin_is_bit_exact_and_masks_consistent(real_root):
 
 
 def test_check_dataset_detects_the_layout_we_wrote(real_root, tmp_path):
-    from sscp_plugin.core.grid import detect_z_offset
-    seq = ScanSequence(real_root, '00')
-    result = voxelize_frame(seq, 0)
-    scan = read_scan(layout.scan_path(real_root, '00', 0))
-    for name, offset in (('v1.1', 0), ('v1.0', 1)):
-        occ = result.files(name)['bin'].reshape(SEMANTIC_KITTI_GRID.dims)
-        ious = detect_z_offset(scan, occ)
-        assert max(ious, key=ious.get) == offset, (name, ious)
+    """tools/check_dataset.py on trees this tool wrote (inputs linked)."""
+    check = osp.join(REPO, 'tools', 'check_dataset.py')
+    for name, offset in (('v1.1', '+0'), ('v1.0', '+1')):
+        out = str(tmp_path / name)
+        res = _run(real_root, '--sequences', '00', '--frames', '0', '--out',
+                   out, '--layout', name, '--link-inputs')
+        assert res.returncode == 0, res.stderr
+        res = subprocess.run(
+            [sys.executable, check, out, '--sequences', '00', '--no-progress'],
+            capture_output=True,
+            text=True,
+            timeout=300)
+        assert res.returncode == 0, res.stdout + res.stderr
+        assert f'Detected voxel z_offset: {offset}' in res.stdout, res.stdout
 
 
 # --------------------------------------------------------------------------- #
