@@ -95,8 +95,11 @@ class RefGrid:
                 dlt[a] = F32(-self.res / d)
                 step[a], out[a] = -1, 0
             else:
-                nxt[a] = F32(half / float(d)) if d != 0 else F32(np.inf)
-                dlt[a] = F32(self.res / d) if d != 0 else F32(np.inf)
+                # IEEE division: a zero direction gives +-inf (the sign of
+                # zero counts: -0.0 gives -inf, as in the official C++)
+                with np.errstate(divide='ignore'):
+                    nxt[a] = F32(np.float64(half) / np.float64(d))
+                    dlt[a] = F32(self.res / d)
                 step[a], out[a] = 1, size[a]
         end_v = [
             int(F32(F32(F32(end[a]) - self.off[a]) / self.res))
@@ -135,11 +138,11 @@ class RefGrid:
                     for k in range(nz):
                         yield (i, jj, k)
 
-    def occlusions(self):
+    def occlusions(self, sensor=(0.0, 0.0, 0.0)):
         memo, occl = {}, {}
         for v in self.shell_order():
             if v not in memo:
-                memo[v] = self.occluded_by(v, (0.0, 0.0, 0.0), memo)
+                memo[v] = self.occluded_by(v, sensor, memo)
             occl[v] = memo[v]
         return occl
 

@@ -1,0 +1,102 @@
+"""Property-based tests (hypothesis) of the generator's kernels against the
+slow reference: random small grids, geometries, occupancies and sensor
+positions (inside, on faces, outside the grid), and random label votes.
+
+Seeded (``derandomize=True``) so CI runs the same examples every time; the
+example counts are in the ``settings`` below.
+"""
+from collections import Counter
+
+import numpy as np
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from sscp_plugin.ssc_labels import invalid_grid, occlusion_grid, vote_labels
+from tests.test_ssc_labels import reference_voxelizer as ref
+
+SETTINGS = dict(
+    derandomize=True,
+    deadline=None,
+    suppress_health_check=[HealthCheck.too_slow])
+
+
+@st.composite
+def scenes(draw):
+    dims = (draw(st.integers(1, 7)), draw(st.integers(1, 7)),
+            draw(st.integers(1, 4)))
+    res = draw(st.sampled_from([0.2, 0.5, 1.0]))
+    # origins on the voxel lattice of the sensor or off it
+    min_bound = tuple(
+        draw(st.sampled_from([0.0, -res * d / 2, -0.3, 0.1])) for d in dims)
+    n = int(np.prod(dims))
+    occupied = np.array(
+        draw(st.lists(st.booleans(), min_size=n, max_size=n)), bool)
+    coord = st.one_of(
+        st.floats(-3.0, 8.0, allow_nan=False, width=32),
+        # exactly on a voxel face of the grid
+        st.integers(-2, 8).map(lambda k: k * res))
+    sensors = draw(
+        st.lists(st.tuples(coord, coord, coord), min_size=1, max_size=3))
+    return dims, min_bound, res, occupied, sensors
+
+
+def _ref_grid(dims, min_bound, res, occupied):
+    grid = ref.RefGrid(dims, min_bound, res)
+    for flat in np.flatnonzero(occupied):
+        grid.hist[tuple(int(v) for v in np.unravel_index(flat, dims))] = (
+            Counter({1: 1}))
+    return grid
+
+
+@settings(max_examples=300, **SETTINGS)
+@given(scenes())
+def test_occlusion_equals_the_reference(scene):
+    dims, min_bound, res, occupied, sensors = scene
+    grid = _ref_grid(dims, min_bound, res, occupied)
+    for sensor in sensors:
+        want = grid.occlusions(tuple(np.float32(c) for c in sensor))
+        got = occlusion_grid(occupied, dims, min_bound, res, sensor=sensor)
+        expected = np.full(got.shape, -1, np.int64)
+        for v, occ in want.items():
+            if occ != -1:
+                expected[np.ravel_multi_index(v, dims)] = (
+                    np.ravel_multi_index(occ, dims))
+        assert np.array_equal(got, expected), sensor
+
+
+@settings(max_examples=200, **SETTINGS)
+@given(scenes())
+def test_invalid_equals_the_reference(scene):
+    dims, min_bound, res, occupied, sensors = scene
+    grid = _ref_grid(dims, min_bound, res, occupied)
+    occl = grid.occlusions()
+    positions = [[np.float32(c) for c in s] for s in sensors]
+    inv = grid.invalid(occl, positions)
+    own = occlusion_grid(occupied, dims, min_bound, res)
+    got = invalid_grid(occupied, own, sensors, dims, min_bound, res)
+    expected = np.zeros(got.shape, bool)
+    for v, state in inv.items():
+        expected[np.ravel_multi_index(v, dims)] = state != -1 and state != v
+    assert np.array_equal(got, expected)
+    assert not (got & occupied).any()  # an occupied voxel is never invalid
+
+
+@settings(max_examples=300, **SETTINGS)
+@given(
+    st.lists(
+        st.tuples(
+            st.integers(0, 9), st.sampled_from([0, 1, 10, 40, 44, 252,
+                                                65535])),
+        max_size=60))
+def test_vote_equals_a_counter_vote(points):
+    vidx = np.array([p[0] for p in points], np.int64)
+    labels = np.array([p[1] for p in points], np.uint16)
+    voted, occupied = vote_labels(vidx, labels, 10)
+    for v in range(10):
+        counts = Counter(lab for vox, lab in points if vox == v)
+        assert occupied[v] == bool(counts)
+        if counts:
+            top = max(counts.values())
+            assert voted[v] == min(k for k, c in counts.items() if c == top)
+        else:
+            assert voted[v] == 0
