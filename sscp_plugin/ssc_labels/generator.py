@@ -19,8 +19,9 @@ Per scan, in its own sensor frame, points closer than 2.5 m or farther than
 70 m and points in the ego-car box (-2 < x < 3, |y| < 2) are dropped. Frames
 are the multiples of ``stride`` (5) up to the last scan; a frame whose later
 scans carry no labelled point is skipped, as the official tool does. The
-arithmetic is float32 like the official tool's (its 4 x 4 inverse is the one
-step done in float64 and rounded); :mod:`.kernels` has the voxel rules.
+arithmetic is float32 like the official tool's, its 4 x 4 pose inverse
+included (Eigen's vectorized one, :func:`_inv_f32`); :mod:`.kernels` has
+the voxel rules.
 
 ``layout='v1.0'`` reproduces the release before 2020-08 (every file shifted
 by one element of the flat ``[x, y, z]`` array: one layer up, the top layer
@@ -129,8 +130,68 @@ def _mat_mul_f32(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out.astype(np.float32)
 
 
-def _inv_f32(a: np.ndarray) -> np.ndarray:
-    return np.linalg.inv(a.astype(np.float64)).astype(np.float32)
+def _lanes(a: np.ndarray, b: np.ndarray, p: int, q: int, r: int,
+           s: int) -> np.ndarray:
+    """``[a[p], a[q], b[r], b[s]]`` (an SSE ``shufps``)."""
+    return np.array([a[p], a[q], b[r], b[s]], dtype=np.float32)
+
+
+def _low_high(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.array([a[0], a[1], b[0], b[1]], dtype=np.float32)  # movlhps
+
+
+def _high_low(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.array([b[2], b[3], a[2], a[3]], dtype=np.float32)  # movhlps
+
+
+def _inv_f32(m: np.ndarray) -> np.ndarray:
+    """4 x 4 float32 inverse with the rounding of the official tool.
+
+    The official tool inverts its float poses with Eigen, whose vectorized
+    float 4 x 4 inverse (Eigen 3.4, SSE: 2 x 2 blocks, adjugates and one
+    reciprocal of the determinant) rounds differently from a float64
+    inverse in the last bit of some entries -- enough to move a few points
+    across a voxel face. This is that sequence of float32 lane operations,
+    so the inverse (tested bit for bit against compiled Eigen 3.4) and the
+    files match the official ones.
+    """
+    m = np.asarray(m, dtype=np.float32)
+    c0, c1, c2, c3 = m[:, 0], m[:, 1], m[:, 2], m[:, 3]  # column-major
+    a, b = _low_high(c0, c1), _high_low(c1, c0)
+    c, d = _low_high(c2, c3), _high_low(c3, c2)
+    ab = _lanes(a, a, 3, 3, 0, 0) * b - (
+        _lanes(a, a, 1, 1, 2, 2) * _lanes(b, b, 2, 3, 0, 1))
+    dc = _lanes(d, d, 3, 3, 0, 0) * c - (
+        _lanes(d, d, 1, 1, 2, 2) * _lanes(c, c, 2, 3, 0, 1))
+
+    def det2(x):
+        t = _lanes(x, x, 3, 3, 1, 1) * x
+        return t - _high_low(t, t)
+
+    da, db, dc_, dd = det2(a), det2(b), det2(c), det2(d)
+    t = _lanes(dc, dc, 0, 2, 1, 3) * ab
+    t = t + _high_low(t, t)
+    t = t + _lanes(t, t, 1, 0, 0, 0)
+    det = ((da * dd + db * dc_) - t)[0]
+    rd = np.float32(1.0) / np.full(4, det, dtype=np.float32)
+    i_d = _lanes(c, c, 0, 0, 2, 2) * _low_high(ab, ab)
+    i_d = d * da[0] - (i_d + _lanes(c, c, 1, 1, 3, 3) * _high_low(ab, ab))
+    i_a = _lanes(b, b, 0, 0, 2, 2) * _low_high(dc, dc)
+    i_a = a * dd[0] - (i_a + _lanes(b, b, 1, 1, 3, 3) * _high_low(dc, dc))
+    i_b = d * _lanes(ab, ab, 3, 0, 3, 0) - (
+        _lanes(d, d, 1, 0, 3, 2) * _lanes(ab, ab, 2, 1, 2, 1))
+    i_b = c * db[0] - i_b
+    i_c = a * _lanes(dc, dc, 3, 0, 3, 0) - (
+        _lanes(a, a, 1, 0, 3, 2) * _lanes(dc, dc, 2, 1, 2, 1))
+    i_c = b * dc_[0] - i_c
+    rd = rd * np.array([1, -1, -1, 1], dtype=np.float32)  # sign of lanes 1, 2
+    i_a, i_b, i_c, i_d = i_a * rd, i_b * rd, i_c * rd, i_d * rd
+    out = np.empty((4, 4), dtype=np.float32)
+    out[:, 0] = _lanes(i_a, i_b, 3, 1, 3, 1)
+    out[:, 1] = _lanes(i_a, i_b, 2, 0, 2, 0)
+    out[:, 2] = _lanes(i_c, i_d, 3, 1, 3, 1)
+    out[:, 3] = _lanes(i_c, i_d, 2, 0, 2, 0)
+    return out
 
 
 def _transform_f32(ap: np.ndarray, xyz: np.ndarray) -> np.ndarray:
@@ -270,10 +331,9 @@ class ScanSequence:
         return entry
 
     def relative_pose(self, anchor: int, index: int) -> np.ndarray:
-        """Pose of scan ``index`` in frame ``anchor``'s velodyne frame
-        (float32; the identity for the anchor itself)."""
-        if index == anchor:
-            return np.eye(4, dtype=np.float32)
+        """Pose of scan ``index`` in frame ``anchor``'s velodyne frame:
+        ``P_anchor^-1 . P_index`` in float32, for the anchor itself too (as
+        the official tool computes it: not exactly the identity)."""
         return _mat_mul_f32(_inv_f32(self.poses[anchor]), self.poses[index])
 
     def window(self, frame: int) -> List[int]:
@@ -319,7 +379,8 @@ def voxelize_frame(
     if not any(sequence.scan(s)[2] for s in later):
         return None
     own_xyz, own_lab, _ = sequence.scan(frame)
-    own_idx, inside = _voxel_indices(own_xyz, grid)
+    own_idx, inside = _voxel_indices(
+        _transform_f32(sequence.relative_pose(frame, frame), own_xyz), grid)
     own_lab = own_lab[inside]
     vidx, labs, sensors = [own_idx], [own_lab], []
     for s in later:

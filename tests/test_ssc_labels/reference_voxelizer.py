@@ -175,11 +175,18 @@ def reference_frame(scans,
                     dims,
                     offset,
                     res,
+                    inverse,
                     min_range=2.5,
                     max_range=70.0,
                     hide_car=True):
     """The four grids of ``frame`` as dicts of ``(i, j, k)`` -> value, or
-    None when the official tool would skip the frame."""
+    None when the official tool would skip the frame.
+
+    ``inverse`` is the float32 4 x 4 inverse to use (the official tool's is
+    Eigen's; the library's copy of it is tested against Eigen's bits in
+    ``test_pose_inverse.py``). Every scan, the anchor's own included, is
+    moved by ``inverse(P_frame) . P_scan``, as the official tool does.
+    """
     n = len(scans)
     # KittiReader: scans t+1 .. t+window, clamped; the last frame's own
     # scan is its only "later" scan
@@ -188,25 +195,22 @@ def reference_frame(scans,
         return None
     own = RefGrid(dims, offset, res)
     acc = RefGrid(dims, offset, res)
-    inv_anchor = np.linalg.inv(poses[frame].astype(np.float64)).astype(F32)
+    inv_anchor = inverse(poses[frame])
     positions = []
     for s in [frame] + later:  # the anchor scan, then every later one
-        if s == frame:
-            ap = np.eye(4, dtype=F32)
-        else:
-            ap = mat_mul(inv_anchor, poses[s])
+        ap = mat_mul(inv_anchor, poses[s])
         for (x, y, z), lab in zip(scans[s], labels[s]):
             x, y, z = F32(x), F32(y), F32(z)
             if keep_point(x, y, z, min_range, max_range, hide_car):
                 acc.insert(apply(ap, x, y, z), int(lab) & 0xFFFF)
     for s in later:
-        ap = np.eye(
-            4, dtype=F32) if s == frame else mat_mul(inv_anchor, poses[s])
+        ap = mat_mul(inv_anchor, poses[s])
         positions.append([ap[0, 3], ap[1, 3], ap[2, 3]])
+    ap = mat_mul(inv_anchor, poses[frame])
     for (x, y, z), lab in zip(scans[frame], labels[frame]):
         x, y, z = F32(x), F32(y), F32(z)
         if keep_point(x, y, z, min_range, max_range, hide_car):
-            own.insert([x, y, z], int(lab) & 0xFFFF)
+            own.insert(apply(ap, x, y, z), int(lab) & 0xFFFF)
     occl = acc.occlusions()
     inv = acc.invalid(occl, positions)
     grids = dict(bin={}, label={}, occluded={}, invalid={})

@@ -16,6 +16,7 @@ from sscp_plugin.fileio.semantickitti import (SSCDataError, read_voxel_labels,
 from sscp_plugin.ssc_labels import (ScanSequence, VoxelizerRules, invalid_grid,
                                     make_ssc_labels, occlusion_grid, shift_v10,
                                     vote_labels, voxelize_frame)
+from sscp_plugin.ssc_labels.generator import _inv_f32
 from tests.test_ssc_labels import reference_voxelizer as ref
 
 REPO = osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__))))
@@ -115,7 +116,7 @@ def _reference_poses(root, seq):
         tr_line = [ln for ln in f if ln.startswith('Tr:')][0]
     tr = np.eye(4, dtype=F32)
     tr[:3] = np.array(tr_line.split()[1:], float).reshape(3, 4)
-    tr_inv = np.linalg.inv(tr.astype(np.float64)).astype(F32)
+    tr_inv = _inv_f32(tr)
     out = []
     for c in cam:
         p = np.eye(4, dtype=F32)
@@ -149,7 +150,7 @@ def test_every_file_matches_the_reference(tmp_path, seed):
     poses = _reference_poses(root, '00')
     for frame in range(6):
         want = ref.reference_frame(scans, labels, poses, frame, 3, SMALL.dims,
-                                   SMALL.min_bound, SMALL.voxel_size)
+                                   SMALL.min_bound, SMALL.voxel_size, _inv_f32)
         got = _read_files(root, '00', frame, SMALL)
         for kind, dtype in (('bin', bool), ('label', np.uint16),
                             ('invalid', bool), ('occluded', bool)):
