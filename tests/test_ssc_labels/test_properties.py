@@ -100,3 +100,27 @@ def test_vote_equals_a_counter_vote(points):
             assert voted[v] == min(k for k, c in counts.items() if c == top)
         else:
             assert voted[v] == 0
+
+
+def test_signed_zero_sensor_regression():
+    # hypothesis' find: a sensor coordinate of -0.0 against a voxel centre
+    # at +0.0 gives a -0.0 direction; IEEE (and the official C++) divide it
+    # to -inf, so that axis steps first. The kernel did so; the reference
+    # special-cased zero as +inf and disagreed.
+    dims, min_bound, res = (2, 6, 1), (0.0, 0.0, -0.1), 0.2
+    occupied = np.zeros(12, bool)
+    occupied[10] = True
+    grid = _ref_grid(dims, min_bound, res, occupied)
+    sensor = (0.0, 0.0, -0.0)
+    want = grid.occlusions(tuple(np.float32(c) for c in sensor))
+    got = occlusion_grid(occupied, dims, min_bound, res, sensor=sensor)
+    expected = np.full(12, -1, np.int64)
+    for v, occ in want.items():
+        if occ != -1:
+            expected[np.ravel_multi_index(v, dims)] = np.ravel_multi_index(
+                occ, dims)
+    assert np.array_equal(got, expected)
+    # and the -0.0 matters: +0.0 gives another answer for some voxel
+    plus = occlusion_grid(
+        occupied, dims, min_bound, res, sensor=(0.0, 0.0, 0.0))
+    assert not np.array_equal(got, plus)
