@@ -26,6 +26,12 @@
 #   below the baseline here (README "Demo results", seeds 0-2: 12.3 vs 17.3
 #   mIoU), the re-coding did not (19.0).
 #   The full configs keep the paper's recipe (literal one-hot).
+# * initialisation: PyTorch's default (init_cfg=dict()), not the original
+#   LMSCNet one the paper configs use -- a demo-only deviation, measured
+#   (README "Demo results", docs/demo_recipe.md): under the original init
+#   the prior model reaches the same ~19 mIoU but the baseline learns
+#   faster within 540 steps (17.3 vs 11.2 mIoU), so the gap is +1.7
+#   instead of the default init's; both tables are in the README.
 _base_ = [
     '../_base_/models/lmscnet-ss.py',
     '../_base_/datasets/sscp_demo.py',
@@ -37,7 +43,8 @@ model = dict(
     num_states=21,
     class_weights='semcity',
     unknown_as_zero=True,
-    shared_occupancy=True)
+    shared_occupancy=True,
+    init_cfg=dict())  # PyTorch's default init (see above)
 
 max_epochs = 90
 train_cfg = dict(max_epochs=max_epochs, val_interval=max_epochs)

@@ -12,6 +12,9 @@ _base_ = ['../demo/lmscnet-ss_sem-gt-vis_demo.py']
 
 data_root = 'data/real_mini'
 demo_data = None  # real data: never generate the demo tree
+# the original LMSCNet init (the demo's default-init deviation is not
+# inherited; the real-data table was measured with the original init)
+model = dict(init_cfg=None)
 train_dataloader = dict(
     dataset=dict(
         data_root=data_root,

@@ -1,16 +1,18 @@
 # The demo recipe study (README "Demo results"): LMSCNet-SS on the built-in
 # synthetic demo data (data/sscp_demo), every row with the main job's
 # schedule and model (lmscnet-ss_prior_demo.py: 90 epochs x 6 steps of 4
-# crops, the original LMSCNet initialisation, the shared-occupancy input
+# crops, PyTorch's default initialisation, the shared-occupancy input
 # coding), three seeds per row (randomness.seed = 0, 1, 2). Rows: the
 # paper's Tab. 1-3 variants that fit a CPU budget, the semantic oracle as an
-# upper bound, and the paper's literal one-hot input against the main job's
-# coding. (The ICIP visibility oracle, configs/demo/lmscnet-ss_vis-gt_demo.py,
-# is not listed: 3 more runs.)
+# upper bound, the ICIP visibility oracle, and the paper's literal one-hot
+# input against the main job's coding.
 #   python tools/study.py configs/studies/study_demo.py --jobs 2
-# (two runs at a time, one thread each; 18 runs, ~2-3 h on 2 CPU cores)
+# (two runs at a time, one thread each; 21 runs, ~2 h on 2 CPU cores)
 # writes work_dirs/study_demo/{study.md,study.csv,teaser.png}. The numbers
 # are demo numbers (synthetic scenes, a few frames), NOT SemanticKITTI ones.
+# The same rows under the original LMSCNet initialisation (the paper
+# configs' init): add --cfg-options model.init_cfg=None --work-root
+# work_dirs/study_demo_original-init.
 # A quick end-to-end check of the machinery (minutes, not a result):
 #   python tools/study.py configs/studies/study_demo.py \
 #       --work-root /tmp/study_quick --cfg-options train_cfg.max_epochs=1 \
@@ -57,5 +59,9 @@ study = dict(
             backbone='LMSCNet-SS',
             variant='+sem(oracle)+vis',
             config='configs/demo/lmscnet-ss_sem-gt-vis_demo.py'),
+        dict(
+            backbone='LMSCNet-SS',
+            variant='+vis(ICIP oracle)',
+            config='configs/demo/lmscnet-ss_vis-gt_demo.py'),
     ],
 )

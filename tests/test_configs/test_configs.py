@@ -330,3 +330,18 @@ def test_prior_steps_are_written_once():
             homes = [h for h in homes if h not in dn]
         assert homes == ['_base_/datasets/semantickitti_ssc.py'], (step, homes)
         assert text[homes[0]].count(step) == 1, step
+
+
+@pytest.mark.parametrize(
+    'path', [p for p in CONFIGS if 'lmscnet-ss' in osp.basename(p)], ids=rel)
+def test_lmscnet_initialisation_per_config_family(path):
+    """The paper and real-data configs start from the original LMSCNet init
+    (the wrapper's default, ``init_cfg`` None); only the synthetic demo takes
+    PyTorch's default (``init_cfg={}``), its documented, measured deviation
+    (configs/demo/lmscnet-ss_prior_demo.py, README "Demo results")."""
+    cfg = Config.fromfile(path)
+    init_cfg = cfg.model.get('init_cfg')
+    if '/demo/' in path:
+        assert init_cfg == {}
+    else:
+        assert init_cfg is None

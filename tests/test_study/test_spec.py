@@ -121,7 +121,7 @@ def test_demo_study_file_is_valid(monkeypatch):
     monkeypatch.chdir(repo)
     spec = load_study(osp.join('configs', 'studies', 'study_demo.py'))
     assert spec.work_root == osp.join(repo, 'work_dirs', 'study_demo')
-    assert spec.seeds == [0, 1, 2] and len(spec.rows) == 6 * 3
+    assert spec.seeds == [0, 1, 2] and len(spec.rows) == 7 * 3
     backbones = {r.backbone for r in spec.rows}
     assert all(
         sum(r.baseline for r in spec.rows if r.backbone == b) == 3
@@ -136,6 +136,8 @@ def test_demo_study_file_is_valid(monkeypatch):
         # the main job's with one coding option)
         assert plan.cfg.train_cfg.max_epochs == 90
         assert plan.cfg.model.type == 'LMSCNetSS'
+        # the demo's documented deviation: PyTorch's default init everywhere
+        assert plan.cfg.model.init_cfg == {}
         if 'literal one-hot' in row.variant:
             assert row.config.endswith(main_job)
             assert plan.options == {
