@@ -285,9 +285,11 @@ class LoadPseudoLabels(BaseTransform):
                     return npz[keys[0]]
         except SSCDataError:
             raise
-        except (ValueError, OSError, EOFError) as e:
-            raise SSCDataError(
-                f'{path}: not a valid .npy/.npz file ({e})') from e
+        except Exception as e:  # noqa: BLE001 - numpy/zipfile/zlib errors
+            # a damaged .npz raises zipfile.BadZipFile or zlib.error, not
+            # ValueError (found by tests/test_fileio/test_fuzz_readers.py)
+            raise SSCDataError(f'{path}: not a valid .npy/.npz file '
+                               f'({type(e).__name__}: {e})') from e
         raise SSCDataError(f'{path}: not a .npy or .npz file (unknown magic '
                            f'bytes {data[:6]!r})')
 

@@ -362,9 +362,14 @@ def npy_loader(path: str) -> Callable[[], np.ndarray]:
 
     def load() -> np.ndarray:
         try:
-            return np.load(path, allow_pickle=False)
-        except (OSError, ValueError) as e:
-            raise SSCDataError(f'{path}: cannot read as .npy ({e})') from e
+            arr = np.load(path, allow_pickle=False)
+        except Exception as e:  # noqa: BLE001 - numpy/zipfile/zlib errors
+            raise SSCDataError(f'{path}: cannot read as .npy '
+                               f'({type(e).__name__}: {e})') from e
+        if not isinstance(arr, np.ndarray):  # np.load opened a .npz
+            arr.close()
+            raise SSCDataError(f'{path}: a .npz archive, not a .npy array')
+        return arr
 
     return load
 
