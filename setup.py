@@ -76,6 +76,7 @@ INSTALL_REQUIRES = [
     'spconv>=2.3.6',
     'matplotlib>=3.6',
     'pyyaml',
+    'scipy>=1.10',  # k-d tree neighbours of the WaffleIron preprocessing
 ]
 
 EXTRAS = {
