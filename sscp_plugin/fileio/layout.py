@@ -10,6 +10,8 @@ This module is the one place that knows where a file of a frame lives::
                      /voxels/NNNNNN.occluded    occluded mask   'occluded'
                      /predictions/NNNNNN.label  pseudo-labels or an SSC
                                                 submission      'predictions'
+                     /probs/NNNNNN.npy          per-point class
+                                                scores (N, 19)  'probs'
                      /poses.txt, calib.txt
 
 Sequence ids are two digits (``'00'`` .. ``'99'``), frame ids six
@@ -34,10 +36,10 @@ from .semantickitti import SSCDataError
 
 __all__ = [
     'SPLITS', 'FRAME_FILES', 'VOXEL_KINDS', 'PREDICTION_PATTERN',
-    'sequence_id', 'frame_id', 'sequences_root', 'sequence_dir', 'frame_path',
-    'scan_path', 'point_label_path', 'voxel_path', 'prediction_path',
-    'prediction_label_path', 'poses_path', 'calib_path', 'list_frames',
-    'list_sequence_frames', 'parse_sequence_frame'
+    'PROBS_PATTERN', 'sequence_id', 'frame_id', 'sequences_root',
+    'sequence_dir', 'frame_path', 'scan_path', 'point_label_path',
+    'voxel_path', 'prediction_path', 'prediction_label_path', 'poses_path',
+    'calib_path', 'list_frames', 'list_sequence_frames', 'parse_sequence_frame'
 ]
 
 Id = Union[str, int]
@@ -59,6 +61,7 @@ FRAME_FILES: Dict[str, Tuple[str, str]] = {
     'invalid': ('voxels', '.invalid'),
     'occluded': ('voxels', '.occluded'),
     'predictions': ('predictions', '.label'),
+    'probs': ('probs', '.npy'),
 }
 
 #: The kinds of ``voxels/`` files (:func:`voxel_path`).
@@ -68,6 +71,11 @@ VOXEL_KINDS: Tuple[str, ...] = ('bin', 'label', 'invalid', 'occluded')
 #: with ``seq`` and ``frame`` (the default of the dataset and the point
 #: evaluator; a user may point them at another layout).
 PREDICTION_PATTERN = 'sequences/{seq}/predictions/{frame}.label'
+
+#: Path of a frame's per-point class scores relative to a prediction root
+#: (``tools/make_pseudo_labels.py --probs``; ``LoadPseudoLabels(
+#: source='probs')`` reads them with ``pseudo_label_pattern`` set to it).
+PROBS_PATTERN = 'sequences/{seq}/probs/{frame}.npy'
 
 _SEQ_DIGITS, _FRAME_DIGITS = 2, 6
 _FRAME_STEM = re.compile(r'^\d{6}$')
@@ -157,7 +165,7 @@ def frame_path(root: str, seq: Id, frame: Id, kind: str) -> str:
         frame: Frame id.
         kind: A key of :data:`FRAME_FILES` (``'velodyne'``, ``'labels'``,
             ``'bin'``, ``'label'``, ``'invalid'``, ``'occluded'``,
-            ``'predictions'``).
+            ``'predictions'``, ``'probs'``).
 
     Raises:
         ValueError: unknown kind or a bad id.

@@ -15,10 +15,17 @@ from sscp_plugin.utils import register_all_modules
 # tests/test_configs/<this file> -> the repository root
 REPO = osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__))))
 CONFIG_DIR = osp.join(REPO, 'configs')
-# configs/studies/ holds study specs for tools/study.py, not training configs
+# configs/studies/ holds study specs for tools/study.py, configs/waffleiron/
+# the point segmentor for tools/make_pseudo_labels.py (a `model` only, no
+# dataloaders or schedule): neither are SSC training configs
+SEGMENTOR_DIRS = ('waffleiron', )
 CONFIGS = sorted(
     p for p in glob.glob(osp.join(CONFIG_DIR, '*', '*.py'))
-    if osp.basename(osp.dirname(p)) not in ('_base_', 'studies'))
+    if osp.basename(osp.dirname(p)) not in ('_base_', 'studies') +
+    SEGMENTOR_DIRS)
+SEGMENTOR_CONFIGS = sorted(
+    p for d in SEGMENTOR_DIRS
+    for p in glob.glob(osp.join(CONFIG_DIR, d, '*.py')))
 # CPU-budget configs: the synthetic demo and the real-data mini benchmark
 CPU_DIRS = ('/demo/', '/real_mini/')
 PAPER_CONFIGS = [p for p in CONFIGS if not any(d in p for d in CPU_DIRS)]
@@ -289,10 +296,33 @@ def test_demo_configs_share_the_schedule():
     assert crops[0] == crops[1] and len(crops[0]) == 1
 
 
+@pytest.mark.parametrize('path', SEGMENTOR_CONFIGS, ids=rel)
+def test_segmentor_configs(path):
+    """The segmentor configs: the shared runtime and a WaffleIronSegmentor
+    with accepted arguments; the 48-256 one is the official model."""
+    from sscp_plugin.models import WaffleIronSegmentor
+    cfg = Config.fromfile(path)
+    assert cfg.default_scope == 'sscp'
+    assert 'sscp_plugin' in cfg.custom_imports['imports']
+    assert cfg.model.type == 'WaffleIronSegmentor'
+    _check_args(R.MODELS.get('WaffleIronSegmentor'), cfg.model, rel(path))
+    model = R.build_in_scope(R.MODELS, cfg.model)
+    assert isinstance(model, WaffleIronSegmentor)
+    n = sum(p.numel() for p in model.parameters())
+    if '48-256' in path:  # valeoai/WaffleIron WaffleIron-48-256__kitti.yaml
+        assert model.depth == 48 and model.nb_channels == 256
+        assert model.num_classes == 19
+        assert model.grids_size == [(250, 250), (250, 12), (250, 12)]
+        assert model.fov_xyz == [[-50, -50, -3], [50, 50, 2]]
+        assert n == 6840615
+    else:
+        assert n == 4215  # the size its comment states
+
+
 def test_readme_maps_every_config():
     with open(osp.join(CONFIG_DIR, 'README.md'), encoding='utf-8') as f:
         readme = f.read()
-    for path in CONFIGS:
+    for path in CONFIGS + SEGMENTOR_CONFIGS:
         assert rel(path) in readme, f'{rel(path)} missing in configs/README.md'
     for link in re.findall(r'\]\(([^)]+\.py)\)', readme):
         assert osp.isfile(osp.join(CONFIG_DIR, link)), link

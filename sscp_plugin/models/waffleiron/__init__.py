@@ -10,17 +10,24 @@ checkpoint-compatible with its released weights:
   model: embedding, backbone, classification conv) and
   :func:`load_official_checkpoint`;
 * :mod:`.preprocess` -- the official input features, voxel downsampling,
-  field-of-view crop, projection cells, neighbours, upsampling, collation.
+  field-of-view crop, projection cells, neighbours, upsampling, collation;
+* :mod:`.tta` -- the official test-time augmentation and vote
+  (:func:`tta_predict`);
+* :mod:`.inference` -- pseudo-labels of a SemanticKITTI tree
+  (``tools/make_pseudo_labels.py``).
 """
 from .backbone import (ChannelLayerNorm, ChannelMix, DropPath, SpatialMix,
                        WaffleIronBackbone, plane_projections)
 from .embedding import PointEmbedding
+from .inference import (frame_seed, list_scan_frames,
+                        load_segmentor_checkpoint, make_pseudo_labels)
 from .model import WaffleIronSegmentor, load_official_checkpoint
 from .preprocess import (KITTI_DIM_PROJ, KITTI_FOV_XYZ, KITTI_GRIDS_SIZE,
                          KITTI_INPUT_FEAT, collate, fov_mask, neighbor_indices,
                          point_features, preprocess_points, preprocess_scan,
                          projection_cell_indices, upsample_indices,
                          voxel_downsample)
+from .tta import Augmentation, VoteResult, augment_points, tta_predict
 
 __all__ = [
     'WaffleIronSegmentor', 'load_official_checkpoint', 'PointEmbedding',
@@ -29,5 +36,7 @@ __all__ = [
     'KITTI_FOV_XYZ', 'KITTI_DIM_PROJ', 'KITTI_GRIDS_SIZE', 'point_features',
     'voxel_downsample', 'fov_mask', 'projection_cell_indices',
     'neighbor_indices', 'upsample_indices', 'preprocess_points',
-    'preprocess_scan', 'collate'
+    'preprocess_scan', 'collate', 'Augmentation', 'VoteResult',
+    'augment_points', 'tta_predict', 'frame_seed', 'list_scan_frames',
+    'load_segmentor_checkpoint', 'make_pseudo_labels'
 ]

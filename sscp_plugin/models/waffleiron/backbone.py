@@ -25,7 +25,7 @@ with ``pytorch >= 2``): each point carries the weight
 the points of its cell and ``occupied`` is 0 for zero-padding points; the
 ``1e-6`` is kept so that the numbers agree with the official model.
 """
-from typing import List, Sequence, Tuple
+from typing import List, Optional, Sequence, Tuple
 
 import torch
 import torch.nn as nn
@@ -47,11 +47,19 @@ class DropPath(nn.Module):
 
     Args:
         drop_prob: Probability of dropping the branch.
+
+    Attributes:
+        generator: Optional CPU ``torch.Generator`` for the draws (None:
+            torch's global generator of ``x``'s device, as the official).
+            Seeded test-time votes set it: the draws are then made on the
+            CPU and moved to ``x``'s device, so that a seed gives the same
+            sub-networks on every device.
     """
 
     def __init__(self, drop_prob: float = 0.0) -> None:
         super().__init__()
         self.drop_prob = float(drop_prob)
+        self.generator: Optional[torch.Generator] = None
 
     def extra_repr(self) -> str:
         return f'drop_prob={self.drop_prob}'
@@ -61,9 +69,14 @@ class DropPath(nn.Module):
             return x
         keep = 1.0 - self.drop_prob
         shape = (x.shape[0], ) + (1, ) * (x.ndim - 1)
+        if self.generator is None:
+            draw = torch.rand(shape, dtype=x.dtype, device=x.device)
+        else:
+            draw = torch.rand(
+                shape, generator=self.generator).to(
+                    device=x.device, dtype=x.dtype)
         # floor(keep + U[0, 1)) is 1 with probability keep, 0 otherwise
-        mask = torch.floor(keep +
-                           torch.rand(shape, dtype=x.dtype, device=x.device))
+        mask = torch.floor(keep + draw)
         return x / keep * mask
 
 

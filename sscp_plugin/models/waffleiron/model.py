@@ -29,6 +29,8 @@ for test-time augmentation put the drop-path modules back in training mode
 (:meth:`WaffleIronSegmentor.set_drop_path`); per vote take the softmax of
 the upsampled logits and sum the votes; the label is ``argmax + 1`` mapped
 through ``learning_map_inv``. It runs under CUDA autocast (fp16).
+:func:`~sscp_plugin.models.waffleiron.tta.tta_predict` does all of this
+for one scan, with the official test-time augmentations.
 """
 import os
 from collections import OrderedDict
@@ -304,17 +306,27 @@ class WaffleIronSegmentor(BaseModel):
                                'and reload the checkpoint to train it')
         return super().train(mode)
 
-    def set_drop_path(self, active: bool) -> None:
+    def set_drop_path(self,
+                      active: bool,
+                      generator: Optional[torch.Generator] = None) -> None:
         """Switch drop path on or off regardless of the model's mode.
 
         The official test-time augmentation keeps the model in eval mode
         but with drop path active, so that each vote is made by another
         random sub-network; ``set_drop_path(True)`` after ``eval()``
-        reproduces it. ``model.eval()`` / ``train()`` reset it.
+        reproduces it. ``model.eval()`` / ``train()`` reset the mode.
+
+        Args:
+            active: Drop path on (True) or off.
+            generator: CPU generator of the drop draws while active (None:
+                torch's global one); every DropPath shares it, so the
+                draws follow the layer order. Cleared when ``active`` is
+                False.
         """
         for m in self.modules():
             if isinstance(m, DropPath):
                 m.training = bool(active)
+                m.generator = generator if active else None
 
 
 def _strip_module_prefix(state: Mapping[str, torch.Tensor]) -> OrderedDict:

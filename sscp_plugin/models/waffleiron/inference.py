@@ -1,0 +1,446 @@
+"""WaffleIron pseudo-labels for a SemanticKITTI tree (the library side of
+``tools/make_pseudo_labels.py``).
+
+For every selected scan ``DATA_ROOT/sequences/XX/velodyne/NNNNNN.bin``:
+:func:`~sscp_plugin.models.waffleiron.tta.tta_predict` (one plain forward
+or the official test-time votes), then
+``PRED_ROOT/sequences/XX/predictions/NNNNNN.label`` (uint32 raw ids, what
+``LoadPseudoLabels(source='label')`` reads) and optionally
+``PRED_ROOT/sequences/XX/probs/NNNNNN.npy`` (``(N, 19)`` float32 summed
+softmax, what ``LoadPseudoLabels(source='probs')`` reads with
+``pseudo_label_pattern=PROBS_PATTERN``). Both are written atomically, so a
+file is either absent or complete and a killed run resumes by skipping the
+frames already done. A manifest (:data:`MANIFEST_FILE`) records the
+settings that decide the outputs, so that a rerun with other settings
+cannot silently mix its files with the earlier ones.
+
+Frame seeds (:func:`frame_seed`) depend only on the run's seed and the
+frame, so the votes of a frame do not depend on the order, the resume
+point or the number of processes.
+"""
+import json
+import logging
+import os
+import os.path as osp
+import re
+import sys
+import time
+from dataclasses import dataclass, field
+from typing import Any, Dict, List, Optional, Sequence, Tuple
+
+import numpy as np
+import torch
+from mmengine.logging import print_log
+
+from ...core.label_map import SEMANTIC_KITTI, LabelMap
+from ...fileio import (SSCDataError, atomic_save_npy, atomic_write_bytes,
+                       layout, read_scan, write_point_labels)
+from ...fileio.semantickitti import check_file_size
+from .tta import VoteResult, tta_predict
+
+__all__ = [
+    'MANIFEST_FILE', 'load_segmentor_checkpoint', 'frame_seed',
+    'list_scan_frames', 'frame_outputs_complete', 'predict_scan_file',
+    'write_frame_outputs', 'remove_stale_temps', 'check_manifest',
+    'write_manifest', 'PseudoLabelSummary', 'make_pseudo_labels'
+]
+
+#: Settings of the run that wrote a prediction root, at its top level.
+MANIFEST_FILE = 'make_pseudo_labels.json'
+
+Frame = Tuple[str, str]  # (sequence, frame) ids
+
+
+def load_segmentor_checkpoint(model: torch.nn.Module,
+                              path: str,
+                              trust: bool = False) -> str:
+    """Load WaffleIron weights, telling the layout from the file's content.
+
+    * ``{'net': state_dict, ...}``: the official trainer's file
+      (``ckpt_last.pth``; a ``module.`` prefix is stripped);
+    * ``{'state_dict': ..., 'meta': ...}``: an mmengine checkpoint of this
+      plugin's model;
+    * a bare state dict (tensors at the top level).
+
+    Keys and shapes must match exactly
+    (:func:`~sscp_plugin.models.waffleiron.model.load_official_checkpoint`).
+
+    Args:
+        model: The segmentor, norms not folded.
+        path: Checkpoint file.
+        trust: Unpickle with ``weights_only=False`` (only for a file you
+            trust: a full mmengine Runner checkpoint holds objects that the
+            safe loader refuses). Default: the safe loader.
+
+    Returns:
+        ``'official'``, ``'mmengine'`` or ``'state_dict'``.
+
+    Raises:
+        SSCDataError: missing, unreadable or unknown file, or weights that
+            do not fit the model; the message names the file.
+    """
+    from ...utils.checkpoint import CheckpointLoadError, load_torch_file
+    from .model import load_official_checkpoint
+    try:
+        obj = load_torch_file(path, map_location='cpu', weights_only=not trust)
+    except FileNotFoundError as e:
+        raise SSCDataError(str(e)) from e
+    except CheckpointLoadError as e:
+        if 'refused to unpickle' in str(e):
+            raise SSCDataError(
+                f'{path}: the safe loader refused its non-weight objects (a '
+                'full mmengine Runner checkpoint?); if you trust the file, '
+                'load it with trust=True (--trust-checkpoint)') from e
+        raise SSCDataError(str(e)) from e
+    if isinstance(obj, dict) and isinstance(obj.get('net'), dict):
+        state, kind = obj['net'], 'official'
+    elif isinstance(obj, dict) and isinstance(obj.get('state_dict'), dict):
+        state, kind = obj['state_dict'], 'mmengine'
+    elif isinstance(obj, dict) and obj and all(
+            isinstance(v, torch.Tensor) for v in obj.values()):
+        state, kind = obj, 'state_dict'
+    else:
+        what = (f'a dict with keys {sorted(map(str, obj))[:10]}' if isinstance(
+            obj, dict) else type(obj).__name__)
+        raise SSCDataError(
+            f'{path}: not a WaffleIron checkpoint: expected the official '
+            "{'net': state_dict} layout, an mmengine {'state_dict': ...} "
+            f'checkpoint or a bare state dict, got {what}')
+    try:
+        load_official_checkpoint(model, state)
+    except ValueError as e:
+        raise SSCDataError(f'{path} ({kind} layout): {e}') from e
+    return kind
+
+
+def frame_seed(seed: int, seq: str, frame: str) -> int:
+    """Seed of one frame's votes, from the run's seed and the frame ids.
+
+    Args:
+        seed: Run seed.
+        seq: Sequence id.
+        frame: Frame id.
+
+    Returns:
+        A 63-bit int (``numpy`` ``SeedSequence`` of the three numbers).
+    """
+    words = np.random.SeedSequence([int(seed), int(seq),
+                                    int(frame)]).generate_state(2, np.uint32)
+    return (int(words[0]) << 31) ^ int(words[1])
+
+
+def list_scan_frames(data_root: str,
+                     sequences: Sequence[str],
+                     frames: str = 'all',
+                     max_frames: Optional[int] = None) -> List[Frame]:
+    """Scans to label, in sequence then frame order.
+
+    Args:
+        data_root: Root holding ``sequences/XX/velodyne/``.
+        sequences: Sequence ids.
+        frames: ``'all'`` (every scan) or ``'ssc'`` (only the scans with a
+            ``voxels/NNNNNN.bin``: every 5th, the frames whose
+            pseudo-labels feed the SSC prior).
+        max_frames: Keep the first N (quick runs).
+
+    Returns:
+        ``[(seq, frame), ...]``.
+
+    Raises:
+        SSCDataError: no scan at all in the selection.
+    """
+    if frames not in ('all', 'ssc'):
+        raise ValueError(f"frames must be 'all' or 'ssc', got {frames!r}")
+    out: List[Frame] = []
+    without = []
+    for seq in sequences:
+        seq = layout.sequence_id(seq)
+        stems = layout.list_sequence_frames(data_root, seq, 'velodyne')
+        if frames == 'ssc':
+            voxels = set(layout.list_sequence_frames(data_root, seq, 'bin'))
+            stems = [s for s in stems if s in voxels]
+        out.extend((seq, s) for s in stems)
+        if not stems:
+            without.append(seq)
+    if out and without:
+        print_log(
+            f'sequences without scans under {data_root} (skipped): '
+            f'{without}',
+            logger='current',
+            level=logging.WARNING)
+    if not out:
+        what = 'velodyne/*.bin with a voxels/*.bin' if frames == 'ssc' \
+            else 'velodyne/*.bin'
+        raise SSCDataError(f'{data_root}: no scan ({what}) in sequences '
+                           f'{[layout.sequence_id(s) for s in sequences]}')
+    return out[:max_frames] if max_frames is not None else out
+
+
+def _probs_path(out_root: str, seq: str, frame: str) -> str:
+    return layout.frame_path(out_root, seq, frame, 'probs')
+
+
+def frame_outputs_complete(out_root: str,
+                           seq: str,
+                           frame: str,
+                           num_points: int,
+                           probs: bool = False,
+                           num_classes: int = 19) -> bool:
+    """Whether a frame's outputs exist and fit its scan.
+
+    Files are written atomically, so an existing file is whole; this also
+    checks that it belongs to a scan of ``num_points`` points (a file of
+    another scan or another writer is not taken as done).
+
+    Args:
+        out_root: Prediction root.
+        seq: Sequence id.
+        frame: Frame id.
+        num_points: Points of the scan.
+        probs: Require the scores file too.
+        num_classes: Columns of the scores.
+
+    Returns:
+        True when every required file is there and fits.
+    """
+    label = layout.prediction_path(out_root, seq, frame)
+    try:
+        check_file_size(label, 'point_labels', num_points=num_points)
+    except SSCDataError:
+        return False
+    if not probs:
+        return True
+    try:
+        arr = np.load(_probs_path(out_root, seq, frame), mmap_mode='r')
+    except (OSError, ValueError):
+        return False
+    return arr.shape == (num_points, num_classes) and arr.dtype == np.float32
+
+
+def predict_scan_file(model, scan_path: str, **kwargs) -> VoteResult:
+    """:func:`tta_predict` of one scan file.
+
+    Args:
+        model: The segmentor (norms folded).
+        scan_path: ``velodyne/*.bin`` file.
+        **kwargs: Passed to :func:`tta_predict`.
+
+    Returns:
+        The scan's :class:`VoteResult`.
+
+    Raises:
+        SSCDataError: unreadable scan, or one the preprocessing cannot take
+            (too few points); the message names the file.
+    """
+    scan = read_scan(scan_path)
+    try:
+        return tta_predict(model, scan, **kwargs)
+    except ValueError as e:
+        raise SSCDataError(f'{scan_path}: {e}') from e
+
+
+def write_frame_outputs(out_root: str,
+                        seq: str,
+                        frame: str,
+                        result: VoteResult,
+                        probs: bool = False) -> None:
+    """Write a frame's ``.label`` (and scores) atomically.
+
+    The scores go first: the label file, which marks a frame as labelled
+    for the readers, is written last.
+    """
+    if probs:
+        atomic_save_npy(
+            _probs_path(out_root, seq, frame),
+            result.scores.astype(np.float32, copy=False))
+    write_point_labels(
+        layout.prediction_path(out_root, seq, frame), result.raw_labels)
+
+
+# a temp file of atomic_write_bytes for one of our outputs:
+# .NNNNNN.label.<8 hex>.tmp / .NNNNNN.npy.<8 hex>.tmp
+_OUR_TEMP = re.compile(r'^\.\d{6}\.(?:label|npy)\.[0-9a-f]{8}\.tmp$')
+
+
+def remove_stale_temps(out_root: str, sequences: Sequence[str]) -> int:
+    """Remove the temp files a killed run left in the output folders.
+
+    Only names of :func:`~sscp_plugin.fileio.atomic_write_bytes` temp files
+    for our outputs (``.NNNNNN.label.<8 hex>.tmp``, ``.NNNNNN.npy.<8
+    hex>.tmp``) are touched. Call it before any process of a run writes.
+
+    Args:
+        out_root: Prediction root.
+        sequences: Sequence ids whose folders to clean.
+
+    Returns:
+        The number of files removed.
+    """
+    removed = 0
+    for seq in sequences:
+        for kind in ('predictions', 'probs'):
+            folder = osp.join(
+                layout.sequence_dir(out_root, seq),
+                layout.FRAME_FILES[kind][0])
+            if not osp.isdir(folder):
+                continue
+            for name in os.listdir(folder):
+                if _OUR_TEMP.match(name):
+                    try:
+                        os.unlink(osp.join(folder, name))
+                        removed += 1
+                    except FileNotFoundError:
+                        pass
+    return removed
+
+
+def check_manifest(out_root: str, settings: Dict[str, Any]) -> None:
+    """Refuse to add outputs to a root written with other settings.
+
+    Args:
+        out_root: Prediction root.
+        settings: The settings that decide the outputs (JSON types).
+
+    Raises:
+        SSCDataError: the root's manifest records other values (the message
+            names them).
+    """
+    path = osp.join(out_root, MANIFEST_FILE)
+    if not osp.isfile(path):
+        return
+    settings = json.loads(json.dumps(settings))  # tuples -> lists, as read
+    try:
+        with open(path, encoding='utf-8') as f:
+            old = json.load(f).get('settings', {})
+    except (OSError, ValueError) as e:
+        raise SSCDataError(f'{path}: unreadable manifest ({e}); remove it '
+                           'or use --overwrite') from e
+    diff = [
+        f'{k}: {old.get(k)!r} -> {settings.get(k)!r}'
+        for k in sorted(set(old) | set(settings))
+        if old.get(k) != settings.get(k)
+    ]
+    if diff:
+        shown = '; '.join(d[:200] for d in diff[:4])
+        raise SSCDataError(
+            f'{path}: the predictions under {out_root} were made with other '
+            f'settings ({shown}); write to another --out, or pass '
+            '--overwrite to recompute the selected frames')
+
+
+def write_manifest(out_root: str,
+                   settings: Dict[str, Any],
+                   extra: Optional[Dict[str, Any]] = None) -> None:
+    """Record the run's settings (atomic JSON at the root)."""
+    body = dict(settings=settings, **(extra or {}))
+    atomic_write_bytes(
+        osp.join(out_root, MANIFEST_FILE),
+        json.dumps(body, indent=2, sort_keys=True).encode())
+
+
+@dataclass
+class PseudoLabelSummary:
+    """What :func:`make_pseudo_labels` did on this process.
+
+    Attributes:
+        written: Frames computed and written.
+        skipped: Frames whose outputs were already complete.
+        replaced: Frames that had a ``.label`` which was not complete for
+            this run (it did not fit its scan, or the scores were asked for
+            and missing) and were recomputed (included in ``written``).
+        seconds: Wall time of the frames written (reading, inference and
+            writing).
+        stale_temps: Temp files of an earlier killed run removed.
+    """
+
+    written: List[Frame] = field(default_factory=list)
+    skipped: List[Frame] = field(default_factory=list)
+    replaced: List[Frame] = field(default_factory=list)
+    seconds: float = 0.0
+    stale_temps: int = 0
+
+
+def make_pseudo_labels(
+        model,
+        data_root: str,
+        out_root: str,
+        frames: Sequence[Frame],
+        num_votes: int = 1,
+        seed: int = 0,
+        batch_size: int = 1,
+        probs: bool = False,
+        overwrite: bool = False,
+        amp: bool = False,
+        label_map: Optional[LabelMap] = None,
+        rank: int = 0,
+        world_size: int = 1,
+        progress: bool = True,
+        clean_temps: Optional[bool] = None) -> PseudoLabelSummary:
+    """Label this process's share of ``frames`` (``frames[rank::world]``).
+
+    Args:
+        model: The segmentor, norms folded, on its device.
+        data_root: Root holding ``sequences/XX/velodyne/``.
+        out_root: Prediction root to write.
+        frames: All frames of the run (:func:`list_scan_frames`).
+        num_votes: Votes per scan (1 = no TTA).
+        seed: Run seed (see :func:`frame_seed`).
+        batch_size: Votes per forward.
+        probs: Also write the scores.
+        overwrite: Recompute frames whose outputs exist.
+        amp: CUDA autocast.
+        label_map: Learning id -> raw id map (SemanticKITTI's).
+        rank: This process's rank.
+        world_size: Number of processes.
+        progress: mmengine progress bar on stderr.
+        clean_temps: Remove a killed run's temp files first
+            (:func:`remove_stale_temps`); None: only in a single-process
+            run (with several, rank 0 must do it before the others start).
+
+    Returns:
+        :class:`PseudoLabelSummary` of this process.
+
+    Raises:
+        SSCDataError: a scan cannot be read or processed (file named).
+    """
+    label_map = label_map or SEMANTIC_KITTI
+    mine = list(frames)[rank::world_size]
+    summary = PseudoLabelSummary()
+    if clean_temps is None:
+        clean_temps = world_size == 1
+    if clean_temps:
+        sequences = sorted(set(seq for seq, _ in frames))
+        summary.stale_temps = remove_stale_temps(out_root, sequences)
+    bar = None
+    if progress and mine:
+        from mmengine.utils import ProgressBar
+        bar = ProgressBar(len(mine), file=sys.stderr)
+    for seq, frame in mine:
+        scan_path = layout.scan_path(data_root, seq, frame)
+        if not overwrite:
+            n = check_file_size(scan_path, 'scan') // 16
+            if frame_outputs_complete(out_root, seq, frame, n, probs,
+                                      model.num_classes):
+                summary.skipped.append((seq, frame))
+                if bar is not None:
+                    bar.update()
+                continue
+            if osp.exists(layout.prediction_path(out_root, seq, frame)):
+                summary.replaced.append((seq, frame))
+        t0 = time.perf_counter()
+        result = predict_scan_file(
+            model,
+            scan_path,
+            num_votes=num_votes,
+            seed=frame_seed(seed, seq, frame) if num_votes > 1 else None,
+            batch_size=batch_size,
+            amp=amp,
+            label_map=label_map)
+        write_frame_outputs(out_root, seq, frame, result, probs)
+        summary.seconds += time.perf_counter() - t0
+        summary.written.append((seq, frame))
+        if bar is not None:
+            bar.update()
+    if bar is not None:
+        sys.stderr.write('\n')
+    return summary
