@@ -11,6 +11,7 @@ completes on a rerun. Most runs call the tool's ``main`` in-process (a
 fresh interpreter costs ~5 s of imports); the kill and the torchrun run
 are subprocesses.
 """
+import contextlib
 import importlib.util
 import os
 import os.path as osp
@@ -106,6 +107,30 @@ def _bytes(out, frames=FRAMES, probs=False):
     files = [_label_path(out, f) for f in frames]
     files += [_probs_path(out, f) for f in frames] if probs else []
     return {p: open(p, 'rb').read() for p in files}
+
+
+def _assert_same_outputs(a, b, probs=False):
+    """Byte-equal outputs of two roots (names the files that differ; a
+    plain list comparison makes pytest diff megabytes for minutes)."""
+    got, want = _bytes(a, probs=probs), _bytes(b, probs=probs)
+    differ = [
+        osp.relpath(pa, a) for (pa, x), y in zip(got.items(), want.values())
+        if x != y
+    ]
+    assert not differ, f'{a} and {b} differ in {differ}'
+
+
+@contextlib.contextmanager
+def _torch_threads(n):
+    """In-process runs with the thread count of the tool's subprocesses
+    (OMP_NUM_THREADS=1): another count sums the float votes in another
+    order, and the scores differ in the last bits."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
 
 
 # --------------------------------------------------------------------------- #
@@ -342,8 +367,9 @@ def test_sigkill_leaves_no_partial_file_and_rerun_completes(
         assert os.path.getsize(_label_path(out, frame)) == 4 * n
         assert np.load(_probs_path(out, frame)).shape == (n, 19)
     # the rerun does the rest, and equals an uninterrupted run
-    assert tool.main(_args(demo, out, '--tta', '8', '--probs',
-                           '--no-eval')) == 0
+    with _torch_threads(1):
+        assert tool.main(
+            _args(demo, out, '--tta', '8', '--probs', '--no-eval')) == 0
     written, skipped, _ = _summary(capsys.readouterr().out)
     assert written + skipped == 3 and skipped >= len(done)
     for sub in ('predictions', 'probs'):
@@ -353,17 +379,17 @@ def test_sigkill_leaves_no_partial_file_and_rerun_completes(
         ]  # no temp file left
     ref = tmp_path / 'ref'
     model = _tiny_model().fold_norms()
-    make_pseudo_labels(
-        model,
-        demo,
-        str(ref),
-        list_scan_frames(demo, ['08']),
-        num_votes=8,
-        seed=0,
-        probs=True,
-        progress=False)
-    assert list(_bytes(out, probs=True).values()) == list(
-        _bytes(ref, probs=True).values())
+    with _torch_threads(1):
+        make_pseudo_labels(
+            model,
+            demo,
+            str(ref),
+            list_scan_frames(demo, ['08']),
+            num_votes=8,
+            seed=0,
+            probs=True,
+            progress=False)
+    _assert_same_outputs(out, ref, probs=True)
 
 
 def test_real_sample_two_frames(tool, real_root, tmp_path, capsys):
@@ -417,12 +443,13 @@ def test_torchrun_two_ranks_equal_one_process(demo, tmp_path, request):
     assert _summary(proc.stdout) == (3, 0, 0)  # summed over the ranks
     assert proc.stdout.count('Point-level results') == 1  # rank 0 only
     one = tmp_path / 'one'
-    make_pseudo_labels(
-        _tiny_model().fold_norms(),
-        demo,
-        str(one),
-        list_scan_frames(demo, ['08']),
-        num_votes=2,
-        seed=0,
-        progress=False)
-    assert list(_bytes(two).values()) == list(_bytes(one).values())
+    with _torch_threads(1):
+        make_pseudo_labels(
+            _tiny_model().fold_norms(),
+            demo,
+            str(one),
+            list_scan_frames(demo, ['08']),
+            num_votes=2,
+            seed=0,
+            progress=False)
+    _assert_same_outputs(two, one)
