@@ -1,7 +1,7 @@
 """Evaluation: the SSC metric and the SemanticKITTI submission writer."""
-from .point_metric import (PointEvalResult, evaluate_point_predictions,
-                           format_point_table, point_confusion_matrix,
-                           point_metrics, point_scores)
+from .point_metric import (PointEvalResult, PointSegMetric,
+                           evaluate_point_predictions, format_point_table,
+                           point_confusion_matrix, point_metrics, point_scores)
 from .ssc_metric import (SSCMetric, format_ssc_table, ssc_confusion_matrix,
                          ssc_scores)
 from .submission import (SubmissionWriter, sample_sequence_frame,
@@ -12,5 +12,5 @@ __all__ = [
     'SubmissionWriter', 'submission_path', 'write_ssc_prediction',
     'sample_sequence_frame', 'point_confusion_matrix', 'point_scores',
     'point_metrics', 'format_point_table', 'evaluate_point_predictions',
-    'PointEvalResult'
+    'PointEvalResult', 'PointSegMetric'
 ]

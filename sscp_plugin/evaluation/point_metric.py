@@ -43,15 +43,17 @@ from dataclasses import dataclass, field
 from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
+from mmengine.evaluator import BaseMetric
 from mmengine.logging import print_log
 
 from ..core.label_map import SEMANTIC_KITTI, LabelMap
 from ..fileio import SSCDataError, layout, read_point_labels
+from ..registry import METRICS
 
 __all__ = [
-    'point_confusion_matrix', 'point_scores', 'point_metrics',
-    'format_point_table', 'list_point_frames', 'evaluate_point_predictions',
-    'PointEvalResult', 'DEFAULT_PRED_PATTERN'
+    'PointSegMetric', 'point_confusion_matrix', 'point_scores',
+    'point_metrics', 'format_point_table', 'list_point_frames',
+    'evaluate_point_predictions', 'PointEvalResult', 'DEFAULT_PRED_PATTERN'
 ]
 
 #: Where a frame's predictions live under the prediction root (same default
@@ -527,3 +529,93 @@ def evaluate_point_predictions(data_root: str,
         num_frames=len(tasks),
         missing=missing,
         sequences_without_labels=without)
+
+
+def _to_numpy(value) -> np.ndarray:
+    if hasattr(value, 'detach'):
+        return value.detach().cpu().numpy()
+    return np.asarray(value)
+
+
+@METRICS.register_module()
+class PointSegMetric(BaseMetric):
+    """Point mIoU of a segmentor during training (semantic-kitti-api rules).
+
+    The in-Runner sibling of :func:`evaluate_point_predictions`: each
+    sample's predicted ``point_labels`` (segmentor outputs ``0..C-2``, i.e.
+    learning id minus 1, on every point of the scan) are scored against its
+    ``gt_labels`` (same coding, ``ignore_index`` on ignored points) with
+    :func:`point_confusion_matrix`; only the ``(C, C)`` matrix of each
+    sample is kept. Metrics (percent): ``mIoU`` (all 19 classes, absent
+    ones count 0, the official rule), ``mIoU_present``, ``Acc`` and
+    ``IoU_<class>``.
+
+    Args:
+        label_map: The label map (names; default SemanticKITTI) or a
+            ``semantic-kitti.yaml``-format path.
+        ignore_index: Target of ignored points in ``gt_labels``.
+        log_table: Log the per-class table.
+        collect_device: mmengine gathering device.
+        prefix: Metric name prefix (None: plain names, so ``save_best=
+            'mIoU'`` works as for :class:`SSCMetric`).
+    """
+
+    default_prefix: Optional[str] = ''
+
+    def __init__(self,
+                 label_map: Optional[Union[LabelMap, str]] = None,
+                 ignore_index: int = 255,
+                 log_table: bool = True,
+                 collect_device: str = 'cpu',
+                 prefix: Optional[str] = None) -> None:
+        super().__init__(collect_device=collect_device, prefix=prefix)
+        if isinstance(label_map, str):
+            label_map = LabelMap.from_yaml(label_map)
+        self.label_map: LabelMap = label_map or SEMANTIC_KITTI
+        self.ignore_index = int(ignore_index)
+        self.log_table = bool(log_table)
+
+    def process(self, data_batch: Any, data_samples: Sequence) -> None:
+        """Reduce each scored sample to its confusion matrix.
+
+        ``data_samples`` are data elements or, from mmengine's
+        ``Evaluator``, their ``to_dict()`` (metainfo and data fields in one
+        dict).
+        """
+        c = self.label_map.num_classes
+        for sample in data_samples:
+            if not isinstance(sample, dict):
+                sample = sample.to_dict()
+            gt = sample.get('gt_labels')
+            if gt is None:
+                self.results.append(dict(conf=None))
+                continue
+            pred = _to_numpy(sample['point_labels']).astype(np.int64) + 1
+            gt = _to_numpy(gt).astype(np.int64)
+            gt = np.where(gt == self.ignore_index, 0, gt + 1)
+            self.results.append(
+                dict(
+                    conf=point_confusion_matrix(
+                        pred,
+                        gt,
+                        num_classes=c,
+                        where=sample.get('lidar_path'))))
+
+    def compute_metrics(self, results: List[dict]) -> Dict[str, float]:
+        """Sum the matrices; empty dict when no sample had labels."""
+        confs = [r['conf'] for r in results if r['conf'] is not None]
+        if not confs:
+            print_log(
+                f'PointSegMetric: none of the {len(results)} samples had '
+                'ground-truth labels; no scores computed.',
+                logger='current',
+                level=30)
+            return {}
+        conf = np.sum(np.stack(confs), axis=0)
+        names = self.label_map.class_names
+        metrics = point_metrics(conf, names)
+        if self.log_table:
+            print_log(
+                '\n' + format_point_table(metrics, names, conf.sum(axis=0)),
+                logger='current')
+        return metrics

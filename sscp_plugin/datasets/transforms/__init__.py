@@ -4,10 +4,16 @@ from .cached_priors import CachedPriors
 from .crop import RandomCropSSC
 from .formatting import PackSSCInputs
 from .loading import LoadLidarScan, LoadSSCTarget, LoadVoxelOccupancy
+from .point_seg import (LimitNumPoints, LoadPointSegLabels, PackPointSegInputs,
+                        PointSegFeatures, PointVoxelDownsample,
+                        RandomFlipPoints, RandomRotatePoints,
+                        RandomScalePoints)
 from .priors import BuildPriorTensor, LoadPseudoLabels, RaycastVisibility
 
 __all__ = [
     'LoadLidarScan', 'LoadSSCTarget', 'LoadVoxelOccupancy', 'LoadPseudoLabels',
     'RaycastVisibility', 'BuildPriorTensor', 'RandomFlipSSC', 'RandomCropSSC',
-    'PackSSCInputs', 'CachedPriors'
+    'PackSSCInputs', 'CachedPriors', 'LoadPointSegLabels', 'PointSegFeatures',
+    'PointVoxelDownsample', 'LimitNumPoints', 'RandomRotatePoints',
+    'RandomFlipPoints', 'RandomScalePoints', 'PackPointSegInputs'
 ]

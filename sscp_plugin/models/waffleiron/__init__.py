@@ -9,6 +9,8 @@ checkpoint-compatible with its released weights:
 * :mod:`.model` -- :class:`WaffleIronSegmentor` (registered mmengine
   model: embedding, backbone, classification conv) and
   :func:`load_official_checkpoint`;
+* :mod:`.data_preprocessor` -- :class:`WaffleIronDataPreprocessor`
+  (pads and stacks the packed scans of a training / validation batch);
 * :mod:`.preprocess` -- the official input features, voxel downsampling,
   field-of-view crop, projection cells, neighbours, upsampling, collation;
 * :mod:`.tta` -- the official test-time augmentation and vote
@@ -18,6 +20,7 @@ checkpoint-compatible with its released weights:
 """
 from .backbone import (ChannelLayerNorm, ChannelMix, DropPath, SpatialMix,
                        WaffleIronBackbone, plane_projections)
+from .data_preprocessor import WaffleIronDataPreprocessor
 from .embedding import PointEmbedding
 from .inference import (frame_seed, list_scan_frames,
                         load_segmentor_checkpoint, make_pseudo_labels)
@@ -30,13 +33,13 @@ from .preprocess import (KITTI_DIM_PROJ, KITTI_FOV_XYZ, KITTI_GRIDS_SIZE,
 from .tta import Augmentation, VoteResult, augment_points, tta_predict
 
 __all__ = [
-    'WaffleIronSegmentor', 'load_official_checkpoint', 'PointEmbedding',
-    'WaffleIronBackbone', 'ChannelMix', 'SpatialMix', 'DropPath',
-    'ChannelLayerNorm', 'plane_projections', 'KITTI_INPUT_FEAT',
-    'KITTI_FOV_XYZ', 'KITTI_DIM_PROJ', 'KITTI_GRIDS_SIZE', 'point_features',
-    'voxel_downsample', 'fov_mask', 'projection_cell_indices',
-    'neighbor_indices', 'upsample_indices', 'preprocess_points',
-    'preprocess_scan', 'collate', 'Augmentation', 'VoteResult',
-    'augment_points', 'tta_predict', 'frame_seed', 'list_scan_frames',
-    'load_segmentor_checkpoint', 'make_pseudo_labels'
+    'WaffleIronSegmentor', 'WaffleIronDataPreprocessor',
+    'load_official_checkpoint', 'PointEmbedding', 'WaffleIronBackbone',
+    'ChannelMix', 'SpatialMix', 'DropPath', 'ChannelLayerNorm',
+    'plane_projections', 'KITTI_INPUT_FEAT', 'KITTI_FOV_XYZ', 'KITTI_DIM_PROJ',
+    'KITTI_GRIDS_SIZE', 'point_features', 'voxel_downsample', 'fov_mask',
+    'projection_cell_indices', 'neighbor_indices', 'upsample_indices',
+    'preprocess_points', 'preprocess_scan', 'collate', 'Augmentation',
+    'VoteResult', 'augment_points', 'tta_predict', 'frame_seed',
+    'list_scan_frames', 'load_segmentor_checkpoint', 'make_pseudo_labels'
 ]

@@ -43,7 +43,7 @@ import torch.nn.functional as F
 from mmengine.model import BaseModel
 from mmengine.structures import BaseDataElement
 
-from ...registry import MODELS
+from ...registry import MODELS, build_in_scope
 from ..losses import lovasz_softmax_flat
 from .backbone import DropPath, WaffleIronBackbone
 from .embedding import PointEmbedding
@@ -78,9 +78,11 @@ class WaffleIronSegmentor(BaseModel):
         embed_eval_chunk: Points per chunk of the embedding's
             neighbourhood term outside training (memory bound on full
             scans; the result does not change). None: no chunking.
-        data_preprocessor: mmengine data preprocessor config (default: the
-            plain :class:`~mmengine.model.BaseDataPreprocessor`, which only
-            moves the batch to the device; it has no state).
+        data_preprocessor: Data preprocessor config or module (default:
+            :class:`~sscp_plugin.models.waffleiron.
+            WaffleIronDataPreprocessor`, which pads and stacks the packed
+            scans of a Runner batch and moves them to the device; it has no
+            state, so checkpoints keep the official keys).
         init_cfg: mmengine weight-init config (None: PyTorch's default
             initialisation, as the official).
 
@@ -112,6 +114,11 @@ class WaffleIronSegmentor(BaseModel):
                  embed_eval_chunk: Optional[int] = 32768,
                  data_preprocessor: Optional[Union[dict, nn.Module]] = None,
                  init_cfg: Optional[dict] = None) -> None:
+        if data_preprocessor is None:
+            data_preprocessor = dict(type='WaffleIronDataPreprocessor')
+        if isinstance(data_preprocessor, dict):
+            # our scope, so the config needs no 'sscp.' prefix
+            data_preprocessor = build_in_scope(MODELS, data_preprocessor)
         super().__init__(
             data_preprocessor=data_preprocessor, init_cfg=init_cfg)
         if len(grids_size) != len(dim_proj):
@@ -171,12 +178,34 @@ class WaffleIronSegmentor(BaseModel):
 
     def _forward(self, inputs: Mapping[str, object]) -> torch.Tensor:
         feat = inputs['feat']
+        self._check_cells(inputs['cell_ind'])
         occupied = inputs.get('occupied_cells')
         if occupied is None:
             occupied = feat.new_ones((feat.shape[0], feat.shape[2]))
         tokens = self.embed(feat, inputs['neighbors_emb'])
         tokens = self.waffleiron(tokens, inputs['cell_ind'], occupied)
         return self.classif(tokens)
+
+    def _check_cells(self, cell_ind: torch.Tensor) -> None:
+        # a pipeline built for other planes than the model's would index
+        # outside the planes (a deep scatter error) or silently mix cells
+        if cell_ind.shape[-2] != len(self.grids_size):
+            raise ValueError(
+                f'WaffleIronSegmentor: inputs have cells on '
+                f'{cell_ind.shape[-2]} planes, the model has '
+                f'{len(self.grids_size)} ({self.grids_size}); the pipeline\'s '
+                'PackPointSegInputs must use the model\'s dim_proj and '
+                'grids_size')
+        if cell_ind.numel():
+            top = cell_ind.amax(dim=-1).reshape(-1, len(self.grids_size))
+            top = top.amax(dim=0).tolist()
+            for p, (h, w) in enumerate(self.grids_size):
+                if top[p] >= h * w:
+                    raise ValueError(
+                        f'WaffleIronSegmentor: cell index {top[p]} on plane '
+                        f'{p} exceeds its {h} x {w} grid; the pipeline\'s '
+                        'PackPointSegInputs must use the model\'s '
+                        f'grids_size {self.grids_size} and fov_xyz')
 
     def loss(self, inputs: Mapping[str, object]) -> Dict[str, torch.Tensor]:
         """Official training loss on the real points of the batch.

@@ -308,7 +308,8 @@ def collate(samples: Sequence[Dict[str, np.ndarray]],
     Returns:
         dict with ``feat`` ``[B, F, N]`` float32, ``cell_ind`` ``[B, P, N]``
         long, ``neighbors_emb`` ``[B, K + 1, N]`` long, ``occupied_cells``
-        ``[B, N]`` float32, ``upsample`` (list of ``[N_b]`` long) and
+        ``[B, N]`` float32, ``upsample`` (list of ``[N_b]`` long; None
+        unless every scan has one: training batches have none) and
         ``num_points`` (list of the real point counts).
 
     Raises:
@@ -337,5 +338,7 @@ def collate(samples: Sequence[Dict[str, np.ndarray]],
         cell_ind=cell_ind,
         neighbors_emb=neighbors,
         occupied_cells=occupied,
-        upsample=[torch.from_numpy(s['upsample']).long() for s in samples],
+        upsample=[torch.from_numpy(s['upsample']).long()
+                  for s in samples] if all('upsample' in s
+                                           for s in samples) else None,
         num_points=sizes)
