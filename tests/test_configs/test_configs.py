@@ -315,6 +315,9 @@ def test_segmentor_configs(path):
         assert model.grids_size == [(250, 250), (250, 12), (250, 12)]
         assert model.fov_xyz == [[-50, -50, -3], [50, 50, 2]]
         assert n == 6840615
+    elif 'small' in path:
+        assert n == 27719  # the size docs/pseudo_labels.md states
+        assert (model.depth, model.nb_channels) == (8, 32)
     else:
         assert n == 4215  # the size its comment states
 
