@@ -7,9 +7,12 @@ default_hooks = dict(
     logger=dict(type='LoggerHook', interval=50),
     param_scheduler=dict(type='ParamSchedulerHook'),
     # one checkpoint per epoch, the 3 newest kept, plus the best val mIoU
-    # (SSCMetric reports plain names: 'mIoU', 'IoU', ...).
+    # (SSCMetric reports plain names: 'mIoU', 'IoU', ...). mmengine's
+    # CheckpointHook with write-new-then-prune order: a kill at any instant
+    # leaves a resumable work dir and a best file (sscp_plugin/engine/
+    # checkpoint_hook.py; 'sscp.AtomicCheckpointHook' from other scopes).
     checkpoint=dict(
-        type='CheckpointHook',
+        type='AtomicCheckpointHook',
         interval=1,
         by_epoch=True,
         max_keep_ckpts=3,
@@ -17,6 +20,12 @@ default_hooks = dict(
         rule='greater'),
     sampler_seed=dict(type='DistSamplerSeedHook'),
 )
+
+# Reseeds random / numpy / torch from (seed, epoch, rank) at every train
+# epoch, so a resumed run draws the augmentations of an uninterrupted one
+# (docs/reliability.md); here so that Runner.from_cfg users get it too.
+# Opt out: reseed_every_epoch = False (tools/train.py then drops it).
+custom_hooks = [dict(type='EpochSeedHook')]
 
 env_cfg = dict(
     cudnn_benchmark=False,

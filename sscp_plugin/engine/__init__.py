@@ -5,11 +5,16 @@ The SSC recipes need nothing beyond mmengine's built-in loops, hooks,
 optimizers and schedulers (``EpochBasedTrainLoop``, ``CheckpointHook``,
 ``Adam``, ``ExponentialLR``, ``CosineAnnealingLR``); configs reach them from
 the ``sscp`` scope through the parent registries. Plugin-specific hooks go
-here (studies, which run whole trainings, are :mod:`sscp_plugin.study`).
+here: :class:`AtomicCheckpointHook` (mmengine's ``CheckpointHook``, safe to
+kill at any instant; the default of ``configs/_base_/default_runtime.py``),
+:class:`EpochSeedHook`, :class:`SSCVisualizationHook` (studies, which run
+whole trainings, are :mod:`sscp_plugin.study`).
 """
+from .checkpoint_hook import AtomicCheckpointHook
 from .hooks import SSCVisualizationHook
 from .seed_hook import EpochSeedHook, epoch_seed, seed_everything
 
 __all__ = [
-    'EpochSeedHook', 'epoch_seed', 'seed_everything', 'SSCVisualizationHook'
+    'AtomicCheckpointHook', 'EpochSeedHook', 'epoch_seed', 'seed_everything',
+    'SSCVisualizationHook'
 ]

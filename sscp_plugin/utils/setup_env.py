@@ -268,9 +268,10 @@ def setup_cpu_distributed(cfg: Any) -> bool:
 def add_epoch_seed_hook(cfg: Any) -> bool:
     """Add ``dict(type='EpochSeedHook')`` to the config's ``custom_hooks``.
 
-    Nothing changes when the config already lists an ``EpochSeedHook``
-    (``'EpochSeedHook'`` or ``'sscp.EpochSeedHook'``) or opts out with a
-    top-level ``reseed_every_epoch = False``. See
+    Nothing is added when the config already lists an ``EpochSeedHook``
+    (``'EpochSeedHook'`` or ``'sscp.EpochSeedHook'``; the base runtime
+    does). A top-level ``reseed_every_epoch = False`` opts out: every
+    ``EpochSeedHook`` is then removed from ``custom_hooks``. See
     :class:`sscp_plugin.engine.EpochSeedHook` for why resumable training
     needs it.
 
@@ -288,16 +289,21 @@ def add_epoch_seed_hook(cfg: Any) -> bool:
         >>> add_epoch_seed_hook(cfg)
         False
     """
-    if not cfg.get('reseed_every_epoch', True):
-        return False
     hooks = list(cfg.get('custom_hooks', None) or [])
-    for hook in hooks:
+
+    def is_seed_hook(hook) -> bool:
         kind = hook.get('type') if hasattr(hook, 'get') else hook
         name = kind if isinstance(kind, str) else getattr(
             kind, '__name__',
             type(kind).__name__)
-        if name.split('.')[-1] == 'EpochSeedHook':
-            return False
+        return name.split('.')[-1] == 'EpochSeedHook'
+
+    if not cfg.get('reseed_every_epoch', True):
+        if any(is_seed_hook(h) for h in hooks):
+            cfg.custom_hooks = [h for h in hooks if not is_seed_hook(h)]
+        return False
+    if any(is_seed_hook(h) for h in hooks):
+        return False
     hooks.append(dict(type='EpochSeedHook'))
     cfg.custom_hooks = hooks
     return True

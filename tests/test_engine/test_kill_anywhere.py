@@ -1,0 +1,227 @@
+"""Kill anywhere: SIGKILL a real training at every checkpoint file event.
+
+A tiny demo training (tools/train.py on the tiny version of the main job,
+``tests/test_tools/tiny_demo.py``: 2 epochs, validation and ``save_best``
+every epoch, ``max_keep_ckpts=1`` -- the setting where a lost
+checkpoint is the only one) runs once uninterrupted with
+:mod:`tests.test_engine.kill_points` tracing every rename / remove under
+its work dir; ``save_best`` watches two metrics with opposite rules, so
+one of them improves in epoch 2 and a best file is replaced. Then, for
+every traced event that touches a checkpoint
+(``*.pth``, ``last_checkpoint``), a fresh run is SIGKILLed
+at exactly that instant and checked:
+
+* the work dir is resumable: ``last_checkpoint``, when present, names a
+  complete checkpoint, and every ``*.pth`` left loads;
+* a best checkpoint exists whenever one had been fully written before the
+  kill;
+* ``--resume`` finishes, and its final checkpoint is bit-identical to the
+  uninterrupted run's (weights, optimizer state).
+
+The same kill points against mmengine's stock ``CheckpointHook`` show the
+windows :class:`sscp_plugin.engine.AtomicCheckpointHook` closes. Each run
+is a fresh single-threaded interpreter; two run at a time.
+"""
+import concurrent.futures as futures
+import os
+import os.path as osp
+import signal
+import subprocess
+
+import pytest
+
+from tests.test_tools.tiny_demo import (differing_tensors, load_checkpoint,
+                                        make_demo, skip_unless_slow, tool_argv,
+                                        tool_env, write_tiny_config)
+from tests.test_tools.toy_plugin import REPO
+
+MAX_EPOCHS = 2
+EXTRA = '''
+train_cfg = dict(max_epochs=max_epochs, val_interval=1)
+default_hooks = dict(
+    logger=dict(interval=1),
+    checkpoint=dict(type={hook!r}, interval=1, max_keep_ckpts=1,
+                    save_best=['mIoU', 'IoU'], rule=['greater', 'less']))
+custom_imports = dict(
+    imports=['sscp_plugin', 'tests.test_engine.kill_points'],
+    allow_failed_imports=False)
+'''
+
+
+def _is_checkpoint_event(path: str) -> bool:
+    name = osp.basename(path)
+    return name == 'last_checkpoint' or '.pth' in name or ('last_checkpoint'
+                                                           in name)
+
+
+def _run(cfg, work_dir, cwd, env_extra, resume=False, timeout=600):
+    argv = tool_argv('train.py', cfg, '--work-dir', str(work_dir))
+    if resume:
+        argv.append('--resume')
+    env = tool_env(cwd)
+    env['PYTHONPATH'] = os.pathsep.join([REPO, env['PYTHONPATH']])
+    env.update(env_extra)
+    return subprocess.run(
+        argv,
+        cwd=str(cwd),
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=timeout)
+
+
+def _trace(path):
+    events = []
+    with open(path) as f:
+        for line in f:
+            index, when, op, rel = line.rstrip('\n').split('\t')
+            events.append((int(index), when, op, rel))
+    return events
+
+
+def _check_work_dir(work_dir, events_before):
+    """The invariants after a kill; returns a list of violations."""
+    problems = []
+    pointer = osp.join(work_dir, 'last_checkpoint')
+    pths = sorted(p for p in os.listdir(work_dir) if p.endswith('.pth'))
+    for name in pths:
+        try:
+            load_checkpoint(osp.join(work_dir, name))
+        except Exception as e:  # a partial checkpoint
+            problems.append(f'{name} does not load ({type(e).__name__})')
+    if osp.isfile(pointer):
+        target = open(pointer).read().strip()
+        if not target or not osp.isfile(target):
+            problems.append(f'last_checkpoint names {target!r}, missing')
+    # per watched metric: once its best file was written, one must be left
+    written = {
+        osp.basename(rel).rsplit('_epoch_', 1)[0]
+        for _, when, op, rel in events_before if when == 'after' and op in (
+            'replace', 'rename') and osp.basename(rel).startswith('best_')
+    }
+    for prefix in sorted(written):
+        if not any(p.startswith(prefix + '_epoch_') for p in pths):
+            problems.append(f'a {prefix} checkpoint was written, none is '
+                            'left')
+    return problems
+
+
+@pytest.fixture(scope='module')
+def kill_setup(tmp_path_factory, request):
+    skip_unless_slow(request.config)
+    tmp = tmp_path_factory.mktemp('kill_anywhere')
+    root = make_demo(tmp / 'demo')
+    cfgs = {}
+    for hook in ('AtomicCheckpointHook', 'CheckpointHook'):
+        cfgs[hook] = write_tiny_config(
+            tmp / f'tiny_{hook}.py',
+            root,
+            max_epochs=MAX_EPOCHS,
+            extra=EXTRA.format(hook=hook))
+    ref = tmp / 'reference'
+    trace = tmp / 'trace.tsv'
+    proc = _run(cfgs['AtomicCheckpointHook'], ref, tmp,
+                dict(SSCP_KILL_DIR=str(ref), SSCP_KILL_TRACE=str(trace)))
+    assert proc.returncode == 0, (proc.stdout + proc.stderr)[-4000:]
+    events = _trace(trace)
+    final = load_checkpoint(ref / f'epoch_{MAX_EPOCHS}.pth')
+    return dict(tmp=tmp, cfgs=cfgs, events=events, final=final)
+
+
+def _kill_and_resume(setup, hook, index):
+    tmp, events = setup['tmp'], setup['events']
+    work = tmp / f'{hook}_kill{index:03d}'
+    killed = _run(setup['cfgs'][hook], work, tmp,
+                  dict(SSCP_KILL_DIR=str(work), SSCP_KILL_AT=str(index)))
+    if killed.returncode != -signal.SIGKILL:
+        return dict(
+            index=index,
+            problems=[
+                f'not killed (rc {killed.returncode}): ' +
+                (killed.stdout + killed.stderr)[-2000:]
+            ])
+    problems = _check_work_dir(str(work), events[:index])
+    resumed = _run(setup['cfgs'][hook], work, tmp, {}, resume=True)
+    if resumed.returncode != 0:
+        problems.append('--resume failed: ' +
+                        (resumed.stdout + resumed.stderr)[-600:])
+    else:
+        final = load_checkpoint(work / f'epoch_{MAX_EPOCHS}.pth')
+        for part in ('state_dict', 'optimizer'):
+            a, b = setup['final'][part], final[part]
+            if part == 'optimizer':
+                a, b = a['state'], b['state']
+                a = {f'{k}.{n}': v for k, s in a.items() for n, v in s.items()}
+                b = {f'{k}.{n}': v for k, s in b.items() for n, v in s.items()}
+            diff = differing_tensors(a, b)
+            if diff:
+                problems.append(f'resumed {part} differs: {diff[:5]}')
+        if not any(p.startswith('best_') for p in os.listdir(work)):
+            problems.append('no best checkpoint after the resumed run')
+    return dict(index=index, event=events[index], problems=problems)
+
+
+def _kill_points(events):
+    return [i for i, _, _, rel in events if _is_checkpoint_event(rel)]
+
+
+@pytest.mark.slow
+def test_kill_at_every_checkpoint_event_then_resume(kill_setup):
+    events = kill_setup['events']
+    points = _kill_points(events)
+    # the trace covers every kind of step: epoch, best and re-saved epoch
+    # checkpoints, pointers, the prune of epoch 1 and a replaced best file
+    # (two indicators with opposite rules: one of them improves in epoch 2)
+    done = {(op, osp.basename(rel)) for _, when, op, rel in events}
+    assert ('replace', 'last_checkpoint') in done, events
+    assert ('remove', 'epoch_1.pth') in done, events
+    assert any(op == 'remove' and name.startswith('best_')
+               for op, name in done), events
+    assert any(op == 'replace' and name.startswith('best_')
+               for op, name in done), events
+    with futures.ThreadPoolExecutor(max_workers=2) as pool:
+        results = list(
+            pool.map(
+                lambda i: _kill_and_resume(kill_setup, 'AtomicCheckpointHook',
+                                           i), points))
+    failed = [r for r in results if r['problems']]
+    print(f'kill-anywhere: {len(points)} kill points, '
+          f'{len(points) - len(failed)} passed')
+    assert not failed, '\n'.join(f"{r['index']} {r.get('event')}: "
+                                 f"{r['problems']}" for r in failed)
+
+
+@pytest.mark.slow
+def test_stock_checkpoint_hook_loses_checkpoints(kill_setup):
+    """The windows the atomic hook closes, shown on mmengine's own hook at
+    the instants where it has deleted a file before writing its successor
+    (its trace differs from ours, so the points are found in its order:
+    just after each removal)."""
+    tmp = kill_setup['tmp']
+    ref = tmp / 'stock_reference'
+    trace = tmp / 'stock_trace.tsv'
+    proc = _run(kill_setup['cfgs']['CheckpointHook'], ref, tmp,
+                dict(SSCP_KILL_DIR=str(ref), SSCP_KILL_TRACE=str(trace)))
+    assert proc.returncode == 0, (proc.stdout + proc.stderr)[-4000:]
+    events = _trace(trace)
+    removals = [
+        i for i, when, op, rel in events
+        if when == 'after' and op in ('remove', 'unlink')
+        and rel.endswith('.pth') and not osp.basename(rel).startswith('.')
+    ]
+    assert removals, events
+    setup = dict(kill_setup, events=events)
+    results = [_kill_and_resume(setup, 'CheckpointHook', i) for i in removals]
+    for r in results:
+        print(f"stock hook, kill at {r.get('event')}: {r['problems']}")
+    lost = [
+        r for r in results
+        if any('last_checkpoint names' in p or 'none is left' in p
+               for p in r['problems'])
+    ]
+    assert lost, results
+    # both windows: the pruned epoch checkpoint and the removed best file
+    assert any('last_checkpoint names' in p for r in lost
+               for p in r['problems']), results
+    assert any('none is left' in p for r in lost
+               for p in r['problems']), results
