@@ -226,8 +226,9 @@ def _run(args: argparse.Namespace, cfg, config: str, rank: int,
     from sscp_plugin.fileio.layout import SPLITS, sequence_id
     from sscp_plugin.models.waffleiron import WaffleIronSegmentor
     from sscp_plugin.models.waffleiron.inference import (
-        check_manifest, list_scan_frames, load_segmentor_checkpoint,
-        make_pseudo_labels, remove_stale_temps, write_manifest)
+        OutputLock, check_manifest, list_scan_frames,
+        load_segmentor_checkpoint, make_pseudo_labels, remove_stale_temps,
+        write_manifest)
     from sscp_plugin.registry import MODELS, build_in_scope
     from sscp_plugin.utils.config import to_plain
 
@@ -291,7 +292,10 @@ def _run(args: argparse.Namespace, cfg, config: str, rank: int,
                 data_root=osp.abspath(args.data_root),
                 torch=torch.__version__,
                 device=str(device)))
-        stale = remove_stale_temps(out_root, sequences)
+        with OutputLock(out_root) as lock:
+            # only while no other run writes here: its temps are live
+            stale = remove_stale_temps(out_root,
+                                       sequences) if lock.exclusive else 0
         if stale:
             print(f'removed {stale} temp file(s) of an interrupted run')
     barrier()

@@ -41,8 +41,9 @@ from .tta import VoteResult, tta_predict
 __all__ = [
     'MANIFEST_FILE', 'load_segmentor_checkpoint', 'frame_seed',
     'list_scan_frames', 'frame_outputs_complete', 'predict_scan_file',
-    'write_frame_outputs', 'remove_stale_temps', 'check_manifest',
-    'write_manifest', 'PseudoLabelSummary', 'make_pseudo_labels'
+    'write_frame_outputs', 'remove_stale_temps', 'OutputLock',
+    'check_manifest', 'write_manifest', 'PseudoLabelSummary',
+    'make_pseudo_labels'
 ]
 
 #: Settings of the run that wrote a prediction root, at its top level.
@@ -262,12 +263,66 @@ def write_frame_outputs(out_root: str,
 _OUR_TEMP = re.compile(r'^\.\d{6}\.(?:label|npy)\.[0-9a-f]{8}\.tmp$')
 
 
+class OutputLock:
+    """Who writes a prediction root: a ``flock`` on ``ROOT/{name}``.
+
+    Every writer holds a shared lock while it writes; a process may remove
+    temp files (:func:`remove_stale_temps`) only while it holds the lock
+    exclusively, i.e. when no other writer is active: a temp file then
+    belongs to a killed run, never to a live one. Locks die with their
+    process, so a SIGKILL leaves nothing to clean up by hand.
+
+    Usage::
+
+        with OutputLock(out_root) as lock:
+            if lock.exclusive:       # nobody else is writing here
+                remove_stale_temps(out_root, sequences)
+            lock.share()             # now write, beside other writers
+
+    Attributes:
+        exclusive: Whether the lock was taken exclusively on entry (when
+            another writer holds it, the shared lock is taken instead,
+            waiting for an exclusive holder to share or leave).
+    """
+
+    name = '.make_pseudo_labels.lock'
+
+    def __init__(self, out_root: str) -> None:
+        self.path = osp.join(out_root, self.name)
+        self.fd: Optional[int] = None
+        self.exclusive = False
+
+    def __enter__(self) -> 'OutputLock':
+        import fcntl
+        os.makedirs(osp.dirname(self.path), exist_ok=True)
+        self.fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o666)
+        try:
+            fcntl.flock(self.fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            self.exclusive = True
+        except BlockingIOError:
+            fcntl.flock(self.fd, fcntl.LOCK_SH)
+        return self
+
+    def share(self) -> None:
+        """Turn an exclusive lock into a shared one (no-op otherwise)."""
+        import fcntl
+        if self.exclusive:
+            fcntl.flock(self.fd, fcntl.LOCK_SH)
+            self.exclusive = False
+
+    def __exit__(self, *exc) -> None:
+        if self.fd is not None:
+            os.close(self.fd)  # releases the lock
+            self.fd = None
+
+
 def remove_stale_temps(out_root: str, sequences: Sequence[str]) -> int:
     """Remove the temp files a killed run left in the output folders.
 
     Only names of :func:`~sscp_plugin.fileio.atomic_write_bytes` temp files
     for our outputs (``.NNNNNN.label.<8 hex>.tmp``, ``.NNNNNN.npy.<8
-    hex>.tmp``) are touched. Call it before any process of a run writes.
+    hex>.tmp``) are touched. Call it before any process of a run writes,
+    holding an :class:`OutputLock` exclusively (no other writer active).
 
     Args:
         out_root: Prediction root.
@@ -408,9 +463,20 @@ def make_pseudo_labels(
     summary = PseudoLabelSummary()
     if clean_temps is None:
         clean_temps = world_size == 1
-    if clean_temps:
-        sequences = sorted(set(seq for seq, _ in frames))
-        summary.stale_temps = remove_stale_temps(out_root, sequences)
+    with OutputLock(out_root) as lock:
+        if clean_temps and lock.exclusive:
+            sequences = sorted(set(seq for seq, _ in frames))
+            summary.stale_temps = remove_stale_temps(out_root, sequences)
+        lock.share()  # writers of the same root run side by side
+        _label_frames(model, data_root, out_root, mine, summary, num_votes,
+                      seed, batch_size, probs, overwrite, amp, label_map,
+                      progress)
+    return summary
+
+
+def _label_frames(model, data_root, out_root, mine, summary, num_votes, seed,
+                  batch_size, probs, overwrite, amp, label_map,
+                  progress) -> None:
     bar = None
     if progress and mine:
         from mmengine.utils import ProgressBar
@@ -443,4 +509,3 @@ def make_pseudo_labels(
             bar.update()
     if bar is not None:
         sys.stderr.write('\n')
-    return summary

@@ -1,0 +1,234 @@
+"""Concurrent writers and readers of one output tree or cache.
+
+* Two ``tools/make_pseudo_labels.py`` runs started together on one output
+  root (several rounds): both finish, every file is complete and equal to a
+  single run's, no temp file is left; a temp file of a live writer (one that
+  holds the root's :class:`OutputLock`) is never removed by a newcomer,
+  while a killed run's temp file is.
+* Three processes filling one priors cache (two in the same frame order, so
+  they miss, compute and write the same entries at the same time, one in
+  the reverse order) and one process reading every entry while they write:
+  no process fails, every entry read is complete, and every prior equals
+  the uncached one.
+* Two processes writing the same SSC predictions with
+  ``write_ssc_prediction``: every file read back while and after they write
+  is complete and equal.
+"""
+import multiprocessing as mp
+import os
+import os.path as osp
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from sscp_plugin.fileio import layout, read_scan
+from sscp_plugin.models.waffleiron.inference import OutputLock
+
+REPO = osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__))))
+TOOL = osp.join(REPO, 'tools', 'make_pseudo_labels.py')
+TINY_CFG = osp.join(REPO, 'configs', 'waffleiron', 'waffleiron-tiny_demo.py')
+ENV = dict(os.environ, OMP_NUM_THREADS='1', MKL_NUM_THREADS='1')
+
+
+@pytest.fixture(scope='module')
+def demo(tmp_path_factory):
+    from sscp_plugin.datasets.demo import ensure_demo_data
+    root = str(tmp_path_factory.mktemp('concurrency') / 'demo')
+    ensure_demo_data(
+        root, sequences={'08': 6}, azimuth_steps=256, progress=False)
+    return root
+
+
+def _tool(root, out):
+    return subprocess.Popen([
+        sys.executable, TOOL, TINY_CFG, '--checkpoint', 'none', '--data-root',
+        root, '--sequences', '08', '--out',
+        str(out), '--no-progress', '--no-eval'
+    ],
+                            env=ENV,
+                            stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT,
+                            text=True)
+
+
+def _outputs(out):
+    folder = osp.join(str(out), 'sequences', '08', 'predictions')
+    return {
+        name: open(osp.join(folder, name), 'rb').read()
+        for name in sorted(os.listdir(folder)) if not name.startswith('.')
+    }
+
+
+def _temps(out):
+    return [
+        osp.join(d, f) for d, _, fs in os.walk(str(out)) for f in fs
+        if f.endswith('.tmp')
+    ]
+
+
+def test_two_pseudo_label_runs_on_one_root(demo, tmp_path):
+    ref = tmp_path / 'reference'
+    proc = _tool(demo, ref)
+    assert proc.wait(300) == 0, proc.stdout.read()
+    expected = _outputs(ref)
+    assert len(expected) == 6
+    rounds = 3
+    for r in range(rounds):
+        out = tmp_path / f'round{r}'
+        a = _tool(demo, out)
+        time.sleep(0.5 * r)  # other start offsets each round
+        b = _tool(demo, out)
+        for p in (a, b):
+            assert p.wait(300) == 0, p.stdout.read()[-3000:]
+        assert _outputs(out) == expected, f'round {r}'
+        assert not _temps(out)
+        for name in expected:  # every file reads back as the scan's labels
+            from sscp_plugin.datasets.transforms import LoadPseudoLabels
+            frame = name.split('.')[0]
+            scan = read_scan(layout.scan_path(demo, '08', frame))
+            got = LoadPseudoLabels(source='label')(
+                dict(
+                    points=scan,
+                    pseudo_label_path=layout.prediction_path(
+                        str(out), '08', frame)))
+            assert got['pts_semantic_mask'].shape == (len(scan), )
+
+
+def test_a_live_writers_temp_survives_a_killed_runs_is_removed(demo, tmp_path):
+    out = tmp_path / 'out'
+    folder = osp.join(str(out), 'sequences', '08', 'predictions')
+    os.makedirs(folder)
+    temp = osp.join(folder, '.000000.label.0badf00d.tmp')
+    open(temp, 'wb').write(b'partial')
+    with OutputLock(str(out)) as lock:  # a live writer of this root
+        lock.share()
+        proc = _tool(demo, out)
+        assert proc.wait(300) == 0, proc.stdout.read()
+        assert osp.isfile(temp)  # not ours to remove: its writer is alive
+    assert len(_outputs(out)) == 6
+    proc = _tool(demo, out)  # nobody else writes: a killed run's leftover
+    text = proc.stdout.read()
+    assert proc.wait(300) == 0, text
+    assert not osp.exists(temp) and 'removed 1 temp file' in text
+
+
+def test_output_lock_protocol(tmp_path):
+    with OutputLock(str(tmp_path)) as first:
+        assert first.exclusive
+        first.share()
+        with OutputLock(str(tmp_path)) as second:
+            assert not second.exclusive  # another writer is active
+    with OutputLock(str(tmp_path)) as again:
+        assert again.exclusive  # released on exit
+
+
+# --------------------------------------------------------------- cache
+def _cache_worker(frames, order, cache_root, barrier, queue):
+    from tests.test_datasets.test_prior_cache import fresh, prior_cfgs
+    try:
+        from sscp_plugin.datasets.transforms import CachedPriors
+        t = CachedPriors(
+            transforms=prior_cfgs(), cache_root=cache_root, write=True)
+        barrier.wait()
+        bad = 0
+        for i in order:
+            got = t(dict(frames[i]))
+            want = fresh(prior_cfgs(), frames[i])
+            bad += not np.array_equal(got['prior'], want['prior'])
+        queue.put(('ok', bad, dict(t.stats)))
+    except BaseException as e:  # reported to the test, not swallowed
+        queue.put(('error', repr(e), None))
+
+
+def _cache_reader(cache_root, barrier, stop, queue):
+    from sscp_plugin.fileio.prior_cache import read_cache_entry
+    barrier.wait()
+    reads = 0
+    try:
+        while not stop.is_set():
+            for d, _, fs in os.walk(cache_root):
+                for f in fs:
+                    if f.endswith('.npz') and not f.startswith('.'):
+                        read_cache_entry(osp.join(d, f))
+                        reads += 1
+        queue.put(('ok', reads, None))
+    except BaseException as e:
+        queue.put(('error', repr(e), None))
+
+
+def test_three_writers_and_a_reader_share_one_priors_cache(tmp_path):
+    from tests.test_datasets.test_prior_cache import make_frame
+    frames = [
+        make_frame(tmp_path / 'data', frame=f'{i:06d}', seed=i)
+        for i in range(8)
+    ]
+    ctx = mp.get_context('fork')
+    rounds, total = 3, 0
+    for r in range(rounds):
+        cache = str(tmp_path / f'cache{r}')
+        orders = [list(range(8)), list(range(8)), list(range(8))[::-1]]
+        barrier, stop, queue = ctx.Barrier(4), ctx.Event(), ctx.Queue()
+        procs = [
+            ctx.Process(
+                target=_cache_worker, args=(frames, o, cache, barrier, queue))
+            for o in orders
+        ]
+        reader = ctx.Process(
+            target=_cache_reader, args=(cache, barrier, stop, queue))
+        for p in procs + [reader]:
+            p.start()
+        results = [queue.get(timeout=300) for _ in procs]
+        stop.set()
+        results.append(queue.get(timeout=60))
+        for p in procs + [reader]:
+            p.join(60)
+        assert all(kind == 'ok' for kind, _, _ in results), results
+        assert all(bad == 0 for _, bad, _ in results[:3]), results
+        written = sum(s.get('written', 0) for _, _, s in results[:3])
+        assert not any(s.get('write_failed') for _, _, s in results[:3])
+        assert written >= 8, results  # every entry written at least once
+        total += len(procs) * len(frames)
+        assert results[3][1] > 0  # the reader read entries meanwhile
+    assert total == 72  # frame transforms run against a shared cache
+
+
+# ---------------------------------------------------------- predictions
+def _prediction_writer(path, pred, n, barrier, queue):
+    from sscp_plugin.evaluation import write_ssc_prediction
+    try:
+        barrier.wait()
+        for _ in range(n):
+            write_ssc_prediction(path, pred, dims=pred.shape)
+        queue.put('ok')
+    except BaseException as e:
+        queue.put(repr(e))
+
+
+def test_two_processes_write_one_prediction_file(tmp_path):
+    from sscp_plugin.core.label_map import SEMANTIC_KITTI
+    pred = np.random.default_rng(0).integers(0, 20,
+                                             (64, 64, 8)).astype(np.uint8)
+    want = SEMANTIC_KITTI.train_to_raw(pred).astype(np.uint16).tobytes()
+    path = str(tmp_path / 'sequences' / '08' / 'predictions' / '000000.label')
+    ctx = mp.get_context('fork')
+    barrier, queue = ctx.Barrier(2), ctx.Queue()
+    n = 50
+    procs = [
+        ctx.Process(
+            target=_prediction_writer, args=(path, pred, n, barrier, queue))
+        for _ in range(2)
+    ]
+    for p in procs:
+        p.start()
+    reads = 0
+    while any(p.is_alive() for p in procs):
+        if osp.isfile(path):
+            assert open(path, 'rb').read() == want  # never a partial file
+            reads += 1
+    assert [queue.get(timeout=60) for _ in procs] == ['ok', 'ok']
+    assert open(path, 'rb').read() == want
+    assert not _temps(tmp_path)
+    assert reads > 0
