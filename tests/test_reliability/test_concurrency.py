@@ -232,3 +232,71 @@ def test_two_processes_write_one_prediction_file(tmp_path):
     assert open(path, 'rb').read() == want
     assert not _temps(tmp_path)
     assert reads > 0
+
+
+# --------------------------------------------- trainings + precompute tool
+@pytest.mark.slow
+def test_two_trainings_and_precompute_share_one_cache(tmp_path, request):
+    """``tools/precompute_priors.py`` filling a cache while two
+    ``tools/train.py`` runs read and write it (``CachedPriors(write=True)``
+    in the config the tool generates), two rounds: every process exits 0,
+    and a rerun of the tool finds every entry valid (none stale or
+    corrupt)."""
+    from tests.test_tools.tiny_demo import (make_demo, skip_unless_slow,
+                                            tool_argv, tool_env,
+                                            write_tiny_config)
+    skip_unless_slow(request.config)
+    root = make_demo(tmp_path / 'demo')
+    tiny = write_tiny_config(tmp_path / 'tiny.py', root, max_epochs=1)
+    env = tool_env(tmp_path)
+
+    def run(*args):
+        return subprocess.run(
+            tool_argv(*args),
+            cwd=str(tmp_path),
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=600)
+
+    made = run('precompute_priors.py', tiny, '--cache-dir',
+               str(tmp_path / 'cache0'), '--out-config',
+               str(tmp_path / 'cached.py'), '--no-progress')
+    assert made.returncode == 0, made.stdout + made.stderr
+    for r in range(2):
+        cache = str(tmp_path / f'cache{r + 1}')
+        text = open(tmp_path / 'cached.py').read()
+        text = text.replace(f"cache_root='{tmp_path / 'cache0'}'",
+                            f"cache_root='{cache}', write=True")
+        assert 'write=True' in text
+        cfg = tmp_path / f'cached_write{r}.py'
+        cfg.write_text(text)
+        procs = [
+            subprocess.Popen(
+                tool_argv('train.py', str(cfg), '--work-dir',
+                          str(tmp_path / f'work{r}_{i}')),
+                cwd=str(tmp_path),
+                env=env,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.STDOUT,
+                text=True) for i in range(2)
+        ]
+        procs.append(
+            subprocess.Popen(
+                tool_argv('precompute_priors.py', tiny, '--cache-dir', cache,
+                          '--no-progress'),
+                cwd=str(tmp_path),
+                env=env,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.STDOUT,
+                text=True))
+        for p in procs:
+            out = p.communicate(timeout=600)[0]
+            assert p.returncode == 0, out[-3000:]
+        check = run('precompute_priors.py', tiny, '--cache-dir', cache,
+                    '--no-progress')
+        out = check.stdout + check.stderr
+        assert check.returncode == 0, out
+        assert '0 written, 0 refreshed (stale/corrupt), 4 skipped (valid)' \
+            in out, out
+        assert not _temps(cache)
