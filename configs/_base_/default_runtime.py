@@ -25,7 +25,9 @@ default_hooks = dict(
 # epoch, so a resumed run draws the augmentations of an uninterrupted one
 # (docs/reliability.md); here so that Runner.from_cfg users get it too.
 # Opt out: reseed_every_epoch = False (tools/train.py then drops it).
-custom_hooks = [dict(type='EpochSeedHook')]
+# SkippedFramesHook logs the count of frames a dataset with
+# skip_bad_frames=True skipped in each epoch (a no-op otherwise).
+custom_hooks = [dict(type='EpochSeedHook'), dict(type='SkippedFramesHook')]
 
 env_cfg = dict(
     cudnn_benchmark=False,

@@ -10,6 +10,8 @@ re-exported here for existing imports. ::
                           /calib.txt, poses.txt
     PSEUDO_LABEL_ROOT/sequences/XX/predictions/NNNNNN.label   (optional)
 """
+import logging
+import multiprocessing
 import os.path as osp
 from typing import Callable, List, Optional, Sequence, Union
 
@@ -24,6 +26,12 @@ from ..fileio.layout import PREDICTION_PATTERN, SPLITS, list_frames
 from ..registry import DATASETS, TRANSFORMS, build_in_scope
 
 __all__ = ['SemanticKittiSSCDataset', 'SPLITS', 'list_frames']
+
+
+def _shared_counter():
+    # a lock-protected int in shared memory: forked workers add to it
+    return multiprocessing.get_context('fork').Value('i', 0)
+
 
 _KITTI = '/path/to/semantickitti/dataset'
 DEMO_HINT = ('Point `data_root` at a SemanticKITTI tree. Configs set it per '
@@ -63,6 +71,14 @@ class SemanticKittiSSCDataset(BaseDataset):
         label_config: Optional ``semantic-kitti.yaml``-format file for data
             with other label maps; SemanticKITTI's maps by default.
         max_frames: Keep only the first N frames (quick experiments).
+        skip_bad_frames: Training only: a frame whose files fail to load
+            (any :class:`~sscp_plugin.fileio.SSCDataError`: truncated or
+            corrupt scan, labels, voxels, pseudo-labels) is skipped with a
+            warning naming the file, and another frame is drawn in its
+            place (mmengine's refetch); :class:`~sscp_plugin.engine.
+            SkippedFramesHook` logs the count at the end of each epoch.
+            Default False: the error stops the run. Validation and test
+            (``test_mode``) always raise: every frame must be scored.
         pipeline: Transforms.
         test_mode: mmengine test mode flag.
         **kwargs: Passed to :class:`mmengine.dataset.BaseDataset`.
@@ -86,6 +102,7 @@ class SemanticKittiSSCDataset(BaseDataset):
                  pseudo_label_pattern: str = PREDICTION_PATTERN,
                  label_config: Optional[str] = None,
                  max_frames: Optional[int] = None,
+                 skip_bad_frames: bool = False,
                  pipeline: Sequence[Union[dict, Callable]] = (),
                  test_mode: bool = False,
                  **kwargs) -> None:
@@ -103,6 +120,9 @@ class SemanticKittiSSCDataset(BaseDataset):
         self.pseudo_label_root = pseudo_label_root
         self.pseudo_label_pattern = pseudo_label_pattern
         self.max_frames = max_frames
+        self.skip_bad_frames = bool(skip_bad_frames)
+        # shared with forked data-loader workers, read by SkippedFramesHook
+        self.skipped_frames = _shared_counter()
         self.label_map: LabelMap = (
             LabelMap.from_yaml(label_config)
             if label_config else SEMANTIC_KITTI)
@@ -200,6 +220,34 @@ class SemanticKittiSSCDataset(BaseDataset):
                     pose=pose,
                 ))
         return infos
+
+    def prepare_data(self, idx: int):
+        """The pipeline on frame ``idx``; None (refetch) for a bad frame
+        when ``skip_bad_frames`` is on in training."""
+        if not self.skip_bad_frames or self.test_mode:
+            return super().prepare_data(idx)
+        try:
+            return super().prepare_data(idx)
+        except SSCDataError as e:
+            if self.skipped_frames is None:  # unpickled copy (spawn)
+                self.skipped_frames = _shared_counter()
+            with self.skipped_frames.get_lock():
+                self.skipped_frames.value += 1
+                n = self.skipped_frames.value
+            token = self.get_data_info(idx).get('token', idx)
+            print_log(
+                f'skip_bad_frames: frame {token} skipped ({e}); another '
+                f'frame is drawn instead ({n} skipped this epoch so far)',
+                logger='current',
+                level=logging.WARNING)
+            return None
+
+    def __getstate__(self) -> dict:
+        # shared memory travels to forked workers only; a pickled copy
+        # (spawn workers, deepcopy) starts its own count
+        state = self.__dict__.copy()
+        state['skipped_frames'] = None
+        return state
 
     def _detect_z_offset(self, data_list: List[dict]) -> int:
         for info in data_list:

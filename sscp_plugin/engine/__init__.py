@@ -13,8 +13,9 @@ whole trainings, are :mod:`sscp_plugin.study`).
 from .checkpoint_hook import AtomicCheckpointHook
 from .hooks import SSCVisualizationHook
 from .seed_hook import EpochSeedHook, epoch_seed, seed_everything
+from .skipped_frames_hook import SkippedFramesHook
 
 __all__ = [
     'AtomicCheckpointHook', 'EpochSeedHook', 'epoch_seed', 'seed_everything',
-    'SSCVisualizationHook'
+    'SSCVisualizationHook', 'SkippedFramesHook'
 ]

@@ -63,7 +63,10 @@ def test_registered_and_default_runtime_uses_it():
     cfg = Config.fromfile(
         osp.join(repo, 'configs', 'demo', 'lmscnet-ss_prior_demo.py'))
     assert cfg.default_hooks.checkpoint.type == 'AtomicCheckpointHook'
-    assert cfg.custom_hooks == [dict(type='EpochSeedHook')]
+    assert cfg.custom_hooks == [
+        dict(type='EpochSeedHook'),
+        dict(type='SkippedFramesHook')
+    ]
 
 
 def test_prune_comes_after_the_new_checkpoint_and_pointer(tmp_path, trace):
