@@ -4,6 +4,7 @@ from .converters import (ConversionReport, convert_mmdet3d, convert_openpcseg,
                          convert_pointcept, parse_sequence_frame,
                          prediction_label_path, to_raw_ids)
 from .layout import SPLITS
+from .locks import WriterLock
 from .prior_cache import (CACHE_META_FILE, PRIOR_CACHE_VERSION,
                           PriorCacheError, canonical_json, diff_specs,
                           read_cache_entry, spec_key, write_cache_entry)
@@ -22,7 +23,7 @@ __all__ = [
     'write_voxel_mask', 'ConversionReport', 'convert_mmdet3d',
     'convert_openpcseg', 'convert_pointcept', 'parse_sequence_frame',
     'prediction_label_path', 'to_raw_ids', 'layout', 'SPLITS',
-    'check_file_size', 'scan_num_points'
+    'check_file_size', 'scan_num_points', 'WriterLock'
 ]
 __all__ += [
     'CACHE_META_FILE', 'PRIOR_CACHE_VERSION', 'PriorCacheError',

@@ -39,6 +39,7 @@ import numpy as np
 
 from ..core.grid import SEMANTIC_KITTI_GRID, VoxelGrid
 from ..fileio import layout
+from ..fileio.locks import WriterLock
 from ..fileio.semantickitti import (SSCDataError, read_calib,
                                     read_point_labels, read_poses, read_scan,
                                     write_voxel_labels, write_voxel_mask)
@@ -49,6 +50,9 @@ __all__ = [
     'voxelize_frame', 'shift_v10', 'frame_is_complete', 'make_ssc_labels',
     'write_frame', 'LAYOUTS'
 ]
+
+#: Lock file of a generator run in its output root (see WriterLock).
+GENERATOR_LOCK = '.make_ssc_labels.lock'
 
 #: Output layouts: ``v1.1`` (today's release), ``v1.0`` (shifted one element).
 LAYOUTS = ('v1.1', 'v1.0')
@@ -506,7 +510,10 @@ def make_ssc_labels(data_root: str,
     Frames whose four files exist are skipped (a rerun resumes); a frame with
     only some of them (a release that lacks ``.label``, a run killed between
     two renames) is refused unless ``overwrite``, since mixing our files with
-    other ones would give an inconsistent frame.
+    other ones would give an inconsistent frame -- except while another run
+    writes the same tree (its :class:`~sscp_plugin.fileio.WriterLock`
+    ``OUT_ROOT/.make_ssc_labels.lock`` is held): its frames in progress are
+    computed here too (the same bytes, written atomically).
 
     Args:
         data_root: The folder that holds ``sequences/``.
@@ -538,80 +545,91 @@ def make_ssc_labels(data_root: str,
         raise ValueError(f'layout must be one of {LAYOUTS}, got '
                          f'{layout_name!r}')
     out_root = data_root if out_root is None else out_root
-    tasks, skipped, partial = [], [], []
-    for seq in sequences:
-        seq_obj = ScanSequence(data_root, seq, rules, cache_size=1)
-        wanted = (
-            select_frames(seq_obj.num_scans, rules.stride)
-            if frames is None else list(frames))
-        for f in wanted:
-            if not 0 <= int(f) < seq_obj.num_scans:
-                raise SSCDataError(
-                    f'{layout.sequence_dir(data_root, seq)}: frame {f} is '
-                    f'outside the {seq_obj.num_scans} scans of the sequence')
-            name = f'{seq_obj.sequence}/{layout.frame_id(f)}'
-            if not overwrite and frame_is_complete(out_root, seq_obj.sequence,
-                                                   f, grid):
-                skipped.append(name)
-                continue
-            have = _existing(out_root, seq_obj.sequence, f)
-            if have and not overwrite:
-                partial.append(f'{name} (has {", ".join(have)})')
-                continue
-            tasks.append((seq_obj.sequence, int(f)))
-    if partial:
-        raise SSCDataError(
-            f'{osp.join(out_root, "sequences")}: {len(partial)} frame(s) '
-            f'have only some voxels/ files, e.g. {partial[0]}: a release '
-            'without .label or a run killed mid-frame. Pass --overwrite to '
-            'rewrite them (and every selected frame), or --out for a new '
-            'tree')
-    if link_inputs and osp.abspath(out_root) != osp.abspath(data_root):
+    # shared while writing; exclusive on entry = no other run writes here,
+    # so a partial frame is a killed run's (refused), not a live one's
+    with WriterLock(out_root, GENERATOR_LOCK) as lock:
+        tasks, skipped, partial, partial_tasks = [], [], [], []
         for seq in sequences:
-            _link_inputs(data_root, out_root, layout.sequence_id(seq))
-    summary = dict(
-        written=[],
-        skipped_existing=skipped,
-        skipped_unlabelled=[],
-        timings=[])
-    cfg = dict(
-        data_root=data_root,
-        out_root=out_root,
-        rules=rules,
-        grid=grid,
-        layout=layout_name)
-    bar = None
-    if progress and tasks:
-        from mmengine.utils import ProgressBar
-        bar = ProgressBar(len(tasks))
+            seq_obj = ScanSequence(data_root, seq, rules, cache_size=1)
+            wanted = (
+                select_frames(seq_obj.num_scans, rules.stride)
+                if frames is None else list(frames))
+            for f in wanted:
+                if not 0 <= int(f) < seq_obj.num_scans:
+                    raise SSCDataError(
+                        f'{layout.sequence_dir(data_root, seq)}: frame {f} '
+                        f'is outside the {seq_obj.num_scans} scans of the '
+                        'sequence')
+                name = f'{seq_obj.sequence}/{layout.frame_id(f)}'
+                if not overwrite and frame_is_complete(
+                        out_root, seq_obj.sequence, f, grid):
+                    skipped.append(name)
+                    continue
+                have = _existing(out_root, seq_obj.sequence, f)
+                if have and not overwrite:
+                    partial.append(f'{name} (has {", ".join(have)})')
+                    partial_tasks.append((seq_obj.sequence, int(f)))
+                    continue
+                tasks.append((seq_obj.sequence, int(f)))
+        if partial and not lock.exclusive:
+            # another run writes this tree now: its frames in progress look
+            # partial; computing them too writes the same bytes, atomically
+            tasks.extend(partial_tasks)
+            partial = []
+        if partial:
+            raise SSCDataError(
+                f'{osp.join(out_root, "sequences")}: {len(partial)} frame(s) '
+                f'have only some voxels/ files, e.g. {partial[0]}: a release '
+                'without .label or a run killed mid-frame. Pass --overwrite '
+                'to rewrite them (and every selected frame), or --out for a '
+                'new tree')
+        lock.share()  # from here on other runs may write beside this one
+        if link_inputs and osp.abspath(out_root) != osp.abspath(data_root):
+            for seq in sequences:
+                _link_inputs(data_root, out_root, layout.sequence_id(seq))
+        summary = dict(
+            written=[],
+            skipped_existing=skipped,
+            skipped_unlabelled=[],
+            timings=[])
+        cfg = dict(
+            data_root=data_root,
+            out_root=out_root,
+            rules=rules,
+            grid=grid,
+            layout=layout_name)
+        bar = None
+        if progress and tasks:
+            from mmengine.utils import ProgressBar
+            bar = ProgressBar(len(tasks))
 
-    def collect(res):
-        seq, frame, status, timings = res
-        name = f'{seq}/{layout.frame_id(frame)}'
-        if status == 'written':
-            summary['written'].append(name)
-            summary['timings'].append(timings)
-        else:
-            summary['skipped_unlabelled'].append(name)
-        if bar is not None:
-            bar.update()
+        def collect(res):
+            seq, frame, status, timings = res
+            name = f'{seq}/{layout.frame_id(frame)}'
+            if status == 'written':
+                summary['written'].append(name)
+                summary['timings'].append(timings)
+            else:
+                summary['skipped_unlabelled'].append(name)
+            if bar is not None:
+                bar.update()
 
-    _WORKER_STATE.clear()
-    _WORKER_STATE['cfg'] = cfg
-    try:
-        if workers <= 1 or len(tasks) <= 1:
-            for task in tasks:
-                collect(_work(task))
-        else:
-            import multiprocessing as mp
-            ctx = mp.get_context('fork')
-            # contiguous chunks: a worker's frames share most of their scans
-            chunk = max(1, len(tasks) // (workers * 4))
-            with ctx.Pool(workers) as pool:
-                for res in pool.imap(_work, tasks, chunksize=chunk):
-                    collect(res)
-    finally:
         _WORKER_STATE.clear()
-    if bar is not None:
-        bar.file.write('\n')
-    return summary
+        _WORKER_STATE['cfg'] = cfg
+        try:
+            if workers <= 1 or len(tasks) <= 1:
+                for task in tasks:
+                    collect(_work(task))
+            else:
+                import multiprocessing as mp
+                ctx = mp.get_context('fork')
+                # contiguous chunks: a worker's frames share most scans
+                chunk = max(1, len(tasks) // (workers * 4))
+                with ctx.Pool(workers) as pool:
+                    for res in pool.imap(_work, tasks, chunksize=chunk):
+                        collect(res)
+        finally:
+            _WORKER_STATE.clear()
+        if bar is not None:
+            bar.file.write('\n')
+        return summary

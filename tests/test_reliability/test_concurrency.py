@@ -300,3 +300,80 @@ def test_two_trainings_and_precompute_share_one_cache(tmp_path, request):
         assert '0 written, 0 refreshed (stale/corrupt), 4 skipped (valid)' \
             in out, out
         assert not _temps(cache)
+
+
+# ------------------------------------------------- ground-truth generator
+GT_TOOL = osp.join(REPO, 'tools', 'make_ssc_labels.py')
+
+
+def _gt_tool(root, out):
+    return subprocess.Popen([
+        sys.executable, GT_TOOL, root, '--sequences', '00', '--stride', '1',
+        '--window', '2', '--out',
+        str(out), '--no-progress'
+    ],
+                            env=ENV,
+                            stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT,
+                            text=True)
+
+
+def _voxels(out):
+    folder = osp.join(str(out), 'sequences', '00', 'voxels')
+    return {
+        name: open(osp.join(folder, name), 'rb').read()
+        for name in sorted(os.listdir(folder)) if not name.startswith('.')
+    }
+
+
+@pytest.fixture(scope='module')
+def gt_sequence(tmp_path_factory):
+    from tests.test_ssc_labels.test_generator import write_sequence
+    tmp = tmp_path_factory.mktemp('gt_concurrency')
+    root = str(tmp / 'data')
+    write_sequence(root, n=6, seed=3)
+    ref = tmp / 'reference'
+    proc = _gt_tool(root, ref)
+    assert proc.wait(300) == 0, proc.stdout.read()
+    expected = _voxels(ref)
+    assert len(expected) == 24  # 6 frames x 4 files
+    return tmp, root, expected
+
+
+def test_two_gt_generator_runs_on_one_tree(gt_sequence):
+    tmp, root, expected = gt_sequence
+    for r in range(2):
+        out = tmp / f'round{r}'
+        a = _gt_tool(root, out)
+        time.sleep(0.7 * r)
+        b = _gt_tool(root, out)
+        for p in (a, b):
+            assert p.wait(300) == 0, p.stdout.read()[-3000:]
+        assert _voxels(out) == expected, f'round {r}'
+        assert not _temps(out)
+
+
+def test_gt_partial_frame_of_a_live_writer_is_completed(gt_sequence):
+    """A frame with 2 of its 4 files: a live writer's (its lock is held) is
+    computed and completed; a killed run's (no lock) is refused."""
+    from sscp_plugin.fileio import WriterLock
+    from sscp_plugin.ssc_labels.generator import GENERATOR_LOCK
+    tmp, root, expected = gt_sequence
+    for live in (True, False):
+        out = tmp / f'partial_live{live}'
+        folder = osp.join(str(out), 'sequences', '00', 'voxels')
+        os.makedirs(folder)
+        for name in ('000003.bin', '000003.label'):
+            with open(osp.join(folder, name), 'wb') as f:
+                f.write(expected[name])
+        if live:
+            with WriterLock(str(out), GENERATOR_LOCK) as lock:
+                lock.share()
+                proc = _gt_tool(root, out)
+                assert proc.wait(300) == 0, proc.stdout.read()
+            assert _voxels(out) == expected
+        else:
+            proc = _gt_tool(root, out)
+            text = proc.stdout.read()
+            assert proc.wait(300) == 2, text
+            assert 'only some voxels/ files' in text

@@ -43,9 +43,12 @@ def test_train_adds_epoch_seed_hook(tmp_path, monkeypatch):
         cfg = train.setup_cfg(train.parse_args([cfg_path, *argv]))
         return [h['type'] for h in cfg.get('custom_hooks', [])]
 
-    assert hooks() == ['EpochSeedHook']
-    assert hooks('--resume') == ['EpochSeedHook']
-    assert hooks('--cfg-options', 'reseed_every_epoch=False') == []
+    # the base runtime lists it (and SkippedFramesHook); train keeps one
+    base = ['EpochSeedHook', 'SkippedFramesHook']
+    assert hooks() == base
+    assert hooks('--resume') == base
+    assert hooks('--cfg-options',
+                 'reseed_every_epoch=False') == ['SkippedFramesHook']
     # a config that lists the hook itself (any scope spelling) keeps one
     assert hooks('--cfg-options', 'custom_hooks=[]') == ['EpochSeedHook']
     own = tmp_path / 'own_hook.py'

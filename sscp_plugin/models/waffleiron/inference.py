@@ -35,6 +35,7 @@ from mmengine.logging import print_log
 from ...core.label_map import SEMANTIC_KITTI, LabelMap
 from ...fileio import (SSCDataError, atomic_save_npy, atomic_write_bytes,
                        layout, read_scan, write_point_labels)
+from ...fileio.locks import WriterLock
 from ...fileio.semantickitti import check_file_size
 from .tta import VoteResult, tta_predict
 
@@ -263,14 +264,13 @@ def write_frame_outputs(out_root: str,
 _OUR_TEMP = re.compile(r'^\.\d{6}\.(?:label|npy)\.[0-9a-f]{8}\.tmp$')
 
 
-class OutputLock:
-    """Who writes a prediction root: a ``flock`` on ``ROOT/{name}``.
+class OutputLock(WriterLock):
+    """The :class:`~sscp_plugin.fileio.WriterLock` of a prediction root.
 
-    Every writer holds a shared lock while it writes; a process may remove
-    temp files (:func:`remove_stale_temps`) only while it holds the lock
-    exclusively, i.e. when no other writer is active: a temp file then
-    belongs to a killed run, never to a live one. Locks die with their
-    process, so a SIGKILL leaves nothing to clean up by hand.
+    Every writer holds it shared while it writes; a process removes temp
+    files (:func:`remove_stale_temps`) only while it holds it exclusively,
+    i.e. when no other writer is active: a temp file then belongs to a
+    killed run, never to a live one.
 
     Usage::
 
@@ -278,42 +278,10 @@ class OutputLock:
             if lock.exclusive:       # nobody else is writing here
                 remove_stale_temps(out_root, sequences)
             lock.share()             # now write, beside other writers
-
-    Attributes:
-        exclusive: Whether the lock was taken exclusively on entry (when
-            another writer holds it, the shared lock is taken instead,
-            waiting for an exclusive holder to share or leave).
     """
 
-    name = '.make_pseudo_labels.lock'
-
     def __init__(self, out_root: str) -> None:
-        self.path = osp.join(out_root, self.name)
-        self.fd: Optional[int] = None
-        self.exclusive = False
-
-    def __enter__(self) -> 'OutputLock':
-        import fcntl
-        os.makedirs(osp.dirname(self.path), exist_ok=True)
-        self.fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o666)
-        try:
-            fcntl.flock(self.fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            self.exclusive = True
-        except BlockingIOError:
-            fcntl.flock(self.fd, fcntl.LOCK_SH)
-        return self
-
-    def share(self) -> None:
-        """Turn an exclusive lock into a shared one (no-op otherwise)."""
-        import fcntl
-        if self.exclusive:
-            fcntl.flock(self.fd, fcntl.LOCK_SH)
-            self.exclusive = False
-
-    def __exit__(self, *exc) -> None:
-        if self.fd is not None:
-            os.close(self.fd)  # releases the lock
-            self.fd = None
+        super().__init__(out_root, '.make_pseudo_labels.lock')
 
 
 def remove_stale_temps(out_root: str, sequences: Sequence[str]) -> int:
