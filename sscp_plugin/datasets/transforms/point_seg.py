@@ -60,6 +60,15 @@ def _take(results: dict, index: np.ndarray) -> None:
         results['pts_semantic_mask'] = mask[index]
 
 
+def _with_columns(points: np.ndarray, columns, owner) -> np.ndarray:
+    """``points``, checked to have every column in ``columns``."""
+    if points.shape[1] <= max(columns):
+        raise ValueError(f'{type(owner).__name__}: points have '
+                         f'{points.shape[1]} columns, no column '
+                         f'{max(columns)}')
+    return points
+
+
 @TRANSFORMS.register_module()
 class LoadPointSegLabels(BaseTransform):
     """Load a scan's ground-truth point labels as segmentor targets.
@@ -295,11 +304,7 @@ class RandomRotatePoints(BaseTransform):
         self.range = float(range)
 
     def transform(self, results: dict) -> dict:
-        points = results['points']
-        if points.shape[1] <= max(self.columns):
-            raise ValueError(f'{type(self).__name__}: points have '
-                             f'{points.shape[1]} columns, no column '
-                             f'{max(self.columns)}')
+        points = _with_columns(results['points'], self.columns, self)
         theta = (2 * np.random.rand() - 1) * self.range
         points = np.array(points, copy=True)
         rotate_columns(points, self.columns, theta)
@@ -370,11 +375,7 @@ class RandomScalePoints(BaseTransform):
         self.range = float(range)
 
     def transform(self, results: dict) -> dict:
-        points = results['points']
-        if points.shape[1] <= max(self.columns):
-            raise ValueError(f'{type(self).__name__}: points have '
-                             f'{points.shape[1]} columns, no column '
-                             f'{max(self.columns)}')
+        points = _with_columns(results['points'], self.columns, self)
         scale = 1 + (2 * np.random.rand() - 1) * self.range
         points = np.array(points, copy=True)
         points[:, list(self.columns)] *= points.dtype.type(scale)
