@@ -8,7 +8,8 @@ is closer to the quiet-machine figure on a shared box):
   and 1 thread;
 * the whole prior path: read scan + labels -> LoadPseudoLabels ->
   RaycastVisibility -> BuildPriorTensor (starting from file paths);
-* the torch path on CPU (and on CUDA when available, synchronized);
+* the torch path on CPU (and on CUDA when available, synchronized): the
+  paper-style sampling, all markers of a chunk of rays broadcast at once;
 * the reference implementation side by side: speed ratio and the fraction of
   identical voxel states (visibility and the 21-state prior).
 
@@ -18,6 +19,17 @@ Usage::
     python benchmarks/bench_priors.py --threads 1 --iters 50
     python benchmarks/bench_priors.py --scan S.bin --labels S.label \\
         --z-offset 0
+    python benchmarks/bench_priors.py --codegen avx2  # AVX2 code anywhere
+
+``--codegen`` picks the machine code numba generates (set before numba is
+imported; its disk cache keeps one entry per target):
+
+* ``host`` (default): this processor's name and features;
+* ``avx2``: the code an AVX2-only machine of the fleet runs — CPU name
+  ``haswell`` and this processor's features with every AVX-512 one
+  switched off, so an AVX-512 machine measures the AVX2 path too;
+* any other name: an LLVM CPU name (``znver2``, ``skylake-avx512``, ...) for
+  ``NUMBA_CPU_NAME``, with ``NUMBA_CPU_FEATURES`` as set by the caller.
 """
 import argparse
 import os
@@ -49,6 +61,10 @@ def parse_args() -> argparse.Namespace:
         default=1,
         help='voxel layer shift of the data (1 for the v1.0 '
         'sample, 0 for v1.1)')
+    p.add_argument(
+        '--codegen',
+        default='host',
+        help="numba's target: host (default), avx2, or an LLVM CPU name")
     p.add_argument('--threads', type=int, default=2)
     p.add_argument('--iters', type=int, default=30)
     p.add_argument('--ref-iters', type=int, default=3)
@@ -56,6 +72,25 @@ def parse_args() -> argparse.Namespace:
     p.add_argument(
         '--no-torch', action='store_true', help='skip the torch paths')
     return p.parse_args()
+
+
+def set_codegen(name: str) -> str:
+    """Point numba at the ``--codegen`` target; returns a description."""
+    if name == 'host':
+        return 'host'
+    if name == 'avx2':
+        import llvmlite.binding as llvm
+        feats = llvm.get_host_cpu_features()
+        for key in list(feats):
+            if key.startswith('avx512') or key.startswith('amx') or \
+                    key.startswith('avx10'):
+                feats[key] = False
+        os.environ['NUMBA_CPU_NAME'] = 'haswell'
+        os.environ['NUMBA_CPU_FEATURES'] = feats.flatten()
+        return 'avx2 (haswell, host features without AVX-512)'
+    os.environ['NUMBA_CPU_NAME'] = name
+    return f'{name} (features: ' \
+        f'{os.environ.get("NUMBA_CPU_FEATURES", "the host") or "none"})'
 
 
 def timeit(fn: Callable[[], object],
@@ -97,6 +132,7 @@ def _reference_module():
 def main() -> None:
     args = parse_args()
     os.environ.setdefault('NUMBA_NUM_THREADS', str(max(args.threads, 1)))
+    codegen = set_codegen(args.codegen)
     import numba
     import numpy as np
     import torch
@@ -163,6 +199,7 @@ def main() -> None:
     res = timeit(lambda: path(dict(info)), args.iters)
     rows.append(('whole path: read scan + labels -> 3 transforms', res))
     path_ms = res['median']
+    torch_ms = float('nan')
     if not args.no_torch:
         tp = torch.from_numpy(points)
         res = timeit(
@@ -170,6 +207,7 @@ def main() -> None:
                 tp, grid, safety_margin=args.safety_margin),
             max(3, args.iters // 6))
         rows.append((f'raycast torch path, CPU, {args.threads} threads', res))
+        torch_ms = res['median']
         if torch.cuda.is_available():
             tc = tp.cuda()
             res = timeit(
@@ -203,7 +241,8 @@ def main() -> None:
           f'{args.z_offset}, delta 0.2 m, safety margin {args.safety_margin}; '
           f'numba {numba.__version__} ({numba.threading_layer()}), '
           f'torch {torch.__version__}, {os.cpu_count()} CPUs, load average '
-          f'{load0[0]:.2f} before / {load1[0]:.2f} after')
+          f'{load0[0]:.2f} before / {load1[0]:.2f} after; numba codegen '
+          f'{codegen}')
     print(f'first RaycastVisibility call (kernels from the disk cache or '
           f'compiled): {first_ms:.0f} ms\n')
     print('| what | median ms | p10 ms | CPU ms | runs |')
@@ -216,9 +255,11 @@ def main() -> None:
     print('| check | value | target |')
     print('|---|---:|---:|')
     print(f'| RaycastVisibility median | {ray_ms:.1f} ms | <= 20 ms |')
-    print(f'| whole prior path median | {path_ms:.1f} ms | <= 40 ms |')
-    print(f'| speed-up over the reference (visibility) | '
-          f'{ref_ms / ray_ms:.0f}x | >= 35x |')
+    print(f'| whole prior path median | {path_ms:.1f} ms | <= 30 ms |')
+    print(f'| speed-up over the paper-style torch sampling (CPU, side by '
+          f'side) | {torch_ms / ray_ms:.0f}x | >= 35x |')
+    print(f'| speed-up over the numpy reference (visibility) | '
+          f'{ref_ms / ray_ms:.0f}x | |')
     print(f'| identical visibility voxels vs reference | {vis_same:.5%} | '
           '>= 99.9 % |')
     print(f'| identical prior states vs reference | {prior_same:.5%} | '

@@ -26,8 +26,12 @@ Two implementations with identical results:
   rays that start away from the grid (``x < 0``) cost nothing and the others
   only sample their in-grid part; every sampled marker is then voxelized and
   bounds-checked exactly as the straightforward implementation would, so the
-  clipping only skips work, never changes a voxel. The safety dilation runs on
-  per-column bit masks (``z`` fits in one ``uint64``), separably.
+  clipping only skips work, never changes a voxel. The marker loop is
+  written to vectorize with AVX2 alone (no int64 <-> float64 conversions,
+  which only AVX-512 vectorizes), and the threads take work units of 256
+  rays in turn (a scan stored ring by ring has its long in-grid rays in one
+  half). The safety dilation runs on per-column bit masks (``z`` fits in one
+  ``uint64``), separably.
 * :func:`raycast_visibility_torch` — the same sampling in torch ops on any
   device (used for CUDA tensors). Both compute in float64 with the same
   operation order, and torch divides by a tensor rather than a Python scalar
@@ -218,34 +222,48 @@ def _ray_setup(points, i, origin, box, delta):
 
 #: Markers evaluated per vectorized block (scratch buffer length).
 _BLOCK = 512
+#: Rays per work unit of the parallel kernel; units are dealt to the threads
+#: in turn (a scan is stored ring by ring, and the lower rings' long in-grid
+#: paths would otherwise all land on one thread).
+_RAYS_PER_UNIT = 256
+#: The kernels index voxels with int32.
+_MAX_KERNEL_VOXELS = 2**31 - 1
 
 
 @njit(cache=True, inline='always')
-def _ray_block(buf, n, k0, r, ux, uy, uz, origin, mn, vs, nx, ny, nz, zlo, zhi,
-               z_offset, delta):
+def _ray_block(buf, n, k0, r, ux, uy, uz, origin, mn, vs, fnx, fny, fnz, zlo,
+               zhi, z_offset, delta, steps):
     """Flat voxel index (or -1) of markers ``k0 .. k0 + n - 1`` of one ray.
 
-    Branch-free so that LLVM vectorizes it; the arithmetic is exactly the
-    straightforward one (``floor((o + t*u - min) / voxel_size)``).
+    The arithmetic is exactly the straightforward one
+    (``floor((o + k·δ·u - min) / voxel_size)`` in float64), written so that
+    LLVM vectorizes it with AVX2 alone: the step count comes from a float
+    table and the voxel indices stay float64 (``np.floor``, not
+    ``math.floor``, which returns int64) until one float -> int32
+    conversion of the flat index. int64 <-> float64 conversions have vector
+    forms only in AVX-512; with them the loop ran 2x slower on AVX2.
+    Integers below 2**53 are exact in float64, so nothing rounds.
     """
     ox, oy, oz = origin[0], origin[1], origin[2]
     mx, my, mz = mn[0], mn[1], mn[2]
+    fk0 = np.float64(k0)
     for j in range(n):
-        t = (k0 + j) * delta
-        fx = math.floor((ox + t * ux - mx) / vs)
-        fy = math.floor((oy + t * uy - my) / vs)
-        fz = math.floor((oz + t * uz - mz) / vs)
-        ok = ((t < r) & (fx >= 0.0) & (fx < nx) & (fy >= 0.0) & (fy < ny)
+        t = (fk0 + steps[j]) * delta
+        fx = np.floor((ox + t * ux - mx) / vs)
+        fy = np.floor((oy + t * uy - my) / vs)
+        fz = np.floor((oz + t * uz - mz) / vs)
+        ok = ((t < r) & (fx >= 0.0) & (fx < fnx) & (fy >= 0.0) & (fy < fny)
               & (fz >= zlo) & (fz < zhi))
-        fz += z_offset
-        buf[j] = (((np.int64(fx) * ny + np.int64(fy)) * nz +
-                   np.int64(fz)) if ok else np.int64(-1))
+        flat = (fx * fny + fy) * fnz + (fz + z_offset)
+        buf[j] = np.int32(flat if ok else -1.0)
 
 
 @njit(cache=True, inline='always')
 def _mark_rays(points, lo, hi, origin, box, mn, vs, dims, zlim, z_offset,
-               delta, out, buf):
-    nx, ny, nz = dims[0], dims[1], dims[2]
+               delta, out, buf, steps):
+    fnx = np.float64(dims[0])
+    fny = np.float64(dims[1])
+    fnz = np.float64(dims[2])
     nb = buf.shape[0]
     for i in range(lo, hi):
         ok, r, ux, uy, uz, k0, k1 = _ray_setup(points, i, origin, box, delta)
@@ -254,8 +272,8 @@ def _mark_rays(points, lo, hi, origin, box, mn, vs, dims, zlim, z_offset,
         k = k0
         while k <= k1:
             n = min(k1 - k + 1, nb)
-            _ray_block(buf, n, k, r, ux, uy, uz, origin, mn, vs, nx, ny, nz,
-                       zlim[0], zlim[1], z_offset, delta)
+            _ray_block(buf, n, k, r, ux, uy, uz, origin, mn, vs, fnx, fny, fnz,
+                       zlim[0], zlim[1], z_offset, delta, steps)
             for j in range(n):
                 v = buf[j]
                 if v >= 0:
@@ -265,21 +283,25 @@ def _mark_rays(points, lo, hi, origin, box, mn, vs, dims, zlim, z_offset,
 
 @njit(cache=True, parallel=True)
 def _mark_free_parallel(points, origin, box, mn, vs, dims, zlim, z_offset,
-                        delta, out, n_chunks):
+                        delta, out, n_threads):
     n = points.shape[0]
-    chunk = (n + n_chunks - 1) // n_chunks
-    for c in prange(n_chunks):
-        buf = np.empty(_BLOCK, dtype=np.int64)
-        _mark_rays(points, c * chunk, min(n, (c + 1) * chunk), origin, box, mn,
-                   vs, dims, zlim, z_offset, delta, out, buf)
+    n_units = (n + _RAYS_PER_UNIT - 1) // _RAYS_PER_UNIT
+    steps = np.arange(_BLOCK).astype(np.float64)
+    for c in prange(n_threads):
+        buf = np.empty(_BLOCK, dtype=np.int32)
+        for u in range(c, n_units, n_threads):
+            _mark_rays(points, u * _RAYS_PER_UNIT,
+                       min(n, (u + 1) * _RAYS_PER_UNIT), origin, box, mn, vs,
+                       dims, zlim, z_offset, delta, out, buf, steps)
 
 
 @njit(cache=True)
 def _mark_free_serial(points, origin, box, mn, vs, dims, zlim, z_offset, delta,
                       out):
-    buf = np.empty(_BLOCK, dtype=np.int64)
+    buf = np.empty(_BLOCK, dtype=np.int32)
+    steps = np.arange(_BLOCK).astype(np.float64)
     _mark_rays(points, 0, points.shape[0], origin, box, mn, vs, dims, zlim,
-               z_offset, delta, out, buf)
+               z_offset, delta, out, buf, steps)
 
 
 @njit(cache=True)
@@ -593,6 +615,10 @@ def raycast_visibility(points: np.ndarray,
     if oracle_ignore not in ORACLE_IGNORE_MODES:
         raise ValueError(f'oracle_ignore must be one of {ORACLE_IGNORE_MODES}'
                          f', got {oracle_ignore!r}')
+    if grid.num_voxels > _MAX_KERNEL_VOXELS:
+        raise ValueError(f'raycast_visibility: a grid of {grid.num_voxels:,} '
+                         f'voxels {tuple(grid.dims)} exceeds the kernel\'s '
+                         f'int32 voxel ids ({_MAX_KERNEL_VOXELS:,})')
     points = _check_points(points)
     gt = None if gt_ssc is None else _check_gt(gt_ssc, grid)
     mn, dims, box, zlim = _grid_arrays(grid)
@@ -604,9 +630,8 @@ def raycast_visibility(points: np.ndarray,
         return vis.reshape(grid.dims)
     if parallel and _PARALLEL_LOCK.acquire(blocking=False):
         try:
-            # contiguous ray chunks, several per thread (static schedule)
             _mark_free_parallel(points, o, box, mn, vs, dims, zlim, zoff,
-                                delta, vis, 8 * numba.get_num_threads())
+                                delta, vis, numba.get_num_threads())
         finally:
             _PARALLEL_LOCK.release()
     else:

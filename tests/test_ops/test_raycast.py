@@ -286,6 +286,37 @@ def test_bad_points_shape():
         raycast_visibility_torch(torch.zeros(5), SMALL)
 
 
+def test_grid_beyond_int32_voxel_ids_is_refused():
+    huge = VoxelGrid((0.0, 0.0, 0.0), 0.2, (2048, 2048, 512))  # 2**31
+    with pytest.raises(ValueError, match='int32 voxel ids'):
+        raycast_visibility(pts((1, 0, 0)), huge)
+
+
+def test_parallel_kernel_same_for_any_thread_count():
+    """Work units of 256 rays are dealt to the threads in turn; the grid
+    must not depend on how many threads take them (nor on the scan being
+    shorter than one unit per thread)."""
+    import numba
+    rng = np.random.default_rng(5)
+    scene = random_scene(rng, n=3 * rc._RAYS_PER_UNIT + 17)
+    serial = raycast_visibility(scene, SMALL, parallel=False)
+    assert np.array_equal(serial, reference_visibility(scene, SMALL))
+    before = numba.get_num_threads()
+    try:
+        for n in sorted({
+                1,
+                min(2, numba.config.NUMBA_NUM_THREADS),
+                numba.config.NUMBA_NUM_THREADS
+        }):
+            numba.set_num_threads(n)
+            for cut in (scene, scene[:5]):
+                assert np.array_equal(
+                    raycast_visibility(cut, SMALL, parallel=True),
+                    raycast_visibility(cut, SMALL, parallel=False)), n
+    finally:
+        numba.set_num_threads(before)
+
+
 def test_kernels_are_cached_on_disk():
     for parallel in (True, False):  # compiles or loads
         raycast_visibility(pts((2.1, 0.1, 0.1)), SMALL, parallel=parallel)
