@@ -24,6 +24,7 @@ from ..fileio import (SSCDataError, layout, read_poses, read_scan,
                       read_voxel_mask)
 from ..fileio.layout import PREDICTION_PATTERN, SPLITS, list_frames
 from ..registry import DATASETS, TRANSFORMS, build_in_scope
+from .transforms.memory_cache import CacheInMemory
 
 __all__ = ['SemanticKittiSSCDataset', 'SPLITS', 'list_frames']
 
@@ -79,6 +80,13 @@ class SemanticKittiSSCDataset(BaseDataset):
             SkippedFramesHook` logs the count at the end of each epoch.
             Default False: the error stops the run. Validation and test
             (``test_mode``) always raise: every frame must be scored.
+        memory_cache: ``dict(until=TYPE, **kwargs)`` keeps the outputs of
+            the pipeline's transforms before the first one of type ``TYPE``
+            (e.g. ``'RandomFlipSSC'``) in memory, one entry per frame
+            (:class:`~sscp_plugin.datasets.transforms.CacheInMemory` with
+            ``kwargs``); for small datasets trained over many epochs. The
+            random transforms from ``TYPE`` on still draw every time, so the
+            training is the same as without the cache. Default None.
         pipeline: Transforms.
         test_mode: mmengine test mode flag.
         **kwargs: Passed to :class:`mmengine.dataset.BaseDataset`.
@@ -103,6 +111,7 @@ class SemanticKittiSSCDataset(BaseDataset):
                  label_config: Optional[str] = None,
                  max_frames: Optional[int] = None,
                  skip_bad_frames: bool = False,
+                 memory_cache: Optional[dict] = None,
                  pipeline: Sequence[Union[dict, Callable]] = (),
                  test_mode: bool = False,
                  **kwargs) -> None:
@@ -133,6 +142,8 @@ class SemanticKittiSSCDataset(BaseDataset):
             build_in_scope(TRANSFORMS, t) if isinstance(t, dict) else t
             for t in pipeline
         ]
+        if memory_cache is not None:
+            pipeline = _cache_pipeline_head(pipeline, dict(memory_cache))
         super().__init__(
             ann_file='',
             data_root=data_root,
@@ -272,3 +283,16 @@ class SemanticKittiSSCDataset(BaseDataset):
         info = super().get_data_info(idx)
         info['label_map'] = self.label_map
         return info
+
+
+def _cache_pipeline_head(pipeline: list, cfg: dict) -> list:
+    """Wrap the transforms before the first ``cfg['until']`` type in a
+    :class:`~sscp_plugin.datasets.transforms.CacheInMemory`."""
+    until = cfg.pop('until', None)
+    names = [type(t).__name__ for t in pipeline]
+    if until not in names or names.index(until) == 0:
+        raise ValueError(
+            f"memory_cache: 'until' must name a transform of the pipeline "
+            f'after its first one, got {until!r} (pipeline: {names})')
+    i = names.index(until)
+    return [CacheInMemory(transforms=pipeline[:i], **cfg), *pipeline[i:]]

@@ -32,6 +32,9 @@ train_dataloader = dict(
         sequences=['00'],
         z_offset=0,  # the demo data follows the v1.1 convention
         pseudo_label_root=data_root,
+        # 24 frames x 90 epochs: read, ray-cast and vote each frame once;
+        # the flip and the crop still draw every time (same training)
+        memory_cache=dict(until='RandomFlipSSC'),
         pipeline=train_pipeline))
 val_dataloader = dict(
     batch_size=1,

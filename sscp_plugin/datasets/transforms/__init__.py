@@ -4,6 +4,7 @@ from .cached_priors import CachedPriors
 from .crop import RandomCropSSC
 from .formatting import PackSSCInputs
 from .loading import LoadLidarScan, LoadSSCTarget, LoadVoxelOccupancy
+from .memory_cache import CacheInMemory
 from .point_seg import (LimitNumPoints, LoadPointSegLabels, PackPointSegInputs,
                         PointSegFeatures, PointVoxelDownsample,
                         RandomFlipPoints, RandomRotatePoints,
@@ -13,7 +14,8 @@ from .priors import BuildPriorTensor, LoadPseudoLabels, RaycastVisibility
 __all__ = [
     'LoadLidarScan', 'LoadSSCTarget', 'LoadVoxelOccupancy', 'LoadPseudoLabels',
     'RaycastVisibility', 'BuildPriorTensor', 'RandomFlipSSC', 'RandomCropSSC',
-    'PackSSCInputs', 'CachedPriors', 'LoadPointSegLabels', 'PointSegFeatures',
-    'PointVoxelDownsample', 'LimitNumPoints', 'RandomRotatePoints',
-    'RandomFlipPoints', 'RandomScalePoints', 'PackPointSegInputs'
+    'PackSSCInputs', 'CachedPriors', 'CacheInMemory', 'LoadPointSegLabels',
+    'PointSegFeatures', 'PointVoxelDownsample', 'LimitNumPoints',
+    'RandomRotatePoints', 'RandomFlipPoints', 'RandomScalePoints',
+    'PackPointSegInputs'
 ]
