@@ -86,7 +86,13 @@ EXTRAS = {
     ],
     'tests': ['pytest>=7', 'pytest-xdist', 'hypothesis'],
     # linters pinned like .pre-commit-config.yaml
-    'dev': ['flake8==7.3.0', 'isort==6.0.1', 'yapf==0.43.0', 'pre-commit'],
+    'dev': [
+        'flake8==7.3.0',
+        'isort==6.0.1',
+        'yapf==0.43.0',
+        'pre-commit',
+        'cosmic-ray>=8.3'  # tools/dev/mutation.sh
+    ],
 }
 EXTRAS['tests'] += EXTRAS['vis']
 EXTRAS['all'] = sorted(set(sum(EXTRAS.values(), [])))
