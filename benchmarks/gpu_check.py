@@ -66,24 +66,10 @@ def section(name: str, fn: Callable[[], None]) -> None:
     print(f'--- {name}: {time.perf_counter() - t0:.1f} s', flush=True)
 
 
-def _sync(device) -> None:
-    import torch
-    if device.type == 'cuda':
-        torch.cuda.synchronize(device)
-
-
 def _times(fn: Callable[[], object], device, warmup: int,
            iters: int) -> List[float]:
-    for _ in range(warmup):
-        fn()
-    _sync(device)
-    out = []
-    for _ in range(iters):
-        t0 = time.perf_counter()
-        fn()
-        _sync(device)
-        out.append((time.perf_counter() - t0) * 1e3)
-    return out
+    """Milliseconds of ``iters`` calls after ``warmup`` (CUDA-synced)."""
+    return _bench('bench_models').timeit(fn, device, warmup, iters)
 
 
 def _scans(demo_root: str) -> List[tuple]:
