@@ -86,7 +86,9 @@ class SemanticKittiSSCDataset(BaseDataset):
             (:class:`~sscp_plugin.datasets.transforms.CacheInMemory` with
             ``kwargs``); for small datasets trained over many epochs. The
             random transforms from ``TYPE`` on still draw every time, so the
-            training is the same as without the cache. Default None.
+            training is the same as without the cache. A pipeline without
+            ``TYPE`` (a tool's own) is left as it is, with a warning unless
+            it is empty. Default None.
         pipeline: Transforms.
         test_mode: mmengine test mode flag.
         **kwargs: Passed to :class:`mmengine.dataset.BaseDataset`.
@@ -291,8 +293,14 @@ def _cache_pipeline_head(pipeline: list, cfg: dict) -> list:
     until = cfg.pop('until', None)
     names = [type(t).__name__ for t in pipeline]
     if until not in names or names.index(until) == 0:
-        raise ValueError(
-            f"memory_cache: 'until' must name a transform of the pipeline "
-            f'after its first one, got {until!r} (pipeline: {names})')
+        # a tool building the dataset with its own pipeline (class counts,
+        # precompute_priors) has nothing to cache: slower, never wrong
+        if pipeline:
+            print_log(
+                f"memory_cache: no transform before a {until!r} in the "
+                f'pipeline {names}; nothing is kept in memory',
+                logger='current',
+                level=logging.WARNING)
+        return pipeline
     i = names.index(until)
     return [CacheInMemory(transforms=pipeline[:i], **cfg), *pipeline[i:]]

@@ -157,7 +157,10 @@ def test_precompute_then_skip_then_read_through_the_generated_config(
     crop = tuple(ds_cfg['pipeline'][4]['crop_size'])  # the config's crop
     for i in range(len(ds)):
         assert ds[i]['inputs']['prior'].shape == crop
-    stats = ds.pipeline.transforms[2].stats
+    # the demo dataset keeps the head in memory: CachedPriors is inside
+    head = ds.pipeline.transforms[0]
+    assert type(head).__name__ == 'CacheInMemory'
+    stats = head.transforms[2].stats
     assert stats['hit'] == 2 and stats['miss'] == 0, stats
     # and the tool recognises it
     rc, out, _ = run([out_cfg, '--no-progress'], capsys)

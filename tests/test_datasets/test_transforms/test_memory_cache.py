@@ -156,9 +156,21 @@ def test_dataset_cache_gives_the_same_samples(demo):
     assert len({x['inputs']['prior'].sum().item() for x in a}) > 3  # crops
 
 
-def test_dataset_cache_until_must_be_in_the_pipeline(demo):
+def test_dataset_pipeline_without_until_is_left_alone(demo, monkeypatch):
+    """A tool's own pipeline (class counts, precompute_priors) has no flip:
+    nothing is cached, with a warning naming the types; none for an empty
+    pipeline."""
+    from sscp_plugin.datasets import semantickitti_ssc
+    seen = []
+    monkeypatch.setattr(semantickitti_ssc, 'print_log',
+                        lambda msg, *a, **k: seen.append(str(msg)))
     for until in ('RandomRotate', 'LoadLidarScan'):
-        with pytest.raises(ValueError, match=f"{until}.*LoadLidarScan"):
-            SemanticKittiSSCDataset(**{
-                **demo, 'memory_cache': dict(until=until)
-            })
+        ds = SemanticKittiSSCDataset(**{
+            **demo, 'memory_cache': dict(until=until)
+        })
+        assert not any(
+            isinstance(t, CacheInMemory) for t in ds.pipeline.transforms)
+        assert f"'{until}'" in seen[-1] and 'LoadLidarScan' in seen[-1]
+    n = len(seen)
+    ds = SemanticKittiSSCDataset(**{**demo, 'pipeline': []})
+    assert ds.pipeline.transforms == [] and len(seen) == n
