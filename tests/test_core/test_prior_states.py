@@ -25,3 +25,73 @@ def test_count_of_another_class_set_and_bad_counts():
     for bad in (1, 4, 20, 22):
         with pytest.raises(ValueError, match='match no layout'):
             states_from_count(bad)
+
+
+def test_documented_codes_written_out():
+    """The module table's codes as literals (the other tests import the
+    constants on both sides, so a changed constant would go unseen while
+    every stored prior, visibility grid and checkpoint changed meaning)."""
+    from sscp_plugin.core import prior_states as ps
+    assert (ps.VISIBILITY_UNKNOWN, ps.VISIBILITY_EMPTY,
+            ps.VISIBILITY_OCCUPIED) == (0, 1, 2)
+    assert (ps.SEMANTIC_EMPTY, ps.SEMANTIC_UNKNOWN) == (19, 20)
+    assert (ps.GEOMETRY_OCCUPIED, ps.GEOMETRY_EMPTY,
+            ps.GEOMETRY_UNKNOWN) == (0, 1, 2)
+    assert (ps.BASELINE_OCCUPIED, ps.BASELINE_UNKNOWN) == (0, 1)
+    sem = prior_states(True, True)
+    assert (sem.empty, sem.unknown) == (ps.SEMANTIC_EMPTY, ps.SEMANTIC_UNKNOWN)
+    geo = prior_states(False, True)
+    assert (geo.occupied, geo.empty,
+            geo.unknown) == (ps.GEOMETRY_OCCUPIED, ps.GEOMETRY_EMPTY,
+                             ps.GEOMETRY_UNKNOWN)
+    base = prior_states(False, False)
+    assert (base.occupied, base.unknown) == (ps.BASELINE_OCCUPIED,
+                                             ps.BASELINE_UNKNOWN)
+
+
+def test_default_is_semantickitti():
+    from sscp_plugin.core.prior_states import PriorStates
+    layout = PriorStates(True, True)
+    assert (layout.num_classes, layout.num_states) == (19, 21)
+
+
+def test_class_state_ids_and_range():
+    layout = prior_states(True, True)
+    assert [layout.class_state(c) for c in (1, 2, 19)] == [0, 1, 18]
+    for bad in (0, -1, 20, 255):
+        with pytest.raises(ValueError, match=rf'1\.\.19, got {bad}$'):
+            layout.class_state(bad)
+    nusc = prior_states(True, False, num_classes=12)
+    assert nusc.class_state(12) == 11
+    with pytest.raises(ValueError, match=r'1\.\.12'):
+        nusc.class_state(13)
+    with pytest.raises(ValueError, match='no semantic states'):
+        prior_states(False, True).class_state(1)
+
+
+def test_state_names():
+    assert prior_states(False,
+                        True).names() == ['occupied', 'empty', 'unknown']
+    assert prior_states(False, False).names() == ['occupied', 'unknown']
+    names = prior_states(True, True).names()
+    assert names == [f'class_{c}' for c in range(1, 20)] + ['empty', 'unknown']
+    given = [f'c{c}' for c in range(12)]
+    assert prior_states(True, False,
+                        12).names(given) == given + ['empty', 'unknown']
+    for wrong in (18, 20):
+        with pytest.raises(
+                ValueError, match=f'expected 19 class names, got {wrong}$'):
+            prior_states(True, True).names(['x'] * wrong)
+
+
+@pytest.mark.parametrize('bad', [0, -3, 2.5])
+def test_bad_num_classes(bad):
+    with pytest.raises(ValueError, match='positive int'):
+        prior_states(True, True, num_classes=bad)
+
+
+def test_bad_count_names_the_layouts():
+    with pytest.raises(ValueError, match=r'\(expected 2, 3 or 21\)$'):
+        states_from_count(5)
+    with pytest.raises(ValueError, match=r'12 classes \(expected 2, 3 or 14'):
+        states_from_count(5, num_classes=12)
