@@ -53,6 +53,26 @@ def test_default_is_semantickitti():
     from sscp_plugin.core.prior_states import PriorStates
     layout = PriorStates(True, True)
     assert (layout.num_classes, layout.num_states) == (19, 21)
+    # the functions default to the paper's full input: both priors on
+    assert prior_states() == PriorStates(True, True, 19)
+    assert num_prior_states() == 21
+    assert num_prior_states(visibility=False) == 21
+    assert num_prior_states(semantic=False) == 3
+
+
+def test_count_gives_the_documented_layout():
+    """C + 2 states read back as both priors on (the shared channel layout),
+    3 as visibility only, 2 as the baseline."""
+    from sscp_plugin.core.prior_states import PriorStates
+    assert states_from_count(21) == PriorStates(True, True, 19)
+    assert states_from_count(3) == PriorStates(False, True, 19)
+    assert states_from_count(2) == PriorStates(False, False, 19)
+
+
+def test_one_class_is_a_valid_layout():
+    layout = prior_states(True, True, num_classes=1)
+    assert (layout.num_states, layout.empty, layout.unknown) == (3, 1, 2)
+    assert layout.class_state(1) == 0
 
 
 def test_class_state_ids_and_range():
@@ -95,3 +115,13 @@ def test_bad_count_names_the_layouts():
         states_from_count(5)
     with pytest.raises(ValueError, match=r'12 classes \(expected 2, 3 or 14'):
         states_from_count(5, num_classes=12)
+
+
+def test_layout_is_an_immutable_value():
+    """A layout is shared by the transforms and the model: it cannot be
+    changed in place, and equal layouts hash alike."""
+    import dataclasses
+    layout = prior_states(True, True)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        layout.num_classes = 12
+    assert {layout: 1}[prior_states(True, True, 19)] == 1

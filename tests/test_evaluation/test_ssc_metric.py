@@ -241,6 +241,63 @@ def test_bad_inputs_are_clear():
         ])
 
 
+@pytest.mark.parametrize('path', ['numpy', 'torch'])
+def test_value_range_is_exact(path):
+    """0..C-1 (and 255 in the target) are counted, C and -1 are refused, on
+    the numpy path and on the torch.bincount one (CUDA tensors)."""
+
+    def conf(p, g):
+        if path == 'numpy':
+            return ssc_confusion_matrix(
+                np.array(p, np.int64), np.array(g, np.int64), C, 255, 'x/2')
+        return _confusion_torch(
+            torch.tensor(p), torch.tensor(g), C, 255, 'x/2')
+
+    counted = conf([0, C - 1, C - 1], [C - 1, 0, 255])
+    assert counted[0, C - 1] == 1 and counted[C - 1, 0] == 1
+    assert counted.sum() == 2
+    for pred, gt, what in (([C], [0], r'pred_ssc values must lie in \[0, 20\)'
+                            r'.*got range \[20, 20\]'),
+                           ([-1], [0], r'pred_ssc.*got range \[-1, -1\]'),
+                           ([0], [C], r'gt_ssc values.*found \[20\]'),
+                           ([0], [-1], r'gt_ssc values.*found \[-1\]'),
+                           ([0], [254], r'gt_ssc.*found \[254\]')):
+        with pytest.raises(ValueError, match=f'^x/2: {what}'):
+            conf(pred, gt)
+
+
+def test_table_layout_written_out():
+    """The logged table, character for character: columns as wide as their
+    longest cell, names left, numbers right (2 decimals), thousands
+    separators, the occupied total beside IoU, missing scores as nan."""
+    metrics = {
+        'IoU_a': 12.25,
+        'IoU_bb': 100.0,
+        'mIoU': 56.171,
+        'IoU': 70.0,
+        'Precision': 80.5
+    }
+    expected = '\n'.join([
+        '+-----------+--------+------------+',
+        '| class     |  IoU % |  GT voxels |',
+        '+-----------+--------+------------+',
+        '| a         |  12.25 |          2 |',
+        '| bb        | 100.00 |      1,234 |',
+        '+-----------+--------+------------+',
+        '| mIoU      |  56.17 |            |',
+        '| IoU       |  70.00 | 1,236 occ. |',
+        '| Precision |  80.50 |            |',
+        '| Recall    |    nan |            |',
+        '+-----------+--------+------------+',
+    ])
+    assert format_ssc_table(metrics, ['empty', 'a', 'bb'],
+                            [10, 2, 1234]) == expected
+    plain = format_ssc_table(metrics, ['empty', 'a']).splitlines()
+    assert plain[1] == '| class     | IoU % | GT voxels |'
+    assert plain[3] == '| a         | 12.25 |           |'
+    assert plain[5] == '| mIoU      | 56.17 |           |'
+
+
 @pytest.fixture
 def logged(monkeypatch):
     """Messages the metric sends to the mmengine logger."""
