@@ -358,9 +358,8 @@ def _dilate_demote_bits(vis, half):
                 any_occ = True
     if not any_occ:
         return
-    full = (np.uint64(1) << np.uint64(nz)) - np.uint64(1) if nz < 64 else \
-        ~np.uint64(0)
-    # z: shifts within the column
+    # z: shifts within the column (bits shifted to nz and above are never
+    # read back, so no mask is needed)
     for i in range(nx):
         for j in range(ny):
             m = cols[i, j]
@@ -369,7 +368,7 @@ def _dilate_demote_bits(vis, half):
             d = m
             for s in range(1, half + 1):
                 d |= (m << np.uint64(s)) | (m >> np.uint64(s))
-            cols[i, j] = d & full
+            cols[i, j] = d
     # y
     tmp = np.zeros_like(cols)
     for i in range(nx):

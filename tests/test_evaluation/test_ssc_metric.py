@@ -257,13 +257,18 @@ def test_value_range_is_exact(path):
     assert counted[0, C - 1] == 1 and counted[C - 1, 0] == 1
     assert counted.sum() == 2
     for pred, gt, what in (([C], [0], r'pred_ssc values must lie in \[0, 20\)'
-                            r'.*got range \[20, 20\]'),
+                            r' \(0 empty, 1\.\.19 classes\), got range '
+                            r'\[20, 20\]'),
                            ([-1], [0], r'pred_ssc.*got range \[-1, -1\]'),
                            ([0], [C], r'gt_ssc values.*found \[20\]'),
                            ([0], [-1], r'gt_ssc values.*found \[-1\]'),
                            ([0], [254], r'gt_ssc.*found \[254\]')):
         with pytest.raises(ValueError, match=f'^x/2: {what}'):
             conf(pred, gt)
+    # the message lists the first 10 offending values, sorted
+    first_ten = r'found \[21, 22, 23, 24, 25, 26, 27, 28, 29, 30\]$'
+    with pytest.raises(ValueError, match=first_ten):
+        conf([0] * 12, list(range(32, 20, -1)))
 
 
 def test_table_layout_written_out():

@@ -227,6 +227,16 @@ def test_float64_points_and_oracle_agree_with_reference():
                 oracle_ignore=mode).numpy(), ref)
 
 
+def test_torch_twin_takes_numpy_points():
+    """A numpy scan (as the transforms may hand it) is converted, not
+    refused: same grid as from the tensor, a CPU tensor back."""
+    scene = random_scene(np.random.default_rng(11), 150)
+    ref = reference_visibility(scene, SMALL)
+    got = raycast_visibility_torch(scene, SMALL)
+    assert isinstance(got, torch.Tensor) and got.device.type == 'cpu'
+    np.testing.assert_array_equal(got.numpy(), ref)
+
+
 def test_occupancy_matches_grid_voxelize():
     rng = np.random.default_rng(8)
     scene = random_scene(rng, 500)

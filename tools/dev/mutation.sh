@@ -21,9 +21,9 @@
 # many selective mutants (the others "not in the sample"); the summary gives
 # the score's 95 % interval. The sample is drawn once, when a session starts.
 # --survivors KEY: the tree is refreshed from HEAD (new tests), OUT/KEY.sqlite
-# is copied to OUT/KEY.after.sqlite with its survivors made pending again and
-# only they run: killed before stays killed (tests were only added), so the
-# after-score is the before-kills plus the survivors the new tests kill.
+# (or the last rerun, OUT/KEY.after.sqlite) is copied to OUT/KEY.after.sqlite
+# with its survivors made pending again and only they run: killed before
+# stays killed (tests were only added), so the after-score is the before-kills plus the survivors the new tests kill.
 #
 # Per module: OUT/<key>.sqlite (the session; rerunning resumes it),
 # OUT/<key>.txt (cr-report: every mutant and its outcome) and one summary line
@@ -45,7 +45,7 @@ TIMEOUTS=([raycast]=240 [voxel_vote]=150 [prior_states]=120 [ssc_metric]=90
           [loading]=300 [ssc_labels]=150)
 # sample sizes that keep a module near half an hour on 2 cores (a mutant costs
 # one run of its tests, 10-60 s); the others run every selective mutant
-declare -A SAMPLE=([raycast]=100 [voxel_vote]=100 [ssc_labels]=120)
+declare -A SAMPLE=([raycast]=60 [voxel_vote]=60 [ssc_labels]=80)
 SAMPLE_SEED=0
 MODULE[raycast]=sscp_plugin/ops/raycast.py
 TESTS[raycast]="tests/test_ops/test_raycast.py tests/test_ops/test_raycast_slab.py tests/test_ops/test_properties.py"
@@ -107,7 +107,9 @@ TOML
   db="$OUT/$key.sqlite"
   if [ "$SURVIVORS" = 1 ]; then
     [ -f "$db" ] || { echo "no $db to take the survivors from" >&2; exit 2; }
-    python "$REPO/tools/dev/mutation_summary.py" --reopen-survivors "$db" \
+    src="$db"   # the survivors of the latest run: a rerun's if there is one
+    [ -f "$OUT/$key.after.sqlite" ] && src="$OUT/$key.after.sqlite"
+    python "$REPO/tools/dev/mutation_summary.py" --reopen-survivors "$src" \
       "$OUT/$key.after.sqlite"
     db="$OUT/$key.after.sqlite"
   fi
@@ -115,6 +117,8 @@ TOML
     cd "$work"
     fresh=0
     [ -f "$db" ] || { cosmic-ray init "$cfg" "$db"; fresh=1; }
+    [ "$(cosmic-ray dump "$db" | head -c 1)" ] || {
+      echo "$db holds no mutants of $module: delete it and rerun" >&2; exit 2; }
     # pending mutants only: a resumed or reopened session keeps its results
     if [ "$OPERATORS" = selective ]; then cr-filter-operators "$db" "$cfg"; fi
     size="${MUTATION_SAMPLE:-${SAMPLE[$key]:-all}}"
