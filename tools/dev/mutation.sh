@@ -20,14 +20,17 @@
 # Sampling: a module with a SAMPLE size runs a seeded random sample of that
 # many selective mutants (the others "not in the sample"); the summary gives
 # the score's 95 % interval. The sample is drawn once, when a session starts.
-# --survivors KEY: the tree is refreshed from HEAD (new tests), OUT/KEY.sqlite
+# --survivors KEY: the tree is refreshed from HEAD (new tests; the module
+# itself stays the one the session mutated, OUT/KEY.commit), OUT/KEY.sqlite
 # (or the last rerun, OUT/KEY.after.sqlite) is copied to OUT/KEY.after.sqlite
 # with its survivors made pending again and only they run: killed before
-# stays killed (tests were only added), so the after-score is the before-kills plus the survivors the new tests kill.
+# stays killed (tests were only added), so the after-score is the
+# before-kills plus the survivors the new tests kill.
 #
 # Per module: OUT/<key>.sqlite (the session; rerunning resumes it),
 # OUT/<key>.txt (cr-report: every mutant and its outcome) and one summary line
-# in OUT/summary.tsv (mutants, killed, survived, incompetent, timeouts).
+# in OUT/summary.tsv (tools/dev/mutation_summary.py: mutants, selective,
+# tested, killed, survived, incompetent, timeouts, score, 95 % interval).
 # cosmic-ray (not mutmut 3): it edits the file on disk and runs the tests as
 # they are, so numba kernels are mutated and recompiled like any code; mutmut
 # 3's trampolines cannot be compiled by numba.
@@ -79,8 +82,13 @@ for key in "${KEYS[@]}"; do
   if [ ! -d "$work" ]; then
     mkdir -p "$work" && git -C "$REPO" archive HEAD | tar -x -C "$work"
   fi
-  # a run killed mid-mutant leaves that mutant applied: start from HEAD's file
-  git -C "$REPO" show "HEAD:$module" > "$work/$module"
+  # the module as the session found it (mutants are positions in that file;
+  # a run killed mid-mutant leaves one applied): the commit recorded when the
+  # session started, HEAD for a new one
+  db="$OUT/$key.sqlite"
+  commit="$(git -C "$REPO" rev-parse HEAD)"
+  [ -f "$db" ] && [ -f "$OUT/$key.commit" ] && commit="$(cat "$OUT/$key.commit")"
+  git -C "$REPO" show "$commit:$module" > "$work/$module"
   cfg="$OUT/$key.toml"
   cat > "$cfg" <<TOML
 [cosmic-ray]
@@ -104,7 +112,6 @@ exclude-operators = [
 ]
 TOML
   fi
-  db="$OUT/$key.sqlite"
   if [ "$SURVIVORS" = 1 ]; then
     [ -f "$db" ] || { echo "no $db to take the survivors from" >&2; exit 2; }
     src="$db"   # the survivors of the latest run: a rerun's if there is one
@@ -116,7 +123,10 @@ TOML
   (
     cd "$work"
     fresh=0
-    [ -f "$db" ] || { cosmic-ray init "$cfg" "$db"; fresh=1; }
+    if [ ! -f "$db" ]; then
+      cosmic-ray init "$cfg" "$db"; fresh=1
+      echo "$commit" > "$OUT/$key.commit"
+    fi
     [ "$(cosmic-ray dump "$db" | head -c 1)" ] || {
       echo "$db holds no mutants of $module: delete it and rerun" >&2; exit 2; }
     # pending mutants only: a resumed or reopened session keeps its results
