@@ -198,8 +198,10 @@ def test_hand_computed_scores():
     assert res['Precision'] == pytest.approx(50.0, abs=1e-4)
     assert res['Recall'] == pytest.approx(50.0, abs=1e-4)
     assert res['IoU_car'] == pytest.approx(100 / 3)
-    # the 18 absent classes score 0 (official +1e-15 rule)
+    # the 18 absent classes score 0 (official +1e-15 rule), printed 0.00,
+    # not -0.00
     assert res['mIoU'] == pytest.approx(100 / 3 / 19)
+    assert f"{res['IoU_bicycle']:.2f}" == '0.00'
     assert len([k for k in res if k.startswith('IoU_')]) == 19
 
 
@@ -228,9 +230,14 @@ def test_bad_inputs_are_clear():
         metric.process(None, [dict(pred_ssc=good + 40, gt_ssc=good)])
     with pytest.raises(ValueError, match=r'gt_ssc values.*\[77\]'):
         metric.process(None, [dict(pred_ssc=good, gt_ssc=good + 77)])
-    with pytest.raises(ValueError, match='integer'):
+    with pytest.raises(
+            ValueError,
+            match='pred_ssc must be an integer label grid, got dtype float32'):
         metric.process(None,
                        [dict(pred_ssc=good.astype(np.float32), gt_ssc=good)])
+    with pytest.raises(ValueError, match='gt_ssc must be an integer label'):
+        metric.process(None,
+                       [dict(pred_ssc=good, gt_ssc=good.astype(np.float64))])
     with pytest.raises(KeyError, match='no `pred_ssc`'):
         metric.process(None, [dict(gt_ssc=good, token='08/000001')])
     with pytest.raises(ValueError, match=r'pred_ssc values'):
@@ -336,6 +343,13 @@ def test_table_is_logged_and_lists_every_class(logged):
     table = format_ssc_table(res, SEMANTIC_KITTI.class_names)
     for name in SEMANTIC_KITTI.class_names[1:]:
         assert name in table
+    # the logged counts are the scored GT voxels per class (columns of the
+    # confusion matrix), not the predictions
+    gt = fold_invalid(target, invalid)
+    for i in (1, 10):
+        row = next(r for r in logged[0].splitlines()
+                   if r.startswith(f'| {SEMANTIC_KITTI.class_names[i]} '))
+        assert row.split('|')[3].strip() == f'{int((gt == i).sum()):,}'
     assert f'{res["mIoU"]:.2f}' in table
     assert 'empty' not in table.split('mIoU')[0]
 

@@ -108,6 +108,19 @@ def test_safety_cube_generic_path_for_tall_grids():
         vis, reference_visibility(scene, tall, safety_margin=5))
 
 
+@pytest.mark.parametrize('nz', [1, 2, 63, 64, 65])
+def test_safety_cube_at_the_column_word_edges(nz):
+    """The bit dilation packs a column in one uint64: grids of 1 and 2
+    layers, 63 and 64 (a full word) and 65 (the byte path) against the
+    reference, sensor in the middle layer, margins 3 and 5."""
+    grid = VoxelGrid((0.0, -1.2, -0.1 * nz), 0.2, (12, 12, nz))
+    scene = random_scene(np.random.default_rng(nz), 60, grid, spread=0.3)
+    for margin in (3, 5):
+        np.testing.assert_array_equal(
+            raycast_visibility(scene, grid, safety_margin=margin),
+            reference_visibility(scene, grid, safety_margin=margin))
+
+
 def test_point_outside_grid_marks_in_grid_part():
     # beyond the far x face: the whole in-grid segment is empty, no return
     vis = raycast_visibility(pts((5.0, 0.1, 0.1)), SMALL, safety_margin=0)
