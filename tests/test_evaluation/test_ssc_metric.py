@@ -258,7 +258,8 @@ def test_value_range_is_exact(path):
             return ssc_confusion_matrix(
                 np.array(p, np.int64), np.array(g, np.int64), C, 255, 'x/2')
         return _confusion_torch(
-            torch.tensor(p), torch.tensor(g), C, 255, 'x/2')
+            torch.tensor(p, dtype=torch.long),
+            torch.tensor(g, dtype=torch.long), C, 255, 'x/2')
 
     counted = conf([0, C - 1, C - 1], [C - 1, 0, 255])
     assert counted[0, C - 1] == 1 and counted[C - 1, 0] == 1
@@ -276,6 +277,19 @@ def test_value_range_is_exact(path):
     first_ten = r'found \[21, 22, 23, 24, 25, 26, 27, 28, 29, 30\]$'
     with pytest.raises(ValueError, match=first_ten):
         conf([0] * 12, list(range(32, 20, -1)))
+    with pytest.raises(ValueError, match=r'found \[-4, 25\]$'):  # only bad
+        conf([0] * 5, [0, 3, 255, 25, -4])
+    # a one-voxel volume is checked too, an empty one counts nothing
+    with pytest.raises(ValueError, match=r'got range \[40, 40\]'):
+        conf([40], [0])
+    assert conf([], []).shape == (C, C) and not conf([], []).any()
+
+
+def test_torch_path_refuses_float_grids_on_either_side():
+    ids = torch.zeros(4, dtype=torch.long)
+    for pred, gt in ((ids.double(), ids), (ids, ids.float())):
+        with pytest.raises(ValueError, match='x/3: .*integer label grids'):
+            _confusion_torch(pred, gt, C, 255, 'x/3')
 
 
 def test_table_layout_written_out():
