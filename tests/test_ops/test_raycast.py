@@ -204,7 +204,8 @@ def test_denoised_oracle_demotes_gt_occupied_and_ignored():
 # --------------------------------------------------------------------------- #
 # agreement: reference, serial/parallel, torch
 @pytest.mark.parametrize('seed, z_offset, margin', [(3, 0, 5), (4, 1, 0),
-                                                    (5, 1, 3), (6, -1, 5)])
+                                                    (5, 1, 3), (6, -1, 5),
+                                                    (7, -3, 3), (8, 2, 5)])
 def test_matches_reference_on_random_scenes(seed, z_offset, margin):
     rng = np.random.default_rng(seed)
     grid = SMALL.with_z_offset(z_offset)
@@ -307,6 +308,8 @@ def test_bad_points_shape():
         raycast_visibility(np.zeros((5, 2), np.float32), SMALL)
     with pytest.raises(ValueError, match="'points'"):
         raycast_visibility_torch(torch.zeros(5), SMALL)
+    with pytest.raises(ValueError, match=r"'points'.*shape \(5, 2\)"):
+        raycast_visibility_torch(torch.zeros(5, 2), SMALL)
 
 
 def test_grid_beyond_int32_voxel_ids_is_refused():
@@ -346,6 +349,8 @@ def test_kernels_are_cached_on_disk():
     for kernel in (rc._mark_free_parallel, rc._mark_free_serial,
                    rc._voxelize_valid, rc._dilate_demote_bits):
         cache = getattr(kernel, '_cache', None)
+        assert type(cache).__name__ != 'NullCache', (
+            f'{kernel.py_func.__name__} is compiled without cache=True')
         index = getattr(
             getattr(cache, '_cache_file', None), '_index_path', None)
         if index is None:
@@ -360,7 +365,10 @@ from sscp_plugin.core.grid import VoxelGrid
 g = VoxelGrid((0., -1.6, -0.8), 0.2, (16, 16, 8))
 p = np.array([[2.1, .1, .1, 0]], np.float32)
 n = int(rc.raycast_visibility(p, g).sum())
-print('hits', sum(rc._mark_free_parallel.stats.cache_hits.values()))
+rc.raycast_visibility(p, g, parallel=False)
+print('hits', *(sum(k.stats.cache_hits.values())
+                for k in (rc._mark_free_parallel, rc._mark_free_serial,
+                          rc._voxelize_valid, rc._dilate_demote_bits)))
 def child(q):
     q.put(int(rc.raycast_visibility(p, g).sum()))
 if __name__ == '__main__':
@@ -385,5 +393,7 @@ if __name__ == '__main__':
     lines = dict(
         line.split(' ', 1) for line in out.stdout.splitlines()
         if line.startswith(('hits', 'child')))
-    assert int(lines['hits']) >= 1, out.stdout
+    # every kernel was loaded from disk (a kernel compiled without
+    # cache=True reports no hit, even with an old index file beside it)
+    assert all(int(h) >= 1 for h in lines['hits'].split()), out.stdout
     assert lines['child'] == '0 True', out.stdout + out.stderr[-2000:]
