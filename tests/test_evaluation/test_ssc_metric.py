@@ -238,6 +238,12 @@ def test_bad_inputs_are_clear():
     with pytest.raises(ValueError, match='gt_ssc must be an integer label'):
         metric.process(None,
                        [dict(pred_ssc=good, gt_ssc=good.astype(np.float64))])
+    # CPU tensors take the zero-copy numpy path (and its messages)
+    with pytest.raises(
+            ValueError,
+            match='pred_ssc must be an integer label '
+            'grid, got dtype float32'):
+        ssc_confusion_matrix(torch.zeros(DIMS), torch.from_numpy(good))
     with pytest.raises(KeyError, match='no `pred_ssc`'):
         metric.process(None, [dict(gt_ssc=good, token='08/000001')])
     with pytest.raises(ValueError, match=r'pred_ssc values'):
