@@ -160,6 +160,16 @@ def test_label_and_shape_errors():
             visibility=np.zeros((2, 2, 2), np.uint8))
     with pytest.raises(ValueError, match='visibility'):
         build_prior(TINY, p, np.array([1, 2]), use_empty=True)
+    # a visibility code beyond OCCUPIED (2) would index past the state table
+    vis = np.zeros(TINY.dims, np.uint8)
+    vis[0, 0, 0] = 3
+    for semantic in (True, False):
+        with pytest.raises(
+                ValueError,
+                match=r"'visibility' values must be 0 \(unknown\), 1 "
+                r'\(empty\) or 2 \(occupied\), got max 3$'):
+            build_prior(
+                TINY, p, np.array([1, 2]), visibility=vis, semantic=semantic)
 
 
 def test_onehot_channel_order():
