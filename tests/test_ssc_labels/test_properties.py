@@ -124,3 +124,28 @@ def test_signed_zero_sensor_regression():
     plus = occlusion_grid(
         occupied, dims, min_bound, res, sensor=(0.0, 0.0, 0.0))
     assert not np.array_equal(got, plus)
+
+
+def test_memo_answer_equal_to_a_voxel_index_regression():
+    """A memo answer that is a voxel index (here voxel 2) is taken as is, not
+    recomputed from the voxel's own ray: the official memoises every voxel a
+    ray passes. Found by mutation testing (a not-computed sentinel of +2
+    instead of -2 recomputed voxel 1 as visible); random grids never hit it.
+    """
+    dims, min_bound, res = (7, 4, 3), (0.0, -0.4, -0.3), 0.2
+    occupied = np.zeros(84, bool)
+    occupied[[
+        2, 3, 7, 8, 10, 13, 15, 17, 20, 30, 33, 39, 42, 46, 49, 59, 66, 67, 68,
+        73, 74, 76, 79, 81
+    ]] = True
+    sensor = (0.09960406759604079, -0.2990966746190013, -0.10023894171675725)
+    grid = _ref_grid(dims, min_bound, res, occupied)
+    want = grid.occlusions(tuple(np.float32(c) for c in sensor))
+    got = occlusion_grid(occupied, dims, min_bound, res, sensor=sensor)
+    expected = np.full(84, -1, np.int64)
+    for v, occ in want.items():
+        if occ != -1:
+            expected[np.ravel_multi_index(v, dims)] = np.ravel_multi_index(
+                occ, dims)
+    assert got[1] == expected[1] == 2
+    assert np.array_equal(got, expected)
