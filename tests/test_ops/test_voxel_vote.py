@@ -90,6 +90,14 @@ def test_three_way_tie_takes_smallest_id():
     assert build_prior(TINY, p, lab)[0, 0, 0] == 2  # class 3
 
 
+def test_majority_vote_defaults_to_the_19_classes():
+    """Train id 19 (traffic-sign) is a class of the default label set."""
+    vote = majority_vote(in_voxel(1, 0, 1, 3), np.array([19, 19, 4]), TINY)
+    assert vote[1, 0, 1] == 19 and vote.sum() == 19
+    with pytest.raises(ValueError, match=r'0\.\.19 \(0 = unlabelled\)'):
+        majority_vote(in_voxel(1, 0, 1, 1), np.array([20]), TINY)
+
+
 def test_layouts_with_visibility():
     vis = np.zeros(TINY.dims, np.uint8)
     vis[0, 0, 0] = 1  # empty
