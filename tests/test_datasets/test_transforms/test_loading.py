@@ -81,10 +81,11 @@ def test_unknown_raw_ids_name_the_file(tmp_path):
 
 
 @pytest.mark.parametrize('use_dim', [3, 4])
-def test_use_dim_three_or_four(tmp_path, use_dim):
+def test_use_dim_three_or_four(tmp_path, logged, use_dim):
     path = scan_file(tmp_path, 2)
     out = LoadLidarScan(use_dim=use_dim)(dict(lidar_path=path))
     assert out['points'].shape == (2, use_dim)
+    assert logged == []  # a clean scan is loaded silently
 
 
 @pytest.mark.parametrize('use_dim', [2, 5])
