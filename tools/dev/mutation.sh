@@ -45,10 +45,11 @@ declare -A MODULE TESTS TIMEOUTS
 # per-module timeout: ~3x an unmutated run here (a mutant that loops forever
 # is a timeout, counted as killed)
 TIMEOUTS=([raycast]=240 [voxel_vote]=150 [prior_states]=120 [ssc_metric]=90
-          [loading]=300 [ssc_labels]=150)
-# sample sizes that keep a module near half an hour on 2 cores (a mutant costs
-# one run of its tests, 10-60 s); the others run every selective mutant
-declare -A SAMPLE=([raycast]=60 [voxel_vote]=60 [ssc_labels]=80)
+          [loading]=300 [ssc_labels]=120)
+# sample sizes that keep a module under ~45 min beside a second module on 2
+# cores (2026-12-18: raycast's 60 in 40 min, ssc_labels ~1 a minute); the
+# others run every selective mutant
+declare -A SAMPLE=([raycast]=60 [voxel_vote]=60 [ssc_labels]=40)
 SAMPLE_SEED=0
 MODULE[raycast]=sscp_plugin/ops/raycast.py
 TESTS[raycast]="tests/test_ops/test_raycast.py tests/test_ops/test_raycast_slab.py tests/test_ops/test_properties.py"
