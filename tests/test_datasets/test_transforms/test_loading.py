@@ -102,12 +102,13 @@ def test_loaders_registered_and_occupancy_read(tmp_path):
     voxel."""
     from sscp_plugin.registry import TRANSFORMS
     for name in ('LoadLidarScan', 'LoadSSCTarget', 'LoadVoxelOccupancy'):
-        assert TRANSFORMS.build(dict(type=name)).__class__.__name__ == name
+        assert TRANSFORMS.build(
+            dict(type=f'sscp.{name}')).__class__.__name__ == name
     occ = np.zeros(SEMANTIC_KITTI_GRID.dims, bool)
     occ[200, 3, 31] = True
     path = tmp_path / '000000.bin'
     path.write_bytes(np.packbits(occ.reshape(-1)).tobytes())
-    load = TRANSFORMS.build(dict(type='LoadVoxelOccupancy'))
+    load = TRANSFORMS.build(dict(type='sscp.LoadVoxelOccupancy'))
     got = load(dict(voxel_bin_path=str(path)))['voxel_occupancy']
     assert got.shape == SEMANTIC_KITTI_GRID.dims
     assert np.argwhere(got).tolist() == [[200, 3, 31]]
