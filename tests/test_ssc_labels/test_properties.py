@@ -48,6 +48,16 @@ def _ref_grid(dims, min_bound, res, occupied):
     return grid
 
 
+def _flat_occluders(want, dims):
+    """The reference's {voxel: occluder} as the kernel's flat array."""
+    expected = np.full(int(np.prod(dims)), -1, np.int64)
+    for v, occ in want.items():
+        if occ != -1:
+            expected[np.ravel_multi_index(v, dims)] = np.ravel_multi_index(
+                occ, dims)
+    return expected
+
+
 @settings(max_examples=300, **SETTINGS)
 @given(scenes())
 def test_occlusion_equals_the_reference(scene):
@@ -114,11 +124,7 @@ def test_signed_zero_sensor_regression():
     sensor = (0.0, 0.0, -0.0)
     want = grid.occlusions(tuple(np.float32(c) for c in sensor))
     got = occlusion_grid(occupied, dims, min_bound, res, sensor=sensor)
-    expected = np.full(12, -1, np.int64)
-    for v, occ in want.items():
-        if occ != -1:
-            expected[np.ravel_multi_index(v, dims)] = np.ravel_multi_index(
-                occ, dims)
+    expected = _flat_occluders(want, dims)
     assert np.array_equal(got, expected)
     # and the -0.0 matters: +0.0 gives another answer for some voxel
     plus = occlusion_grid(
@@ -142,10 +148,6 @@ def test_memo_answer_equal_to_a_voxel_index_regression():
     grid = _ref_grid(dims, min_bound, res, occupied)
     want = grid.occlusions(tuple(np.float32(c) for c in sensor))
     got = occlusion_grid(occupied, dims, min_bound, res, sensor=sensor)
-    expected = np.full(84, -1, np.int64)
-    for v, occ in want.items():
-        if occ != -1:
-            expected[np.ravel_multi_index(v, dims)] = np.ravel_multi_index(
-                occ, dims)
+    expected = _flat_occluders(want, dims)
     assert got[1] == expected[1] == 2
     assert np.array_equal(got, expected)
