@@ -26,6 +26,11 @@ Two kinds of codes live here and must not be confused:
   The vanilla baseline is the paper's 2-state {occupied, unknown} input; a
   backbone that wants binary occupancy uses channel ``OCCUPIED`` (= 0).
 
+* **release state ids** (``BuildPriorTensor(coding='release')``, the
+  SSC-Priors release's grids): the release's own values with its 255 as 20,
+  i.e. its embedding rows -- EMPTY 0, class c in 1..C -> c, UNKNOWN C + 1;
+  C + 2 (21) states for all four of its inputs, the vanilla one included.
+
 Examples:
     >>> from sscp_plugin.core.prior_states import (prior_states,
     ...                                            num_prior_states)
@@ -44,7 +49,8 @@ __all__ = [
     'VISIBILITY_UNKNOWN', 'VISIBILITY_EMPTY', 'VISIBILITY_OCCUPIED',
     'SEMANTIC_EMPTY', 'SEMANTIC_UNKNOWN', 'GEOMETRY_OCCUPIED',
     'GEOMETRY_EMPTY', 'GEOMETRY_UNKNOWN', 'BASELINE_OCCUPIED',
-    'BASELINE_UNKNOWN', 'PriorStates', 'prior_states', 'num_prior_states',
+    'BASELINE_UNKNOWN', 'RELEASE_EMPTY', 'RELEASE_UNKNOWN',
+    'RELEASE_NUM_STATES', 'PriorStates', 'prior_states', 'num_prior_states',
     'states_from_count'
 ]
 
@@ -63,6 +69,10 @@ GEOMETRY_UNKNOWN = 2
 #: Prior state ids of the vanilla baseline (no semantics, no visibility).
 BASELINE_OCCUPIED = 0
 BASELINE_UNKNOWN = 1
+#: Release state ids (SemanticKITTI): EMPTY, class c -> c, UNKNOWN (its 255).
+RELEASE_EMPTY = 0
+RELEASE_UNKNOWN = 20
+RELEASE_NUM_STATES = 21
 
 
 @dataclass(frozen=True)

@@ -1,5 +1,5 @@
 """Geometric augmentation that keeps points, priors and targets consistent."""
-from typing import Sequence
+from typing import Optional, Sequence, Tuple
 
 import numpy as np
 import torch
@@ -9,9 +9,14 @@ from ...core.grid import VoxelGrid
 from ...registry import TRANSFORMS
 from .priors import GridLike, resolve_grid
 
-__all__ = ['RandomFlipSSC']
+__all__ = ['RandomFlipSSC', 'RELEASE_FLIP_CHOICES']
 
-_DEFAULT_KEYS = ('prior', 'visibility', 'gt_ssc', 'voxel_occupancy')
+_DEFAULT_KEYS = ('prior', 'visibility', 'gt_ssc', 'voxel_occupancy',
+                 'free_space')
+
+#: The SSC-Priors release's draw: x, y, both, then three times no flip.
+RELEASE_FLIP_CHOICES = ((True, False), (False, True), (True, True),
+                        (False, False), (False, False), (False, False))
 
 
 def _flip_grid(arr, axis: int):
@@ -61,6 +66,11 @@ class RandomFlipSSC(BaseTransform):
     result is not a scene the lidar could produce, so ``flip_ratio_x``
     defaults to 0 (the JS3C-Net recipe also disables completion-grid flips).
 
+    ``flip_choices`` replaces the two independent draws by one uniform draw
+    of an ``(flip_x, flip_y)`` pair from a list: ``'release'`` is the
+    SSC-Priors release's (x, y, both, none ×3: each axis 1/3, both 1/6),
+    which flips x as well -- after the priors were built, like the release.
+
     ``pts_semantic_mask`` / ``pts_semantic_prob`` keep their order (points
     are mirrored in place). The applied flips are recorded; applying the
     transform twice records their parity (``flip_y`` is True iff the net
@@ -82,6 +92,9 @@ class RandomFlipSSC(BaseTransform):
         flip_ratio_y: Probability of the y mirror.
         flip_ratio_x: Probability of the x mirror (see above).
         keys: Grid keys to flip.
+        flip_choices: None (independent draws with the two ratios), a list
+            of ``(flip_x, flip_y)`` pairs drawn uniformly, or ``'release'``
+            (:data:`RELEASE_FLIP_CHOICES`); the ratios are then unused.
         grid: Grid geometry (for the mirror planes); default SemanticKITTI's.
         z_offset: Unused for the mirror (z is never flipped); accepted for
             symmetry with the other transforms.
@@ -98,6 +111,7 @@ class RandomFlipSSC(BaseTransform):
                  flip_ratio_y: float = 0.5,
                  flip_ratio_x: float = 0.0,
                  keys: Sequence[str] = _DEFAULT_KEYS,
+                 flip_choices: Optional[Sequence] = None,
                  grid: GridLike = None,
                  z_offset: int = 0) -> None:
         for name, r in (('flip_ratio_y', flip_ratio_y), ('flip_ratio_x',
@@ -107,9 +121,31 @@ class RandomFlipSSC(BaseTransform):
         self.flip_ratio_y = float(flip_ratio_y)
         self.flip_ratio_x = float(flip_ratio_x)
         self.keys = tuple(keys)
+        self.flip_choices = self._check_choices(flip_choices)
         self.grid = grid
         self.z_offset = int(z_offset)
         resolve_grid({}, grid, z_offset)
+
+    @staticmethod
+    def _check_choices(
+            choices: Optional[Sequence]) -> Optional[Tuple[Tuple[bool, bool]]]:
+        if choices is None:
+            return None
+        if isinstance(choices, str):
+            if choices != 'release':
+                raise ValueError("flip_choices must be None, 'release' or a "
+                                 f'list of (flip_x, flip_y), got {choices!r}')
+            return RELEASE_FLIP_CHOICES
+        pairs = []
+        for c in choices:
+            if (not isinstance(c, (list, tuple)) or len(c) != 2
+                    or not all(isinstance(v, (bool, int)) for v in c)):
+                raise ValueError('flip_choices entries must be (flip_x, '
+                                 f'flip_y) pairs of bools, got {c!r}')
+            pairs.append((bool(c[0]), bool(c[1])))
+        if not pairs:
+            raise ValueError('flip_choices must not be empty')
+        return tuple(pairs)
 
     @staticmethod
     def centre(grid: VoxelGrid, axis: int) -> float:
@@ -136,8 +172,12 @@ class RandomFlipSSC(BaseTransform):
     def transform(self, results: dict) -> dict:
         """Flip with the configured probabilities."""
         grid = resolve_grid(results, self.grid, self.z_offset)
-        do_y = bool(np.random.rand() < self.flip_ratio_y)
-        do_x = bool(np.random.rand() < self.flip_ratio_x)
+        if self.flip_choices is None:
+            do_y = bool(np.random.rand() < self.flip_ratio_y)
+            do_x = bool(np.random.rand() < self.flip_ratio_x)
+        else:
+            do_x, do_y = self.flip_choices[np.random.randint(
+                len(self.flip_choices))]
         if do_y:
             self._apply(results, grid, 1)
         if do_x:
@@ -148,4 +188,5 @@ class RandomFlipSSC(BaseTransform):
 
     def __repr__(self) -> str:
         return (f'{type(self).__name__}(flip_ratio_y={self.flip_ratio_y}, '
-                f'flip_ratio_x={self.flip_ratio_x}, keys={self.keys})')
+                f'flip_ratio_x={self.flip_ratio_x}, keys={self.keys}, '
+                f'flip_choices={self.flip_choices})')

@@ -29,11 +29,15 @@ from numba import njit
 
 from ...core.grid import VoxelGrid
 from ...core.label_map import SEMANTIC_KITTI
-from ...core.prior_states import num_prior_states
+from ...core.prior_states import (RELEASE_NUM_STATES, VISIBILITY_EMPTY,
+                                  VISIBILITY_OCCUPIED, VISIBILITY_UNKNOWN,
+                                  num_prior_states)
 from ...fileio import SSCDataError, read_point_labels
 from ...ops.raycast import (ORACLE_IGNORE_MODES, check_raycast_args,
                             oracle_visibility, raycast_visibility,
                             raycast_visibility_torch, set_threads)
+from ...ops.release_priors import (release_free_space, release_point_voxels,
+                                   release_prior)
 from ...ops.voxel_vote import build_prior, prior_to_onehot
 from ...registry import TRANSFORMS
 from ...utils.arrays import to_numpy
@@ -430,6 +434,17 @@ class RaycastVisibility(BaseTransform):
       (dense, no dilation), which it found slightly better than the ICIP
       paper's 5×5×5 volume.
 
+    * ``'release'`` — the SSC-Priors release's ``'dense'`` visibility
+      (astra-vision/SSC-Priors @a6690b3; ``ops/release_priors.py``):
+      samples every ``delta`` from the sensor itself (t = 0) while
+      ``t < |p| - delta``, float32 indices, points on the grid's max faces
+      dropped, **no safety volume** (``safety_margin`` must be None or 0/1).
+      Also adds ``free_space`` (the voxels holding a sample, occupied ones
+      included), which ``BuildPriorTensor(coding='release')`` needs: there a
+      voxel whose points are all unlabelled is EMPTY when a sample fell in
+      it. The ICIP paper's text describes ``'ours'`` (5×5×5 volume); the
+      released code runs ``'release'``.
+
     Both oracles leak GT: use them for upper bounds only, never to train a
     model evaluated without them.
 
@@ -444,6 +459,7 @@ class RaycastVisibility(BaseTransform):
 
     Added Keys:
         - visibility: uint8 ``[x, y, z]``; 0 unknown, 1 empty, 2 occupied.
+        - free_space: uint8 ``[x, y, z]`` (``mode='release'`` only).
 
     Args:
         delta: Marker spacing in metres (the paper: 0.2 = the voxel size).
@@ -451,7 +467,8 @@ class RaycastVisibility(BaseTransform):
             ``None`` = the mode's default (5 ``'ours'``, 0 ``'denoised'``;
             unused by ``'oracle'``).
         origin: Sensor position in the velodyne frame.
-        mode: ``'ours'``, ``'oracle'`` (ICIP) or ``'denoised'`` (journal).
+        mode: ``'ours'``, ``'oracle'`` (ICIP), ``'denoised'`` (journal) or
+            ``'release'`` (the released code's).
         oracle_ignore: ``'unknown'`` or ``'keep'`` (``'denoised'`` only,
             see above).
         z_offset: Grid layer shift used when ``results`` has no ``z_offset``.
@@ -480,10 +497,10 @@ class RaycastVisibility(BaseTransform):
         [1, 1, 1, 1, 1, 2]
     """
 
-    MODES = ('ours', 'oracle', 'denoised')
+    MODES = ('ours', 'oracle', 'denoised', 'release')
     #: ``safety_margin=None`` resolves to these (the ICIP paper's 5×5×5
     #: volume for our prior, the journal's no-dilation for its oracle).
-    DEFAULT_SAFETY_MARGIN = dict(ours=5, oracle=0, denoised=0)
+    DEFAULT_SAFETY_MARGIN = dict(ours=5, oracle=0, denoised=0, release=0)
     BACKENDS = ('auto', 'numba', 'torch')
 
     def __init__(self,
@@ -500,6 +517,11 @@ class RaycastVisibility(BaseTransform):
                  out_of_grid: str = 'raise') -> None:
         if mode not in self.MODES:
             raise ValueError(f'mode must be one of {self.MODES}, got {mode!r}')
+        if mode == 'release' and safety_margin not in (None, 0, 1):
+            raise ValueError(
+                "RaycastVisibility(mode='release') has no safety volume (the "
+                f'released code has none): got safety_margin={safety_margin};'
+                " set it to None, or use mode='ours' for the paper's volume")
         if safety_margin is None or mode == 'oracle':
             # the ICIP oracle casts no rays: a margin (e.g. the dataset
             # base's 5) has nothing to act on
@@ -516,6 +538,10 @@ class RaycastVisibility(BaseTransform):
         if backend not in self.BACKENDS:
             raise ValueError(f'backend must be one of {self.BACKENDS}, got '
                              f'{backend!r}')
+        if mode == 'release' and any(self.origin):
+            raise ValueError("RaycastVisibility(mode='release') casts from "
+                             'the origin of the points\' frame, as the '
+                             f'released code; got origin={self.origin}')
         self.mode = mode
         self.oracle_ignore = oracle_ignore
         self.z_offset = int(z_offset)
@@ -531,6 +557,8 @@ class RaycastVisibility(BaseTransform):
         grid = resolve_grid(results, self.grid, self.z_offset)
         _check_in_grid(results, points, grid, self.origin,
                        type(self).__name__, self.out_of_grid)
+        if self.mode == 'release':
+            return self._release(results, points, grid)
         gt = None
         if self.mode != 'ours':
             if results.get('gt_ssc') is None:
@@ -577,6 +605,25 @@ class RaycastVisibility(BaseTransform):
         results['visibility'] = vis
         return results
 
+    def _release(self, results: dict, points, grid: VoxelGrid) -> dict:
+        """``visibility`` and ``free_space`` by the release's rules."""
+        xyz = to_numpy(points)
+        if xyz.ndim != 2 or xyz.shape[1] < 3:
+            raise ValueError(f'RaycastVisibility: frame {_frame(results)}: '
+                             f'points must be (N, >=3), got {xyz.shape}')
+        free = release_free_space(xyz, grid, self.delta, self.num_threads)
+        flat, _ = release_point_voxels(xyz, grid)
+        vis = np.where(
+            free.reshape(-1) > 0, VISIBILITY_EMPTY,
+            VISIBILITY_UNKNOWN).astype(np.uint8)
+        vis[flat] = VISIBILITY_OCCUPIED
+        vis = vis.reshape(grid.dims)
+        if isinstance(points, torch.Tensor):
+            vis, free = torch.from_numpy(vis), torch.from_numpy(free)
+        results['visibility'] = vis
+        results['free_space'] = free
+        return results
+
     def __repr__(self) -> str:
         return (f'{type(self).__name__}(delta={self.delta}, '
                 f'safety_margin={self.safety_margin}, origin={self.origin}, '
@@ -609,6 +656,17 @@ class BuildPriorTensor(BaseTransform):
     a scan with valid points but none inside the grid is handled as in
     :class:`RaycastVisibility` (``out_of_grid``: raise by default, or warn).
 
+    ``coding='release'`` builds the SSC-Priors release's input grid instead
+    (its ``priors.build_input``, voxel for voxel; release state ids of
+    :mod:`sscp_plugin.core.prior_states`: EMPTY 0, class c → c, UNKNOWN 20,
+    21 states for all four inputs): its float32 voxelization, every point of
+    class 1 without semantics, and with ``visibility=True`` the
+    ``free_space`` of ``RaycastVisibility(mode='release')`` (UNKNOWN
+    everywhere, EMPTY where a free-space sample fell, then the voxels with a
+    labelled point their class); without visibility EMPTY everywhere, the
+    voxels with a labelled point their class, the other occupied ones
+    UNKNOWN.
+
     ``encoding='index'`` gives a uint8 grid (2 MiB): expand it to one-hot on
     the device (the model's data preprocessor). ``'onehot'`` gives float32
     ``(S, X, Y, Z)`` (176 MiB for 21 states) for other pipelines.
@@ -617,6 +675,7 @@ class BuildPriorTensor(BaseTransform):
         - points (with semantics, or without a visibility grid)
         - pts_semantic_mask (``semantic=True``)
         - visibility (``visibility=True``; optional otherwise)
+        - free_space (``coding='release'`` with ``visibility=True``)
         - z_offset (optional), label_map (optional)
 
     Added Keys:
@@ -627,6 +686,7 @@ class BuildPriorTensor(BaseTransform):
         semantic: Semantic prior on.
         visibility: Visibility prior on.
         encoding: ``'index'`` or ``'onehot'``.
+        coding: ``'states'`` (ours, above) or ``'release'``.
         origin: Sensor position (zero-range points are not returns), as in
             RaycastVisibility.
         z_offset: Grid layer shift used when ``results`` has no ``z_offset``.
@@ -652,7 +712,12 @@ class BuildPriorTensor(BaseTransform):
                  origin: Sequence[float] = (0.0, 0.0, 0.0),
                  z_offset: int = 0,
                  grid: GridLike = None,
-                 out_of_grid: str = 'raise') -> None:
+                 out_of_grid: str = 'raise',
+                 coding: str = 'states') -> None:
+        if coding not in ('states', 'release'):
+            raise ValueError(f"coding must be 'states' or 'release', got "
+                             f'{coding!r}')
+        self.coding = coding
         if encoding not in ('index', 'onehot'):
             raise ValueError(f"encoding must be 'index' or 'onehot', got "
                              f'{encoding!r}')
@@ -671,6 +736,8 @@ class BuildPriorTensor(BaseTransform):
     @property
     def num_states(self) -> int:
         """S for SemanticKITTI (19 classes); per frame from its label map."""
+        if self.coding == 'release':
+            return RELEASE_NUM_STATES
         return num_prior_states(self.semantic, self.visibility, 19)
 
     def transform(self, results: dict) -> dict:
@@ -695,6 +762,8 @@ class BuildPriorTensor(BaseTransform):
                                f"{_frame(results)} has no 'pts_semantic_mask'"
                                ' (add LoadPseudoLabels before it)')
             labels = to_numpy(results['pts_semantic_mask'])
+        if self.coding == 'release':
+            return self._release(results, grid, points, labels, num_classes)
         try:
             prior = build_prior(
                 grid,
@@ -715,6 +784,32 @@ class BuildPriorTensor(BaseTransform):
         results['num_states'] = num_states
         return results
 
+    def _release(self, results: dict, grid: VoxelGrid, points, labels,
+                 num_classes: int) -> dict:
+        """``prior`` by the release's rules (``coding='release'``)."""
+        name = type(self).__name__
+        free = None
+        if self.visibility:
+            if results.get('free_space') is None:
+                raise KeyError(
+                    f"{name}(coding='release', visibility=True): frame "
+                    f"{_frame(results)} has no 'free_space' (add "
+                    "RaycastVisibility(mode='release') before it)")
+            free = to_numpy(results['free_space'])
+        if points is None:
+            points = to_numpy(_get_points(results, name))
+        try:
+            prior = release_prior(grid, points, labels, free, num_classes)
+        except ValueError as e:
+            raise ValueError(f'{name}: frame {_frame(results)}: {e}') from e
+        num_states = num_classes + 2
+        if self.encoding == 'onehot':
+            prior = prior_to_onehot(prior, num_states)
+        results['prior'] = prior
+        results['num_states'] = num_states
+        return results
+
     def __repr__(self) -> str:
         return (f'{type(self).__name__}(semantic={self.semantic}, '
-                f'visibility={self.visibility}, encoding={self.encoding!r})')
+                f'visibility={self.visibility}, encoding={self.encoding!r}, '
+                f'coding={self.coding!r})')
