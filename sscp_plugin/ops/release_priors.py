@@ -83,7 +83,9 @@ def _free_kernel(dirs, dist, max_steps, step, lo, hi, vs, nx, ny, nz, z_offset,
             sz = uz * t
             if not (lo[0] <= sx <= hi[0] and lo[1] <= sy <= hi[1]
                     and lo[2] <= sz <= hi[2]):
-                continue
+                # each coordinate is monotonic in t and the box convex: a ray
+                # that left the box (or never entered it) does not come back
+                break
             i = int(np.floor((sx - lo[0]) / vs))
             j = int(np.floor((sy - lo[1]) / vs))
             kz = int(np.floor((sz - lo[2]) / vs)) + z_offset

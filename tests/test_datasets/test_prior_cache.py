@@ -591,3 +591,25 @@ def test_real_frame_roundtrip(tmp_path, real_root):
     np.testing.assert_array_equal(out['prior'], fresh(cfgs, results)['prior'])
     assert read_cache_entry(path)['meta']['source']['z_offset'] == 1
     assert nbytes < 2**21 // 8  # far below the 2 MiB raw grid
+
+
+def test_release_variant_has_its_own_settings_key():
+    """The release's ray cast and coding are part of the key; our default
+    coding adds no field, so keys made before it existed stay valid."""
+    from sscp_plugin.datasets.transforms import (BuildPriorTensor,
+                                                 RaycastVisibility)
+    spec = cached_priors.transform_spec
+    assert 'coding' not in spec(BuildPriorTensor())
+    assert spec(BuildPriorTensor(coding='release'))['coding'] == 'release'
+    assert spec(RaycastVisibility(mode='release'))['mode'] == 'release'
+    keys = {
+        cached_priors.spec_key(cached_priors.prior_settings_spec(ts))
+        for ts in (
+            [RaycastVisibility(), BuildPriorTensor()],
+            [RaycastVisibility(mode='release'),
+             BuildPriorTensor()], [
+                 RaycastVisibility(mode='release'),
+                 BuildPriorTensor(coding='release')
+             ])
+    }
+    assert len(keys) == 3

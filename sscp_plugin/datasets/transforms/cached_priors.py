@@ -19,7 +19,8 @@ What a key covers (everything that changes the grid, nothing else):
   ``npz_key`` (``'npy'``/``'probs'`` only); ``RaycastVisibility``:
   ``delta``, ``safety_margin``, ``origin``, ``mode``, ``oracle_ignore``
   (``mode='denoised'`` only), the grid; ``BuildPriorTensor``: ``semantic``,
-  ``visibility``, ``encoding``, ``origin``, the grid. Grid = ``min_bound``,
+  ``visibility``, ``encoding``, ``origin``, ``coding`` (when not
+  ``'states'``), the grid. Grid = ``min_bound``,
   ``voxel_size``, ``dims``. Not covered (they do not change the grid):
   ``backend``, ``parallel``, ``num_threads``, ``backend_args``, the
   transforms' fallback ``z_offset`` argument (the frame's effective
@@ -176,6 +177,8 @@ def transform_spec(t: BaseTransform) -> dict:
             encoding=t.encoding,
             origin=[float(v) for v in t.origin],
             grid=_grid_spec(t.grid))
+        if t.coding != 'states':  # only then: older keys stay valid
+            spec['coding'] = t.coding
     else:
         raise TypeError(f'CachedPriors can only wrap {PRIOR_TRANSFORMS}, '
                         f'got {type(t).__name__}')
