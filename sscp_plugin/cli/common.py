@@ -1,26 +1,38 @@
 """What ``sscp-train`` and ``sscp-test`` share: the runner options, loading
-the config with them, the default work dir and building the Runner."""
+the config with them, the default work dir, building the Runner
+(:class:`~sscp_plugin.engine.SSCRunner` unless the config sets
+``runner_type``) and turning a refused checkpoint into one line and exit 1."""
 import argparse
 import os
 import os.path as osp
-from typing import List, Optional
+import sys
+from typing import Callable, List, Optional
 
 from mmengine.config import Config, DictAction
 from mmengine.registry import RUNNERS
 from mmengine.runner import Runner
 
 from sscp_plugin.cli.configs import resolve_config
-from sscp_plugin.utils import registry_hint
+from sscp_plugin.engine import SSCRunner
+from sscp_plugin.utils import CheckpointLoadError, registry_hint
 
 
 def add_runner_args(parser: argparse.ArgumentParser) -> None:
-    """``--cfg-options``, ``--launcher`` and ``--local-rank``."""
+    """``--cfg-options``, ``--no-strict-load``, ``--launcher`` and
+    ``--local-rank``."""
     parser.add_argument(
         '--cfg-options',
         nargs='+',
         action=DictAction,
         help='override config settings, KEY=VALUE pairs (xxx=yyy); lists as '
         'KEY=[a,b] or KEY=a,b, nested lists/tuples as KEY="[(a,b),(c,d)]"')
+    parser.add_argument(
+        '--no-strict-load',
+        action='store_true',
+        help='load checkpoints partially (missing / unexpected keys logged, '
+        'as plain mmengine does; same as --cfg-options '
+        'checkpoint_strict=False); the default refuses a file that does not '
+        'fit the model')
     parser.add_argument(
         '--launcher',
         choices=['none', 'pytorch', 'slurm', 'mpi'],
@@ -51,6 +63,8 @@ def load_config(args: argparse.Namespace) -> Config:
     cfg.launcher = args.launcher
     if args.cfg_options is not None:
         cfg.merge_from_dict(args.cfg_options)
+    if getattr(args, 'no_strict_load', False):
+        cfg.checkpoint_strict = False
     if args.work_dir is not None:
         cfg.work_dir = args.work_dir
     elif cfg.get('work_dir', None) is None:
@@ -59,8 +73,28 @@ def load_config(args: argparse.Namespace) -> Config:
 
 
 def build_runner(cfg: Config) -> Runner:
-    """``Runner.from_cfg`` (or ``RUNNERS.build`` with ``runner_type``)."""
+    """``SSCRunner.from_cfg`` (or ``RUNNERS.build`` with ``runner_type``)."""
     with registry_hint():
         if 'runner_type' not in cfg:
-            return Runner.from_cfg(cfg)
+            return SSCRunner.from_cfg(cfg)
         return RUNNERS.build(cfg)
+
+
+def run_console(main: Callable[[Optional[List[str]]], object],
+                argv: Optional[List[str]] = None) -> int:
+    """Run a CLI ``main``; a checkpoint it cannot load ends it with the
+    one-line reason on stderr and exit status 1 (no traceback).
+
+    Args:
+        main: ``sscp_plugin.cli.{train,test}.main``.
+        argv: Arguments (default ``sys.argv[1:]``).
+
+    Returns:
+        0, or 1 after a :class:`~sscp_plugin.utils.CheckpointLoadError`.
+    """
+    try:
+        main(argv)
+    except CheckpointLoadError as e:
+        print(f'error: {e}', file=sys.stderr)
+        return 1
+    return 0

@@ -5,21 +5,26 @@ tools/test.py`` and ``python -m sscp_plugin.cli.test`` are the same)::
 
     sscp-test CONFIG CHECKPOINT [--work-dir DIR]
         [--submission-dir DIR] [--show-dir DIR [--show-interval N]]
-        [--cfg-options KEY=VALUE ...]
+        [--no-strict-load] [--cfg-options KEY=VALUE ...]
         [--launcher none|pytorch|slurm|mpi]
 
 ``CONFIG`` resolves like ``sscp-train``'s (the current directory first,
 then the project's config tree, :mod:`sscp_plugin.cli.configs`).
-``--submission-dir DIR`` writes every prediction as
-``DIR/sequences/XX/predictions/NNNNNN.label`` (uint16 raw ids), the layout of
-the official evaluator and benchmark server. On the test split (no labels;
-``--cfg-options test_dataloader.dataset.split=test``) the metric only writes
-and says that no labels were available. ``--show-dir DIR`` saves a picture
+``CHECKPOINT`` is this plugin's (mmengine) checkpoint or a released
+SSC-Priors ``.pt`` (converted on the fly; its priors must be what the config
+builds); a file that does not fit the model is refused in one line, exit 1
+(``--no-strict-load``: mmengine's partial load). ``--submission-dir DIR``
+writes every prediction as ``DIR/sequences/XX/predictions/NNNNNN.label``
+(uint16 raw ids), the layout of the official evaluator and benchmark server.
+On the test split (no labels; ``--cfg-options
+test_dataloader.dataset.split=test``) the metric only writes and says that no
+labels were available. ``--show-dir DIR`` saves a picture
 per sample (``DIR/08_000000.png``: scan | prior | prediction | GT; open3d
 offscreen, or the matplotlib bird's-eye view without a renderer). Multi-GPU:
 ``tools/dist_test.sh CONFIG CHECKPOINT GPUS [args]``.
 """
 import argparse
+import sys
 from typing import List, Optional
 
 from mmengine.config import Config
@@ -27,7 +32,7 @@ from mmengine.logging import print_log
 
 from sscp_plugin.cli.common import (add_runner_args, build_runner,
                                     default_work_dir, load_config,
-                                    parse_runner_args)
+                                    parse_runner_args, run_console)
 from sscp_plugin.utils import (apply_checkpoint_cfg, prepare_demo_data,
                                registry_hint, setup_cpu_distributed)
 
@@ -147,12 +152,11 @@ def main(argv: Optional[List[str]] = None) -> dict:
 
 
 def console_main() -> int:
-    """The ``sscp-test`` console script: :func:`main` with an exit code
-    (a console script exits with what it returns, and the metrics dict is
-    not one)."""
-    main()
-    return 0
+    """The ``sscp-test`` console script: :func:`main` with an exit code: 0, or
+    1 with a one-line reason on stderr when a checkpoint cannot be loaded
+    (a console script exits with what it returns)."""
+    return run_console(main)
 
 
 if __name__ == '__main__':
-    main()
+    sys.exit(console_main())

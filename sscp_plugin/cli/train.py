@@ -4,7 +4,7 @@ Usage (``sscp-train`` is the installed console script; ``python
 tools/train.py`` and ``python -m sscp_plugin.cli.train`` are the same)::
 
     sscp-train CONFIG [--work-dir DIR] [--amp] [--resume [PATH]]
-        [--auto-scale-lr] [--cfg-options KEY=VALUE ...]
+        [--auto-scale-lr] [--no-strict-load] [--cfg-options KEY=VALUE ...]
         [--launcher none|pytorch|slurm|mpi]
 
 ``CONFIG`` is a path relative to the current directory, or else to the
@@ -14,12 +14,15 @@ and ``demo/lmscnet-ss_prior_demo.py`` work from any directory.
 
 The work dir defaults to ``./work_dirs/<config stem>`` (CLI > config >
 default). ``--resume`` without a path resumes from the latest checkpoint of
-the work dir; with a path, from that file. A config with a top-level
-``demo_data = dict(root=...)`` generates the built-in demo dataset first if
-it is missing. Multi-GPU: ``tools/dist_train.sh CONFIG GPUS [args]``
-(torchrun; on a machine without CUDA the ranks use gloo on the CPU), or
-``torchrun --nproc_per_node GPUS -m sscp_plugin.cli.train CONFIG --launcher
-pytorch``; SLURM: ``srun ... sscp-train CONFIG --launcher slurm``.
+the work dir; with a path, from that file. ``load_from`` and ``--resume``
+load strictly (``--no-strict-load`` or ``checkpoint_strict = False``: a
+partial load); a released SSC-Priors ``.pt`` works as ``load_from``. A
+config with a top-level ``demo_data = dict(root=...)`` generates the
+built-in demo dataset first if it is missing. Multi-GPU:
+``tools/dist_train.sh CONFIG GPUS [args]`` (torchrun; on a machine without
+CUDA the ranks use gloo on the CPU), or ``torchrun --nproc_per_node GPUS -m
+sscp_plugin.cli.train CONFIG --launcher pytorch``; SLURM: ``srun ...
+sscp-train CONFIG --launcher slurm``.
 
 Every run gets :class:`sscp_plugin.engine.EpochSeedHook` (unless the config
 lists it or sets ``reseed_every_epoch = False``): ``random``/``np.random``/
@@ -29,6 +32,7 @@ uninterrupted one.
 """
 import argparse
 import logging
+import sys
 from typing import List, Optional
 
 from mmengine.config import Config
@@ -38,7 +42,7 @@ from mmengine.runner import Runner
 
 from sscp_plugin.cli.common import (add_runner_args, build_runner,
                                     default_work_dir, load_config,
-                                    parse_runner_args)
+                                    parse_runner_args, run_console)
 from sscp_plugin.utils import (add_epoch_seed_hook, apply_checkpoint_cfg,
                                prepare_demo_data, registry_hint,
                                setup_cpu_distributed)
@@ -92,7 +96,7 @@ def setup_cfg(args: argparse.Namespace) -> Config:
                              'AmpOptimWrapper supports CUDA/NPU/MLU/MUSA '
                              'only; drop --amp to train on the CPU')
         optim_wrapper = cfg.optim_wrapper.get('type', 'OptimWrapper')
-        if optim_wrapper == 'AmpOptimWrapper':
+        if optim_wrapper in ('AmpOptimWrapper', 'AmpOnCudaOptimWrapper'):
             print_log(
                 'AMP training is already enabled in the config.',
                 logger='current',
@@ -138,12 +142,11 @@ def main(argv: Optional[List[str]] = None) -> Runner:
 
 
 def console_main() -> int:
-    """The ``sscp-train`` console script: :func:`main` with an exit code
-    (a console script exits with what it returns, and a Runner is not
-    one)."""
-    main()
-    return 0
+    """The ``sscp-train`` console script: :func:`main` with an exit code: 0, or
+    1 with a one-line reason on stderr when a checkpoint cannot be loaded
+    (a console script exits with what it returns)."""
+    return run_console(main)
 
 
 if __name__ == '__main__':
-    main()
+    sys.exit(console_main())

@@ -19,14 +19,14 @@ Written from the architecture description (method_and_backbones.md §3.4):
   input concatenated again half way) → ``num_classes`` logits.
 
 Parameters: 320 (embedding with 20 entries) + 97,120 (encoder) + 388,032
-(triplane block) + 319,764 (MLP) = 805,236; with ``num_states`` entries
-the embedding has ``16 · num_states``.
+(triplane block) + 319,764 (MLP) = 805,236; ``16 · num_states`` for the
+embedding; the release's ``scene_head`` conv adds 19,216 (824,468 at 21).
 
-Query coordinates are normalised voxel *centres*: voxel ``i`` of an axis of
-``n`` voxels is at ``2 (i + 0.5) / n - 1``, sampled with
-``align_corners=False`` — geometrically exact for the 2× coarser planes.
-(SemCity divides by ``n - 1`` but samples with ``align_corners=False``,
-which shifts the planes by up to half a plane pixel; we do not copy that.)
+Query coordinates are normalised voxel *centres* by default (``2 (i + 0.5)
+/ n - 1``, sampled with ``align_corners=False``: geometrically exact for
+the 2× coarser planes). SemCity and the SSC-Priors release divide by ``n -
+1`` with the same sampling, shifting the planes by up to half a plane pixel;
+``convention='release'`` of :func:`normalize_voxel_coords` does that.
 """
 from typing import List, Sequence, Tuple
 
@@ -36,30 +36,51 @@ import torch.nn.functional as F
 
 __all__ = [
     'SemCityTriplaneAE', 'TriplaneEncoder', 'TriplaneGroupResBlock',
-    'SkipConcatMLP', 'positional_encoding', 'normalize_voxel_coords'
+    'SkipConcatMLP', 'positional_encoding', 'normalize_voxel_coords',
+    'QUERY_COORDS'
 ]
 
 Planes = Tuple[torch.Tensor, torch.Tensor, torch.Tensor]
 
+#: Query-coordinate conventions of :func:`normalize_voxel_coords`.
+QUERY_COORDS = ('voxel_centre', 'release')
+
 
 def normalize_voxel_coords(coords: torch.Tensor,
-                           dims: Sequence[int]) -> torch.Tensor:
-    """Integer voxel indices ``[..., 3]`` → voxel centres in ``(-1, 1)``.
+                           dims: Sequence[int],
+                           convention: str = 'voxel_centre') -> torch.Tensor:
+    """Integer voxel indices ``[..., 3]`` → plane-sampling coordinates.
 
     Args:
         coords: ``[..., 3]`` indices (x, y, z).
         dims: Grid dims ``(X, Y, Z)``.
+        convention: ``'voxel_centre'`` — ``2 (i + 0.5) / n - 1``, inside
+            ``(-1, 1)``; ``'release'`` — the SSC-Priors release's (and
+            SemCity's) ``2 i / (n - 1) - 1`` clamped to ``[-1, 1]``, with
+            the release's float32 operation order (bit-equal queries).
 
     Returns:
-        Float32 ``[..., 3]``: ``2 (i + 0.5) / n - 1`` per axis.
+        Float32 ``[..., 3]``.
 
     Examples:
         >>> normalize_voxel_coords(torch.tensor([[0, 1, 3]]), (2, 2, 4))
         tensor([[-0.5000,  0.5000,  0.7500]])
+        >>> normalize_voxel_coords(torch.tensor([[0, 1, 3]]), (2, 2, 4),
+        ...                        'release')
+        tensor([[-1.,  1.,  1.]])
     """
     size = torch.as_tensor(
         list(dims), dtype=torch.float32, device=coords.device)
-    return (coords.float() + 0.5) * (2.0 / size) - 1.0
+    if convention == 'voxel_centre':
+        return (coords.float() + 0.5) * (2.0 / size) - 1.0
+    if convention == 'release':
+        if min(int(d) for d in dims) < 2:
+            raise ValueError("normalize_voxel_coords: convention 'release' "
+                             f'divides by n - 1 and needs every dim >= 2, got '
+                             f'{tuple(dims)}')
+        return (2 * coords.float() / (size - 1) - 1).clamp(-1, 1)
+    raise ValueError(f'normalize_voxel_coords: convention must be one of '
+                     f'{QUERY_COORDS}, got {convention!r}')
 
 
 def positional_encoding(x: torch.Tensor, num_freqs: int = 6) -> torch.Tensor:
@@ -106,7 +127,9 @@ class _ResBlock3d(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Residual update of ``[B, C, X, Y, Z]``."""
-        return x + self.body(x)
+        # body first: the sum takes its (contiguous) memory layout, so the
+        # next conv runs the release's kernel and rounds as it does
+        return self.body(x) + x
 
 
 class TriplaneEncoder(nn.Module):
@@ -117,6 +140,8 @@ class TriplaneEncoder(nn.Module):
         channels: Feature width (16).
         kernel_size: 3D kernel (5, 5, 3).
         padding_mode: Conv padding mode ('replicate').
+        scene_head: Add the release's last conv (``kernel_size``, no norm,
+            no activation) after the second residual block.
 
     Examples:
         >>> enc = TriplaneEncoder(num_states=3)
@@ -129,7 +154,8 @@ class TriplaneEncoder(nn.Module):
                  num_states: int,
                  channels: int = 16,
                  kernel_size: Sequence[int] = (5, 5, 3),
-                 padding_mode: str = 'replicate') -> None:
+                 padding_mode: str = 'replicate',
+                 scene_head: bool = False) -> None:
         super().__init__()
         self.num_states = int(num_states)
         self.embedding = nn.Embedding(self.num_states, channels)
@@ -145,6 +171,14 @@ class TriplaneEncoder(nn.Module):
             nn.Conv3d(channels, channels, (2, 2, 1), stride=(2, 2, 1)),
             nn.InstanceNorm3d(channels))
         self.block2 = _ResBlock3d(channels, tuple(kernel_size), padding_mode)
+        # Built here, after block2, so that one seed gives the release's
+        # initial weights: its layers draw from the RNG in this order.
+        self.scene_head = nn.Conv3d(
+            channels,
+            channels,
+            tuple(kernel_size),
+            padding=pad,
+            padding_mode=padding_mode) if scene_head else None
         self.plane_norm = nn.InstanceNorm2d(channels)
 
     def forward(self, index: torch.Tensor) -> Planes:
@@ -153,6 +187,8 @@ class TriplaneEncoder(nn.Module):
         x = self.embedding(index.long()).permute(0, 4, 1, 2, 3)
         x = self.block1(self.conv_in(x))
         x = self.block2(self.down(x))  # [B, C, X/2, Y/2, Z]
+        if self.scene_head is not None:
+            x = self.scene_head(x)
         planes = (x.mean(dim=4), x.mean(dim=3), x.mean(dim=2))
         return tuple(torch.tanh(0.5 * self.plane_norm(p)) for p in planes)
 
@@ -216,7 +252,8 @@ class TriplaneGroupResBlock(nn.Module):
         x, sizes = _compose(planes)
         h = _decompose(self.conv1(x), sizes)
         h, _ = _compose([n(p) for n, p in zip(self.norms, h)])
-        h = self.conv2(F.silu(h)) + self.shortcut(x)
+        # x * sigmoid(x), not F.silu: the release's rounding, bit for bit
+        h = self.conv2(h * torch.sigmoid(h)) + self.shortcut(x)
         return tuple(_decompose(h, sizes))
 
 
@@ -284,11 +321,16 @@ class SemCityTriplaneAE(nn.Module):
         kernel_size: Encoder 3D kernel ((5, 5, 3)).
         plane_kernel: Triplane block kernel (5).
         padding_mode: Encoder conv padding ('replicate').
+        scene_head: The release's last encoder conv
+            (:class:`TriplaneEncoder`).
 
     Examples:
         >>> net = SemCityTriplaneAE(num_states=20)
         >>> sum(p.numel() for p in net.parameters())
         805236
+        >>> release = SemCityTriplaneAE(num_states=21, scene_head=True)
+        >>> sum(p.numel() for p in release.parameters())
+        824468
         >>> q = torch.zeros(1, 7, 3)
         >>> net(torch.zeros(1, 8, 8, 4, dtype=torch.long), q).shape
         torch.Size([1, 7, 20])
@@ -304,11 +346,12 @@ class SemCityTriplaneAE(nn.Module):
                  pos_freqs: int = 6,
                  kernel_size: Sequence[int] = (5, 5, 3),
                  plane_kernel: int = 5,
-                 padding_mode: str = 'replicate') -> None:
+                 padding_mode: str = 'replicate',
+                 scene_head: bool = False) -> None:
         super().__init__()
         self.pos_freqs = int(pos_freqs)
         self.encoder = TriplaneEncoder(num_states, feat_channels, kernel_size,
-                                       padding_mode)
+                                       padding_mode, scene_head)
         self.plane_block = TriplaneGroupResBlock(feat_channels, up_channels,
                                                  plane_kernel)
         self.mlp = SkipConcatMLP(up_channels + 6 * self.pos_freqs, num_classes,

@@ -14,7 +14,8 @@ probabilities, label empty, no ignore). With
 exactly without the dense grid: Lovász over the distinct query voxels plus,
 for class 0, ``X·Y·Z - n_distinct`` virtual maximal-error empty voxels per
 frame (see :mod:`sscp_plugin.models.losses`). With False, Lovász uses the
-queries only.
+queries only. The SSC-Priors release's network, queries and loss:
+``RELEASE_MODEL_OPTIONS`` of :mod:`.release`.
 """
 import math
 from typing import Dict, List, Optional, Sequence, Tuple, Union
@@ -29,12 +30,18 @@ from ...structures import SSCDataSample
 from ..losses import (class_weight_tensor, lovasz_softmax,
                       weighted_cross_entropy)
 from ..ssc_model import BaseSSCModel
-from .backbone import SemCityTriplaneAE, normalize_voxel_coords
+from .backbone import QUERY_COORDS, SemCityTriplaneAE, normalize_voxel_coords
+from .release import release_class_weights, sample_release_queries
 
 __all__ = [
     'SemCityAE', 'sample_training_queries', 'near_surface_free_mask',
-    'dense_voxel_coords'
+    'dense_voxel_coords', 'TRAIN_QUERIES'
 ]
+
+#: Training-query samplers of :class:`SemCityAE` (``train_queries``).
+TRAIN_QUERIES = ('semcity', 'release')
+#: ``class_weights`` name of the release's CE weights (empty = 7).
+_RELEASE_WEIGHTS = 'ssc_priors_release'
 
 
 def _ball_kernel(radius: float, device: torch.device) -> torch.Tensor:
@@ -204,23 +211,47 @@ def dense_voxel_coords(dims: Sequence[int],
 class SemCityAE(BaseSSCModel):
     """SemCity's triplane autoencoder as an SSC network with an input prior.
 
+    The SSC-Priors release's network, queries and loss are options (all off
+    by default; ``RELEASE_MODEL_OPTIONS`` of :mod:`.release` sets them, and
+    its checkpoints load only into a model built so): ``scene_head=True``,
+    ``query_coords='release'``, ``train_queries='release'``,
+    ``class_weights='ssc_priors_release'``, ``num_states=21``.
+
     Args:
-        num_states: Embedding entries = prior states (2 vanilla).
+        num_states: Embedding entries = prior states (2 vanilla; 21 for
+            every input of the release coding, whose state id is the
+            embedding row: 0 empty, 1..19, 20 = its 255).
         num_classes: Output classes (20).
         feat_channels: Encoder / plane width (16).
         up_channels: Decoder plane width (64).
         mlp_hidden: MLP width (256).
         mlp_layers: MLP hidden layers (4).
         pos_freqs: Positional-encoding frequencies (6).
+        padding_mode: Padding of the encoder's 3D convs ('replicate').
+        scene_head: Add the release encoder's last conv (5×5×3, no norm):
+            824,468 parameters with 21 states instead of 805,252.
+        query_coords: ``'voxel_centre'`` (``2 (i + 0.5) / n - 1``) or
+            ``'release'`` (``2 i / (n - 1) - 1``, clamped), for training and
+            dense inference (:func:`normalize_voxel_coords`).
+        train_queries: ``'semcity'`` (:func:`sample_training_queries`:
+            occupied, near-surface free, far free, no 255) or ``'release'``
+            (:func:`sample_release_queries`: class voxels, random empty
+            ones up to the cap, every 255 voxel; torch's global RNG, so a
+            seed gives the release's queries).
         num_train_queries: Training queries per frame (SemCity: 400,000;
             None = every non-ignored voxel). Keep it small for CPU runs.
-        tdf_trunc: Distance (voxels) of the near-surface free queries (2).
-        class_weights: CE weights: ``'semcity'`` (``(max/f)^(1/3)``), a
+            With ``'release'`` queries the 255 voxels come on top.
+        tdf_trunc: Distance (voxels) of the near-surface free queries (2;
+            ``'semcity'`` queries only).
+        class_weights: CE weights: ``'semcity'`` (``(max/f)^(1/3)``),
+            ``'ssc_priors_release'`` (the release's counts, empty 7.0), a
             name, a list, or None.
         ce_weight: Multiplier of the CE loss.
         lovasz_weight: Multiplier of the Lovász loss (0 disables it).
         lovasz_unqueried_as_empty: Reproduce SemCity's dense Lovász (see
-            the module docstring); False = Lovász over the queries only.
+            the module docstring; queried 255 voxels are dropped, not
+            counted as unqueried empties); False = Lovász over the queries
+            only.
         inference_chunk: Voxels decoded per chunk at inference.
         ignore_index: Never-queried target label (255).
         data_preprocessor: Preprocessor config (default
@@ -232,6 +263,11 @@ class SemCityAE(BaseSSCModel):
         >>> model = SemCityAE(num_states=21, num_train_queries=64)
         >>> sum(p.numel() for p in model.parameters())
         805252
+        >>> from sscp_plugin.models.semcity_ae.release import (
+        ...     RELEASE_MODEL_OPTIONS)
+        >>> release = SemCityAE(**RELEASE_MODEL_OPTIONS)
+        >>> sum(p.numel() for p in release.parameters())
+        824468
     """
 
     default_one_hot = False
@@ -244,6 +280,10 @@ class SemCityAE(BaseSSCModel):
                  mlp_hidden: int = 256,
                  mlp_layers: int = 4,
                  pos_freqs: int = 6,
+                 padding_mode: str = 'replicate',
+                 scene_head: bool = False,
+                 query_coords: str = 'voxel_centre',
+                 train_queries: str = 'semcity',
                  num_train_queries: Optional[int] = 400_000,
                  tdf_trunc: float = 2.0,
                  class_weights: Union[None, str, Sequence[float]] = 'semcity',
@@ -256,9 +296,24 @@ class SemCityAE(BaseSSCModel):
                  init_cfg: Optional[dict] = None) -> None:
         super().__init__(num_states, num_classes, ignore_index,
                          data_preprocessor, init_cfg)
-        self.backbone = SemCityTriplaneAE(self.num_states, self.num_classes,
-                                          feat_channels, up_channels,
-                                          mlp_hidden, mlp_layers, pos_freqs)
+        if query_coords not in QUERY_COORDS:
+            raise ValueError(f'SemCityAE: query_coords must be one of '
+                             f'{QUERY_COORDS}, got {query_coords!r}')
+        if train_queries not in TRAIN_QUERIES:
+            raise ValueError(f'SemCityAE: train_queries must be one of '
+                             f'{TRAIN_QUERIES}, got {train_queries!r}')
+        self.backbone = SemCityTriplaneAE(
+            self.num_states,
+            self.num_classes,
+            feat_channels,
+            up_channels,
+            mlp_hidden,
+            mlp_layers,
+            pos_freqs,
+            padding_mode=padding_mode,
+            scene_head=bool(scene_head))
+        self.query_coords = query_coords
+        self.train_queries = train_queries
         if num_train_queries is not None and int(num_train_queries) < 1:
             raise ValueError('SemCityAE: num_train_queries must be >= 1 or '
                              f'None, got {num_train_queries}')
@@ -266,6 +321,12 @@ class SemCityAE(BaseSSCModel):
             raise ValueError('SemCityAE: inference_chunk must be >= 1')
         self.num_train_queries = num_train_queries
         self.tdf_trunc = float(tdf_trunc)
+        if class_weights == _RELEASE_WEIGHTS:
+            if self.num_classes != 20:
+                raise ValueError("SemCityAE: class_weights='ssc_priors_"
+                                 "release' has 20 weights, num_classes is "
+                                 f'{self.num_classes}')
+            class_weights = release_class_weights().tolist()
         weight = class_weight_tensor(class_weights, self.num_classes)
         self.register_buffer('class_weight', weight, persistent=False)
         self.ce_weight = float(ce_weight)
@@ -295,7 +356,8 @@ class SemCityAE(BaseSSCModel):
         for start in range(0, total, self.inference_chunk):
             stop = min(start + self.inference_chunk, total)
             coords = dense_voxel_coords(dims, start, stop, device)
-            query = normalize_voxel_coords(coords, dims)[None]
+            query = normalize_voxel_coords(coords, dims,
+                                           self.query_coords)[None]
             logits = self.backbone.decode(planes_b, query)[0]  # [n, C]
             outs.append(
                 logits.argmax(-1).to(torch.uint8) if reduce_argmax else logits)
@@ -325,6 +387,18 @@ class SemCityAE(BaseSSCModel):
             for b in range(index.shape[0])
         ])
 
+    def _sample_queries(
+            self,
+            target: torch.Tensor) -> Tuple[torch.Tensor, torch.Tensor, int]:
+        """Training queries of one ``[X, Y, Z]`` target (``train_queries``);
+        the first ``n_unique`` rows are distinct voxels."""
+        if self.train_queries == 'release':
+            return sample_release_queries(target, self.num_train_queries,
+                                          self.num_classes, self.ignore_index)
+        return sample_training_queries(target, self.num_train_queries,
+                                       self.tdf_trunc, self.num_classes,
+                                       self.ignore_index)
+
     def loss(self, inputs: dict,
              data_samples: List[SSCDataSample]) -> Dict[str, torch.Tensor]:
         """CE + Lovász at training queries drawn from each ``gt_ssc``.
@@ -344,10 +418,9 @@ class SemCityAE(BaseSSCModel):
         all_logits, all_labels, uniq_logits, uniq_labels = [], [], [], []
         num_unqueried = 0
         for b in range(index.shape[0]):
-            coords, labels, n_unique = sample_training_queries(
-                targets[b], self.num_train_queries, self.tdf_trunc,
-                self.num_classes, self.ignore_index)
-            query = normalize_voxel_coords(coords, dims)[None]
+            coords, labels, n_unique = self._sample_queries(targets[b])
+            query = normalize_voxel_coords(coords, dims,
+                                           self.query_coords)[None]
             logits = self.backbone.decode(
                 tuple(p[b:b + 1] for p in planes), query)[0]
             all_logits.append(logits)
@@ -361,7 +434,13 @@ class SemCityAE(BaseSSCModel):
             logits, labels, self.class_weight, self.ignore_index))
         if self.lovasz_weight:
             probs = F.softmax(torch.cat(uniq_logits).float(), dim=-1)
+            # queried 255 voxels (release queries) are dropped here and are
+            # not among the unqueried virtual empties
             losses['loss_lovasz'] = self.lovasz_weight * lovasz_softmax(
-                probs, torch.cat(uniq_labels), 'present', None,
-                num_unqueried if self.lovasz_unqueried_as_empty else 0)
+                probs,
+                torch.cat(uniq_labels),
+                'present',
+                ignore_index=self.ignore_index,
+                num_unqueried_empty=num_unqueried
+                if self.lovasz_unqueried_as_empty else 0)
         return losses
