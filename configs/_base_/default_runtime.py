@@ -41,6 +41,13 @@ visualizer = dict(
 log_processor = dict(type='LogProcessor', window_size=50, by_epoch=True)
 log_level = 'INFO'
 
+# SSCRunner (sscp_plugin/engine/runner.py): mmengine's Runner loading
+# checkpoints strictly (load_from, resume, tools/test.py), the SSC-Priors
+# release's .pt files converted by content and their priors checked against
+# the pipeline. checkpoint_strict = False allows partial loads (a warning
+# lists what was not loaded).
+runner_type = 'SSCRunner'
+checkpoint_strict = True
 load_from = None
 resume = False
 randomness = dict(seed=0)

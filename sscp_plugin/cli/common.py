@@ -9,11 +9,11 @@ import sys
 from typing import Callable, List, Optional
 
 from mmengine.config import Config, DictAction
-from mmengine.registry import RUNNERS
 from mmengine.runner import Runner
 
 from sscp_plugin.cli.configs import resolve_config
 from sscp_plugin.engine import SSCRunner
+from sscp_plugin.registry import RUNNERS
 from sscp_plugin.utils import CheckpointLoadError, registry_hint
 
 
@@ -73,9 +73,9 @@ def load_config(args: argparse.Namespace) -> Config:
 
 
 def build_runner(cfg: Config) -> Runner:
-    """``SSCRunner.from_cfg`` (or ``RUNNERS.build`` with ``runner_type``)."""
+    """``SSCRunner.from_cfg``, or the sscp registry's ``runner_type``."""
     with registry_hint():
-        if 'runner_type' not in cfg:
+        if cfg.get('runner_type', 'SSCRunner') == 'SSCRunner':
             return SSCRunner.from_cfg(cfg)
         return RUNNERS.build(cfg)
 

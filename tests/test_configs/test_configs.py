@@ -101,6 +101,9 @@ def test_name_matches_content(path):
     # the priors in the name are the priors of the pipeline
     pipe = {t.type: t for t in cfg.train_dataloader.dataset.pipeline}
     priors = m['priors']
+    if priors.startswith('official-'):
+        _check_official(cfg, pipe, priors[len('official-'):])
+        return
     sem = pipe.get('LoadPseudoLabels')
     vis = pipe.get('RaycastVisibility')
     if priors == 'baseline':
@@ -139,9 +142,60 @@ def test_name_matches_content(path):
     assert prior.visibility == (vis is not None)
 
 
+@pytest.mark.parametrize(
+    'path', [p for p in PAPER_CONFIGS if 'semcity-ae_' in p], ids=rel)
+def test_semcity_configs_build_the_released_network(path):
+    """Every SemCity-AE paper config trains the network, queries, loss and
+    recipe of the authors' release; only the priors differ by name."""
+    cfg = Config.fromfile(path)
+    m = cfg.model
+    assert (m.scene_head, m.query_coords, m.train_queries, m.class_weights,
+            m.num_train_queries) == (True, 'release', 'release',
+                                     'ssc_priors_release', 400000)
+    assert cfg.optim_wrapper.type == 'AmpOnCudaOptimWrapper'
+    assert cfg.optim_wrapper.optimizer.lr == 1e-4
+
+
+def _check_official(cfg, pipe, priors):
+    """``official-{vanilla,sem-wi,vis-dense,sem-wi-vis-dense}``: the SSC-Priors
+    release's network, priors, pseudo-label trees and recipe."""
+    assert priors in ('vanilla', 'sem-wi', 'vis-dense', 'sem-wi-vis-dense')
+    model = cfg.model
+    assert (model.num_states, model.scene_head, model.query_coords,
+            model.train_queries, model.num_train_queries,
+            model.class_weights) == (21, True, 'release', 'release', 400000,
+                                     'ssc_priors_release')
+    assert cfg.optim_wrapper.type == 'AmpOnCudaOptimWrapper'
+    assert cfg.optim_wrapper.optimizer.lr == 1e-4
+    assert cfg.optim_wrapper.clip_grad == dict(max_norm=1.0)
+    assert cfg.param_scheduler[0].type == 'CosineAnnealingLR'
+    sem, vis = pipe.get('LoadPseudoLabels'), pipe.get('RaycastVisibility')
+    assert (sem is not None) == priors.startswith('sem-wi')
+    assert (vis is not None) == priors.endswith('vis-dense')
+    roots = [
+        cfg[f'{s}_dataloader'].dataset.pseudo_label_root
+        for s in ('train', 'val', 'test')
+    ]
+    if sem is None:
+        assert roots == [None] * 3
+    else:  # trained on WaffleIron, evaluated on WaffleIron+TTA
+        assert sem.source == 'label'
+        assert roots[0].endswith('/pseudo_labels/waffleiron')
+        assert all(
+            r.endswith('/pseudo_labels/waffleiron_tta') for r in roots[1:])
+    if vis is not None:
+        assert vis.mode == 'release' and vis.delta == 0.2
+        assert vis.get('safety_margin') is None
+    prior = pipe['BuildPriorTensor']
+    assert prior.coding == 'release'
+    assert prior.semantic == (sem is not None)
+    assert prior.visibility == (vis is not None)
+
+
 @pytest.mark.parametrize('path', CONFIGS, ids=rel)
 def test_pipelines_consistent_and_num_states(path):
-    from sscp_plugin.core.prior_states import num_prior_states
+    from sscp_plugin.core.prior_states import (RELEASE_NUM_STATES,
+                                               num_prior_states)
     cfg = Config.fromfile(path)
     pipes = {
         s: cfg[f'{s}_dataloader'].dataset.pipeline
@@ -159,8 +213,11 @@ def test_pipelines_consistent_and_num_states(path):
     # as the originals do, unless the input carries rays from the sensor
     flips = [t for t in pipes['train'] if t.type == 'RandomFlipSSC']
     rays = any(t.type == 'RaycastVisibility' for t in pipes['train'])
+    release = any(t.get('coding') == 'release' for t in pipes['train'])
     if cfg.model.type == 'JS3CNet':
         assert flips == []
+    elif release:  # the release flips x and y after the priors, rays or not
+        assert flips == [dict(type='RandomFlipSSC', flip_choices='release')]
     elif rays:
         assert flips == [dict(type='RandomFlipSSC', flip_ratio_y=0.5)]
     else:
@@ -181,8 +238,11 @@ def test_pipelines_consistent_and_num_states(path):
         assert types.index('LoadSSCTarget') < types.index('RaycastVisibility')
     assert types[-1] == 'PackSSCInputs'
     prior = next(t for t in pipes['train'] if t.type == 'BuildPriorTensor')
-    assert cfg.model.num_states == num_prior_states(
-        semantic=prior.semantic, visibility=prior.visibility)
+    if prior.get('coding') == 'release':  # 21 release states for all inputs
+        assert cfg.model.num_states == RELEASE_NUM_STATES
+    else:
+        assert cfg.model.num_states == num_prior_states(
+            semantic=prior.semantic, visibility=prior.visibility)
 
 
 # --------------------------------------------------------------------------- #
@@ -345,7 +405,10 @@ def test_study_specs_live_in_studies():
 
 def test_prior_steps_are_written_once():
     """One home for the priors: every config derives its prior steps (and
-    their delta / safety margin) from semantickitti_ssc.py's."""
+    their delta / safety margin) from semantickitti_ssc.py's (the paper's
+    text) or, the ``official-*`` configs, from semantickitti_ssc-release.py's
+    (the authors' release; one home of its own, no safety margin)."""
+    release = '_base_/datasets/semantickitti_ssc-release.py'
     text = {}
     for path in glob.glob(osp.join(CONFIG_DIR, '**', '*.py'), recursive=True):
         with open(path, encoding='utf-8') as f:
@@ -361,6 +424,9 @@ def test_prior_steps_are_written_once():
                 step) == 1 and "mode='denoised', safety_margin=0)" in text[h]
                                         for h in dn), dn
             homes = [h for h in homes if h not in dn]
+        if step != 'safety_margin=':
+            assert release in homes and text[release].count(step) == 1, step
+            homes.remove(release)
         assert homes == ['_base_/datasets/semantickitti_ssc.py'], (step, homes)
         assert text[homes[0]].count(step) == 1, step
 

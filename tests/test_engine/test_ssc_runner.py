@@ -60,8 +60,9 @@ def test_the_cli_builds_an_ssc_runner(toy_dir):
     assert type(runner) is not SSCRunner
     args = test_cli.parse_args([cfg, 'x.pth', '--no-strict-load'])
     assert test_cli.setup_cfg(args).checkpoint_strict is False
-    assert 'checkpoint_strict' not in test_cli.setup_cfg(
-        test_cli.parse_args([cfg, 'x.pth']))
+    # without the flag the config's value (default_runtime.py: True) stays
+    assert test_cli.setup_cfg(test_cli.parse_args([cfg,
+                                                   'x.pth'])).checkpoint_strict
 
 
 def test_test_tool_takes_a_release_checkpoint(toy_dir):

@@ -1,10 +1,14 @@
-# SemCity-AE as repurposed by SSC-Priors: Adam lr 1e-3, 50 epochs, cosine
-# annealing (instead of SemCity's MultiStepLR); gradient clipping at 1.0 as
-# in SemCity's train_ae.py. Batch size 4 is set in the dataset base.
+# SemCity-AE's recipe as the SSC-Priors release runs it (train.py @a6690b3):
+# Adam lr 1e-4, cosine annealing over 50 epochs stepped per epoch, fp16
+# autocast + GradScaler on CUDA (fp32 on a CPU-only machine), gradient
+# clipping at 1.0, validation after every epoch; the paper reports the last
+# epoch (epoch_50.pth). Batch size: the dataset base (the release: 1).
 max_epochs = 50
 optim_wrapper = dict(
-    type='OptimWrapper',
-    optimizer=dict(type='Adam', lr=1e-3, betas=(0.9, 0.999), weight_decay=0.),
+    type='AmpOnCudaOptimWrapper',
+    loss_scale='dynamic',
+    dtype='float16',
+    optimizer=dict(type='Adam', lr=1e-4, betas=(0.9, 0.999), weight_decay=0.),
     clip_grad=dict(max_norm=1.0))
 param_scheduler = [
     dict(

@@ -1,0 +1,91 @@
+# SemanticKITTI SSC with the priors of the SSC-Priors release
+# (astra-vision/SSC-Priors @a6690b3): its 'dense' visibility (samples every
+# 0.2 m from the sensor, no safety volume) and its input values
+# (coding='release': 21 states for all four inputs). Trained on plain
+# WaffleIron pseudo-labels, evaluated on WaffleIron+TTA ones, batch 1, its
+# flip draw (x, y, both or none x3) applied after the priors. Leaves switch
+# semantics / visibility off by replacing the pipelines (docs/fidelity.md).
+#
+#   pseudo-labels: {root}/{waffleiron,waffleiron_tta}/sequences/XX/
+#                  predictions/NNNNNN.label (the release's tree)
+dataset_type = 'SemanticKittiSSCDataset'
+data_root = 'data/semantickitti/dataset'
+train_pseudo_label_root = 'data/semantickitti/pseudo_labels/waffleiron'
+test_pseudo_label_root = 'data/semantickitti/pseudo_labels/waffleiron_tta'
+# the release reads v1.1 voxels (no layer shift); 'auto' also runs on v1.0
+z_offset = 'auto'
+
+__priors = [
+    dict(type='LoadPseudoLabels', source='label'),
+    dict(type='RaycastVisibility', delta=0.2, mode='release'),
+    dict(
+        type='BuildPriorTensor',
+        semantic=True,
+        visibility=True,
+        coding='release'),
+]
+train_pipeline = [
+    dict(type='LoadLidarScan'),
+    dict(type='LoadSSCTarget'),
+    *__priors,
+    dict(type='RandomFlipSSC', flip_choices='release'),
+    dict(type='PackSSCInputs', keys=('prior', )),
+]
+val_pipeline = [
+    dict(type='LoadLidarScan'),
+    dict(type='LoadSSCTarget'),
+    *__priors,
+    dict(type='PackSSCInputs', keys=('prior', )),
+]
+# labels optional: the same pipeline runs on the test split
+test_pipeline = [
+    dict(type='LoadLidarScan'),
+    dict(type='LoadSSCTarget', allow_missing=True),
+    *__priors,
+    dict(type='PackSSCInputs', keys=('prior', )),
+]
+
+train_dataloader = dict(
+    batch_size=1,
+    num_workers=4,
+    persistent_workers=True,
+    sampler=dict(type='DefaultSampler', shuffle=True),
+    dataset=dict(
+        type=dataset_type,
+        data_root=data_root,
+        split='train',
+        z_offset=z_offset,
+        pseudo_label_root=train_pseudo_label_root,
+        pipeline=train_pipeline,
+        test_mode=False))
+val_dataloader = dict(
+    batch_size=1,
+    num_workers=4,
+    persistent_workers=True,
+    drop_last=False,
+    sampler=dict(type='DefaultSampler', shuffle=False),
+    dataset=dict(
+        type=dataset_type,
+        data_root=data_root,
+        split='val',
+        z_offset=z_offset,
+        pseudo_label_root=test_pseudo_label_root,
+        pipeline=val_pipeline,
+        test_mode=True))
+test_dataloader = dict(
+    batch_size=1,
+    num_workers=4,
+    persistent_workers=True,
+    drop_last=False,
+    sampler=dict(type='DefaultSampler', shuffle=False),
+    dataset=dict(
+        type=dataset_type,
+        data_root=data_root,
+        split='val',
+        z_offset=z_offset,
+        pseudo_label_root=test_pseudo_label_root,
+        pipeline=test_pipeline,
+        test_mode=True))
+
+val_evaluator = dict(type='SSCMetric')
+test_evaluator = val_evaluator
