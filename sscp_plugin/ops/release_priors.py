@@ -36,6 +36,28 @@ def _bounds32(grid: VoxelGrid) -> Tuple[np.ndarray, np.ndarray, np.float32]:
             np.float32(grid.voxel_size))
 
 
+@njit(cache=True)
+def _point_kernel(xyz, lo, hi, vs, nx, ny, nz, z_offset, flat, keep):
+    # float32 throughout, as the release: kept when lo <= p <= hi, index
+    # floor((p - lo) / vs), an index on the max face (= n) dropped
+    m = 0
+    for r in range(xyz.shape[0]):
+        x = xyz[r, 0]
+        y = xyz[r, 1]
+        z = xyz[r, 2]
+        if not (lo[0] <= x <= hi[0] and lo[1] <= y <= hi[1]
+                and lo[2] <= z <= hi[2]):
+            continue
+        i = int(np.floor((x - lo[0]) / vs))
+        j = int(np.floor((y - lo[1]) / vs))
+        k = int(np.floor((z - lo[2]) / vs)) + z_offset
+        if i < nx and j < ny and 0 <= k < nz:
+            flat[m] = (i * ny + j) * nz + k
+            keep[r] = True
+            m += 1
+    return m
+
+
 def release_point_voxels(points: np.ndarray,
                          grid: VoxelGrid) -> Tuple[np.ndarray, np.ndarray]:
     """Flat voxel index of every point the release keeps.
@@ -50,17 +72,12 @@ def release_point_voxels(points: np.ndarray,
     """
     xyz = np.ascontiguousarray(np.asarray(points)[:, :3], dtype=np.float32)
     lo, hi, vs = _bounds32(grid)
-    with np.errstate(invalid='ignore'):
-        inside = ((xyz >= lo) & (xyz <= hi)).all(axis=1)
-        idx = np.floor((xyz[inside] - lo) / vs).astype(np.int64)
-    dims = np.asarray(grid.dims, np.int64)
-    idx[:, 2] += grid.z_offset
-    ok = (idx >= 0).all(axis=1) & (idx < dims).all(axis=1)
-    keep = inside.copy()
-    keep[inside] = ok
-    idx = idx[ok]
-    flat = (idx[:, 0] * dims[1] + idx[:, 1]) * dims[2] + idx[:, 2]
-    return flat, keep
+    nx, ny, nz = (int(d) for d in grid.dims)
+    flat = np.empty(xyz.shape[0], np.int64)
+    keep = np.zeros(xyz.shape[0], np.bool_)
+    m = _point_kernel(xyz, lo, hi, vs, nx, ny, nz, int(grid.z_offset), flat,
+                      keep)
+    return flat[:m], keep
 
 
 @njit(cache=True, parallel=True)
@@ -68,29 +85,33 @@ def _free_kernel(dirs, dist, max_steps, step, lo, hi, vs, nx, ny, nz, z_offset,
                  out):
     # every operation in float32, in the release's order: t = k * step,
     # sample = direction * t, index = floor((sample - lo) / vs)
+    # rays in interleaved units: a scan stored ring by ring has its long
+    # in-grid rays together, a contiguous split would load one thread
     n = dirs.shape[0]
-    for r in prange(n):
-        d = dist[r]
-        ux = dirs[r, 0]
-        uy = dirs[r, 1]
-        uz = dirs[r, 2]
-        for k in range(max_steps):
-            t = np.float32(k) * step
-            if not t < d:
-                break  # t grows with k (rounding is monotonic)
-            sx = ux * t
-            sy = uy * t
-            sz = uz * t
-            if not (lo[0] <= sx <= hi[0] and lo[1] <= sy <= hi[1]
-                    and lo[2] <= sz <= hi[2]):
-                # each coordinate is monotonic in t and the box convex: a ray
-                # that left the box (or never entered it) does not come back
-                break
-            i = int(np.floor((sx - lo[0]) / vs))
-            j = int(np.floor((sy - lo[1]) / vs))
-            kz = int(np.floor((sz - lo[2]) / vs)) + z_offset
-            if i < nx and j < ny and 0 <= kz < nz:
-                out[(i * ny + j) * nz + kz] = 1
+    units = 1024
+    for u in prange(units):
+        for r in range(u, n, units):
+            d = dist[r]
+            ux = dirs[r, 0]
+            uy = dirs[r, 1]
+            uz = dirs[r, 2]
+            for k in range(max_steps):
+                t = np.float32(k) * step
+                if not t < d:
+                    break  # t grows with k (rounding is monotonic)
+                sx = ux * t
+                sy = uy * t
+                sz = uz * t
+                if not (lo[0] <= sx <= hi[0] and lo[1] <= sy <= hi[1]
+                        and lo[2] <= sz <= hi[2]):
+                    # each coordinate is monotonic in t and the box is
+                    # convex: a ray that left it does not come back
+                    break
+                i = int(np.floor((sx - lo[0]) / vs))
+                j = int(np.floor((sy - lo[1]) / vs))
+                kz = int(np.floor((sz - lo[2]) / vs)) + z_offset
+                if i < nx and j < ny and 0 <= kz < nz:
+                    out[(i * ny + j) * nz + kz] = 1
 
 
 def release_free_space(points: np.ndarray,
