@@ -6,6 +6,7 @@ real frame 00/000000 for the rule-based and the seed-0 weights, its training
 queries and losses on that frame.
 """
 import hashlib
+import os.path as osp
 
 import numpy as np
 import pytest
@@ -264,7 +265,17 @@ def test_one_training_step_gives_the_official_losses(request, real_prior,
     the queries, fp32): loss_ce, loss_lovasz and the gradient norm."""
     run_slow(request)
     fix = train_step_fixture()
-    model = _release_model().train()
+    # the model of the official-recipe config, as tools/train.py builds it
+    from mmengine.config import Config
+
+    from sscp_plugin.registry import MODELS
+    cfg = Config.fromfile(
+        osp.join(
+            osp.dirname(
+                osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__))))),
+            'configs', 'semcity-ae',
+            'semcity-ae_official-sem-wi-vis-dense_1xb1-50e_semantickitti.py'))
+    model = MODELS.build(cfg.model).train()
     model.load_state_dict(
         release_to_semcity_state_dict(rule_weights(), model), strict=True)
     sample = SSCDataSample(metainfo=dict(num_states=21))
