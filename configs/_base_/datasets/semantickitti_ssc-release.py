@@ -72,20 +72,10 @@ val_dataloader = dict(
         pseudo_label_root=test_pseudo_label_root,
         pipeline=val_pipeline,
         test_mode=True))
+# the val loader with the test pipeline (labels optional)
 test_dataloader = dict(
-    batch_size=1,
-    num_workers=4,
-    persistent_workers=True,
-    drop_last=False,
-    sampler=dict(type='DefaultSampler', shuffle=False),
-    dataset=dict(
-        type=dataset_type,
-        data_root=data_root,
-        split='val',
-        z_offset=z_offset,
-        pseudo_label_root=test_pseudo_label_root,
-        pipeline=test_pipeline,
-        test_mode=True))
+    val_dataloader,
+    dataset=dict(val_dataloader['dataset'], pipeline=test_pipeline))
 
 val_evaluator = dict(type='SSCMetric')
 test_evaluator = val_evaluator
