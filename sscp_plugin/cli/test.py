@@ -4,7 +4,8 @@ Usage (``sscp-test`` is the installed console script; ``python
 tools/test.py`` and ``python -m sscp_plugin.cli.test`` are the same)::
 
     sscp-test CONFIG CHECKPOINT [--work-dir DIR]
-        [--submission-dir DIR] [--show-dir DIR [--show-interval N]]
+        [--submission-dir DIR [--submission-zip [ZIP]]]
+        [--show-dir DIR [--show-interval N]]
         [--no-strict-load] [--cfg-options KEY=VALUE ...]
         [--launcher none|pytorch|slurm|mpi]
 
@@ -18,21 +19,29 @@ writes every prediction as ``DIR/sequences/XX/predictions/NNNNNN.label``
 (uint16 raw ids), the layout of the official evaluator and benchmark server.
 On the test split (no labels; ``--cfg-options
 test_dataloader.dataset.split=test``) the metric only writes and says that no
-labels were available. ``--show-dir DIR`` saves a picture
+labels were available. ``--submission-zip [ZIP]`` (default ``DIR.zip``)
+then checks the folder against every frame of the test dataset's split
+(:func:`~sscp_plugin.evaluation.submission.check_submission`), prints the
+report and writes the archive the benchmark server takes; a failed check
+writes nothing: one line, exit 1. ``--show-dir DIR`` saves a picture
 per sample (``DIR/08_000000.png``: scan | prior | prediction | GT; open3d
 offscreen, or the matplotlib bird's-eye view without a renderer). Multi-GPU:
 ``tools/dist_test.sh CONFIG CHECKPOINT GPUS [args]``.
 """
 import argparse
 import sys
-from typing import List, Optional
+from typing import Any, List, Optional
 
 from mmengine.config import Config
+from mmengine.dist import is_main_process
 from mmengine.logging import print_log
 
 from sscp_plugin.cli.common import (add_runner_args, build_runner,
                                     default_work_dir, load_config,
                                     parse_runner_args, run_console)
+from sscp_plugin.evaluation.submission import (SubmissionError,
+                                               check_submission,
+                                               write_submission_zip)
 from sscp_plugin.utils import (apply_checkpoint_cfg, prepare_demo_data,
                                registry_hint, setup_cpu_distributed)
 
@@ -40,8 +49,8 @@ METRIC_TYPES = ('SSCMetric', 'sscp.SSCMetric')
 VIS_HOOK_TYPES = ('SSCVisualizationHook', 'sscp.SSCVisualizationHook')
 
 __all__ = [
-    'build_runner', 'console_main', 'default_work_dir', 'main', 'parse_args',
-    'setup_cfg'
+    'build_runner', 'console_main', 'default_work_dir', 'finish_submission',
+    'main', 'parse_args', 'setup_cfg'
 ]
 
 
@@ -57,6 +66,15 @@ def parse_args(argv: Optional[List[str]] = None) -> argparse.Namespace:
         help='write predictions as DIR/sequences/XX/predictions/NNNNNN.label '
         '(uint16 raw ids, official SemanticKITTI layout)')
     parser.add_argument(
+        '--submission-zip',
+        nargs='?',
+        const='',
+        metavar='ZIP',
+        help='with --submission-dir: after the test, check the folder '
+        'against every frame of the test split and zip it for the benchmark '
+        'server (default ZIP: <submission-dir>.zip); nothing is zipped if the '
+        'check fails (exit 1)')
+    parser.add_argument(
         '--show-dir',
         help='save a picture (scan | prior | prediction | GT) of every test '
         'sample to DIR/<seq>_<frame>.png (SSCVisualizationHook)')
@@ -66,7 +84,18 @@ def parse_args(argv: Optional[List[str]] = None) -> argparse.Namespace:
         default=1,
         help='with --show-dir: draw every N-th sample')
     add_runner_args(parser)
-    return parse_runner_args(parser, argv)
+    args = parse_runner_args(parser, argv)
+    if args.submission_zip is not None:
+        if not args.submission_dir:
+            parser.error('--submission-zip needs --submission-dir DIR (the '
+                         'folder the predictions are written to and zipped '
+                         'from)')
+        if not args.submission_zip:
+            args.submission_zip = args.submission_dir.rstrip('/\\') + '.zip'
+        if not args.submission_zip.endswith('.zip'):
+            parser.error(f'--submission-zip {args.submission_zip}: the name '
+                         'must end with .zip (the server refuses others)')
+    return args
 
 
 def _set_submission_dir(cfg: Config, out_dir: str) -> None:
@@ -139,6 +168,62 @@ def setup_cfg(args: argparse.Namespace) -> Config:
     return cfg
 
 
+def _unwrap_dataset(dataset: Any) -> Any:
+    """The innermost dataset of wrappers (``.dataset``)."""
+    while not hasattr(dataset, 'data_root') and hasattr(dataset, 'dataset'):
+        dataset = dataset.dataset
+    return dataset
+
+
+def submission_target(runner: Any) -> dict:
+    """``data_root``, ``split`` and ``sequences`` of the runner's test
+    dataset (built by ``runner.test()``), for :func:`check_submission`;
+    ``data_root`` is ``None`` for a dataset without a SemanticKITTI tree."""
+    loader = getattr(runner, 'test_dataloader', None)
+    dataset = _unwrap_dataset(getattr(loader, 'dataset', None))
+    root = getattr(dataset, 'data_root', None) or None
+    sequences = getattr(dataset, 'sequences', None)
+    return dict(
+        data_root=root,
+        split=getattr(dataset, 'split', None),
+        sequences=list(sequences) if sequences else None)
+
+
+def finish_submission(submission_dir: str,
+                      zip_path: str,
+                      data_root: Optional[str] = None,
+                      split: Optional[str] = 'test',
+                      sequences: Optional[List[str]] = None) -> str:
+    """Check a written submission folder, log the report, then zip it.
+
+    Args:
+        submission_dir: The ``--submission-dir`` folder.
+        zip_path: The archive to write.
+        data_root: Dataset tree the expected frames are listed from.
+        split: Split of the expected frames (if no ``sequences``).
+        sequences: Sequence ids of the expected frames.
+
+    Returns:
+        str: ``zip_path``.
+
+    Raises:
+        SubmissionError: the check failed (nothing written; the message is
+            one line, the report is logged above it).
+    """
+    report = check_submission(
+        submission_dir, data_root=data_root, split=split, sequences=sequences)
+    print_log(report.summary(), logger='current')
+    if not report.ok:
+        raise SubmissionError(
+            f'submission check failed ({report.problems()}): {zip_path} not '
+            'written (report above; sscp-check-submission re-checks)')
+    path, size = write_submission_zip(submission_dir, zip_path)
+    print_log(
+        f'submission zip: {path} ({size:,} bytes, {size / 2**20:.1f} MiB)',
+        logger='current')
+    return path
+
+
 def main(argv: Optional[List[str]] = None) -> dict:
     """Entry point; returns the test metrics."""
     args = parse_args(argv)
@@ -148,14 +233,23 @@ def main(argv: Optional[List[str]] = None) -> dict:
     prepare_demo_data(cfg)
     runner = build_runner(cfg)
     with registry_hint():  # the test loop and dataset are built lazily
-        return runner.test()
+        metrics = runner.test()
+    if args.submission_zip is not None and is_main_process():
+        finish_submission(args.submission_dir, args.submission_zip,
+                          **submission_target(runner))
+    return metrics
 
 
 def console_main() -> int:
     """The ``sscp-test`` console script: :func:`main` with an exit code: 0, or
-    1 with a one-line reason on stderr when a checkpoint cannot be loaded
-    (a console script exits with what it returns)."""
-    return run_console(main)
+    1 with a one-line reason on stderr when a checkpoint cannot be loaded or
+    a ``--submission-zip`` check fails (a console script exits with what it
+    returns)."""
+    try:
+        return run_console(main)
+    except SubmissionError as e:
+        print(f'error: {e}', file=sys.stderr)
+        return 1
 
 
 if __name__ == '__main__':
