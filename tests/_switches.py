@@ -11,8 +11,10 @@ error, so a typo such as ``SSCP_RUN_SLOW=yes`` cannot turn tests off quietly.
   tests that need it instead of skipping them.
 * ``SSCP_REQUIRE_OPEN3D``: open3d must import and render offscreen; its
   tests fail instead of skipping.
+* ``SSCP_REQUIRE_BROWSER``: headless Chromium, chromedriver and selenium
+  must be there for the HTML viewer's browser tests.
 
-``.ci/run`` sets all three; docs/testing.md lists what each one guards.
+``.ci/run`` sets all four; docs/testing.md lists what each one guards.
 """
 import os
 

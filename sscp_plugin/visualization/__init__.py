@@ -15,6 +15,8 @@ from .colors import (EMPTY_COLOR, OCCUPIED_COLOR, UNKNOWN_COLOR,
                      infer_prior_states, label_colors, prior_colors,
                      prior_state_lut)
 from .compose import compose_panels, composite_size, save_png
+from .html_viewer import (ViewerLayer, label_layer, prior_layer,
+                          write_html_viewer)
 from .ply import export_panels_ply, write_ply
 from .render_open3d import open3d_status, reset_open3d_status
 from .scene import Panel, labels_panel, legend_entries, prior_panel, scan_panel
@@ -29,5 +31,6 @@ __all__ = [
     'open3d_status', 'reset_open3d_status', 'Panel', 'labels_panel',
     'legend_entries', 'prior_panel', 'scan_panel', 'BACKENDS', 'PANEL_NAMES',
     'SSCLocalVisualizer', 'build_panels', 'render_panels', 'render_ssc',
-    'resolve_backend', 'sample_to_arrays'
+    'resolve_backend', 'sample_to_arrays', 'ViewerLayer', 'label_layer',
+    'prior_layer', 'write_html_viewer'
 ]
