@@ -77,6 +77,7 @@ INSTALL_REQUIRES = [
     'matplotlib>=3.6',
     'pyyaml',
     'scipy>=1.10',  # k-d tree neighbours of the WaffleIron preprocessing
+    'plotly>=5.20',  # the offline JS bundle of sscp-infer's HTML viewer
 ]
 
 EXTRAS = {
@@ -84,7 +85,7 @@ EXTRAS = {
         'open3d-cpu>=0.18; platform_system == "Linux" '
         'and platform_machine == "x86_64"'
     ],
-    'tests': ['pytest>=7', 'pytest-xdist', 'hypothesis'],
+    'tests': ['pytest>=7', 'pytest-xdist', 'hypothesis', 'selenium>=4.15'],
     # linters pinned like .pre-commit-config.yaml
     'dev': [
         'flake8==7.3.0',
@@ -101,6 +102,9 @@ ENTRY_POINTS = {
     'console_scripts': [
         'sscp-train = sscp_plugin.cli.train:console_main',
         'sscp-test = sscp_plugin.cli.test:console_main',
+        'sscp-check-submission = '
+        'sscp_plugin.cli.check_submission:console_main',
+        'sscp-infer = sscp_plugin.cli.infer:console_main',
         'sscp-config-path = sscp_plugin.cli.configs:main',
     ],
 }

@@ -3,7 +3,8 @@ from .augment import RandomFlipSSC
 from .cached_priors import CachedPriors
 from .crop import RandomCropSSC
 from .formatting import PackSSCInputs
-from .loading import LoadLidarScan, LoadSSCTarget, LoadVoxelOccupancy
+from .loading import (LoadLidarScan, LoadPointCloud, LoadSSCTarget,
+                      LoadVoxelOccupancy)
 from .memory_cache import CacheInMemory
 from .point_seg import (LimitNumPoints, LoadPointSegLabels, PackPointSegInputs,
                         PointSegFeatures, PointVoxelDownsample,
@@ -12,10 +13,10 @@ from .point_seg import (LimitNumPoints, LoadPointSegLabels, PackPointSegInputs,
 from .priors import BuildPriorTensor, LoadPseudoLabels, RaycastVisibility
 
 __all__ = [
-    'LoadLidarScan', 'LoadSSCTarget', 'LoadVoxelOccupancy', 'LoadPseudoLabels',
-    'RaycastVisibility', 'BuildPriorTensor', 'RandomFlipSSC', 'RandomCropSSC',
-    'PackSSCInputs', 'CachedPriors', 'CacheInMemory', 'LoadPointSegLabels',
-    'PointSegFeatures', 'PointVoxelDownsample', 'LimitNumPoints',
-    'RandomRotatePoints', 'RandomFlipPoints', 'RandomScalePoints',
-    'PackPointSegInputs'
+    'LoadLidarScan', 'LoadPointCloud', 'LoadSSCTarget', 'LoadVoxelOccupancy',
+    'LoadPseudoLabels', 'RaycastVisibility', 'BuildPriorTensor',
+    'RandomFlipSSC', 'RandomCropSSC', 'PackSSCInputs', 'CachedPriors',
+    'CacheInMemory', 'LoadPointSegLabels', 'PointSegFeatures',
+    'PointVoxelDownsample', 'LimitNumPoints', 'RandomRotatePoints',
+    'RandomFlipPoints', 'RandomScalePoints', 'PackPointSegInputs'
 ]

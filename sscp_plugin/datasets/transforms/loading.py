@@ -12,7 +12,9 @@ from ...fileio import (SSCDataError, read_scan, read_voxel_labels,
                        read_voxel_mask)
 from ...registry import TRANSFORMS
 
-__all__ = ['LoadLidarScan', 'LoadSSCTarget', 'LoadVoxelOccupancy']
+__all__ = [
+    'LoadLidarScan', 'LoadPointCloud', 'LoadSSCTarget', 'LoadVoxelOccupancy'
+]
 
 
 def _require(results: dict, key: str, owner: str) -> str:
@@ -88,10 +90,16 @@ class LoadLidarScan(BaseTransform):
         self.backend_args = backend_args
 
     def transform(self, results: dict) -> dict:
+        path = _require(results, 'lidar_path', type(self).__name__)
+        points = read_scan(path, self.backend_args)[:, :self.use_dim]
+        results['points'] = self._checked(points, path, results)
+        return results
+
+    def _checked(self, points: np.ndarray, path: str,
+                 results: dict) -> np.ndarray:
+        """``points`` (contiguous) after the NaN/inf and empty-scan rules."""
         name = type(self).__name__
-        path = _require(results, 'lidar_path', name)
-        points = np.ascontiguousarray(
-            read_scan(path, self.backend_args)[:, :self.use_dim])
+        points = np.ascontiguousarray(points)
         n = points.shape[0]
         bad = ~np.isfinite(points).all(axis=1)
         num_bad = int(bad.sum())
@@ -126,11 +134,117 @@ class LoadLidarScan(BaseTransform):
                 ' gets all-UNKNOWN priors',
                 logger='current',
                 level=logging.WARNING)
-        results['points'] = points
-        return results
+        return points
 
     def __repr__(self) -> str:
         return (f'{type(self).__name__}(use_dim={self.use_dim}, '
+                f'nonfinite={self.nonfinite!r}, empty={self.empty!r})')
+
+
+@TRANSFORMS.register_module()
+class LoadPointCloud(LoadLidarScan):
+    """Load a scan of any lidar and move it into the grid's frame.
+
+    :class:`LoadLidarScan` for scans that are not SemanticKITTI ``.bin``
+    files (the inferencer's loader, :mod:`sscp_plugin.apis`): ``.bin``,
+    ``.npy`` / ``.npz``, ``.pcd``, ``.ply``
+    (:func:`~sscp_plugin.fileio.point_clouds.read_point_cloud`), or points
+    already in ``results['points']`` (an array input). A scan without
+    intensity is refused when the model reads it (``use_dim=4``) unless
+    ``intensity='zero'``. ``sensor_to_grid`` (4x4) maps the sensor frame to
+    the grid's velodyne frame; the ray origin is then its translation, which
+    the inferencer gives ``RaycastVisibility``. Points outside the grid are
+    counted (``num_points_outside_grid``); the NaN/inf and empty rules are
+    :class:`LoadLidarScan`'s.
+
+    Required Keys:
+        - lidar_path, or points (``(N, 3|4)``)
+        - z_offset (optional)
+
+    Added Keys:
+        - points: (N, use_dim) float32 in the grid's velodyne frame.
+        - num_points_outside_grid: finite points that miss the grid.
+
+    Modified Keys:
+        - points (when given)
+
+    Args:
+        use_dim: 3 or 4 columns kept (4 = x, y, z, intensity).
+        intensity: ``'require'`` (refuse 3-column scans when ``use_dim`` is
+            4) or ``'zero'`` (feed 0 as intensity).
+        sensor_to_grid: Optional 4x4 rigid transform sensor -> grid frame.
+        nonfinite: See :class:`LoadLidarScan`.
+        empty: See :class:`LoadLidarScan`.
+        backend_args: mmengine file backend arguments (``.bin``).
+    """
+
+    INTENSITY = ('require', 'zero')
+
+    def __init__(self,
+                 use_dim: int = 4,
+                 intensity: str = 'require',
+                 sensor_to_grid=None,
+                 nonfinite: str = 'warn',
+                 empty: str = 'raise',
+                 backend_args: Optional[dict] = None) -> None:
+        super().__init__(use_dim, nonfinite, empty, backend_args)
+        if intensity not in self.INTENSITY:
+            raise ValueError(f'intensity must be one of {self.INTENSITY}, '
+                             f'got {intensity!r}')
+        self.intensity = intensity
+        self.sensor_to_grid = None
+        if sensor_to_grid is not None:
+            mat = np.asarray(sensor_to_grid, dtype=np.float64)
+            if mat.shape != (4, 4) or not np.isfinite(mat).all() or \
+                    not np.allclose(mat[3], (0, 0, 0, 1)):
+                raise ValueError('sensor_to_grid must be a finite 4x4 matrix '
+                                 'with last row (0, 0, 0, 1), got '
+                                 f'{mat.tolist()}')
+            self.sensor_to_grid = mat
+
+    def transform(self, results: dict) -> dict:
+        from ...fileio.point_clouds import read_point_cloud
+        if results.get('points') is not None:
+            path = results.get('lidar_path') or '<array input>'
+            points = np.asarray(results['points'])
+            if points.ndim != 2 or points.shape[1] < 3 or \
+                    points.dtype.kind not in 'fiu':
+                raise SSCDataError(
+                    f'{path}: points must be an (N, 3) or (N, 4) numeric '
+                    f'array, got {points.dtype} {points.shape}')
+            points = points[:, :4].astype(np.float32)
+        else:
+            path = _require(results, 'lidar_path', type(self).__name__)
+            points, _ = read_point_cloud(path, self.backend_args)
+        if points.shape[1] < self.use_dim:
+            if self.intensity == 'require':
+                raise SSCDataError(
+                    f'{path}: the scan has no intensity column (x, y, z '
+                    'only) but the model reads intensity (use_dim=4); feed '
+                    "zeros with --intensity zero (LoadPointCloud(intensity="
+                    "'zero'))")
+            points = np.concatenate(
+                [points, np.zeros((len(points), 1), np.float32)], axis=1)
+        points = np.array(points[:, :self.use_dim], dtype=np.float32)
+        if self.sensor_to_grid is not None:
+            rot, shift = self.sensor_to_grid[:3, :3], self.sensor_to_grid[:3,
+                                                                          3]
+            points[:, :3] = (points[:, :3].astype(np.float64) @ rot.T +
+                             shift).astype(np.float32)
+        points = self._checked(points, path, results)
+        _, inside = SEMANTIC_KITTI_GRID.for_results(results).points_to_voxels(
+            points)
+        finite = np.isfinite(points[:, :3]).all(axis=1)
+        results['points'] = points
+        results['num_points_outside_grid'] = int(
+            np.count_nonzero(finite) - np.count_nonzero(inside))
+        return results
+
+    def __repr__(self) -> str:
+        mat = None if self.sensor_to_grid is None else \
+            self.sensor_to_grid.tolist()
+        return (f'{type(self).__name__}(use_dim={self.use_dim}, '
+                f'intensity={self.intensity!r}, sensor_to_grid={mat}, '
                 f'nonfinite={self.nonfinite!r}, empty={self.empty!r})')
 
 
