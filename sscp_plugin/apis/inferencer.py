@@ -27,6 +27,7 @@ from ..engine.checkpoint_layouts import (adapt_checkpoint,
                                          check_state_dict_fits,
                                          pipeline_priors)
 from ..fileio import SSCDataError, layout, read_scan, read_voxel_mask
+from ..fileio.point_clouds import scan_extension
 from ..registry import MODELS, TRANSFORMS, build_in_scope
 from ..utils.checkpoint import CheckpointLoadError
 from .inputs import ScanInput, label_candidates, list_scans, tree_frame
@@ -218,6 +219,7 @@ class SSCInferencer(BaseInferencer):
             float(v) for v in self.sensor_to_grid[:3, 3])
         self.needs_gt = False
         self.label_source = None
+        self._segments = self._segmentor_spec is not None
         segmentor = None
         if self._segmentor_spec is not None:
             segmentor = self._build_segmentor(*self._segmentor_spec)
@@ -302,6 +304,10 @@ class SSCInferencer(BaseInferencer):
 
     def scan_info(self, scan: ScanInput, index: int = 0) -> dict:
         """The data info the pipeline reads for ``scan``."""
+        if scan.path is not None:  # the scan's own faults come first
+            scan_extension(scan.path)
+            if '://' not in scan.path and not osp.isfile(scan.path):
+                raise SSCDataError(f'{scan.path}: file not found')
         tree = tree_frame(scan.path)
         info = dict(
             token=scan.name,
@@ -331,14 +337,21 @@ class SSCInferencer(BaseInferencer):
                 'npy': ('.npy', ),
                 'probs': ('.npy', '.npz')
             }[self.label_source]
-            candidates = label_candidates(self.labels, scan, exts)
-            found = next((c for c in candidates if osp.isfile(c)), None)
-            path = found or (candidates[0] if candidates else None)
             key = 'pts_semantic_mask_path' if self.label_source == 'gt' \
                 else 'pseudo_label_path'
             if self.labels is not None or key == 'pseudo_label_path' or \
                     info.get(key) is None:
-                info[key] = path
+                candidates = label_candidates(self.labels, scan, exts)
+                found = next((c for c in candidates if osp.isfile(c)), None)
+                if found is None and not self._segments:
+                    looked = ', '.join(candidates[:2]) or 'nothing (an array)'
+                    raise SSCDataError(
+                        f'{scan.source}: no per-point labels for the '
+                        f'semantic prior (LoadPseudoLabels source='
+                        f'{self.label_source!r}); looked for {looked}; pass '
+                        'labels=FILE|DIR|PATTERN (--labels) or a segmentor '
+                        '(--segmentor CKPT)')
+                info[key] = found
         return info
 
     # --------------------------------------------------------- one scan #

@@ -131,10 +131,16 @@ def parse_args(argv: Optional[List[str]] = None) -> argparse.Namespace:
 def main(argv: Optional[List[str]] = None) -> int:
     """Run; return the exit status (0: every scan written)."""
     args = parse_args(argv)
+    import torch
     from mmengine.config import Config
 
     from sscp_plugin.apis import SSCInferencer, infer_scans
     from sscp_plugin.cli.configs import resolve_config
+    if (args.device or '').startswith('cuda') and \
+            not torch.cuda.is_available():
+        raise ValueError(f'--device {args.device}: CUDA is not available '
+                         'on this machine (torch '
+                         f'{torch.__version__}); use --device cpu')
     none = args.checkpoint.lower() == 'none'
     segmentor = None
     if args.segmentor:

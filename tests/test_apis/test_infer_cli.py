@@ -207,8 +207,21 @@ def test_array_input_equals_file_input(scans, inferencer):
     np.testing.assert_array_equal(by_array, by_file)
     # an array without labels: the semantic prior cannot be built
     from sscp_plugin.fileio import SSCDataError
-    with pytest.raises(SSCDataError, match="has no 'pseudo_label_path'"):
+    with pytest.raises(
+            SSCDataError,
+            match='no per-point labels for the '
+            r"semantic prior \(LoadPseudoLabels source='label'\)"):
         inferencer(street())
+
+
+def test_missing_label_file_names_where_it_looked(tmp_path, inferencer):
+    from sscp_plugin.fileio import SSCDataError
+    np.save(tmp_path / 'x.npy', street())
+    with pytest.raises(SSCDataError) as e:
+        inferencer(str(tmp_path / 'x.npy'))
+    msg = str(e.value)
+    assert msg.startswith(f'{tmp_path / "x.npy"}: no per-point labels')
+    assert str(tmp_path / 'x.label') in msg and '--labels' in msg
 
 
 def test_rerun_skips_finished_scans_and_one_bad_scan(scans, tmp_path, capsys):
@@ -219,6 +232,7 @@ def test_rerun_skips_finished_scans_and_one_bad_scan(scans, tmp_path, capsys):
             src = scans / ('a' + ext)
             (folder / (stem + ext)).write_bytes(src.read_bytes())
     (folder / 'c.bin').write_bytes(b'')  # empty scan: fails
+    (folder / 'c.label').write_bytes(b'')
     out = tmp_path / 'out'
     argv = [
         CONFIG, 'none',
@@ -261,7 +275,7 @@ def _bad_scan(tmp_path, kind):
     ('empty', 'holds no points'),
     ('all_nan', 'no finite point'),
     ('outside', 'lies inside the grid'),
-    ('short_labels', 'label'),
+    ('short_labels', 'short_labels.label: 3995 labels for a scan of 4000'),
 ])
 def test_bad_scans_fail_in_one_line(kind, expect, tmp_path, capsys):
     path = _bad_scan(tmp_path, kind)
