@@ -6,6 +6,7 @@ from .formatting import PackSSCInputs
 from .loading import (LoadLidarScan, LoadPointCloud, LoadSSCTarget,
                       LoadVoxelOccupancy)
 from .memory_cache import CacheInMemory
+from .multi_frame import RaycastVisibilityMultiFrame
 from .point_seg import (LimitNumPoints, LoadPointSegLabels, PackPointSegInputs,
                         PointSegFeatures, PointVoxelDownsample,
                         RandomFlipPoints, RandomRotatePoints,
@@ -18,5 +19,6 @@ __all__ = [
     'RandomFlipSSC', 'RandomCropSSC', 'PackSSCInputs', 'CachedPriors',
     'CacheInMemory', 'LoadPointSegLabels', 'PointSegFeatures',
     'PointVoxelDownsample', 'LimitNumPoints', 'RandomRotatePoints',
-    'RandomFlipPoints', 'RandomScalePoints', 'PackPointSegInputs'
+    'RandomFlipPoints', 'RandomScalePoints', 'PackPointSegInputs',
+    'RaycastVisibilityMultiFrame'
 ]

@@ -18,7 +18,11 @@ What a key covers (everything that changes the grid, nothing else):
   ``LoadPseudoLabels``: ``source``, ``label_space`` (``'npy'`` only),
   ``npz_key`` (``'npy'``/``'probs'`` only); ``RaycastVisibility``:
   ``delta``, ``safety_margin``, ``origin``, ``mode``, ``oracle_ignore``
-  (``mode='denoised'`` only), the grid; ``BuildPriorTensor``: ``semantic``,
+  (``mode='denoised'`` only), the grid, plus a subclass's ``cache_spec()``
+  (``RaycastVisibilityMultiFrame``: ``num_past``, ``stride``, ``moving``,
+  ...; its ``cache_source()`` adds the past frame ids to the source key and
+  ``cache_inputs()`` the past files' identities to the inputs);
+  ``BuildPriorTensor``: ``semantic``,
   ``visibility``, ``encoding``, ``origin``, ``coding`` (when not
   ``'states'``), the grid. Grid = ``min_bound``,
   ``voxel_size``, ``dims``. Not covered (they do not change the grid):
@@ -170,6 +174,8 @@ def transform_spec(t: BaseTransform) -> dict:
             grid=_grid_spec(t.grid))
         if t.mode == 'denoised':
             spec['oracle_ignore'] = t.oracle_ignore
+        if callable(getattr(t, 'cache_spec', None)):  # e.g. multi-frame
+            spec.update(t.cache_spec())
     elif isinstance(t, BuildPriorTensor):
         spec.update(
             semantic=t.semantic,
@@ -414,7 +420,17 @@ class CachedPriors(BaseTransform):
         lp = self._find(LoadPseudoLabels)
         if lp is not None:
             spec['pseudo_labels'] = file_identity(results.get(lp.path_key))[0]
+        spec.update(self._hook_fields('cache_source', results))
         return spec
+
+    def _hook_fields(self, hook: str, results: dict) -> dict:
+        """Key fields a wrapped transform adds itself (``cache_source`` /
+        ``cache_inputs``: e.g. the past scans of a multi-frame prior)."""
+        out: Dict[str, Any] = {}
+        for t in self.transforms:
+            if callable(getattr(t, hook, None)):
+                out.update(getattr(t, hook)(results))
+        return out
 
     def inputs_spec(self, results: dict) -> dict:
         """The frame's input identities, checked on every read.
@@ -438,6 +454,7 @@ class CachedPriors(BaseTransform):
                                f"{results.get('token', '?')} has no 'gt_ssc'"
                                ' (add LoadSSCTarget before it)')
             spec['gt_ssc'] = array_digest(to_numpy(results['gt_ssc']))
+        spec.update(self._hook_fields('cache_inputs', results))
         return spec
 
     def entry_path(self, results: dict, source: Optional[dict] = None) -> str:

@@ -1,0 +1,80 @@
+"""Speed of the K=4 multi-frame visibility prior vs the single-frame prior.
+
+Usage::
+
+    NUMBA_NUM_THREADS=2 python benchmarks/bench_multi_frame.py \
+        [DATA_ROOT] [--iters 5] [--max-past-points 60000 40000]
+
+Median wall time per frame of ``RaycastVisibility(mode='ours')`` and of
+``RaycastVisibilityMultiFrame(num_past=4)`` (reading and moving the past
+scans included) on the real sample's frames 4..9 of every sequence, after a
+warm-up. Results: docs/multi_frame.md.
+"""
+import argparse
+import os
+import platform
+import time
+
+import numba
+import numpy as np
+
+from sscp_plugin.datasets import SemanticKittiSSCDataset
+from sscp_plugin.datasets.transforms import (LoadPseudoLabels,
+                                             RaycastVisibility,
+                                             RaycastVisibilityMultiFrame)
+from sscp_plugin.datasets.transforms.loading import LoadLidarScan
+
+DEFAULT_ROOT = '/work/shared/data/semantickitti_mini'
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument('data_root', nargs='?', default=DEFAULT_ROOT)
+    ap.add_argument('--sequences', nargs='+', default=['00', '01', '02', '03'])
+    ap.add_argument('--iters', type=int, default=5)
+    ap.add_argument('--max-past-points', type=int, nargs='*', default=[])
+    args = ap.parse_args()
+    ds = SemanticKittiSSCDataset(
+        data_root=args.data_root,
+        sequences=args.sequences,
+        z_offset='auto',
+        pipeline=[])
+    frames = []
+    for i in range(len(ds)):
+        r = ds.get_data_info(i)
+        if r['lidar_path'] and 4 <= int(r['frame_id']) <= 9:
+            for t in (LoadLidarScan(), LoadPseudoLabels(source='gt')):
+                r = t(r)
+            frames.append(r)
+    variants = [('single frame (RaycastVisibility)', RaycastVisibility()),
+                ('K=4, moving=semantic',
+                 RaycastVisibilityMultiFrame(num_past=4, moving='semantic')),
+                ('K=4, moving=labels',
+                 RaycastVisibilityMultiFrame(num_past=4, moving='labels'))]
+    for n in args.max_past_points:
+        variants.append((f'K=4, moving=semantic, max_past_points={n}',
+                         RaycastVisibilityMultiFrame(
+                             num_past=4, moving='semantic',
+                             max_past_points=n)))
+    for _, t in variants:  # warm-up: numba compile / load, pose caches
+        t(dict(frames[0]))
+    times = {name: [] for name, _ in variants}
+    for _ in range(args.iters):
+        for r in frames:
+            for name, t in variants:  # interleaved: same machine load
+                t0 = time.perf_counter()
+                t(dict(r))
+                times[name].append(time.perf_counter() - t0)
+    print(f'{platform.processor() or platform.machine()}, '
+          f'{os.cpu_count()} CPUs, numba threads {numba.get_num_threads()}, '
+          f'{len(frames)} frames x {args.iters} iterations, z_offset '
+          f'{frames[0]["z_offset"]}')
+    base = np.median(times[variants[0][0]])
+    print('| prior | median (ms) | ratio |\n|---|---:|---:|')
+    for name, _ in variants:
+        med = np.median(times[name])
+        print(f'| {name} | {1e3 * med:.1f} | {med / base:.2f}x |')
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,367 @@
+"""Causal multi-frame visibility prior: free space seen from past scans.
+
+:class:`RaycastVisibilityMultiFrame` is ``RaycastVisibility(mode='ours')``
+on the current scan plus the free space that the past scans t-s, ...,
+t-K·s (never a later one) saw from their own sensor positions, moved into
+frame t through ``poses.txt`` / ``calib.txt``. Rules, the moving-object
+policies and measured figures: docs/multi_frame.md.
+"""
+import os.path as osp
+from typing import Dict, List, Optional, Tuple
+
+import numpy as np
+import torch
+
+from ...core.label_map import SEMANTIC_KITTI
+from ...fileio import (SSCDataError, layout, read_calib, read_point_labels,
+                       read_poses, read_scan)
+from ...fileio.prior_cache import file_identity
+from ...ops.multi_frame_raycast import (dilate_mask, merge_past_free,
+                                        past_free_space, velo_past_to_current)
+from ...ops.raycast import occupancy_from_points
+from ...registry import TRANSFORMS
+from ...utils.arrays import to_numpy
+from .priors import GridLike, RaycastVisibility, _frame, resolve_grid
+
+__all__ = ['RaycastVisibilityMultiFrame', 'MOVING_POLICIES', 'MOVABLE_TRAIN']
+
+#: Moving-object policies (see the class docstring).
+MOVING_POLICIES = ('labels', 'semantic', 'none')
+#: Train ids of the movable classes: car, bicycle, motorcycle, truck,
+#: other-vehicle, person, bicyclist, motorcyclist.
+MOVABLE_TRAIN = tuple(range(1, 9))
+#: Raw ids of SemanticKITTI's moving classes (moving-car ... moving-other-
+#: vehicle) in ``labels/*.label``.
+MOVING_RAW = tuple(range(252, 260))
+
+
+def _data_root(results: dict) -> str:
+    """The tree root: ``data_root`` if given, else from ``lidar_path``."""
+    if results.get('data_root'):
+        return str(results['data_root'])
+    path = results.get('lidar_path')
+    if not path:
+        raise KeyError(f'RaycastVisibilityMultiFrame: frame '
+                       f"{_frame(results)} has neither 'data_root' nor "
+                       "'lidar_path' to find its past scans")
+    root = osp.dirname(osp.dirname(osp.dirname(osp.dirname(str(path)))))
+    seq, frame = results.get('sequence'), results.get('frame_id')
+    if seq is None or frame is None:
+        parts = osp.normpath(str(path)).split(osp.sep)
+        seq, frame = parts[-3], osp.splitext(parts[-1])[0]
+    if osp.normpath(layout.scan_path(root, seq,
+                                     frame)) != osp.normpath(str(path)):
+        raise SSCDataError(f'RaycastVisibilityMultiFrame: {path} is not '
+                           'ROOT/sequences/XX/velodyne/NNNNNN.bin; give the '
+                           "frame a 'data_root'")
+    return root
+
+
+@TRANSFORMS.register_module()
+class RaycastVisibilityMultiFrame(RaycastVisibility):
+    """Visibility prior with free space from past scans (causal).
+
+    1. The current scan is ray cast exactly as ``RaycastVisibility(mode=
+       'ours')`` (same ``delta``, ``safety_margin``); with ``num_past=0``
+       the result is that grid, voxel for voxel.
+    2. Past scans ``j = t - s, ..., t - K·s`` with ``j >= 0`` (fewer at a
+       sequence start; ``results['num_past_scans']`` = the count used) are
+       read from the frame's tree, moved into frame t by
+       ``Tr^-1 · P_t^-1 · P_j · Tr`` and ray cast from their own sensor
+       origin (one numba pass for all of them), each by the paper's rule
+       with its *own* returns and safety volume. Their EMPTY voxels are
+       added where the current grid is UNKNOWN, outside the current safety
+       volume and outside the moving-object mask. Past returns never become
+       OCCUPIED: things move, so a past return is no evidence of an
+       occupied voxel at t (and a current return always wins).
+    3. Moving objects (``moving``): a past ray must not carve space that
+       something entered since.
+
+       * ``'labels'`` (point labels at hand, the oracle track): past points
+         with a moving raw id (252-259) cast no ray (an oncoming car's rays
+         would cross where it stands at t), and past free space is
+         suppressed in an object-scale box around the current movable
+         points: per instance (upper 16 label bits) its voxel bounding box
+         grown by ``moving_radius`` voxels in x/y (``moving_radius_z`` in
+         z); points without an instance id get their own voxel grown.
+       * ``'semantic'`` (deployable: the segmentor's labels of frame t,
+         ``pts_semantic_mask``): the voxels of current points with a
+         movable train id (1..8) grown by ``moving_radius`` /
+         ``moving_radius_z`` voxels. Past moving points cannot be told
+         apart (no past labels), so only the current neighbourhood is
+         protected.
+       * ``'none'``: nothing is suppressed.
+
+    Required Keys:
+        - points, z_offset (optional), sequence + frame_id (or token)
+        - lidar_path (or data_root), poses_path / calib_path (or the tree's)
+        - pts_semantic_mask (``moving='semantic'``)
+        - pts_semantic_mask_path (``moving='labels'``; else the tree's)
+
+    Added Keys:
+        - visibility: uint8 ``[x, y, z]``; 0 unknown, 1 empty, 2 occupied.
+        - num_past_scans: int, past scans used.
+        - past_frame_ids: list of the past frame ids used (newest first).
+
+    Args:
+        num_past: K, past scans wanted.
+        stride: s, frames between two used scans.
+        delta: Marker spacing in metres.
+        safety_margin: Safety-cube edge in voxels (current and past scans).
+        moving: ``'labels'``, ``'semantic'`` or ``'none'``.
+        moving_radius: Growth in x/y (voxels) of the moving-object mask.
+        moving_radius_z: Growth in z (voxels).
+        max_past_points: If set, each past scan keeps at most this many
+            points, evenly strided (scans are stored ring by ring, so the
+            angular coverage stays uniform); bounds the cost.
+        missing_past: ``'raise'`` or ``'skip'`` for a past scan file that
+            is absent although ``j >= 0``.
+        z_offset, grid, parallel, num_threads, out_of_grid: as
+            :class:`RaycastVisibility`.
+
+    Examples:
+        >>> t = RaycastVisibilityMultiFrame(num_past=0)
+        >>> out = t(dict(points=np.array([[1.0, 0.05, 0.05, 0.]], np.float32)))
+        >>> out['num_past_scans'], int(out['visibility'][5, 128, 10])
+        (0, 2)
+    """
+
+    def __init__(self,
+                 num_past: int = 4,
+                 stride: int = 1,
+                 delta: float = 0.2,
+                 safety_margin: int = 5,
+                 moving: str = 'semantic',
+                 moving_radius: int = 5,
+                 moving_radius_z: int = 2,
+                 max_past_points: Optional[int] = None,
+                 missing_past: str = 'raise',
+                 z_offset: int = 0,
+                 grid: GridLike = None,
+                 parallel: bool = True,
+                 num_threads: Optional[int] = None,
+                 out_of_grid: str = 'raise') -> None:
+        super().__init__(
+            delta=delta,
+            safety_margin=safety_margin,
+            mode='ours',
+            z_offset=z_offset,
+            grid=grid,
+            backend='numba',
+            parallel=parallel,
+            num_threads=num_threads,
+            out_of_grid=out_of_grid)
+        if int(num_past) != num_past or num_past < 0:
+            raise ValueError(f'num_past must be an int >= 0, got {num_past!r}')
+        if int(stride) != stride or stride < 1:
+            raise ValueError(f'stride must be an int >= 1, got {stride!r}')
+        if moving not in MOVING_POLICIES:
+            raise ValueError(f'moving must be one of {MOVING_POLICIES}, got '
+                             f'{moving!r}')
+        for name, v in (('moving_radius', moving_radius), ('moving_radius_z',
+                                                           moving_radius_z)):
+            if int(v) != v or v < 0:
+                raise ValueError(f'{name} must be an int >= 0, got {v!r}')
+        if max_past_points is not None and int(max_past_points) < 1:
+            raise ValueError(f'max_past_points must be >= 1 or None, got '
+                             f'{max_past_points!r}')
+        if missing_past not in ('raise', 'skip'):
+            raise ValueError(f"missing_past must be 'raise' or 'skip', got "
+                             f'{missing_past!r}')
+        self.num_past = int(num_past)
+        self.stride = int(stride)
+        self.moving = moving
+        self.moving_radius = int(moving_radius)
+        self.moving_radius_z = int(moving_radius_z)
+        self.max_past_points = (None if max_past_points is None else
+                                int(max_past_points))
+        self.missing_past = missing_past
+        self._seq_cache: Dict[Tuple[str, str], Tuple[np.ndarray,
+                                                     np.ndarray]] = {}
+
+    # ------------------------------------------------------------------ #
+    def _ids(self, results: dict) -> Tuple[str, int]:
+        seq, frame = results.get('sequence'), results.get('frame_id')
+        if seq is None or frame is None:
+            token = results.get('token')
+            if token is None or '/' not in str(token):
+                raise KeyError('RaycastVisibilityMultiFrame: the results '
+                               "have no 'sequence'/'frame_id' (or token "
+                               "'XX/NNNNNN')")
+            seq, frame = str(token).rsplit('/', 1)
+        return layout.sequence_id(seq), int(layout.frame_id(frame))
+
+    def past_frames(self, results: dict) -> List[str]:
+        """Frame ids of the past scans this frame uses (newest first).
+
+        Only ``j = t - k·stride >= 0``; with ``missing_past='skip'`` absent
+        scan files are left out. Reads nothing but directory entries.
+        """
+        if self.num_past == 0:
+            return []
+        seq, t = self._ids(results)
+        root = _data_root(results)
+        out = []
+        for k in range(1, self.num_past + 1):
+            j = t - k * self.stride
+            if j < 0:
+                break
+            fid = layout.frame_id(j)
+            if (self.missing_past == 'skip'
+                    and not osp.isfile(layout.scan_path(root, seq, fid))):
+                continue
+            out.append(fid)
+        return out
+
+    def _poses(self, results: dict, root: str,
+               seq: str) -> Tuple[np.ndarray, np.ndarray]:
+        poses_path = results.get('poses_path') or layout.poses_path(root, seq)
+        calib_path = results.get('calib_path') or layout.calib_path(root, seq)
+        key = (str(poses_path), str(calib_path))
+        hit = self._seq_cache.get(key)
+        if hit is None:
+            poses = read_poses(poses_path)
+            calib = read_calib(calib_path)
+            if 'Tr' not in calib:
+                raise SSCDataError(f'{calib_path}: no Tr (velodyne -> '
+                                   'camera) matrix')
+            hit = (poses, calib['Tr'])
+            self._seq_cache[key] = hit
+        return hit
+
+    def _past_scans(self, results: dict, frames: List[str]):
+        seq, t = self._ids(results)
+        root = _data_root(results)
+        poses, tr = self._poses(results, root, seq)
+        if t >= len(poses):
+            raise SSCDataError(f'{layout.poses_path(root, seq)}: no pose for '
+                               f'frame {t} ({len(poses)} poses)')
+        pts, origins = [], []
+        for fid in frames:
+            path = layout.scan_path(root, seq, fid)
+            scan = read_scan(path)
+            if self.moving == 'labels':
+                lpath = layout.point_label_path(root, seq, fid)
+                raw = read_point_labels(lpath, num_points=len(scan))
+                scan = scan[~np.isin(raw, MOVING_RAW)]
+            if (self.max_past_points is not None
+                    and len(scan) > self.max_past_points):
+                keep = np.linspace(0,
+                                   len(scan) - 1,
+                                   self.max_past_points).astype(np.int64)
+                scan = scan[keep]
+            T = velo_past_to_current(poses[t], poses[int(fid)], tr)
+            xyz = scan[:, :3].astype(np.float64) @ T[:3, :3].T + T[:3, 3]
+            pts.append(xyz)
+            origins.append(T[:3, 3].copy())
+        return pts, origins
+
+    def _suppress(self, results: dict, points: np.ndarray,
+                  grid) -> Optional[np.ndarray]:
+        if self.moving == 'none':
+            return None
+        hxy, hz = self.moving_radius, self.moving_radius_z
+        if self.moving == 'semantic':
+            if results.get('pts_semantic_mask') is None:
+                raise KeyError(
+                    "RaycastVisibilityMultiFrame(moving='semantic'): frame "
+                    f"{_frame(results)} has no 'pts_semantic_mask' (add "
+                    'LoadPseudoLabels before it)')
+            sem = to_numpy(results['pts_semantic_mask']).reshape(-1)
+            if len(sem) != len(points):
+                raise ValueError(f'RaycastVisibilityMultiFrame: frame '
+                                 f'{_frame(results)}: {len(sem)} labels for '
+                                 f'{len(points)} points')
+            sel = np.isin(sem, MOVABLE_TRAIN)
+            mask = occupancy_from_points(points[sel], grid)
+            return dilate_mask(mask, hxy, hz)
+        # labels: the frame's own label file, instance bits included
+        seq, t = self._ids(results)
+        lpath = results.get('pts_semantic_mask_path') or \
+            layout.point_label_path(_data_root(results), seq, t)
+        full = read_point_labels(
+            lpath, num_points=len(points), semantic_only=False)
+        label_map = results.get('label_map', SEMANTIC_KITTI)
+        train = label_map.raw_to_train_lut[(full & 0xFFFF).astype(np.int64)]
+        sel = np.isin(train, MOVABLE_TRAIN)
+        idx, keep = grid.points_to_voxels(points[sel])
+        inst = (full[sel] >> 16)[keep]
+        sem = train[sel][keep]
+        idx = idx[keep]
+        mask = np.zeros(grid.dims, dtype=bool)
+        mask[idx[:, 0], idx[:, 1], idx[:, 2]] = True
+        if len(idx):
+            key = sem.astype(np.int64) * (1 << 16) + inst
+            for k in np.unique(key[inst > 0]):
+                b = idx[key == k]
+                lo, hi = b.min(axis=0), b.max(axis=0) + 1
+                mask[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]] = True
+        return dilate_mask(mask, hxy, hz)
+
+    # ------------------------------------------------------------------ #
+    def transform(self, results: dict) -> dict:
+        """Add ``visibility``, ``num_past_scans`` and ``past_frame_ids``."""
+        results = super().transform(results)
+        frames = self.past_frames(results)
+        results['num_past_scans'] = len(frames)
+        results['past_frame_ids'] = frames
+        if not frames:
+            return results
+        vis = results['visibility']
+        is_tensor = isinstance(vis, torch.Tensor)
+        vis = to_numpy(vis)
+        grid = resolve_grid(results, self.grid, self.z_offset)
+        points = np.ascontiguousarray(to_numpy(results['points']))
+        pts, origins = self._past_scans(results, frames)
+        try:
+            free = past_free_space(pts, origins, grid, self.delta,
+                                   self.safety_margin, self.parallel)
+        except ValueError as e:
+            raise ValueError(f'RaycastVisibilityMultiFrame: frame '
+                             f'{_frame(results)}: {e}') from e
+        out = merge_past_free(vis, free, self.safety_margin,
+                              self._suppress(results, points, grid))
+        results['visibility'] = torch.from_numpy(out) if is_tensor else out
+        return results
+
+    # ------------------------------------------------------------------ #
+    # priors cache hooks (CachedPriors)
+    def cache_spec(self) -> dict:
+        """Result-affecting settings beyond ``RaycastVisibility``'s."""
+        return dict(
+            num_past=self.num_past,
+            stride=self.stride,
+            moving=self.moving,
+            moving_radius=self.moving_radius,
+            moving_radius_z=self.moving_radius_z,
+            max_past_points=self.max_past_points)
+
+    def cache_source(self, results: dict) -> dict:
+        """Per-frame source key: the past frame ids used."""
+        return dict(past_frames=self.past_frames(results))
+
+    def cache_inputs(self, results: dict) -> dict:
+        """Identities of the files read beyond the frame's own inputs."""
+        frames = self.past_frames(results)
+        if not frames:
+            return {}
+        seq, t = self._ids(results)
+        root = _data_root(results)
+        files: List[Optional[str]] = [
+            results.get('poses_path') or layout.poses_path(root, seq),
+            results.get('calib_path') or layout.calib_path(root, seq)
+        ]
+        files += [layout.scan_path(root, seq, f) for f in frames]
+        if self.moving == 'labels':
+            files += [layout.point_label_path(root, seq, f) for f in frames]
+            files.append(
+                results.get('pts_semantic_mask_path')
+                or layout.point_label_path(root, seq, t))
+        return dict(past_files=[file_identity(f)[1] for f in files])
+
+    def __repr__(self) -> str:
+        return (f'{type(self).__name__}(num_past={self.num_past}, '
+                f'stride={self.stride}, delta={self.delta}, '
+                f'safety_margin={self.safety_margin}, moving={self.moving!r}'
+                f', moving_radius={self.moving_radius}, '
+                f'max_past_points={self.max_past_points})')
