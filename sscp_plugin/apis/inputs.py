@@ -118,8 +118,12 @@ def label_candidates(labels: Optional[str], scan: ScanInput,
     """Where a scan's per-point label file may be, most specific first.
 
     ``labels`` is a file (one scan), a folder (``DIR/<stem><ext>``, then
-    ``DIR/<name><ext>``), a pattern with ``{stem}`` / ``{name}``, or None:
+    ``DIR/<name><ext>``), a pattern with ``{stem}`` / ``{name}`` (and
+    ``{seq}`` / ``{frame}`` for scans of a SemanticKITTI tree), or None:
     next to the scan (``<scan dir>/<stem><ext>``).
+
+    Raises:
+        SSCDataError: a pattern field the scan does not have.
     """
     stem = osp.basename(scan.name)
     if labels is None:
@@ -128,7 +132,16 @@ def label_candidates(labels: Optional[str], scan: ScanInput,
         base = osp.join(osp.dirname(scan.path), stem)
         return [base + e for e in exts]
     if '{' in labels:
-        return [labels.format(stem=stem, name=scan.name)]
+        tree = tree_frame(scan.path)
+        fields = dict(stem=stem, name=scan.name)
+        if tree is not None:
+            fields.update(seq=tree[1], frame=tree[2])
+        try:
+            return [labels.format(**fields)]
+        except (KeyError, IndexError, ValueError) as e:
+            raise SSCDataError(
+                f'{scan.source}: the labels pattern {labels!r} has a field '
+                f'this scan lacks ({e}); fields: {sorted(fields)}') from e
     if osp.isdir(labels):
         out = [osp.join(labels, stem + e) for e in exts]
         out += [osp.join(labels, scan.name + e) for e in exts]

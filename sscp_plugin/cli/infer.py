@@ -57,8 +57,10 @@ def parse_args(argv: Optional[List[str]] = None) -> argparse.Namespace:
     p.add_argument(
         '--labels',
         help='per-point labels for a semantic-prior model: a file, a folder '
-        '(DIR/<stem>.label|.npy|.npz) or a pattern with {stem}; default: '
-        'next to each scan')
+        '(DIR/<stem>.label|.npy|.npz) or a pattern with {stem}, {name} and, '
+        "for scans of a SemanticKITTI tree, {seq} {frame} (e.g. "
+        "'ROOT/sequences/{seq}/labels/{frame}.label'); default: next to each "
+        'scan')
     p.add_argument(
         '--segmentor',
         metavar='CKPT',

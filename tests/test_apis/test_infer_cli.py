@@ -341,3 +341,17 @@ def test_unknown_extension_among_inputs(scans, tmp_path, capsys):
     assert rc == 1
     assert f"failed: {bad}: {bad}: unknown point-cloud extension '.xyz'" \
         in stdout
+
+
+def test_label_pattern_fields(tmp_path):
+    from sscp_plugin.apis.inputs import ScanInput, label_candidates
+    from sscp_plugin.fileio import SSCDataError
+    tree = ScanInput('03/velodyne/000007',
+                     str(tmp_path / 'sequences/03/velodyne/000007.bin'))
+    pattern = str(tmp_path / 'pl/{seq}/{frame}.label')
+    assert label_candidates(
+        pattern, tree, ('.label', )) == [str(tmp_path / 'pl/03/000007.label')]
+    loose = ScanInput('a', str(tmp_path / 'a.bin'))
+    assert label_candidates('L/{stem}.npy', loose, ('.npy', )) == ['L/a.npy']
+    with pytest.raises(SSCDataError, match="has a field this scan lacks"):
+        label_candidates(pattern, loose, ('.label', ))
