@@ -156,9 +156,12 @@ def infer_scans(inferencer: SSCInferencer,
                 _one_scan(inferencer, scan, i, paths, coding, save_probs,
                           summary)
             except (SSCDataError, ValueError, OSError) as e:
-                summary.failed.append((scan.source, _one_line(e)))
+                reason = _one_line(e)
+                if reason.startswith(f'{scan.source}: '):  # named already
+                    reason = reason[len(scan.source) + 2:]
+                summary.failed.append((scan.source, reason))
                 print_log(
-                    f'sscp-infer: {scan.source}: {_one_line(e)}',
+                    f'sscp-infer: {scan.source}: {reason}',
                     logger='current',
                     level=logging.WARNING)
         if bar is not None:

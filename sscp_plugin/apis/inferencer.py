@@ -133,8 +133,9 @@ class SSCInferencer(BaseInferencer):
             that labels each scan in line instead (``checkpoint`` None =
             random weights, smoke tests only).
         tta: Segmentor votes (1 = no test-time augmentation).
-        intensity: ``'require'`` or ``'zero'`` (feed 0 to a model that reads
-            intensity when a scan has none).
+        intensity: ``'require'`` or ``'zero'``: feed 0 to a model that reads
+            the points' intensity (SSA-SC, JS3C-Net, a segmentor) when a scan
+            has none; the others never read it (their priors do not).
         sensor_to_grid: 4x4 sensor -> velodyne-frame transform; default
             identity (SemanticKITTI's velodyne frame).
         sensor_height: Alternative to ``sensor_to_grid``: the sensor's
@@ -223,6 +224,12 @@ class SSCInferencer(BaseInferencer):
         segmentor = None
         if self._segmentor_spec is not None:
             segmentor = self._build_segmentor(*self._segmentor_spec)
+        # intensity matters only to a model that reads the points (SSA-SC,
+        # JS3C-Net) and to the segmentor; the priors never read it
+        packs = [s for s in steps if _type_name(s) == 'PackSSCInputs']
+        reads_points = segmentor is not None or any(
+            'points' in tuple(s.get('keys', ('prior', ))) for s in packs)
+        self.reads_intensity = reads_points
         out = []
         for step in steps:
             step = dict(step)
@@ -233,7 +240,7 @@ class SSCInferencer(BaseInferencer):
                     use_dim=step.get('use_dim', 4),
                     nonfinite=step.get('nonfinite', 'warn'),
                     empty=step.get('empty', 'raise'),
-                    intensity=self.intensity,
+                    intensity=self.intensity if reads_points else 'zero',
                     sensor_to_grid=self.sensor_to_grid)
             elif name == 'LoadSSCTarget':
                 step['allow_missing'] = True

@@ -339,8 +339,7 @@ def test_unknown_extension_among_inputs(scans, tmp_path, capsys):
         str(tmp_path / 'out'), '--viewer', 'none'
     ], capsys)
     assert rc == 1
-    assert f"failed: {bad}: {bad}: unknown point-cloud extension '.xyz'" \
-        in stdout
+    assert f"failed: {bad}: unknown point-cloud extension '.xyz'" in stdout
 
 
 def test_label_pattern_fields(tmp_path):
@@ -355,3 +354,20 @@ def test_label_pattern_fields(tmp_path):
     assert label_candidates('L/{stem}.npy', loose, ('.npy', )) == ['L/a.npy']
     with pytest.raises(SSCDataError, match="has a field this scan lacks"):
         label_candidates(pattern, loose, ('.label', ))
+
+
+def test_intensity_is_required_only_by_models_that_read_points(scans):
+    from sscp_plugin.apis import SSCInferencer, list_scans
+    from sscp_plugin.fileio import SSCDataError
+    pcd = list_scans(str(scans / 'c.pcd'))[0]  # x, y, z only
+    lmscnet = SSCInferencer(CONFIG, None, device='cpu')  # prior only
+    assert not lmscnet.reads_intensity
+    assert lmscnet.prepare(pcd)['prior'].shape == (256, 256, 32)
+    ssa = osp.join(REPO, 'configs', 'demo', 'ssa-sc_prior_demo.py')
+    ssasc = SSCInferencer(ssa, None, device='cpu')  # PointNet branch
+    assert ssasc.reads_intensity
+    with pytest.raises(SSCDataError, match='--intensity zero'):
+        ssasc.prepare(pcd)
+    zero = SSCInferencer(ssa, None, device='cpu', intensity='zero')
+    got = zero.prepare(pcd)['packed']['inputs']['points']
+    assert got.shape[1] == 4 and not got[:, 3].any()
