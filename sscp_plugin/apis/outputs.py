@@ -118,15 +118,22 @@ def frame_layers(frame: dict, coding: str = 'states') -> dict:
     """Viewer layers (prediction, input prior, ground truth) of a frame."""
     from ..visualization.colors import infer_prior_states
     from ..visualization.html_viewer import label_layer, prior_layer
-    layers = {'prediction': label_layer(frame['pred'])}
+    gt = frame.get('gt_ssc')
+    pred = np.asarray(frame['pred'])
+    layers = {'prediction': label_layer(pred)}
+    if gt is not None:
+        # as the PNG (hide_unscored): voxels the GT never observed (255) are
+        # not scored, and models fill them arbitrarily
+        layers['prediction, scored voxels'] = label_layer(
+            np.where(np.asarray(gt) == IGNORE_INDEX, 0, pred))
     prior = frame.get('prior')
     if prior is not None:
         num = 21 if coding == 'release' else frame.get('num_states')
         layers['input prior'] = prior_layer(
             display_prior(np.asarray(prior), coding),
             infer_prior_states(num, prior=prior))
-    if frame.get('gt_ssc') is not None:
-        layers['ground truth'] = label_layer(frame['gt_ssc'])
+    if gt is not None:
+        layers['ground truth'] = label_layer(gt)
     return layers
 
 

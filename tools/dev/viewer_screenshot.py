@@ -70,10 +70,21 @@ def screenshot(driver,
                html: str,
                out: str,
                frame: int = 0,
-               timeout: float = 30.0) -> str:
-    """Save a PNG of the viewer page ``html`` (at ``frame``) to ``out``."""
+               timeout: float = 30.0,
+               layers=None) -> str:
+    """Save a PNG of the viewer page ``html`` (at ``frame``, with the
+    ``layers`` ``{name: on}`` switched) to ``out``."""
     from selenium.webdriver.support.ui import WebDriverWait
     open_viewer(driver, html, timeout)
+    for name, value in (layers or {}).items():
+        before = int(
+            driver.execute_script('return document.body.dataset.drawn || 0'))
+        driver.execute_script(
+            'window.sscpViewer.setLayer(arguments[0], '
+            'arguments[1])', name, bool(value))
+        WebDriverWait(driver, timeout).until(lambda d: int(
+            d.execute_script('return document.body.dataset.drawn || 0')) >
+                                             before)
     if frame:
         driver.execute_script('window.sscpViewer.setFrame(arguments[0])',
                               int(frame))
@@ -92,12 +103,20 @@ def main(argv=None) -> int:
     parser.add_argument('out', help='PNG to write')
     parser.add_argument('--frame', type=int, default=0, help='frame index')
     parser.add_argument('--timeout', type=float, default=60.0)
+    parser.add_argument(
+        '--show', nargs='+', default=[], metavar='LAYER', help='layers on')
+    parser.add_argument(
+        '--hide', nargs='+', default=[], metavar='LAYER', help='layers off')
     args = parser.parse_args(argv)
     if not osp.isfile(args.html):
         parser.error(f'{args.html}: no such file')
     driver = chrome_driver()
     try:
-        screenshot(driver, args.html, args.out, args.frame, args.timeout)
+        layers = dict({n: False
+                       for n in args.hide}, **{n: True
+                                               for n in args.show})
+        screenshot(driver, args.html, args.out, args.frame, args.timeout,
+                   layers)
     finally:
         driver.quit()
     print(args.out)
