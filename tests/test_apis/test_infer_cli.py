@@ -371,3 +371,53 @@ def test_intensity_is_required_only_by_models_that_read_points(scans):
     zero = SSCInferencer(ssa, None, device='cpu', intensity='zero')
     got = zero.prepare(pcd)['packed']['inputs']['points']
     assert got.shape[1] == 4 and not got[:, 3].any()
+
+
+def test_save_probs_and_per_scan_viewer(scans, tmp_path, capsys):
+    out = tmp_path / 'out'
+    rc, stdout, err = _cli([
+        CONFIG, 'none',
+        str(scans / 'a.bin'), '--out-dir',
+        str(out), '--no-progress', '--outputs', 'npz', '--save', 'probs',
+        '--viewer', 'scan'
+    ], capsys)
+    assert rc == 0, err
+    with np.load(out / 'a.npz') as z:
+        probs, pred = z['probs'], z['pred']
+    assert probs.dtype == np.float16 and probs.shape == (20, 256, 256, 32)
+    np.testing.assert_allclose(probs.astype(np.float32).sum(0), 1, atol=2e-2)
+    # float16 rounding may tie the top two classes of a few voxels
+    agree = (probs.astype(np.float32).argmax(0) == pred).mean()
+    assert agree > 0.999, agree
+    assert osp.isfile(out / 'a.html') and not osp.isfile(out / 'viewer.html')
+
+
+def test_sensor_options_parse():
+    from sscp_plugin.cli.infer import parse_args
+    base = [CONFIG, 'none', 'x.bin', '--out-dir', 'o']
+    args = parse_args(base + ['--sensor-to-grid', '1 0 0 0 0 1 0 0 0 0 1 2'])
+    expected = np.eye(4)
+    expected[2, 3] = 2
+    np.testing.assert_array_equal(args.sensor_to_grid, expected)
+    assert parse_args(base + ['--sensor-height', '2.0']).sensor_height == 2.0
+    with pytest.raises(SystemExit):
+        parse_args(base + ['--sensor-to-grid', '1 2 3'])
+    with pytest.raises(SystemExit):  # one of the two
+        parse_args(
+            base +
+            ['--sensor-height', '2', '--sensor-to-grid', ' '.join(['0'] * 16)])
+    with pytest.raises(SystemExit):
+        parse_args(base + ['--tta', '4'])  # TTA is the segmentor's
+
+
+def test_sensor_height_moves_points_and_ray_origin(tmp_path):
+    from sscp_plugin.apis import SSCInferencer, list_scans
+    pts = street()
+    pts[:, 2] += 1.73 - 1.0  # a sensor 1.0 m above the road
+    np.save(tmp_path / 's.npy', pts)
+    raw_labels(pts).tofile(tmp_path / 's.label')
+    inf = SSCInferencer(CONFIG, None, device='cpu', sensor_height=1.0)
+    vis = [t for n, t in inf.pipeline if n == 'RaycastVisibility'][0]
+    np.testing.assert_allclose(vis.origin, (0, 0, 1.0 - 1.73))
+    got = inf.prepare(list_scans(str(tmp_path / 's.npy'))[0])
+    np.testing.assert_allclose(got['points'][:, 2], street()[:, 2], atol=1e-5)
