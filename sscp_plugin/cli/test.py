@@ -49,8 +49,9 @@ METRIC_TYPES = ('SSCMetric', 'sscp.SSCMetric')
 VIS_HOOK_TYPES = ('SSCVisualizationHook', 'sscp.SSCVisualizationHook')
 
 __all__ = [
-    'build_runner', 'console_main', 'default_work_dir', 'finish_submission',
-    'main', 'parse_args', 'setup_cfg'
+    'build_runner', 'check_single_frame_submission', 'console_main',
+    'default_work_dir', 'finish_submission', 'multi_frame_steps', 'main',
+    'parse_args', 'setup_cfg'
 ]
 
 
@@ -83,6 +84,12 @@ def parse_args(argv: Optional[List[str]] = None) -> argparse.Namespace:
         type=int,
         default=1,
         help='with --show-dir: draw every N-th sample')
+    parser.add_argument(
+        '--allow-multi-frame',
+        action='store_true',
+        help='write --submission-dir although the config builds a multi-frame'
+        ' prior from past scans (the benchmark rule is one scan per '
+        'prediction: such results are a separate track)')
     add_runner_args(parser)
     args = parse_runner_args(parser, argv)
     if args.submission_zip is not None:
@@ -168,6 +175,47 @@ def setup_cfg(args: argparse.Namespace) -> Config:
     return cfg
 
 
+MULTI_FRAME_TYPES = ('RaycastVisibilityMultiFrame', )
+
+
+def multi_frame_steps(cfg: Any) -> List[str]:
+    """The test pipeline's steps that read past scans (``num_past > 0``),
+    as ``'Type(num_past=K)'``; nested transform lists (``CachedPriors``)
+    included."""
+    loader = cfg.get('test_dataloader') or {}
+    dataset = loader.get('dataset') or {}
+    found = []
+
+    def visit(steps):
+        for step in steps or ():
+            if not isinstance(step, dict):
+                continue
+            name = str(step.get('type', '')).split('.')[-1]
+            if name in MULTI_FRAME_TYPES and step.get('num_past', 0):
+                found.append(f'{name}(num_past={step["num_past"]})')
+            visit(step.get('transforms'))
+
+    visit(dataset.get('pipeline'))
+    return found
+
+
+def check_single_frame_submission(cfg: Any, allow: bool = False) -> None:
+    """Refuse a submission from a config that reads past scans.
+
+    Raises:
+        SubmissionError: the test pipeline has a multi-frame step and
+            ``allow`` is False.
+    """
+    steps = multi_frame_steps(cfg)
+    if steps and not allow:
+        raise SubmissionError(
+            f'the config builds a multi-frame prior ({", ".join(steps)}): '
+            "SemanticKITTI's benchmark takes one scan per prediction, so "
+            'multi-frame results are a separate (val) track; pass '
+            '--allow-multi-frame to write the submission anyway (and say so '
+            'in its description.txt)')
+
+
 def _unwrap_dataset(dataset: Any) -> Any:
     """The innermost dataset of wrappers (``.dataset``)."""
     while not hasattr(dataset, 'data_root') and hasattr(dataset, 'dataset'):
@@ -228,6 +276,8 @@ def main(argv: Optional[List[str]] = None) -> dict:
     """Entry point; returns the test metrics."""
     args = parse_args(argv)
     cfg = setup_cfg(args)
+    if args.submission_dir:
+        check_single_frame_submission(cfg, args.allow_multi_frame)
     apply_checkpoint_cfg(cfg)
     setup_cpu_distributed(cfg)  # --launcher pytorch without CUDA: gloo
     prepare_demo_data(cfg)
