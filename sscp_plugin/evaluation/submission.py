@@ -20,11 +20,8 @@ Examples:
 import os
 import os.path as osp
 import re
-import secrets
-import stat
 import time
 import zipfile
-from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple, Union
 
@@ -32,7 +29,7 @@ import numpy as np
 
 from ..core.grid import SEMANTIC_KITTI_GRID
 from ..core.label_map import SEMANTIC_KITTI, LabelMap
-from ..fileio import SSCDataError, layout, write_voxel_labels
+from ..fileio import SSCDataError, atomic_output, layout, write_voxel_labels
 from ..utils.arrays import to_numpy
 
 __all__ = [
@@ -618,45 +615,6 @@ def _bad_values(data: bytes, valid_ids: np.ndarray) -> str:
     return msg
 
 
-@contextmanager
-def _atomic_output(path: str):
-    """Yield a temp file path next to ``path``; on success it replaces
-    ``path`` (``os.replace``), on any error it is removed and ``path`` keeps
-    its content. The naming and permissions follow
-    :func:`sscp_plugin.fileio.atomic_write_bytes` (for files too big for
-    memory)."""
-    parent = osp.dirname(osp.abspath(path))
-    os.makedirs(parent, exist_ok=True)
-    try:
-        mode = stat.S_IMODE(os.stat(path).st_mode)
-    except OSError:
-        mode = None
-    for _ in range(100):
-        tmp = osp.join(parent,
-                       f'.{osp.basename(path)}.{secrets.token_hex(4)}.tmp')
-        try:
-            os.close(
-                os.open(
-                    tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL
-                    | getattr(os, 'O_BINARY', 0), 0o666))
-            break
-        except FileExistsError:
-            continue
-    else:  # pragma: no cover - 100 name collisions in a row
-        raise FileExistsError(f'{path}: no free temporary file name')
-    try:
-        yield tmp
-        with open(tmp, 'rb+') as f:
-            os.fsync(f.fileno())
-        if mode is not None:
-            os.chmod(tmp, mode)
-        os.replace(tmp, path)
-    except BaseException:
-        if osp.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def _dir_info(name: str) -> zipfile.ZipInfo:
     info = zipfile.ZipInfo(name, date_time=time.localtime()[:6])
     info.external_attr = (0o40755 << 16) | 0x10  # unix dir + MS-DOS dir flag
@@ -707,7 +665,7 @@ def write_submission_zip(submission_dir: str,
         dirs.update('/'.join(parts[:i]) + '/'
                     for i in range(1,
                                    len(parts) + 1))
-    with _atomic_output(zip_path) as tmp:
+    with atomic_output(zip_path) as tmp:
         with zipfile.ZipFile(
                 tmp, 'w', compression=zipfile.ZIP_DEFLATED,
                 allowZip64=True) as zf:

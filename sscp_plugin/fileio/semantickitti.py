@@ -33,6 +33,7 @@ import os
 import os.path as osp
 import secrets
 import stat
+from contextlib import contextmanager
 from typing import Optional, Sequence, Tuple
 
 import numpy as np
@@ -62,26 +63,20 @@ def _read_bytes(path: str, backend_args: Optional[dict] = None) -> bytes:
         raise SSCDataError(f'{path}: cannot read ({e})') from e
 
 
-def atomic_write_bytes(path: str, data: bytes) -> None:
-    """Write ``data`` to ``path`` atomically (temp file + rename).
+@contextmanager
+def atomic_output(path: str):
+    """Yield a temporary file path next to ``path``; on success it replaces
+    ``path``, on any error it is removed and ``path`` keeps its content.
 
-    Parent directories are created. The temp file lives next to ``path``
-    (``.NAME.<8 hex>.tmp``, same file system, so ``os.replace`` is atomic)
-    and is removed on any failure: ``path`` keeps its previous content (or
-    stays absent). The file gets the permissions a plain ``open(path, 'wb')``
-    would give: those of the file it replaces, else ``0o666`` minus the
-    umask (not ``mkstemp``'s ``0o600``), so shared work dirs stay readable.
+    The temp file (``.NAME.<8 hex>.tmp``, same file system, so ``os.replace``
+    is atomic) is created empty; write it by name (e.g. a ``ZipFile``), it
+    is fsynced before the rename. Parent directories are created. It gets
+    the permissions a plain ``open(path, 'wb')`` would give: those of the
+    file it replaces, else ``0o666`` minus the umask (not ``mkstemp``'s
+    ``0o600``), so shared work dirs stay readable.
 
     Args:
         path: Destination file.
-        data: Bytes to write.
-
-    Examples:
-        >>> import os, tempfile
-        >>> p = os.path.join(tempfile.mkdtemp(), 'a', 'x.bin')
-        >>> atomic_write_bytes(p, b'abc')
-        >>> open(p, 'rb').read()
-        b'abc'
     """
     path = os.fspath(path)
     parent = osp.dirname(osp.abspath(path))
@@ -95,18 +90,18 @@ def atomic_write_bytes(path: str, data: bytes) -> None:
                        f'.{osp.basename(path)}.{secrets.token_hex(4)}.tmp')
         try:
             # 0o666 & ~umask, exactly like open(); O_EXCL as mkstemp does
-            fd = os.open(
-                tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL
-                | getattr(os, 'O_BINARY', 0), 0o666)
+            os.close(
+                os.open(
+                    tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL
+                    | getattr(os, 'O_BINARY', 0), 0o666))
             break
         except FileExistsError:
             continue
     else:  # pragma: no cover - 100 name collisions in a row
         raise FileExistsError(f'{path}: no free temporary file name')
     try:
-        with os.fdopen(fd, 'wb') as f:
-            f.write(data)
-            f.flush()
+        yield tmp
+        with open(tmp, 'rb+') as f:
             os.fsync(f.fileno())
         if mode is not None:
             os.chmod(tmp, mode)
@@ -115,6 +110,27 @@ def atomic_write_bytes(path: str, data: bytes) -> None:
         if osp.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+def atomic_write_bytes(path: str, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically (:func:`atomic_output`: temp
+    file + rename; ``path`` keeps its previous content, or stays absent, on
+    any failure).
+
+    Args:
+        path: Destination file.
+        data: Bytes to write.
+
+    Examples:
+        >>> import os, tempfile
+        >>> p = os.path.join(tempfile.mkdtemp(), 'a', 'x.bin')
+        >>> atomic_write_bytes(p, b'abc')
+        >>> open(p, 'rb').read()
+        b'abc'
+    """
+    with atomic_output(path) as tmp:
+        with open(tmp, 'wb') as f:
+            f.write(data)
 
 
 def atomic_save_npy(path: str, array: np.ndarray) -> None:
