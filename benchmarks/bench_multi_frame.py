@@ -7,8 +7,13 @@ Usage::
 
 Median wall time per frame of ``RaycastVisibility(mode='ours')`` and of
 ``RaycastVisibilityMultiFrame(num_past=4)`` (reading and moving the past
-scans included) on the real sample's frames 4..9 of every sequence, after a
-warm-up. Results: docs/multi_frame.md.
+scans included) on the real sample's frames with voxels (000005 of every
+sequence), after a warm-up, interleaved. The K=4 rows are *cold*: the
+transform's past-scan cache is cleared before every call, so all K scans
+are read. The *stream* rows run frames 4..9 of every sequence in order, as
+a val/test pass does (K-1 of the K past scans come from the cache), with
+the single-frame prior timed on the same frames. Results:
+docs/multi_frame.md.
 """
 import argparse
 import os
@@ -23,6 +28,7 @@ from sscp_plugin.datasets.transforms import (LoadPseudoLabels,
                                              RaycastVisibility,
                                              RaycastVisibilityMultiFrame)
 from sscp_plugin.datasets.transforms.loading import LoadLidarScan
+from sscp_plugin.fileio import layout, read_scan
 
 DEFAULT_ROOT = '/work/shared/data/semantickitti_mini'
 
@@ -62,6 +68,33 @@ def main() -> None:
     for _ in range(args.iters):
         for r in frames:
             for name, t in variants:  # interleaved: same machine load
+                if hasattr(t, 'clear_cache'):
+                    t.clear_cache()  # cold: every past scan read
+                t0 = time.perf_counter()
+                t(dict(r))
+                times[name].append(time.perf_counter() - t0)
+    # stream order: frames 4..9 of each sequence, the scan cache warm
+    stream = []
+    for seq in args.sequences:
+        for ti in range(4, 10):
+            r = dict(
+                points=read_scan(layout.scan_path(args.data_root, seq, ti)),
+                sequence=seq,
+                frame_id=f'{ti:06d}',
+                lidar_path=layout.scan_path(args.data_root, seq, ti),
+                pts_semantic_mask_path=layout.point_label_path(
+                    args.data_root, seq, ti),
+                z_offset=frames[0]['z_offset'])
+            stream.append(LoadPseudoLabels(source='gt')(r))
+    s_single = ('stream: single frame', variants[0][1])
+    s_multi = ('stream: K=4, moving=semantic (scan cache warm)',
+               variants[1][1])
+    for name, _ in (s_single, s_multi):
+        times[name] = []
+    for _ in range(args.iters):
+        s_multi[1].clear_cache()
+        for r in stream:
+            for name, t in (s_single, s_multi):
                 t0 = time.perf_counter()
                 t(dict(r))
                 times[name].append(time.perf_counter() - t0)
@@ -72,6 +105,10 @@ def main() -> None:
     base = np.median(times[variants[0][0]])
     print('| prior | median (ms) | ratio |\n|---|---:|---:|')
     for name, _ in variants:
+        med = np.median(times[name])
+        print(f'| {name} | {1e3 * med:.1f} | {med / base:.2f}x |')
+    base = np.median(times[s_single[0]])
+    for name, _ in (s_single, s_multi):
         med = np.median(times[name])
         print(f'| {name} | {1e3 * med:.1f} | {med / base:.2f}x |')
 

@@ -8,6 +8,7 @@ only where it is UNKNOWN, outside the current safety volume and outside a
 ``suppress`` mask. :func:`past_free_space_reference` is the per-scan
 equivalent (K calls of ``raycast_visibility``), used by the tests.
 """
+import math
 from typing import Optional, Sequence
 
 import numba
@@ -18,11 +19,12 @@ from ..core.grid import VoxelGrid
 from ..core.prior_states import VISIBILITY_EMPTY, VISIBILITY_UNKNOWN
 from .raycast import (_BLOCK, _MAX_KERNEL_VOXELS, _PARALLEL_LOCK,
                       _RAYS_PER_UNIT, _check_points, _grid_arrays, _mark_rays,
-                      _voxelize_valid, check_raycast_args, raycast_visibility)
+                      _ray_setup, _voxelize_valid, check_raycast_args,
+                      raycast_visibility)
 
 __all__ = [
     'velo_past_to_current', 'past_free_space', 'past_free_space_reference',
-    'merge_past_free', 'dilate_mask'
+    'merge_past_free', 'merge_past_scans', 'dilate_mask'
 ]
 
 #: Most past scans one call takes (one bit-free uint8 plane each).
@@ -161,6 +163,169 @@ def _past_empty_cols(free, occ, has_ret, half):
 
 
 # --------------------------------------------------------------------------- #
+# fused path: past markers straight into column bits, gated by what can change
+#: Layers per column code (``col * 64 + layer`` in the marker buffers).
+_ZSLOTS = 64
+
+
+@njit(cache=True)
+def _vis_cols(vis3):
+    """Column bits of the UNKNOWN (0) and OCCUPIED (2) voxels of ``vis3``."""
+    nx, ny, nz = vis3.shape
+    unk = np.zeros((nx, ny), dtype=np.uint64)
+    occ = np.zeros((nx, ny), dtype=np.uint64)
+    for x in range(nx):
+        for y in range(ny):
+            u = np.uint64(0)
+            o = np.uint64(0)
+            for z in range(nz):
+                v = vis3[x, y, z]
+                u |= np.uint64(v == 0) << np.uint64(z)
+                o |= np.uint64(v == 2) << np.uint64(z)
+            unk[x, y] = u
+            occ[x, y] = o
+    return unk, occ
+
+
+@njit(cache=True)
+def _returns_cols(points, origin, mn, vs, dims, zlim, z_offset, cols):
+    """Set the bit of every valid in-grid return (``_voxelize_valid``'s rule)
+    in the ``(nx, ny)`` column masks; returns the count."""
+    nx, ny = dims[0], dims[1]
+    n = 0
+    for i in range(points.shape[0]):
+        px = np.float64(points[i, 0])
+        py = np.float64(points[i, 1])
+        pz = np.float64(points[i, 2])
+        if not (math.isfinite(px) and math.isfinite(py) and math.isfinite(pz)):
+            continue
+        dx = px - origin[0]
+        dy = py - origin[1]
+        dz = pz - origin[2]
+        if not (dx * dx + dy * dy + dz * dz) > 0.0:
+            continue
+        fx = math.floor((px - mn[0]) / vs)
+        fy = math.floor((py - mn[1]) / vs)
+        fz = math.floor((pz - mn[2]) / vs)
+        if (fx < 0.0 or fx >= nx or fy < 0.0 or fy >= ny or fz < zlim[0]
+                or fz >= zlim[1]):
+            continue
+        fz += z_offset
+        cols[int(fx), int(fy)] |= np.uint64(1) << np.uint64(int(fz))
+        n += 1
+    return n
+
+
+@njit(cache=True, inline='always')
+def _ray_block_cols(buf, n, k0, r, ux, uy, uz, origin, mn, vs, fnx, fny, zlo,
+                    zhi, z_offset, delta, steps):
+    """``_ray_block`` (the same float64 arithmetic, hence the same voxels)
+    writing column codes ``(x * ny + y) * 64 + layer`` (or -1)."""
+    ox, oy, oz = origin[0], origin[1], origin[2]
+    mx, my, mz = mn[0], mn[1], mn[2]
+    fk0 = np.float64(k0)
+    for j in range(n):
+        t = (fk0 + steps[j]) * delta
+        fx = np.floor((ox + t * ux - mx) / vs)
+        fy = np.floor((oy + t * uy - my) / vs)
+        fz = np.floor((oz + t * uz - mz) / vs)
+        ok = ((t < r) & (fx >= 0.0) & (fx < fnx) & (fy >= 0.0) & (fy < fny)
+              & (fz >= zlo) & (fz < zhi))
+        code = (fx * fny + fy) * 64.0 + (fz + z_offset)
+        buf[j] = np.int32(code if ok else -1.0)
+
+
+@njit(cache=True, inline='always')
+def _mark_rays_gated(points, lo, hi, origin, box, mn, vs, dims, zlim, z_offset,
+                     delta, allow, hit, buf, steps):
+    """Markers of rays ``lo..hi``: set ``hit`` bits where ``allow`` has one."""
+    fnx = np.float64(dims[0])
+    fny = np.float64(dims[1])
+    nb = buf.shape[0]
+    one = np.uint64(1)
+    for i in range(lo, hi):
+        ok, r, ux, uy, uz, k0, k1 = _ray_setup(points, i, origin, box, delta)
+        if not ok:
+            continue
+        k = k0
+        last = -1
+        while k <= k1:
+            n = min(k1 - k + 1, nb)
+            _ray_block_cols(buf, n, k, r, ux, uy, uz, origin, mn, vs, fnx, fny,
+                            zlim[0], zlim[1], z_offset, delta, steps)
+            for j in range(n):
+                v = buf[j]
+                if v >= 0 and v != last:
+                    last = v
+                    c = v >> 6
+                    b = one << np.uint64(v & 63)
+                    if allow[c] & b:
+                        hit[c] |= b
+            k += n
+
+
+@njit(cache=True, parallel=True)
+def _mark_gated_parallel(points, origin, box, mn, vs, dims, zlim, z_offset,
+                         delta, allow, hits, n_threads):
+    n = points.shape[0]
+    n_units = (n + _RAYS_PER_UNIT - 1) // _RAYS_PER_UNIT
+    steps = np.arange(_BLOCK).astype(np.float64)
+    for c in prange(n_threads):
+        buf = np.empty(_BLOCK, dtype=np.int32)
+        hit = hits[c]
+        for u in range(c, n_units, n_threads):
+            _mark_rays_gated(points, u * _RAYS_PER_UNIT,
+                             min(n, (u + 1) * _RAYS_PER_UNIT), origin, box, mn,
+                             vs, dims, zlim, z_offset, delta, allow, hit, buf,
+                             steps)
+
+
+@njit(cache=True)
+def _mark_gated_serial(points, origin, box, mn, vs, dims, zlim, z_offset,
+                       delta, allow, hit):
+    buf = np.empty(_BLOCK, dtype=np.int32)
+    steps = np.arange(_BLOCK).astype(np.float64)
+    _mark_rays_gated(points, 0, points.shape[0], origin, box, mn, vs, dims,
+                     zlim, z_offset, delta, allow, hit, buf, steps)
+
+
+@njit(cache=True)
+def _allow_cols(target, own, half, nz, has_ret, out):
+    """``out = target & ~(own returns dilated by half)``; returns any bit."""
+    dm = own
+    if half > 0 and has_ret:
+        dm = _dilate_cols(own, half, half, half, nz)
+    nx, ny = target.shape
+    anyb = False
+    for x in range(nx):
+        for y in range(ny):
+            v = target[x, y] & ~(dm[x, y] | own[x, y])
+            out[x * ny + y] = v
+            if v:
+                anyb = True
+    return anyb
+
+
+@njit(cache=True)
+def _apply_hits(cur, hits):
+    """Copy of ``cur`` with EMPTY at every bit set in any of ``hits``."""
+    nx, ny, nz = cur.shape
+    out = cur.copy()
+    nt = hits.shape[0]
+    for x in range(nx):
+        for y in range(ny):
+            c = x * ny + y
+            m = np.uint64(0)
+            for i in range(nt):
+                m |= hits[i, c]
+            if m:
+                for z in range(nz):
+                    if (m >> np.uint64(z)) & np.uint64(1):
+                        out[x, y, z] = 1
+    return out
+
+
+# --------------------------------------------------------------------------- #
 def _check_grid(grid: VoxelGrid) -> None:
     if grid.dims[2] > 64:
         raise ValueError(f'multi-frame visibility: {grid.dims[2]} layers; '
@@ -256,6 +421,111 @@ def past_free_space(past_points: Sequence[np.ndarray],
         free.reshape(shape), occ.reshape(shape), has_ret,
         safety_margin // 2 if safety_margin > 1 else 0)
     return _cols_to_grid(cols, grid.dims[2])
+
+
+def merge_past_scans(current: np.ndarray,
+                     past_points: Sequence[np.ndarray],
+                     origins: Sequence[Sequence[float]],
+                     grid: VoxelGrid,
+                     delta: float = 0.2,
+                     safety_margin: int = 5,
+                     suppress: Optional[np.ndarray] = None,
+                     parallel: bool = True) -> np.ndarray:
+    """:func:`merge_past_free` of :func:`past_free_space`, fused and fast.
+
+    Equal, voxel for voxel, to ``merge_past_free(current,
+    past_free_space(past_points, origins, grid, delta, safety_margin),
+    safety_margin, suppress)`` (tested against
+    :func:`past_free_space_reference` on every frame of the real sample),
+    but computed on per-column bit masks (one ``uint64`` per ``(x, y)``
+    column) without a voxel plane per scan:
+
+    1. the voxels a past marker may still change (UNKNOWN in ``current``,
+       outside the current safety volume and ``suppress``) form one column
+       mask; per scan its own returns and their safety cube are removed
+       from it (a scan with nothing left casts no ray);
+    2. each scan's rays (clipped to the grid box by the slab test of
+       :func:`~sscp_plugin.ops.raycast_visibility`, with its marker
+       arithmetic) set bits in per-thread column masks only where that
+       scan's mask has them; repeated voxels of a ray are tested once.
+
+    Args:
+        current: uint8 ``[x, y, z]`` visibility of frame t (0/1/2).
+        past_points: Per scan an (N_j, >=3) array in frame t.
+        origins: Per scan its sensor position in frame t.
+        grid: Grid geometry of ``current`` (``z_offset`` honoured), at most
+            64 layers.
+        delta: Marker spacing in metres.
+        safety_margin: Safety-cube edge (current and past scans).
+        suppress: Optional voxels past rays may not mark: a bool ``[x, y,
+            z]`` grid, or its ``(nx, ny)`` uint64 column bit masks.
+        parallel: Multi-threaded marker pass.
+
+    Returns:
+        np.ndarray: a new uint8 grid.
+    """
+    if len(past_points) != len(origins):
+        raise ValueError(f'{len(past_points)} past scans but {len(origins)} '
+                         'origins')
+    if len(past_points) > MAX_PAST_SCANS:
+        raise ValueError(f'at most {MAX_PAST_SCANS} past scans, got '
+                         f'{len(past_points)}')
+    _check_grid(grid)
+    delta, safety_margin, _ = check_raycast_args(delta, safety_margin,
+                                                 (0, 0, 0))
+    cur = np.ascontiguousarray(current, dtype=np.uint8)
+    if cur.shape != tuple(grid.dims):
+        raise ValueError(f'merge_past_scans: current grid {cur.shape}, '
+                         f'expected {tuple(grid.dims)}')
+    nx, ny, nz = (int(v) for v in grid.dims)
+    if nx * ny * _ZSLOTS >= 2**31:  # column codes would overflow int32
+        free = past_free_space(past_points, origins, grid, delta,
+                               safety_margin, parallel)
+        return merge_past_free(cur, free, safety_margin, suppress)
+    if len(past_points) == 0:
+        return cur.copy()
+    half = safety_margin // 2 if safety_margin > 1 else 0
+    target, occ = _vis_cols(cur)
+    if half and occ.any():
+        target &= ~_dilate_cols(occ, half, half, half, nz)
+    if suppress is not None:
+        sup = np.asarray(suppress)
+        if sup.shape == (nx, ny) and sup.dtype == np.uint64:
+            target &= ~sup
+        elif sup.shape == (nx, ny, nz):
+            target &= ~_col_masks(np.ascontiguousarray(sup, np.uint8), 1)
+        else:
+            raise ValueError(f'merge_past_scans: suppress of shape '
+                             f'{sup.shape}, expected {(nx, ny, nz)} (bool) '
+                             f'or {(nx, ny)} (uint64 columns)')
+    if not target.any():
+        return cur.copy()
+    mn, dims, box, zlim = _grid_arrays(grid)
+    vs = float(grid.voxel_size)
+    zoff = float(grid.z_offset)
+    n_threads = numba.get_num_threads() if parallel else 1
+    hits = np.zeros((n_threads, nx * ny), dtype=np.uint64)
+    allow = np.empty(nx * ny, dtype=np.uint64)
+    own = np.empty((nx, ny), dtype=np.uint64)
+    for p, o in zip(past_points, origins):
+        p = _check_points(p)
+        o = np.asarray(check_raycast_args(delta, 0, o)[2], dtype=np.float64)
+        if p.shape[0] == 0:
+            continue
+        own[:] = 0
+        n_ret = _returns_cols(p, o, mn, vs, dims, zlim, zoff, own)
+        if not _allow_cols(target, own, half, nz, n_ret > 0, allow):
+            continue  # nothing this scan could still mark
+        if n_threads > 1 and _PARALLEL_LOCK.acquire(blocking=False):
+            try:
+                _mark_gated_parallel(p, o, box, mn, vs, dims, zlim, zoff,
+                                     delta, allow, hits, n_threads)
+            finally:
+                _PARALLEL_LOCK.release()
+        else:
+            _mark_gated_serial(p, o, box, mn, vs, dims, zlim, zoff, delta,
+                               allow, hits[0])
+    return _apply_hits(cur, hits)
 
 
 def past_free_space_reference(past_points: Sequence[np.ndarray],

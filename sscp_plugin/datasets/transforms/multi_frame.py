@@ -6,7 +6,9 @@ t-K·s (never a later one) saw from their own sensor positions, moved into
 frame t through ``poses.txt`` / ``calib.txt``. Rules, the moving-object
 policies and measured figures: docs/multi_frame.md.
 """
+import os
 import os.path as osp
+from collections import OrderedDict
 from typing import Dict, List, Optional, Tuple
 
 import numpy as np
@@ -16,8 +18,8 @@ from ...core.label_map import SEMANTIC_KITTI
 from ...fileio import (SSCDataError, layout, read_calib, read_point_labels,
                        read_poses, read_scan)
 from ...fileio.prior_cache import file_identity
-from ...ops.multi_frame_raycast import (dilate_mask, merge_past_free,
-                                        past_free_space, velo_past_to_current)
+from ...ops.multi_frame_raycast import (_col_masks, _dilate_cols,
+                                        merge_past_scans, velo_past_to_current)
 from ...ops.raycast import occupancy_from_points
 from ...registry import TRANSFORMS
 from ...utils.arrays import to_numpy
@@ -55,6 +57,18 @@ def _data_root(results: dict) -> str:
                            'ROOT/sequences/XX/velodyne/NNNNNN.bin; give the '
                            "frame a 'data_root'")
     return root
+
+
+def _mask_cols(mask: np.ndarray, half_xy: int, half_z: int) -> np.ndarray:
+    """:func:`~sscp_plugin.ops.multi_frame_raycast.dilate_mask` as
+    ``(nx, ny)`` uint64 column bit masks."""
+    nz = mask.shape[2]
+    if nz > 64:
+        raise ValueError(f'dilate_mask: {nz} layers, at most 64')
+    cols = _col_masks(np.ascontiguousarray(mask, dtype=np.uint8), 1)
+    if half_xy > 0 or half_z > 0:
+        cols = _dilate_cols(cols, int(half_xy), int(half_xy), int(half_z), nz)
+    return cols
 
 
 @TRANSFORMS.register_module()
@@ -116,6 +130,11 @@ class RaycastVisibilityMultiFrame(RaycastVisibility):
             angular coverage stays uniform); bounds the cost.
         missing_past: ``'raise'`` or ``'skip'`` for a past scan file that
             is absent although ``j >= 0``.
+        past_cache: Past scans (read, filtered, as float64 xyz in their own
+            frame) kept in an LRU cache keyed by the path, size and
+            ``mtime_ns`` of the scan (and label) file: consecutive frames
+            share ``num_past - 1`` of them. ``None`` = ``num_past + 1``;
+            0 disables it. Results never depend on it.
         z_offset, grid, parallel, num_threads, out_of_grid: as
             :class:`RaycastVisibility`.
 
@@ -136,6 +155,7 @@ class RaycastVisibilityMultiFrame(RaycastVisibility):
                  moving_radius_z: int = 2,
                  max_past_points: Optional[int] = None,
                  missing_past: str = 'raise',
+                 past_cache: Optional[int] = None,
                  z_offset: int = 0,
                  grid: GridLike = None,
                  parallel: bool = True,
@@ -176,6 +196,13 @@ class RaycastVisibilityMultiFrame(RaycastVisibility):
         self.max_past_points = (None if max_past_points is None else
                                 int(max_past_points))
         self.missing_past = missing_past
+        if past_cache is not None and (int(past_cache) != past_cache
+                                       or past_cache < 0):
+            raise ValueError(f'past_cache must be an int >= 0 or None, got '
+                             f'{past_cache!r}')
+        self.past_cache = (
+            self.num_past + 1 if past_cache is None else int(past_cache))
+        self._scan_cache: 'OrderedDict[tuple, np.ndarray]' = OrderedDict()
         self._seq_cache: Dict[Tuple[str, str], Tuple[np.ndarray,
                                                      np.ndarray]] = {}
 
@@ -238,23 +265,68 @@ class RaycastVisibilityMultiFrame(RaycastVisibility):
                                f'frame {t} ({len(poses)} poses)')
         pts, origins = [], []
         for fid in frames:
-            path = layout.scan_path(root, seq, fid)
-            scan = read_scan(path)
-            if self.moving == 'labels':
-                lpath = layout.point_label_path(root, seq, fid)
-                raw = read_point_labels(lpath, num_points=len(scan))
-                scan = scan[~np.isin(raw, MOVING_RAW)]
-            if (self.max_past_points is not None
-                    and len(scan) > self.max_past_points):
-                keep = np.linspace(0,
-                                   len(scan) - 1,
-                                   self.max_past_points).astype(np.int64)
-                scan = scan[keep]
+            xyz = self._past_xyz(root, seq, fid)
             T = velo_past_to_current(poses[t], poses[int(fid)], tr)
-            xyz = scan[:, :3].astype(np.float64) @ T[:3, :3].T + T[:3, 3]
-            pts.append(xyz)
+            moved = xyz @ T[:3, :3].T
+            # ``+ T[:3, 3]`` per column: the same additions, without numpy's
+            # slow length-3 inner loop (~20 ms per scan)
+            for a in range(3):
+                moved[:, a] += T[a, 3]
+            pts.append(moved)
             origins.append(T[:3, 3].copy())
         return pts, origins
+
+    def clear_cache(self) -> None:
+        """Forget the cached past scans (the poses stay)."""
+        self._scan_cache.clear()
+
+    def _past_xyz(self, root: str, seq: str, fid: str) -> np.ndarray:
+        """float64 xyz of past scan ``fid`` in its own frame, filtered by
+        ``moving='labels'`` and ``max_past_points`` (LRU-cached)."""
+        path = layout.scan_path(root, seq, fid)
+        lpath = (
+            layout.point_label_path(root, seq, fid)
+            if self.moving == 'labels' else None)
+
+        def ident():
+            out = []
+            for f in (path, lpath):
+                if f is None:
+                    continue
+                if '://' in f:
+                    return None  # remote: no cheap identity, no caching
+                try:
+                    st = os.stat(f)
+                except OSError:
+                    return None
+                out.append((osp.realpath(f), st.st_size, st.st_mtime_ns))
+            return tuple(out)
+
+        key = ident() if self.past_cache else None
+        if key is not None:
+            key = key + (self.max_past_points, self.moving == 'labels')
+            hit = self._scan_cache.get(key)
+            if hit is not None:
+                self._scan_cache.move_to_end(key)
+                return hit
+        scan = read_scan(path)
+        if lpath is not None:
+            raw = read_point_labels(lpath, num_points=len(scan))
+            scan = scan[~np.isin(raw, MOVING_RAW)]
+        if (self.max_past_points is not None
+                and len(scan) > self.max_past_points):
+            keep = np.linspace(0,
+                               len(scan) - 1,
+                               self.max_past_points).astype(np.int64)
+            scan = scan[keep]
+        xyz = scan[:, :3].astype(np.float64)
+        # cache only what was read under an unchanged identity
+        if key is not None and ident() == key[:-2]:
+            xyz.setflags(write=False)
+            self._scan_cache[key] = xyz
+            while len(self._scan_cache) > self.past_cache:
+                self._scan_cache.popitem(last=False)
+        return xyz
 
     def _suppress(self, results: dict, points: np.ndarray,
                   grid) -> Optional[np.ndarray]:
@@ -274,7 +346,7 @@ class RaycastVisibilityMultiFrame(RaycastVisibility):
                                  f'{len(points)} points')
             sel = np.isin(sem, MOVABLE_TRAIN)
             mask = occupancy_from_points(points[sel], grid)
-            return dilate_mask(mask, hxy, hz)
+            return _mask_cols(mask, hxy, hz)
         # labels: the frame's own label file, instance bits included
         seq, t = self._ids(results)
         lpath = results.get('pts_semantic_mask_path') or \
@@ -296,7 +368,7 @@ class RaycastVisibilityMultiFrame(RaycastVisibility):
                 b = idx[key == k]
                 lo, hi = b.min(axis=0), b.max(axis=0) + 1
                 mask[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]] = True
-        return dilate_mask(mask, hxy, hz)
+        return _mask_cols(mask, hxy, hz)
 
     # ------------------------------------------------------------------ #
     def transform(self, results: dict) -> dict:
@@ -314,13 +386,13 @@ class RaycastVisibilityMultiFrame(RaycastVisibility):
         points = np.ascontiguousarray(to_numpy(results['points']))
         pts, origins = self._past_scans(results, frames)
         try:
-            free = past_free_space(pts, origins, grid, self.delta,
-                                   self.safety_margin, self.parallel)
+            out = merge_past_scans(vis, pts, origins, grid, self.delta,
+                                   self.safety_margin,
+                                   self._suppress(results, points,
+                                                  grid), self.parallel)
         except ValueError as e:
             raise ValueError(f'RaycastVisibilityMultiFrame: frame '
                              f'{_frame(results)}: {e}') from e
-        out = merge_past_free(vis, free, self.safety_margin,
-                              self._suppress(results, points, grid))
         results['visibility'] = torch.from_numpy(out) if is_tensor else out
         return results
 

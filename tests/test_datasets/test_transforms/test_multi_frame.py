@@ -14,15 +14,18 @@ import pytest
 
 from sscp_plugin.core.grid import VoxelGrid
 from sscp_plugin.datasets.transforms import (BuildPriorTensor, CachedPriors,
+                                             LoadPseudoLabels,
                                              RaycastVisibility,
                                              RaycastVisibilityMultiFrame)
 from sscp_plugin.datasets.transforms import multi_frame as mf_mod
 from sscp_plugin.fileio import (atomic_write_bytes, layout, read_calib,
-                                read_poses, read_scan, write_point_labels,
-                                write_scan)
+                                read_point_labels, read_poses, read_scan,
+                                write_point_labels, write_scan)
+from sscp_plugin.ops import multi_frame_raycast as mfr
 from sscp_plugin.ops.multi_frame_raycast import (past_free_space,
                                                  past_free_space_reference,
                                                  velo_past_to_current)
+from sscp_plugin.ops.raycast import occupancy_from_points
 from sscp_plugin.registry import TRANSFORMS
 
 GRID = dict(min_bound=(0.0, -2.0, -0.2), voxel_size=0.2, dims=(20, 20, 2))
@@ -322,6 +325,159 @@ def test_one_pass_equals_per_scan_reference_on_real_scans(real_root):
         np.testing.assert_array_equal(
             past_free_space(pp, oo, grid, 0.2, margin),
             past_free_space_reference(pp, oo, grid, 0.2, margin))
+
+
+def old_past_scans(root, seq, t, frames, moving, max_past_points=None):
+    """The pre-fusion reading and moving of the past scans (the oracle's
+    input): read, filter, ``xyz.astype(float64) @ R.T + T``."""
+    poses = read_poses(layout.poses_path(root, seq))
+    tr = read_calib(layout.calib_path(root, seq))['Tr']
+    pp, oo = [], []
+    for fid in frames:
+        scan = read_scan(layout.scan_path(root, seq, fid))
+        if moving == 'labels':
+            raw = read_point_labels(layout.point_label_path(root, seq, fid))
+            scan = scan[~np.isin(raw, mf_mod.MOVING_RAW)]
+        if max_past_points is not None and len(scan) > max_past_points:
+            scan = scan[np.linspace(0,
+                                    len(scan) - 1,
+                                    max_past_points).astype(np.int64)]
+        T = velo_past_to_current(poses[t], poses[int(fid)], tr)
+        pp.append(scan[:, :3].astype(np.float64) @ T[:3, :3].T + T[:3, 3])
+        oo.append(T[:3, 3].copy())
+    return pp, oo
+
+
+def sample_frames(root):
+    out = []
+    for seq in sorted(os.listdir(osp.join(root, 'sequences'))):
+        vdir = osp.join(root, 'sequences', seq, 'velodyne')
+        if not osp.isdir(vdir):
+            continue
+        for name in sorted(os.listdir(vdir)):
+            t = int(name[:6])
+            res = dict(
+                points=read_scan(layout.scan_path(root, seq, t)),
+                sequence=seq,
+                frame_id=f'{t:06d}',
+                token=f'{seq}/{t:06d}',
+                lidar_path=layout.scan_path(root, seq, t),
+                pts_semantic_mask_path=layout.point_label_path(root, seq, t),
+                z_offset=1)
+            out.append(LoadPseudoLabels(source='gt')(res))
+    return out
+
+
+@pytest.mark.parametrize('moving, margin, max_pts', [('semantic', 5, None),
+                                                     ('labels', 5, None),
+                                                     ('none', 0, 30000)])
+def test_fused_equals_per_scan_oracle_on_every_sample_frame(
+        real_root, moving, margin, max_pts):
+    """Every frame of the real sample, K = 4, in stream order (the scan
+    cache hits): the transform equals the single-frame grid merged with the
+    per-scan oracle (one ``raycast_visibility`` per past scan)."""
+    t = RaycastVisibilityMultiFrame(
+        num_past=4,
+        moving=moving,
+        safety_margin=margin,
+        max_past_points=max_pts)
+    single = RaycastVisibility(safety_margin=margin)
+    grid = VoxelGrid().with_z_offset(1)
+    n_past = 0
+    for res in sample_frames(real_root):
+        out = t(dict(res))
+        frames = out['past_frame_ids']
+        base = single(dict(res))['visibility']
+        if not frames:
+            np.testing.assert_array_equal(out['visibility'], base)
+            continue
+        n_past += len(frames)
+        seq, ti = res['sequence'], int(res['frame_id'])
+        pp, oo = old_past_scans(real_root, seq, ti, frames, moving, max_pts)
+        sup = None
+        if moving == 'semantic':
+            sem = np.asarray(res['pts_semantic_mask']).reshape(-1)
+            sel = np.isin(sem, mf_mod.MOVABLE_TRAIN)
+            sup = mfr.dilate_mask(
+                occupancy_from_points(res['points'][sel], grid), 5, 2)
+        elif moving == 'labels':  # the box masks: unchanged code
+            sup = mfr._cols_to_grid(
+                t._suppress(res, res['points'], grid), grid.dims[2])
+        ref = mfr.merge_past_free(
+            base, past_free_space_reference(pp, oo, grid, 0.2, margin), margin,
+            sup)
+        np.testing.assert_array_equal(out['visibility'], ref)
+    assert n_past > 100
+
+
+def test_merge_past_scans_equals_two_step(real_root):
+    seq, ti = '01', 7
+    frames = ['000006', '000005', '000003']
+    pp, oo = old_past_scans(real_root, seq, ti, frames, 'none')
+    grid = VoxelGrid().with_z_offset(1)
+    pts = read_scan(layout.scan_path(real_root, seq, ti))
+    rng = np.random.default_rng(0)
+    sup = rng.random(grid.dims) < 0.3
+    for margin in (0, 3, 5):
+        cur = RaycastVisibility(
+            safety_margin=margin, z_offset=1)(dict(points=pts))['visibility']
+        for s in (None, sup):
+            ref = mfr.merge_past_free(
+                cur, past_free_space(pp, oo, grid, 0.2, margin), margin, s)
+            for parallel in (True, False):
+                np.testing.assert_array_equal(
+                    mfr.merge_past_scans(cur, pp, oo, grid, 0.2, margin, s,
+                                         parallel), ref)
+        np.testing.assert_array_equal(
+            mfr.merge_past_scans(cur, [], [], grid, 0.2, margin), cur)
+    with pytest.raises(ValueError, match='suppress'):
+        mfr.merge_past_scans(
+            cur, pp, oo, grid, suppress=np.zeros((3, 3), bool))
+    with pytest.raises(ValueError, match='origins'):
+        mfr.merge_past_scans(cur, pp, oo[:1], grid)
+
+
+def test_past_scan_cache(tmp_path, monkeypatch):
+    """LRU of read scans: bounded, keyed by path + size + mtime_ns, never
+    changes a result."""
+    scans = [((-0.2 * (5 - j), 0.0, 0.0), pts((3.05, 0.05 * j)))
+             for j in range(6)]
+    root = str(tmp_path)
+    write_tree(root, scans, t=5)
+    seen = []
+
+    def spy(path, *a, **kw):
+        seen.append(int(osp.basename(path)[:6]))
+        return read_scan(path, *a, **kw)
+
+    monkeypatch.setattr(mf_mod, 'read_scan', spy)
+    t = mf(num_past=2)  # cache of 3
+    nocache = mf(num_past=2, past_cache=0)
+    for ti in (2, 3, 4, 5):
+        res = frame_results(root, ti, scans[ti][1])
+        np.testing.assert_array_equal(
+            t(dict(res))['visibility'],
+            nocache(dict(res))['visibility'])
+    # cached: 1, 0 | 2 | 3 | 4 read once each; uncached: all 8
+    assert sorted(seen) == sorted([1, 0, 2, 3, 4] + [1, 0, 2, 1, 3, 2, 4, 3])
+    assert len(t._scan_cache) == 3
+    # a rewritten scan (new mtime) is read again
+    path = layout.scan_path(root, '00', 4)
+    p = read_scan(path)
+    p[:, 1] += 0.4
+    write_scan(path, p)
+    st = os.stat(path)
+    os.utime(path, ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))
+    seen.clear()
+    res = frame_results(root, 5, scans[5][1])
+    out = t(dict(res))
+    assert seen == [4]
+    np.testing.assert_array_equal(out['visibility'],
+                                  nocache(dict(res))['visibility'])
+    t.clear_cache()
+    assert not t._scan_cache
+    with pytest.raises(ValueError):
+        mf(past_cache=-1)
 
 
 # --------------------------------------------------------------------------- #
