@@ -24,7 +24,7 @@ from .raycast import (_BLOCK, _MAX_KERNEL_VOXELS, _PARALLEL_LOCK,
 
 __all__ = [
     'velo_past_to_current', 'past_free_space', 'past_free_space_reference',
-    'merge_past_free', 'merge_past_scans', 'dilate_mask'
+    'merge_past_free', 'merge_past_scans', 'dilate_mask', 'rigid_transform'
 ]
 
 #: Most past scans one call takes (one bit-free uint8 plane each).
@@ -60,6 +60,21 @@ def velo_past_to_current(pose_t: np.ndarray, pose_j: np.ndarray,
 
 # --------------------------------------------------------------------------- #
 # kernels
+@njit(cache=True)
+def rigid_transform(xyz: np.ndarray, rot: np.ndarray,
+                    shift: np.ndarray) -> np.ndarray:
+    """``xyz @ rot.T + shift`` in float64, one point at a time: no BLAS call
+    (multi-threaded OpenBLAS took ~29 ms per scan here, this ~1 ms)."""
+    n = xyz.shape[0]
+    out = np.empty((n, 3), np.float64)
+    for i in range(n):
+        x, y, z = float(xyz[i, 0]), float(xyz[i, 1]), float(xyz[i, 2])
+        for a in range(3):
+            out[i, a] = rot[a, 0] * x + rot[a, 1] * y + rot[a, 2] * z + \
+                shift[a]
+    return out
+
+
 @njit(cache=True, parallel=True)
 def _mark_multi_parallel(points, unit_scan, unit_lo, unit_hi, origins, box, mn,
                          vs, dims, zlim, z_offset, delta, out, nv, n_threads):

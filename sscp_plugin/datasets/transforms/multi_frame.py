@@ -19,7 +19,8 @@ from ...fileio import (SSCDataError, layout, read_calib, read_point_labels,
                        read_poses, read_scan)
 from ...fileio.prior_cache import file_identity
 from ...ops.multi_frame_raycast import (_col_masks, _dilate_cols,
-                                        merge_past_scans, velo_past_to_current)
+                                        merge_past_scans, rigid_transform,
+                                        velo_past_to_current)
 from ...ops.raycast import occupancy_from_points
 from ...registry import TRANSFORMS
 from ...utils.arrays import to_numpy
@@ -267,11 +268,8 @@ class RaycastVisibilityMultiFrame(RaycastVisibility):
         for fid in frames:
             xyz = self._past_xyz(root, seq, fid)
             T = velo_past_to_current(poses[t], poses[int(fid)], tr)
-            moved = xyz @ T[:3, :3].T
-            # ``+ T[:3, 3]`` per column: the same additions, without numpy's
-            # slow length-3 inner loop (~20 ms per scan)
-            for a in range(3):
-                moved[:, a] += T[a, 3]
+            moved = rigid_transform(xyz, np.ascontiguousarray(T[:3, :3]),
+                                    np.ascontiguousarray(T[:3, 3]))
             pts.append(moved)
             origins.append(T[:3, 3].copy())
         return pts, origins
