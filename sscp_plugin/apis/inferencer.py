@@ -273,10 +273,9 @@ class SSCInferencer(BaseInferencer):
         return out
 
     def _build_segmentor(self, config: str, checkpoint: Optional[str]):
-        from ..cli.configs import resolve_config
         from ..models.waffleiron import WaffleIronSegmentor
         from ..models.waffleiron.inference import load_segmentor_checkpoint
-        cfg = Config.fromfile(resolve_config(config, log=False))
+        cfg = config if isinstance(config, Config) else Config.fromfile(config)
         seg = build_in_scope(MODELS, cfg.model)
         if not isinstance(seg, WaffleIronSegmentor):
             raise ValueError(f'{config}: model type {cfg.model.get("type")!r}'

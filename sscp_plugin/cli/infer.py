@@ -146,7 +146,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     none = args.checkpoint.lower() == 'none'
     segmentor = None
     if args.segmentor:
-        segmentor = (args.segmentor_config, None
+        segmentor = (resolve_config(args.segmentor_config, log=False), None
                      if args.segmentor.lower() == 'none' else args.segmentor)
     z = args.z_offset
     inferencer = SSCInferencer(
