@@ -7,7 +7,8 @@ Usage::
 
 Median wall time per frame of ``RaycastVisibility(mode='ours')`` and of
 ``RaycastVisibilityMultiFrame(num_past=4)`` (reading and moving the past
-scans included) on the real sample's frames with voxels (000005 of every
+scans included; the default one ray per 0.2 m cell of a past scan, and
+every past ray) on the real sample's frames with voxels (000005 of every
 sequence), after a warm-up, interleaved. The K=4 rows are *cold*: the
 transform's past-scan cache is cleared before every call, so all K scans
 are read. The *stream* rows run frames 4..9 of every sequence in order, as
@@ -56,7 +57,11 @@ def main() -> None:
                 ('K=4, moving=semantic',
                  RaycastVisibilityMultiFrame(num_past=4, moving='semantic')),
                 ('K=4, moving=labels',
-                 RaycastVisibilityMultiFrame(num_past=4, moving='labels'))]
+                 RaycastVisibilityMultiFrame(num_past=4, moving='labels')),
+                ('K=4, moving=semantic, every past return casts a ray '
+                 '(past_ray_cell=None)',
+                 RaycastVisibilityMultiFrame(
+                     num_past=4, moving='semantic', past_ray_cell=None))]
     for n in args.max_past_points:
         variants.append((f'K=4, moving=semantic, max_past_points={n}',
                          RaycastVisibilityMultiFrame(

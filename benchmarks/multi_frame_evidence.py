@@ -9,7 +9,8 @@ Needs a dense GT tree (every frame), built outside the repo::
 
 Per K and moving policy: coverage (share of valid GT-empty voxels marked
 EMPTY) and false-empty (share of EMPTY voxels whose GT is a class 1..19;
-movable: GT 1..8). Results: docs/multi_frame.md.
+movable: GT 1..8); the default one past ray per 0.2 m cell and, for K = 4
+and 9, every past ray. Results: docs/multi_frame.md.
 """
 import argparse
 import json
@@ -53,6 +54,10 @@ def variants(extra_points=None, radius=None):
             out.append((f'K={k}', k, pol,
                         RaycastVisibilityMultiFrame(
                             num_past=k, stride=1, moving=pol, **kw)))
+    for k in (4, 9):  # the exact rule the ray subset approximates
+        out.append((f'K={k}, every past ray', k, 'semantic',
+                    RaycastVisibilityMultiFrame(
+                        num_past=k, moving='semantic', past_ray_cell=None)))
     for n in extra_points or ():
         out.append((f'K=4 max_past_points={n}', 4, 'semantic',
                     RaycastVisibilityMultiFrame(

@@ -24,7 +24,8 @@ from .raycast import (_BLOCK, _MAX_KERNEL_VOXELS, _PARALLEL_LOCK,
 
 __all__ = [
     'velo_past_to_current', 'past_free_space', 'past_free_space_reference',
-    'merge_past_free', 'merge_past_scans', 'dilate_mask', 'rigid_transform'
+    'merge_past_free', 'merge_past_scans', 'dilate_mask', 'rigid_transform',
+    'first_per_cell'
 ]
 
 #: Most past scans one call takes (one bit-free uint8 plane each).
@@ -73,6 +74,91 @@ def rigid_transform(xyz: np.ndarray, rot: np.ndarray,
             out[i, a] = rot[a, 0] * x + rot[a, 1] * y + rot[a, 2] * z + \
                 shift[a]
     return out
+
+
+#: Cell coordinates beyond this many cells from the sensor are not pooled
+#: (every such point keeps its ray): 21 bits per axis in the hash key.
+_CELL_LIMIT = 2**20
+
+#: Cells within +-256 (x, y) and +-32 (z) of the sensor are pooled in a
+#: dense bit map (2 MiB; scans are stored ring by ring, so it is read almost
+#: in order), the rest in a hash set.
+_DENSE_XY = 256
+_DENSE_Z = 32
+
+
+@njit(cache=True)
+def _first_per_cell(xyz, cell):
+    n = xyz.shape[0]
+    hxy = _DENSE_XY
+    hz = _DENSE_Z
+    dense = np.zeros((2 * hxy, 2 * hxy), np.uint64)
+    keep = np.zeros(n, np.bool_)
+    far = np.empty(n, np.int64)  # points outside the dense map, in order
+    n_far = 0
+    for i in range(n):
+        x = np.float64(xyz[i, 0]) / cell
+        y = np.float64(xyz[i, 1]) / cell
+        z = np.float64(xyz[i, 2]) / cell
+        if (-hxy <= x < hxy) and (-hxy <= y < hxy) and (-hz <= z < hz):
+            fx = int(math.floor(x)) + hxy
+            fy = int(math.floor(y)) + hxy
+            b = np.uint64(1) << np.uint64(int(math.floor(z)) + hz)
+            if not dense[fx, fy] & b:
+                dense[fx, fy] |= b
+                keep[i] = True
+        elif math.isfinite(x) and math.isfinite(y) and math.isfinite(z):
+            far[n_far] = i
+            n_far += 1
+        # a non-finite point casts no ray anyway
+    if n_far:
+        bits = 4
+        while (1 << bits) < 2 * n_far:
+            bits += 1
+        cap = 1 << bits
+        table = np.full(cap, -1, np.int64)
+        shift = np.uint64(64 - bits)
+        mult = np.uint64(0x9E3779B97F4A7C15)  # Fibonacci hashing: top bits
+        off = np.int64(_CELL_LIMIT)
+        lim = np.float64(_CELL_LIMIT)
+        for q in range(n_far):
+            i = far[q]
+            x = math.floor(np.float64(xyz[i, 0]) / cell)
+            y = math.floor(np.float64(xyz[i, 1]) / cell)
+            z = math.floor(np.float64(xyz[i, 2]) / cell)
+            if abs(x) >= lim or abs(y) >= lim or abs(z) >= lim:
+                keep[i] = True
+                continue
+            key = ((x + off) << 42) | ((y + off) << 21) | (z + off)
+            h = np.int64((np.uint64(key) * mult) >> shift)
+            while True:
+                v = table[h]
+                if v == -1:
+                    table[h] = key
+                    keep[i] = True
+                    break
+                if v == key:
+                    break
+                h = (h + 1) & (cap - 1)
+    return np.nonzero(keep)[0]
+
+
+def first_per_cell(xyz: np.ndarray, cell: float) -> np.ndarray:
+    """Indices (ascending) of the first point of every ``cell``-sized cube.
+
+    The cubes are ``floor(xyz / cell)`` of the coordinates as given (a past
+    scan's own sensor frame); points with a non-finite coordinate are
+    dropped (they cast no ray), points more than ``2**20`` cells out are
+    all kept.
+
+    Examples:
+        >>> p = np.array([[0.05, 0, 0], [0.15, 0, 0], [0.25, 0, 0]])
+        >>> first_per_cell(p, 0.2).tolist()
+        [0, 2]
+    """
+    if not cell > 0:
+        raise ValueError(f'first_per_cell: cell must be > 0, got {cell!r}')
+    return _first_per_cell(np.ascontiguousarray(xyz[:, :3]), float(cell))
 
 
 @njit(cache=True, parallel=True)
@@ -438,14 +524,16 @@ def past_free_space(past_points: Sequence[np.ndarray],
     return _cols_to_grid(cols, grid.dims[2])
 
 
-def merge_past_scans(current: np.ndarray,
-                     past_points: Sequence[np.ndarray],
-                     origins: Sequence[Sequence[float]],
-                     grid: VoxelGrid,
-                     delta: float = 0.2,
-                     safety_margin: int = 5,
-                     suppress: Optional[np.ndarray] = None,
-                     parallel: bool = True) -> np.ndarray:
+def merge_past_scans(
+        current: np.ndarray,
+        past_points: Sequence[np.ndarray],
+        origins: Sequence[Sequence[float]],
+        grid: VoxelGrid,
+        delta: float = 0.2,
+        safety_margin: int = 5,
+        suppress: Optional[np.ndarray] = None,
+        parallel: bool = True,
+        ray_points: Optional[Sequence[np.ndarray]] = None) -> np.ndarray:
     """:func:`merge_past_free` of :func:`past_free_space`, fused and fast.
 
     Equal, voxel for voxel, to ``merge_past_free(current,
@@ -475,6 +563,10 @@ def merge_past_scans(current: np.ndarray,
         suppress: Optional voxels past rays may not mark: a bool ``[x, y,
             z]`` grid, or its ``(nx, ny)`` uint64 column bit masks.
         parallel: Multi-threaded marker pass.
+        ray_points: Optional per scan the returns that cast rays (a subset
+            of its ``past_points``, e.g. :func:`first_per_cell`); its own
+            returns and safety volume still come from all ``past_points``.
+            ``None``: every return casts its ray.
 
     Returns:
         np.ndarray: a new uint8 grid.
@@ -482,6 +574,9 @@ def merge_past_scans(current: np.ndarray,
     if len(past_points) != len(origins):
         raise ValueError(f'{len(past_points)} past scans but {len(origins)} '
                          'origins')
+    if ray_points is not None and len(ray_points) != len(past_points):
+        raise ValueError(f'{len(past_points)} past scans but '
+                         f'{len(ray_points)} ray point sets')
     if len(past_points) > MAX_PAST_SCANS:
         raise ValueError(f'at most {MAX_PAST_SCANS} past scans, got '
                          f'{len(past_points)}')
@@ -493,7 +588,7 @@ def merge_past_scans(current: np.ndarray,
         raise ValueError(f'merge_past_scans: current grid {cur.shape}, '
                          f'expected {tuple(grid.dims)}')
     nx, ny, nz = (int(v) for v in grid.dims)
-    if nx * ny * _ZSLOTS >= 2**31:  # column codes would overflow int32
+    if nx * ny * _ZSLOTS >= 2**31 and ray_points is None:  # int32 codes
         free = past_free_space(past_points, origins, grid, delta,
                                safety_margin, parallel)
         return merge_past_free(cur, free, safety_margin, suppress)
@@ -522,15 +617,20 @@ def merge_past_scans(current: np.ndarray,
     hits = np.zeros((n_threads, nx * ny), dtype=np.uint64)
     allow = np.empty(nx * ny, dtype=np.uint64)
     own = np.empty((nx, ny), dtype=np.uint64)
-    for p, o in zip(past_points, origins):
+    if nx * ny * _ZSLOTS >= 2**31:
+        raise ValueError(f'merge_past_scans: a grid of {nx} x {ny} columns '
+                         'overflows the int32 column codes of ray_points')
+    for j, (p, o) in enumerate(zip(past_points, origins)):
         p = _check_points(p)
         o = np.asarray(check_raycast_args(delta, 0, o)[2], dtype=np.float64)
-        if p.shape[0] == 0:
+        rays = p if ray_points is None else _check_points(ray_points[j])
+        if rays.shape[0] == 0:
             continue
         own[:] = 0
         n_ret = _returns_cols(p, o, mn, vs, dims, zlim, zoff, own)
         if not _allow_cols(target, own, half, nz, n_ret > 0, allow):
             continue  # nothing this scan could still mark
+        p = rays
         if n_threads > 1 and _PARALLEL_LOCK.acquire(blocking=False):
             try:
                 _mark_gated_parallel(p, o, box, mn, vs, dims, zlim, zoff,

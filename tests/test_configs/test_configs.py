@@ -212,7 +212,9 @@ def test_pipelines_consistent_and_num_states(path):
     # JS3C-Net's recipe has no completion-grid flips; the others flip x and y
     # as the originals do, unless the input carries rays from the sensor
     flips = [t for t in pipes['train'] if t.type == 'RandomFlipSSC']
-    rays = any(t.type == 'RaycastVisibility' for t in pipes['train'])
+    rays = any(
+        t.type in ('RaycastVisibility', 'RaycastVisibilityMultiFrame')
+        for t in pipes['train'])
     release = any(t.get('coding') == 'release' for t in pipes['train'])
     if cfg.model.type == 'JS3CNet':
         assert flips == []
@@ -444,3 +446,56 @@ def test_lmscnet_initialisation_per_config_family(path):
         assert init_cfg == {}
     else:
         assert init_cfg is None
+
+
+MULTI_FRAME_PAIRS = [
+    ('demo/lmscnet-ss_prior-mf4_demo.py', 'demo/lmscnet-ss_prior_demo.py'),
+    ('real_mini/lmscnet-ss_sem-gt-vis-mf4_real-mini.py',
+     'real_mini/lmscnet-ss_sem-gt-vis_real-mini.py'),
+]
+
+
+@pytest.mark.parametrize('mf, single', MULTI_FRAME_PAIRS)
+def test_multi_frame_configs_change_only_the_visibility_step(mf, single):
+    """A ``-mf4`` config is its single-frame config with the ray cast made
+    multi-frame (K = 4, stride 1, ``moving='semantic'``, the same δ and
+    safety margin) and nothing else, except the demo's all-scans tree; only
+    those configs are refused for a test-server submission."""
+    from sscp_plugin.cli.test import multi_frame_steps
+    a = Config.fromfile(osp.join(CONFIG_DIR, mf))
+    b = Config.fromfile(osp.join(CONFIG_DIR, single))
+    assert a.model == b.model and a.optim_wrapper == b.optim_wrapper
+    assert a.train_cfg == b.train_cfg
+    for s in ('train', 'val', 'test'):
+        pa = a[f'{s}_dataloader'].dataset.pipeline
+        pb = b[f'{s}_dataloader'].dataset.pipeline
+        assert len(pa) == len(pb)
+        for ta, tb in zip(pa, pb):
+            if tb.type != 'RaycastVisibility':
+                assert ta == tb
+                continue
+            assert tb.mode == 'ours'
+            assert ta == dict(
+                type='RaycastVisibilityMultiFrame',
+                delta=tb.delta,
+                safety_margin=tb.safety_margin,
+                num_past=4,
+                stride=1,
+                moving='semantic')
+        da = a[f'{s}_dataloader'].dataset
+        db = b[f'{s}_dataloader'].dataset
+        if 'demo' in mf:  # every scan on disk: the past scans exist
+            assert da.data_root == da.pseudo_label_root == a.demo_data.root
+            assert a.demo_data == dict(
+                root='data/sscp_demo_all-scans', write_all_scans=True)
+        else:
+            assert da.data_root == db.data_root
+    assert multi_frame_steps(a) == ['RaycastVisibilityMultiFrame(num_past=4)']
+    assert multi_frame_steps(b) == []
+
+
+def test_only_the_mf_configs_read_past_scans():
+    from sscp_plugin.cli.test import multi_frame_steps
+    found = sorted(
+        rel(p) for p in CONFIGS if multi_frame_steps(Config.fromfile(p)))
+    assert found == sorted(m for m, _ in MULTI_FRAME_PAIRS)

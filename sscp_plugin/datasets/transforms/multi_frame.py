@@ -19,8 +19,8 @@ from ...fileio import (SSCDataError, layout, read_calib, read_point_labels,
                        read_poses, read_scan)
 from ...fileio.prior_cache import file_identity
 from ...ops.multi_frame_raycast import (_col_masks, _dilate_cols,
-                                        merge_past_scans, rigid_transform,
-                                        velo_past_to_current)
+                                        first_per_cell, merge_past_scans,
+                                        rigid_transform, velo_past_to_current)
 from ...ops.raycast import occupancy_from_points
 from ...registry import TRANSFORMS
 from ...utils.arrays import to_numpy
@@ -129,6 +129,13 @@ class RaycastVisibilityMultiFrame(RaycastVisibility):
         max_past_points: If set, each past scan keeps at most this many
             points, evenly strided (scans are stored ring by ring, so the
             angular coverage stays uniform); bounds the cost.
+        past_ray_cell: Each past scan casts one ray per cube of this edge
+            (metres) in its own sensor frame: that of its first return
+            there in scan order (``first_per_cell``); all its returns
+            still stop its markers and make its safety volume. Rays to one
+            0.2 m cube mark nearly the same voxels: at 0.2 m a K=4 scan
+            casts ~4.5x fewer rays and keeps 99 % of the past free space
+            (docs/multi_frame.md). ``None``: every return casts its ray.
         missing_past: ``'raise'`` or ``'skip'`` for a past scan file that
             is absent although ``j >= 0``.
         past_cache: Past scans (read, filtered, as float64 xyz in their own
@@ -155,6 +162,7 @@ class RaycastVisibilityMultiFrame(RaycastVisibility):
                  moving_radius: int = 5,
                  moving_radius_z: int = 2,
                  max_past_points: Optional[int] = None,
+                 past_ray_cell: Optional[float] = 0.2,
                  missing_past: str = 'raise',
                  past_cache: Optional[int] = None,
                  z_offset: int = 0,
@@ -196,6 +204,11 @@ class RaycastVisibilityMultiFrame(RaycastVisibility):
         self.moving_radius_z = int(moving_radius_z)
         self.max_past_points = (None if max_past_points is None else
                                 int(max_past_points))
+        if past_ray_cell is not None and not float(past_ray_cell) > 0:
+            raise ValueError(f'past_ray_cell must be > 0 or None, got '
+                             f'{past_ray_cell!r}')
+        self.past_ray_cell = (None if past_ray_cell is None else
+                              float(past_ray_cell))
         self.missing_past = missing_past
         if past_cache is not None and (int(past_cache) != past_cache
                                        or past_cache < 0):
@@ -203,7 +216,7 @@ class RaycastVisibilityMultiFrame(RaycastVisibility):
                              f'{past_cache!r}')
         self.past_cache = (
             self.num_past + 1 if past_cache is None else int(past_cache))
-        self._scan_cache: 'OrderedDict[tuple, np.ndarray]' = OrderedDict()
+        self._scan_cache: 'OrderedDict[tuple, tuple]' = OrderedDict()
         self._seq_cache: Dict[Tuple[str, str], Tuple[np.ndarray,
                                                      np.ndarray]] = {}
 
@@ -264,23 +277,26 @@ class RaycastVisibilityMultiFrame(RaycastVisibility):
         if t >= len(poses):
             raise SSCDataError(f'{layout.poses_path(root, seq)}: no pose for '
                                f'frame {t} ({len(poses)} poses)')
-        pts, origins = [], []
+        pts, rays, origins = [], [], []
         for fid in frames:
-            xyz = self._past_xyz(root, seq, fid)
+            xyz, ray_idx = self._past_xyz(root, seq, fid)
             T = velo_past_to_current(poses[t], poses[int(fid)], tr)
             moved = rigid_transform(xyz, np.ascontiguousarray(T[:3, :3]),
                                     np.ascontiguousarray(T[:3, 3]))
             pts.append(moved)
+            rays.append(moved if ray_idx is None else moved[ray_idx])
             origins.append(T[:3, 3].copy())
-        return pts, origins
+        return pts, rays, origins
 
     def clear_cache(self) -> None:
         """Forget the cached past scans (the poses stay)."""
         self._scan_cache.clear()
 
-    def _past_xyz(self, root: str, seq: str, fid: str) -> np.ndarray:
+    def _past_xyz(self, root: str, seq: str,
+                  fid: str) -> Tuple[np.ndarray, Optional[np.ndarray]]:
         """float64 xyz of past scan ``fid`` in its own frame, filtered by
-        ``moving='labels'`` and ``max_past_points`` (LRU-cached)."""
+        ``moving='labels'`` and ``max_past_points``, and the indices of its
+        ray-casting returns (``past_ray_cell``; None: all) -- LRU-cached."""
         path = layout.scan_path(root, seq, fid)
         lpath = (
             layout.point_label_path(root, seq, fid)
@@ -302,7 +318,8 @@ class RaycastVisibilityMultiFrame(RaycastVisibility):
 
         key = ident() if self.past_cache else None
         if key is not None:
-            key = key + (self.max_past_points, self.moving == 'labels')
+            key = key + (self.max_past_points, self.moving
+                         == 'labels', self.past_ray_cell)
             hit = self._scan_cache.get(key)
             if hit is not None:
                 self._scan_cache.move_to_end(key)
@@ -318,13 +335,18 @@ class RaycastVisibilityMultiFrame(RaycastVisibility):
                                self.max_past_points).astype(np.int64)
             scan = scan[keep]
         xyz = scan[:, :3].astype(np.float64)
+        ray_idx = (None if self.past_ray_cell is None else first_per_cell(
+            xyz, self.past_ray_cell))
+        entry = (xyz, ray_idx)
         # cache only what was read under an unchanged identity
-        if key is not None and ident() == key[:-2]:
+        if key is not None and ident() == key[:-3]:
             xyz.setflags(write=False)
-            self._scan_cache[key] = xyz
+            if ray_idx is not None:
+                ray_idx.setflags(write=False)
+            self._scan_cache[key] = entry
             while len(self._scan_cache) > self.past_cache:
                 self._scan_cache.popitem(last=False)
-        return xyz
+        return entry
 
     def _suppress(self, results: dict, points: np.ndarray,
                   grid) -> Optional[np.ndarray]:
@@ -382,12 +404,18 @@ class RaycastVisibilityMultiFrame(RaycastVisibility):
         vis = to_numpy(vis)
         grid = resolve_grid(results, self.grid, self.z_offset)
         points = np.ascontiguousarray(to_numpy(results['points']))
-        pts, origins = self._past_scans(results, frames)
+        pts, rays, origins = self._past_scans(results, frames)
         try:
-            out = merge_past_scans(vis, pts, origins, grid, self.delta,
-                                   self.safety_margin,
-                                   self._suppress(results, points,
-                                                  grid), self.parallel)
+            out = merge_past_scans(
+                vis,
+                pts,
+                origins,
+                grid,
+                self.delta,
+                self.safety_margin,
+                self._suppress(results, points, grid),
+                self.parallel,
+                ray_points=None if self.past_ray_cell is None else rays)
         except ValueError as e:
             raise ValueError(f'RaycastVisibilityMultiFrame: frame '
                              f'{_frame(results)}: {e}') from e
@@ -404,7 +432,8 @@ class RaycastVisibilityMultiFrame(RaycastVisibility):
             moving=self.moving,
             moving_radius=self.moving_radius,
             moving_radius_z=self.moving_radius_z,
-            max_past_points=self.max_past_points)
+            max_past_points=self.max_past_points,
+            past_ray_cell=self.past_ray_cell)
 
     def cache_source(self, results: dict) -> dict:
         """Per-frame source key: the past frame ids used."""
@@ -434,4 +463,5 @@ class RaycastVisibilityMultiFrame(RaycastVisibility):
                 f'stride={self.stride}, delta={self.delta}, '
                 f'safety_margin={self.safety_margin}, moving={self.moving!r}'
                 f', moving_radius={self.moving_radius}, '
-                f'max_past_points={self.max_past_points})')
+                f'max_past_points={self.max_past_points}, '
+                f'past_ray_cell={self.past_ray_cell})')

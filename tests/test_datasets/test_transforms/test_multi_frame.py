@@ -25,7 +25,7 @@ from sscp_plugin.ops import multi_frame_raycast as mfr
 from sscp_plugin.ops.multi_frame_raycast import (past_free_space,
                                                  past_free_space_reference,
                                                  velo_past_to_current)
-from sscp_plugin.ops.raycast import occupancy_from_points
+from sscp_plugin.ops.raycast import occupancy_from_points, raycast_visibility
 from sscp_plugin.registry import TRANSFORMS
 
 GRID = dict(min_bound=(0.0, -2.0, -0.2), voxel_size=0.2, dims=(20, 20, 2))
@@ -327,12 +327,20 @@ def test_one_pass_equals_per_scan_reference_on_real_scans(real_root):
             past_free_space_reference(pp, oo, grid, 0.2, margin))
 
 
-def old_past_scans(root, seq, t, frames, moving, max_past_points=None):
+def old_past_scans(root,
+                   seq,
+                   t,
+                   frames,
+                   moving,
+                   max_past_points=None,
+                   cell=None):
     """The pre-fusion reading and moving of the past scans (the oracle's
-    input): read, filter, ``xyz.astype(float64) @ R.T + T``."""
+    input): read, filter, ``xyz.astype(float64) @ R.T + T``; with ``cell``
+    also the ray-casting subset: the first return of every ``cell`` cube of
+    the scan's own frame (``np.unique`` on the floored coordinates)."""
     poses = read_poses(layout.poses_path(root, seq))
     tr = read_calib(layout.calib_path(root, seq))['Tr']
-    pp, oo = [], []
+    pp, rr, oo = [], [], []
     for fid in frames:
         scan = read_scan(layout.scan_path(root, seq, fid))
         if moving == 'labels':
@@ -343,9 +351,30 @@ def old_past_scans(root, seq, t, frames, moving, max_past_points=None):
                                     len(scan) - 1,
                                     max_past_points).astype(np.int64)]
         T = velo_past_to_current(poses[t], poses[int(fid)], tr)
-        pp.append(scan[:, :3].astype(np.float64) @ T[:3, :3].T + T[:3, 3])
+        xyz = scan[:, :3].astype(np.float64)
+        moved = xyz @ T[:3, :3].T + T[:3, 3]
+        pp.append(moved)
+        if cell is not None:
+            _, first = np.unique(
+                np.floor(xyz / cell), axis=0, return_index=True)
+            rr.append(moved[np.sort(first)])
         oo.append(T[:3, 3].copy())
+    if cell is not None:
+        return pp, oo, rr
     return pp, oo
+
+
+def past_free_with_ray_subset(pp, oo, rr, grid, margin):
+    """Per scan: the EMPTY voxels of ``raycast_visibility`` of its ray
+    subset (no safety volume), minus the returns and safety volume of all
+    its points."""
+    half = margin // 2 if margin > 1 else 0
+    out = np.zeros(grid.dims, dtype=bool)
+    for p, o, r in zip(pp, oo, rr):
+        free = raycast_visibility(r, grid, 0.2, 0, origin=o) == 1
+        own = occupancy_from_points(p, grid).astype(bool)
+        out |= free & ~own & ~mfr.dilate_mask(own, half, half)
+    return out
 
 
 def sample_frames(root):
@@ -368,22 +397,26 @@ def sample_frames(root):
     return out
 
 
-@pytest.mark.parametrize('moving, margin, max_pts', [('semantic', 5, None),
-                                                     ('labels', 5, None),
-                                                     ('none', 0, 30000)])
+@pytest.mark.parametrize('moving, margin, max_pts, cell',
+                         [('semantic', 5, None, None),
+                          ('semantic', 5, None, 0.2), ('labels', 5, None, 0.2),
+                          ('none', 0, 30000, None)])
 def test_fused_equals_per_scan_oracle_on_every_sample_frame(
-        real_root, moving, margin, max_pts):
+        real_root, moving, margin, max_pts, cell):
     """Every frame of the real sample, K = 4, in stream order (the scan
     cache hits): the transform equals the single-frame grid merged with the
-    per-scan oracle (one ``raycast_visibility`` per past scan)."""
+    per-scan oracle (one ``raycast_visibility`` per past scan; with
+    ``past_ray_cell`` one of its ray subset, own returns from all points)."""
     t = RaycastVisibilityMultiFrame(
         num_past=4,
         moving=moving,
         safety_margin=margin,
-        max_past_points=max_pts)
+        max_past_points=max_pts,
+        past_ray_cell=cell)
     single = RaycastVisibility(safety_margin=margin)
     grid = VoxelGrid().with_z_offset(1)
     n_past = 0
+    n_rays = [0, 0]
     for res in sample_frames(real_root):
         out = t(dict(res))
         frames = out['past_frame_ids']
@@ -393,7 +426,19 @@ def test_fused_equals_per_scan_oracle_on_every_sample_frame(
             continue
         n_past += len(frames)
         seq, ti = res['sequence'], int(res['frame_id'])
-        pp, oo = old_past_scans(real_root, seq, ti, frames, moving, max_pts)
+        if cell is None:
+            pp, oo = old_past_scans(real_root, seq, ti, frames, moving,
+                                    max_pts)
+            free = past_free_space_reference(pp, oo, grid, 0.2, margin)
+        else:
+            pp, oo, rr = old_past_scans(real_root, seq, ti, frames, moving,
+                                        max_pts, cell)
+            free = past_free_with_ray_subset(pp, oo, rr, grid, margin)
+            # fewer rays, never more free space than every ray gives
+            all_rays = past_free_space_reference(pp, oo, grid, 0.2, margin)
+            assert not (free & ~all_rays).any()
+            n_rays[0] += sum(len(r) for r in rr)
+            n_rays[1] += sum(len(p) for p in pp)
         sup = None
         if moving == 'semantic':
             sem = np.asarray(res['pts_semantic_mask']).reshape(-1)
@@ -403,11 +448,11 @@ def test_fused_equals_per_scan_oracle_on_every_sample_frame(
         elif moving == 'labels':  # the box masks: unchanged code
             sup = mfr._cols_to_grid(
                 t._suppress(res, res['points'], grid), grid.dims[2])
-        ref = mfr.merge_past_free(
-            base, past_free_space_reference(pp, oo, grid, 0.2, margin), margin,
-            sup)
+        ref = mfr.merge_past_free(base, free, margin, sup)
         np.testing.assert_array_equal(out['visibility'], ref)
     assert n_past > 100
+    if cell is not None:  # the subset is a real reduction
+        assert n_rays[0] < 0.4 * n_rays[1]
 
 
 def test_merge_past_scans_equals_two_step(real_root):
@@ -435,6 +480,55 @@ def test_merge_past_scans_equals_two_step(real_root):
             cur, pp, oo, grid, suppress=np.zeros((3, 3), bool))
     with pytest.raises(ValueError, match='origins'):
         mfr.merge_past_scans(cur, pp, oo[:1], grid)
+
+
+def test_first_per_cell_equals_numpy_unique():
+    """The first point (scan order) of every cube, as ``np.unique`` finds
+    it; non-finite points dropped; cubes near and far from the sensor
+    (the dense bit map and the hash set), negative coordinates."""
+    rng = np.random.default_rng(0)
+    for n, spread in ((0, 1.0), (1, 1.0), (50, 0.3), (20000, 8.0), (20000,
+                                                                    90.0)):
+        p = rng.normal(0.0, spread, (n, 3))
+        if n > 10:
+            p[::7] = np.nan
+            p[3] = [np.inf, 0.0, 0.0]
+            p[5] = [1e9, 0.0, 0.0]  # beyond the hash key range: kept
+            p[6] = [-51.2, 51.19, -6.4]  # dense map corners
+            p[8] = [-51.21, 0.0, 6.4]
+        for cell in (0.2, 0.5):
+            fin = np.isfinite(p).all(axis=1)
+            _, first = np.unique(
+                np.floor(p[fin] / cell), axis=0, return_index=True)
+            np.testing.assert_array_equal(
+                mfr.first_per_cell(p, cell),
+                np.sort(np.nonzero(fin)[0][first]))
+    with pytest.raises(ValueError, match='cell'):
+        mfr.first_per_cell(np.zeros((2, 3)), 0.0)
+    with pytest.raises(ValueError, match='past_ray_cell'):
+        mf(past_ray_cell=-0.2)
+
+
+def test_ray_subset_in_merge_past_scans():
+    """``ray_points``: rays from the subset, own returns from all points:
+    a return that casts no ray still keeps its safety volume free of the
+    other rays' markers."""
+    grid = VoxelGrid((0.0, -1.6, -0.8), 0.2, (32, 16, 8))
+    cur = np.zeros(grid.dims, np.uint8)
+    o = (0.05, 0.05, 0.05)
+    far = np.array([[5.05, 0.05, 0.05]])
+    near = np.array([[2.05, 0.05, 0.05]])  # on the far point's ray
+    both = np.vstack([far, near])
+    alone = mfr.merge_past_scans(cur, [far], [o], grid, 0.2, 5)
+    # markers from voxel 1 on; the return (voxel 25) and its safety 23..27
+    assert (alone[1:23, 8, 4] == 1).all() and (alone[23:, 8, 4] == 0).all()
+    sub = mfr.merge_past_scans(
+        cur, [both], [o], grid, 0.2, 5, ray_points=[far])
+    # the near return (voxel 10) and its 5^3 safety volume stay unknown
+    assert (sub[8:13, 8, 4] == 0).all() and (sub[1:8, 8, 4] == 1).all()
+    assert (sub[13:23, 8, 4] == 1).all()
+    with pytest.raises(ValueError, match='ray point sets'):
+        mfr.merge_past_scans(cur, [both], [o], grid, ray_points=[])
 
 
 def test_past_scan_cache(tmp_path, monkeypatch):
@@ -500,9 +594,11 @@ def test_cache_key_covers_the_past_scans(tmp_path):
         for kw in (dict(num_past=2), dict(num_past=3),
                    dict(num_past=2, stride=2),
                    dict(num_past=2, moving='labels'),
-                   dict(num_past=2, max_past_points=10))
+                   dict(num_past=2, max_past_points=10),
+                   dict(num_past=2, past_ray_cell=None),
+                   dict(num_past=2, past_ray_cell=0.4))
     }
-    assert len(keys) == 5
+    assert len(keys) == 7
     c = cached(tmp_path, num_past=2)
     spec = c.settings['transforms'][0]
     assert (spec['num_past'], spec['stride'], spec['moving']) == (2, 1, 'none')
