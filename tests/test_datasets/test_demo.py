@@ -343,6 +343,33 @@ def test_same_seed_gives_identical_bytes(tmp_path):
     assert 'sequences/01/voxels/000001.bin' not in ta
 
 
+def test_all_scans_tree_extends_the_default_tree(tmp_path):
+    """``write_all_scans`` (the multi-frame demo config's tree) only adds
+    the in-between frames' scans, labels and predictions: the scans, point
+    labels and voxel files of the default tree are in it byte for byte, so
+    both configs train on the same data. The emulated segmentor's noise
+    scale is calibrated on every written scan, so its predictions agree
+    only where the calibration lands on the same ``alpha`` (it does for the
+    default demo: 0.24585 in both trees, every file equal by ``cmp``)."""
+    a, b = str(tmp_path / 'a'), str(tmp_path / 'b')
+    generate_demo_dataset(a, seed=3, **MINI)
+    generate_demo_dataset(b, seed=3, write_all_scans=True, **MINI)
+    ta, tb = _tree_bytes(a), _tree_bytes(b)
+    extra = set(tb) - set(ta)
+    assert extra and all('/000001.' in f for f in extra)
+    assert any(f.endswith('velodyne/000001.bin') for f in extra)
+    assert not any('/voxels/' in f for f in extra)
+    assert set(ta) <= set(tb)
+    diff = [f for f in ta if ta[f] != tb[f]]
+    alphas = [
+        json.loads(t[META_FILE])['stats']['segmentor']['alpha']
+        for t in (ta, tb)
+    ]
+    same_alpha = alphas[0] == alphas[1]
+    assert sorted(diff) == ([META_FILE] if same_alpha else sorted(
+        [META_FILE] + [f for f in ta if '/predictions/' in f]))
+
+
 def test_ensure_demo_data_regenerates_only_on_change(tmp_path, monkeypatch):
     root = str(tmp_path / 'demo')
     assert ensure_demo_data(root, **MINI) == root
