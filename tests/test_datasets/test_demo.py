@@ -366,8 +366,9 @@ def test_all_scans_tree_extends_the_default_tree(tmp_path):
         for t in (ta, tb)
     ]
     same_alpha = alphas[0] == alphas[1]
-    assert sorted(diff) == ([META_FILE] if same_alpha else sorted(
-        [META_FILE] + [f for f in ta if '/predictions/' in f]))
+    assert sorted(diff) == ([META_FILE] if same_alpha else
+                            sorted([META_FILE] +
+                                   [f for f in ta if '/predictions/' in f]))
 
 
 def test_ensure_demo_data_regenerates_only_on_change(tmp_path, monkeypatch):
