@@ -19,9 +19,10 @@ from ...fileio import (SSCDataError, layout, read_calib, read_point_labels,
                        read_poses, read_scan)
 from ...fileio.prior_cache import file_identity
 from ...ops.multi_frame_raycast import (_col_masks, _dilate_cols,
-                                        first_per_cell, merge_past_scans,
-                                        rigid_transform, velo_past_to_current)
-from ...ops.raycast import occupancy_from_points
+                                        _returns_cols, first_per_cell,
+                                        merge_past_scans, rigid_transform,
+                                        velo_past_to_current)
+from ...ops.raycast import _check_points, _grid_arrays
 from ...registry import TRANSFORMS
 from ...utils.arrays import to_numpy
 from .priors import GridLike, RaycastVisibility, _frame, resolve_grid
@@ -69,6 +70,21 @@ def _mask_cols(mask: np.ndarray, half_xy: int, half_z: int) -> np.ndarray:
     cols = _col_masks(np.ascontiguousarray(mask, dtype=np.uint8), 1)
     if half_xy > 0 or half_z > 0:
         cols = _dilate_cols(cols, int(half_xy), int(half_xy), int(half_z), nz)
+    return cols
+
+
+def _points_cols(points: np.ndarray, grid, half_xy: int,
+                 half_z: int) -> np.ndarray:
+    """``_mask_cols(occupancy_from_points(points, grid), ...)`` without
+    the dense grid: the return voxels straight into column bits."""
+    mn, dims, _, zlim = _grid_arrays(grid)
+    cols = np.zeros((int(dims[0]), int(dims[1])), dtype=np.uint64)
+    _returns_cols(
+        _check_points(points), np.zeros(3), mn, float(grid.voxel_size), dims,
+        zlim, float(grid.z_offset), cols)
+    if half_xy > 0 or half_z > 0:
+        cols = _dilate_cols(cols, int(half_xy), int(half_xy), int(half_z),
+                            int(dims[2]))
     return cols
 
 
@@ -365,8 +381,7 @@ class RaycastVisibilityMultiFrame(RaycastVisibility):
                                  f'{_frame(results)}: {len(sem)} labels for '
                                  f'{len(points)} points')
             sel = np.isin(sem, MOVABLE_TRAIN)
-            mask = occupancy_from_points(points[sel], grid)
-            return _mask_cols(mask, hxy, hz)
+            return _points_cols(points[sel], grid, hxy, hz)
         # labels: the frame's own label file, instance bits included
         seq, t = self._ids(results)
         lpath = results.get('pts_semantic_mask_path') or \
