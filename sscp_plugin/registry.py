@@ -1,13 +1,11 @@
 """Registries of ``sscp_plugin`` (scope ``sscp``).
 
-Every node is a child of the mmengine root registry of the same name, so a
-config with ``default_scope='sscp'`` finds our modules directly, and a config
-of any other scope (mmdet3d, mmdet, ...) reaches them as ``'sscp.<Name>'``.
-``locations`` lets mmengine import the defining modules lazily the first time
-a registry builds, so ``custom_imports`` is the only line a config needs.
+Every node is a child of the mmengine root registry of the same name: a
+config with ``default_scope='sscp'`` finds our modules, other scopes write
+``'sscp.<Name>'``. ``locations`` imports the defining modules lazily the
+first time a registry builds, so ``custom_imports`` is all a config needs.
 
 Examples:
-    >>> from sscp_plugin.registry import TRANSFORMS
     >>> TRANSFORMS.scope
     'sscp'
 """

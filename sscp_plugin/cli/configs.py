@@ -1,19 +1,12 @@
 """Find the project's config files from an installed package or a checkout.
 
-A wheel install carries a copy of the repository's ``configs/`` tree under
-``sscp_plugin/.mim/configs`` (setup.py's ``build_py`` copies it at build
-time, the OpenMMLab "mim" layout); an editable install or a plain checkout
-has the tree next to the package, at ``<repo>/configs``. :func:`config_root`
-returns whichever exists, so the command-line tools accept a config path
-relative to either the current directory or that tree::
-
-    sscp-train configs/demo/lmscnet-ss_prior_demo.py   # from any directory
-    sscp-train demo/lmscnet-ss_prior_demo.py
-
-The whole tree is packaged with its structure, so the ``_base_`` files a
-config inherits by relative path resolve as in the checkout. A user config
-can inherit a packaged one by its absolute path (``sscp-config-path
-demo/lmscnet-ss_prior_demo.py`` prints it).
+A wheel carries the repository's ``configs/`` tree, with its structure, under
+``sscp_plugin/.mim/configs`` (setup.py's ``build_py`` copies it, the
+OpenMMLab "mim" layout); a checkout has it at ``<repo>/configs``.
+:func:`config_root` finds it, :func:`resolve_config` lets the tools take
+``configs/demo/x.py`` or ``demo/x.py`` from any directory, and
+``sscp-config-path`` (:func:`main`) prints the absolute path a user config
+names in its ``_base_`` (relative ``_base_`` paths resolve as in a checkout).
 """
 import argparse
 import os

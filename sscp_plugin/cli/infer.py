@@ -1,15 +1,9 @@
 """Complete the scene of lidar scans: ``sscp-infer`` (= ``tools/infer.py``).
 
-Usage::
-
-    sscp-infer CONFIG CHECKPOINT INPUT [INPUT ...] --out-dir DIR
-        [--labels FILE|DIR|PATTERN] [--segmentor CKPT [--tta N]]
-        [--intensity require|zero] [--sensor-height H | --sensor-to-grid M]
-        [--device cpu|cuda] [--amp] [--save probs] [--outputs ...]
-        [--viewer folder|scan|none] [--overwrite]
-
-INPUT: scan files (.bin .npy .npz .pcd .ply), folders, globs. Exit 0 when
-every scan was written, 1 otherwise (docs/inference.md).
+``sscp-infer CONFIG CHECKPOINT INPUT [INPUT ...] --out-dir DIR [options]``:
+INPUT is scan files (.bin .npy .npz .pcd .ply), folders or globs; the exit
+status is 0 when every scan was written, 1 otherwise. Options, inputs,
+outputs and errors: docs/inference.md.
 """
 import argparse
 import os

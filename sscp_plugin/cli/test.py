@@ -1,32 +1,12 @@
 """Evaluate an SSC checkpoint with mmengine's Runner (and write submissions).
 
-Usage (``sscp-test`` is the installed console script; ``python
-tools/test.py`` and ``python -m sscp_plugin.cli.test`` are the same)::
-
-    sscp-test CONFIG CHECKPOINT [--work-dir DIR]
-        [--submission-dir DIR [--submission-zip [ZIP]]]
-        [--show-dir DIR [--show-interval N]]
-        [--no-strict-load] [--cfg-options KEY=VALUE ...]
-        [--launcher none|pytorch|slurm|mpi]
-
-``CONFIG`` resolves like ``sscp-train``'s (the current directory first,
-then the project's config tree, :mod:`sscp_plugin.cli.configs`).
-``CHECKPOINT`` is this plugin's (mmengine) checkpoint or a released
-SSC-Priors ``.pt`` (converted on the fly; its priors must be what the config
-builds); a file that does not fit the model is refused in one line, exit 1
-(``--no-strict-load``: mmengine's partial load). ``--submission-dir DIR``
-writes every prediction as ``DIR/sequences/XX/predictions/NNNNNN.label``
-(uint16 raw ids), the layout of the official evaluator and benchmark server.
-On the test split (no labels; ``--cfg-options
-test_dataloader.dataset.split=test``) the metric only writes and says that no
-labels were available. ``--submission-zip [ZIP]`` (default ``DIR.zip``)
-then checks the folder against every frame of the test dataset's split
-(:func:`~sscp_plugin.evaluation.submission.check_submission`), prints the
-report and writes the archive the benchmark server takes; a failed check
-writes nothing: one line, exit 1. ``--show-dir DIR`` saves a picture
-per sample (``DIR/08_000000.png``: scan | prior | prediction | GT; open3d
-offscreen, or the matplotlib bird's-eye view without a renderer). Multi-GPU:
-``tools/dist_test.sh CONFIG CHECKPOINT GPUS [args]``.
+``sscp-test CONFIG CHECKPOINT`` (= ``tools/test.py``, ``python -m
+sscp_plugin.cli.test``; multi-GPU: ``tools/dist_test.sh``). CONFIG resolves
+as ``sscp-train``'s; CHECKPOINT is a plugin checkpoint or a released
+SSC-Priors ``.pt``, loaded strictly (``--no-strict-load``: a partial load).
+``--submission-dir`` / ``--submission-zip`` write and check a benchmark
+submission, ``--show-dir`` saves a picture per sample. See
+docs/semantickitti.md#training-testing-submission, docs/visualization.md.
 """
 import argparse
 import sys

@@ -1,34 +1,12 @@
 """Train an SSC model with mmengine's Runner.
 
-Usage (``sscp-train`` is the installed console script; ``python
-tools/train.py`` and ``python -m sscp_plugin.cli.train`` are the same)::
-
-    sscp-train CONFIG [--work-dir DIR] [--amp] [--resume [PATH]]
-        [--auto-scale-lr] [--no-strict-load] [--cfg-options KEY=VALUE ...]
-        [--launcher none|pytorch|slurm|mpi]
-
-``CONFIG`` is a path relative to the current directory, or else to the
-project's config tree (packaged with a wheel install, see
-:mod:`sscp_plugin.cli.configs`): ``configs/demo/lmscnet-ss_prior_demo.py``
-and ``demo/lmscnet-ss_prior_demo.py`` work from any directory.
-
-The work dir defaults to ``./work_dirs/<config stem>`` (CLI > config >
-default). ``--resume`` without a path resumes from the latest checkpoint of
-the work dir; with a path, from that file. ``load_from`` and ``--resume``
-load strictly (``--no-strict-load`` or ``checkpoint_strict = False``: a
-partial load); a released SSC-Priors ``.pt`` works as ``load_from``. A
-config with a top-level ``demo_data = dict(root=...)`` generates the
-built-in demo dataset first if it is missing. Multi-GPU:
-``tools/dist_train.sh CONFIG GPUS [args]`` (torchrun; on a machine without
-CUDA the ranks use gloo on the CPU), or ``torchrun --nproc_per_node GPUS -m
-sscp_plugin.cli.train CONFIG --launcher pytorch``; SLURM: ``srun ...
-sscp-train CONFIG --launcher slurm``.
-
-Every run gets :class:`sscp_plugin.engine.EpochSeedHook` (unless the config
-lists it or sets ``reseed_every_epoch = False``): ``random``/``np.random``/
-torch are reseeded from ``(seed, epoch, rank)`` at each epoch start, so a run
-resumed from an epoch checkpoint draws the same augmentations as an
-uninterrupted one.
+``sscp-train CONFIG`` (= ``tools/train.py``, ``python -m
+sscp_plugin.cli.train``; multi-GPU: ``tools/dist_train.sh`` or ``torchrun
+... -m sscp_plugin.cli.train CONFIG --launcher pytorch``, gloo without CUDA;
+SLURM: ``--launcher slurm``). CONFIG resolves as in
+:mod:`sscp_plugin.cli.configs`; the work dir defaults to
+``./work_dirs/<config stem>``. Resuming, per-epoch reseeding and
+multi-process runs: docs/reliability.md#resume-an-interrupted-run.
 """
 import argparse
 import logging

@@ -1,25 +1,13 @@
 """SemanticKITTI SSC voxel class frequencies and the backbones' class weights.
 
-Two published count tables exist for the 20 SSC classes (index 0 = empty,
-1..19 = car .. traffic-sign, the order of
-:data:`~sscp_plugin.core.label_map.SEMANTIC_KITTI`):
-
-* :data:`LMSCNET_FREQUENCIES` — LMSCNet / SSA-SC (``data/SemanticKITTI.py``);
-  their weights are ``1 / ln(f + 0.001)`` (:func:`log_inverse_weights`).
-* :data:`JS3C_FREQUENCIES` — JS3C-Net / SemCity / EditSSC
-  ``complt_num_per_class``: the same counts except ``empty``; their weights
-  are ``(max f / f) ** (1 / 3)`` (:func:`cube_root_inverse_weights`).
-
-:data:`JS3C_SEG_FREQUENCIES` is JS3C-Net's per-*point* count of the 19
-semantic classes (no empty), kept for completeness.
-
-Examples:
-    >>> from sscp_plugin.core.class_frequencies import (
-    ...     cube_root_inverse_weights, log_inverse_weights)
-    >>> round(float(log_inverse_weights()[0]), 4)
-    0.0446
-    >>> round(float(cube_root_inverse_weights()[1]), 3)
-    7.849
+Two published count tables of the 20 SSC classes (0 = empty, 1..19 = car ..
+traffic-sign, the order of :data:`~sscp_plugin.core.label_map.SEMANTIC_KITTI`)
+and their weight formulas: :data:`LMSCNET_FREQUENCIES` (LMSCNet / SSA-SC
+``data/SemanticKITTI.py``) with :func:`log_inverse_weights`, and
+:data:`JS3C_FREQUENCIES` (JS3C-Net / SemCity / EditSSC) with
+:func:`cube_root_inverse_weights`; :data:`JS3C_SEG_FREQUENCIES` is JS3C-Net's
+per-point count. Weights for other data:
+docs/semantickitti.md#class-weights-for-other-data.
 """
 from typing import Mapping, Optional, Sequence, Union
 
@@ -86,8 +74,8 @@ def log_inverse_weights(frequencies: Sequence[float] = LMSCNET_FREQUENCIES,
 
     Examples:
         >>> w = log_inverse_weights()
-        >>> w.shape, round(float(w[9]), 4)
-        ((20,), 0.0557)
+        >>> w.shape, round(float(w[0]), 4), round(float(w[9]), 4)
+        ((20,), 0.0446, 0.0557)
     """
     freqs = _as_frequencies(frequencies, 'log_inverse_weights')
     if np.any(freqs + eps <= 1):
@@ -113,8 +101,8 @@ def cube_root_inverse_weights(frequencies: Sequence[float] = JS3C_FREQUENCIES,
 
     Examples:
         >>> w = cube_root_inverse_weights()
-        >>> float(w[0]), round(float(w[2]), 3)
-        (1.0, 39.363)
+        >>> float(w[0]), round(float(w[1]), 3), round(float(w[2]), 3)
+        (1.0, 7.849, 39.363)
     """
     freqs = _as_frequencies(frequencies, 'cube_root_inverse_weights')
     return np.power(freqs.max() / freqs, power)

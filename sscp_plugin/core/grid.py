@@ -1,25 +1,12 @@
 """The one module that owns the SSC voxel-grid geometry.
 
-SemanticKITTI SSC volumes cover ``[0, 51.2) x [-25.6, 25.6) x [-2, 4.4)`` m of
-the velodyne frame with 0.2 m voxels: 256 x 256 x 32 voxels. Every array in
-this package uses the canonical layout ``[x, y, z]`` (z fastest in memory, as
-in the official files); backbones permute inside their own wrappers.
-
-``z_offset`` handles the two published versions of the voxel data: the
-re-generated v1.1 data (``z_offset=0``) and the old v1.0 data whose voxels are
-shifted one layer up (``z_offset=1``, PRBonn/semantic-kitti-api issue 49).
-A point at height ``z`` in ``[-2, 4.4)`` falls into layer
-``floor((z + 2) / 0.2) + z_offset`` and is dropped if that is >= 32.
-
-Examples:
-    >>> import numpy as np
-    >>> from sscp_plugin.core.grid import VoxelGrid
-    >>> grid = VoxelGrid()
-    >>> grid.dims
-    (256, 256, 32)
-    >>> idx, keep = grid.points_to_voxels(np.array([[0.1, 0.0, 0.0]]))
-    >>> idx.tolist(), keep.tolist()
-    ([[0, 128, 10]], [True])
+:class:`VoxelGrid` is the volume, its voxel rule and ``z_offset`` (0 for the
+re-generated v1.1 voxels, 1 for the old v1.0 ones, shifted one layer up:
+PRBonn/semantic-kitti-api issue 49); :data:`SEMANTIC_KITTI_GRID` covers
+``[0, 51.2) x [-25.6, 25.6) x [-2, 4.4)`` m of the velodyne frame in 0.2 m
+voxels, 256 x 256 x 32. Every array of the package is ``[x, y, z]`` (z
+fastest, as the official files); backbones permute inside their wrappers.
+See docs/semantickitti.md#data-layout-and-splits.
 """
 from dataclasses import dataclass, replace
 from typing import Dict, Optional, Sequence, Tuple, Union
@@ -139,6 +126,11 @@ class VoxelGrid:
                          points: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
         """Voxel index of every point.
 
+        ``floor((p - min_bound) / voxel_size)`` inside the metric extent, then
+        ``z_offset`` added to the layer and the layer checked again: on the
+        SemanticKITTI grid a point at height ``z`` in ``[-2, 4.4)`` falls into
+        layer ``floor((z + 2) / 0.2) + z_offset``, dropped if that is >= 32.
+
         Args:
             points: (N, >=3) array; only the first three columns are used.
 
@@ -147,6 +139,14 @@ class VoxelGrid:
             ``[i, j, k]`` indices (``z_offset`` applied), ``keep`` an (N,)
             bool mask of points that fall inside the grid (non-finite points
             are never kept).
+
+        Examples:
+            >>> grid = VoxelGrid()
+            >>> grid.dims
+            (256, 256, 32)
+            >>> idx, keep = grid.points_to_voxels(np.array([[0.1, 0.0, 0.0]]))
+            >>> idx.tolist(), keep.tolist()
+            ([[0, 128, 10]], [True])
         """
         xyz = np.asarray(points)[:, :3].astype(np.float64, copy=False)
         with np.errstate(invalid='ignore'):

@@ -1,26 +1,12 @@
 """The one module that owns the label maps (SemanticKITTI by default).
 
-Three label spaces appear in this package:
-
-* **raw ids** — the ids stored in ``.label`` files (lower 16 bits), e.g.
-  10 = car, 252 = moving-car;
-* **train ids** 0..19 — ``learning_map`` of ``semantic-kitti.yaml``; 0 is
-  "unlabeled" for points and "empty" for SSC voxels;
-* **SSC targets** — train ids where every raw class that ``learning_map``
-  sends to 0 *except raw 0 itself* becomes 255 (ignore), exactly as the
-  official ``evaluate_completion.py`` does.
-
-The tables below are the official ``semantic-kitti.yaml``;
-:meth:`LabelMap.from_yaml` builds the same object from any yaml of that
-format (SSCBench and custom SemanticKITTI-format data).
-
-Examples:
-    >>> from sscp_plugin.core.label_map import SEMANTIC_KITTI
-    >>> SEMANTIC_KITTI.class_names[1], SEMANTIC_KITTI.num_classes
-    ('car', 20)
-    >>> lm = SEMANTIC_KITTI
-    >>> int(lm.raw_to_train(252)), int(lm.train_to_raw(1))
-    (1, 10)
+Three label spaces: **raw ids** (``.label`` files, lower 16 bits; 10 = car,
+252 = moving-car), **train ids** 0..19 (``learning_map``; 0 is "unlabeled"
+for points and "empty" for SSC voxels) and **SSC targets** (train ids, with
+every raw class that ``learning_map`` sends to 0 except raw 0 itself as 255,
+as ``evaluate_completion.py`` does). :data:`SEMANTIC_KITTI` is the official
+``semantic-kitti.yaml``; :meth:`LabelMap.from_yaml` reads any yaml of that
+format (SSCBench, custom data). See docs/semantickitti.md.
 """
 from dataclasses import dataclass, field
 from typing import Dict, List, Mapping, Optional, Sequence, Tuple, Union
@@ -179,6 +165,13 @@ class LabelMap:
         learning_map: ``{raw id: train id}``.
         learning_map_inv: ``{train id: raw id}``.
         color_map_bgr: ``{raw id: (b, g, r)}``.
+
+    Examples:
+        >>> SEMANTIC_KITTI.class_names[1], SEMANTIC_KITTI.num_classes
+        ('car', 20)
+        >>> lm = SEMANTIC_KITTI
+        >>> int(lm.raw_to_train(252)), int(lm.train_to_raw(1))
+        (1, 10)
     """
 
     raw_labels: Mapping[int, str]

@@ -1,46 +1,12 @@
 """The one module that owns the state ids of the input prior grid ``V``.
 
-``BuildPriorTensor`` writes these ids, the models' data preprocessors expand
+``BuildPriorTensor`` writes them and the models' data preprocessors expand
 them to one-hot channels (channel order = state order), so every producer
-and consumer imports them from here.
-
-Two kinds of codes live here and must not be confused:
-
-* **visibility codes** — the values of the ``visibility`` grid written by
-  ``RaycastVisibility``: 0 = unknown, 1 = empty, 2 = occupied;
-* **prior state ids** — the values of the ``prior`` grid, which depend on
-  which priors are on:
-
-  ======================  ===================================  ==========
-  priors                  state ids                            num_states
-  ======================  ===================================  ==========
-  semantics + visibility  class c in 1..C -> c - 1,            C + 2 (21)
-                          EMPTY = C, UNKNOWN = C + 1
-  semantics only          same ids; EMPTY is reserved but      C + 2 (21)
-                          never written (both semantic
-                          variants share one channel layout)
-  visibility only         OCCUPIED 0, EMPTY 1, UNKNOWN 2       3
-  neither (baseline)      OCCUPIED 0, UNKNOWN 1                2
-  ======================  ===================================  ==========
-
-  The vanilla baseline is the paper's 2-state {occupied, unknown} input; a
-  backbone that wants binary occupancy uses channel ``OCCUPIED`` (= 0).
-
-* **release state ids** (``BuildPriorTensor(coding='release')``, the
-  SSC-Priors release's grids): the release's own values with its 255 as 20,
-  i.e. its embedding rows -- EMPTY 0, class c in 1..C -> c, UNKNOWN C + 1;
-  C + 2 (21) states for all four of its inputs, the vanilla one included.
-
-Examples:
-    >>> from sscp_plugin.core.prior_states import (prior_states,
-    ...                                            num_prior_states)
-    >>> num_prior_states(semantic=True, visibility=True)
-    21
-    >>> s = prior_states(semantic=True, visibility=True)
-    >>> s.class_state(1), s.empty, s.unknown
-    (0, 19, 20)
-    >>> prior_states(semantic=False, visibility=False).unknown
-    1
+and consumer imports them from here. Do not confuse the **visibility codes**
+(``RaycastVisibility``'s grid: 0 unknown, 1 empty, 2 occupied) with the
+**prior state ids** (:class:`PriorStates`; they depend on which priors are
+on) or the **release state ids** (``BuildPriorTensor(coding='release')``).
+Every layout: docs/priors.md#the-transforms.
 """
 from dataclasses import dataclass
 from typing import List, Optional, Sequence
@@ -167,7 +133,7 @@ class PriorStates:
 def prior_states(semantic: bool = True,
                  visibility: bool = True,
                  num_classes: int = 19) -> PriorStates:
-    """State layout of a prior configuration (see the module table).
+    """State layout of a prior configuration (table: docs/priors.md).
 
     Args:
         semantic: Semantic prior on.
@@ -180,6 +146,11 @@ def prior_states(semantic: bool = True,
     Examples:
         >>> prior_states(False, True).names()
         ['occupied', 'empty', 'unknown']
+        >>> s = prior_states(semantic=True, visibility=True)
+        >>> s.class_state(1), s.empty, s.unknown
+        (0, 19, 20)
+        >>> prior_states(semantic=False, visibility=False).unknown
+        1
     """
     return PriorStates(semantic, visibility, num_classes)
 
@@ -200,6 +171,8 @@ def num_prior_states(semantic: bool = True,
     Examples:
         >>> num_prior_states(False, False), num_prior_states(True, False)
         (2, 21)
+        >>> num_prior_states(semantic=True, visibility=True)
+        21
     """
     return prior_states(semantic, visibility, num_classes).num_states
 

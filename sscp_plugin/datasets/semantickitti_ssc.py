@@ -1,14 +1,11 @@
 """SemanticKITTI semantic scene completion dataset (official tree layout).
 
-The layout (paths, ids, the official ``SPLITS``) is
-:mod:`sscp_plugin.fileio.layout`'s; ``SPLITS`` and ``list_frames`` are
-re-exported here for existing imports. ::
-
-    DATA_ROOT/sequences/XX/velodyne/NNNNNN.bin
-                          /labels/NNNNNN.label
-                          /voxels/NNNNNN.{bin,label,invalid,occluded}
-                          /calib.txt, poses.txt
-    PSEUDO_LABEL_ROOT/sequences/XX/predictions/NNNNNN.label   (optional)
+:class:`SemanticKittiSSCDataset` reads the frames of
+``DATA_ROOT/sequences/XX/`` (``velodyne/``, ``labels/``, ``voxels/``,
+``calib.txt``, ``poses.txt``) and, optionally, the pseudo-labels of
+``PSEUDO_LABEL_ROOT/sequences/XX/predictions/``. Paths, ids and the official
+``SPLITS`` are :mod:`sscp_plugin.fileio.layout`'s (``SPLITS`` and
+``list_frames`` are re-exported here). See docs/semantickitti.md.
 """
 import logging
 import multiprocessing

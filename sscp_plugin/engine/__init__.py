@@ -1,16 +1,13 @@
-"""Engine components (location of the ``sscp`` HOOKS, LOOPS, OPTIMIZERS,
-OPTIM_WRAPPERS and PARAM_SCHEDULERS registries).
+"""Engine components: the location of the ``sscp`` HOOKS, LOOPS, ... nodes.
 
-The SSC recipes need nothing beyond mmengine's built-in loops, hooks,
-optimizers and schedulers (``EpochBasedTrainLoop``, ``CheckpointHook``,
-``Adam``, ``ExponentialLR``, ``CosineAnnealingLR``); configs reach them from
-the ``sscp`` scope through the parent registries. Plugin-specific hooks go
-here: :class:`AtomicCheckpointHook` (mmengine's ``CheckpointHook``, safe to
-kill at any instant; the default of ``configs/_base_/default_runtime.py``),
-:class:`EpochSeedHook`, :class:`SSCVisualizationHook` (studies, which run
-whole trainings, are :mod:`sscp_plugin.study`), and the optim wrapper
-:func:`AmpOnCudaOptimWrapper` (the release's AMP; fp32 on a CPU);
-:class:`SSCRunner` loads checkpoints strictly and by content.
+The recipes use mmengine's built-in loops, optimizers and schedulers, which
+configs reach from the ``sscp`` scope through the parent registries. Our
+own: :class:`AtomicCheckpointHook` (the base runtime's checkpoint hook,
+safe to kill at any instant), :class:`EpochSeedHook`,
+:class:`SkippedFramesHook`, :class:`SSCVisualizationHook`,
+:class:`AmpOnCudaOptimWrapper` (the release's AMP; fp32 on a CPU) and
+:class:`SSCRunner` (strict checkpoint loading by content); studies are
+:mod:`sscp_plugin.study`. See docs/reliability.md#killed-at-any-instant.
 """
 from .checkpoint_hook import AtomicCheckpointHook
 from .checkpoint_layouts import (CheckpointMismatchError, checkpoint_layout,

@@ -1,28 +1,12 @@
 """A checkpoint hook whose work dir stays resumable if killed at any instant.
 
-mmengine 0.10.7's ``CheckpointHook`` has three windows in which a SIGKILL
-(OOM killer, a preempted job) leaves a work dir behind that ``--resume``
-cannot use or that has lost its best checkpoint:
-
-* with ``max_keep_ckpts`` it deletes the oldest checkpoint **before** it
-  writes the new one: with ``max_keep_ckpts=1`` a kill in between leaves
-  no checkpoint at all while ``last_checkpoint`` still names the deleted
-  file, and ``--resume`` fails;
-* ``save_best`` deletes the previous best file **before** it writes the new
-  one: a kill in between leaves no best checkpoint;
-* ``last_checkpoint`` is written with a plain ``open()``: a kill mid-write
-  leaves an empty or partial pointer.
-
-:class:`AtomicCheckpointHook` keeps mmengine's behaviour and bookkeeping
-(the same files, names, ``keep_ckpt_ids`` / ``best_ckpt`` / ``best_score``
-in the message hub) but orders every step write-new, then point, then
-prune: the new ``.pth`` is written atomically (our ``AtomicLocalBackend``),
-then ``last_checkpoint`` (temp file + rename), and only then are the files
-it replaces removed. At every instant the pointer names a complete
-checkpoint and a best file exists once one was recorded.
-``configs/_base_/default_runtime.py`` uses it; the kill-anywhere test
-(``tests/test_engine/test_kill_anywhere.py``) SIGKILLs a training at every
-file operation of its checkpointing and resumes it.
+mmengine 0.10.7's ``CheckpointHook`` removes the oldest checkpoint
+(``max_keep_ckpts``) and the previous best file (``save_best``) before it
+writes their successors, and writes ``last_checkpoint`` with a plain
+``open()``: a SIGKILL in those windows leaves a work dir that ``--resume``
+cannot use, or one without its best checkpoint.
+:class:`AtomicCheckpointHook` orders every step write new, then point, then
+prune; why and how it is tested: docs/reliability.md#killed-at-any-instant.
 """
 import os.path as osp
 from typing import List
@@ -41,11 +25,12 @@ class AtomicCheckpointHook(CheckpointHook):
     """mmengine's ``CheckpointHook``, crash-safe: write new, then prune.
 
     Takes every argument of :class:`mmengine.hooks.CheckpointHook`
-    (``interval``, ``max_keep_ckpts``, ``save_best``, ``rule``, ...). Only
-    the order of the file operations differs (see the module docstring).
-    Local paths only are made atomic: for other backends the ``.pth`` goes
-    through the backend as in mmengine and the pointer is written as
-    mmengine writes it.
+    (``interval``, ``max_keep_ckpts``, ``save_best``, ``rule``, ...) and
+    keeps its files, names and message-hub entries (``keep_ckpt_ids``,
+    ``best_ckpt``, ``best_score``); only the order of the file operations
+    differs (docs/reliability.md#killed-at-any-instant). Local paths
+    only are made atomic: for other backends the ``.pth`` goes through the
+    backend as in mmengine and the pointer is written as mmengine writes it.
 
     Examples:
         >>> hook = AtomicCheckpointHook(interval=1, max_keep_ckpts=1)

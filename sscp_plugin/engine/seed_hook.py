@@ -1,24 +1,13 @@
 """Resumable randomness: every train epoch starts from its own seed.
 
 mmengine seeds ``random``, ``numpy`` and ``torch`` once, when the Runner is
-built (``randomness=dict(seed=...)``). The random transforms
-(:class:`~sscp_plugin.datasets.transforms.RandomFlipSSC`,
-:class:`~sscp_plugin.datasets.transforms.RandomCropSSC`, like every mmcv
-transform) draw from the global ``np.random`` state, which is never
-checkpointed: with ``num_workers=0`` a run resumed after epoch ``k`` would
-start epoch ``k + 1`` with the RNG state of epoch 1 and see other flips and
-crops than the uninterrupted run. :class:`EpochSeedHook` reseeds all three
-generators at the start of every train epoch from ``(seed, epoch, rank)``,
-so the RNG state of an epoch no longer depends on what ran before it (the
-epochs, a resume, a validation), only on values the checkpoint restores.
-
-With ``num_workers > 0`` it also gives mmengine's default
-``worker_init_fn`` the epoch's seed (mmengine's default seeds each worker
-with ``seed + worker_id + num_workers * rank`` in every epoch, so
-non-persistent workers would replay the same draws each epoch).
-``persistent_workers=True`` keeps the workers — and their RNG streams —
-alive across epochs; such runs are reproducible from scratch, but a resumed
-run cannot recreate the workers' streams, so the hook logs a warning once.
+built, and the random transforms draw from the global ``np.random`` state,
+which no checkpoint stores. :class:`EpochSeedHook` reseeds all three at the
+start of every train epoch from ``(seed, epoch, rank)`` (:func:`epoch_seed`)
+and hands that seed to mmengine's default ``worker_init_fn``, so an epoch's
+draws depend only on what the checkpoint restores (not with
+``persistent_workers=True``: a warning). See
+docs/reliability.md#resume-an-interrupted-run.
 """
 import functools
 import logging

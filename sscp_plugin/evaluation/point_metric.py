@@ -1,41 +1,12 @@
 """Point-level segmentation metric of pseudo-labels (semantic-kitti-api rules).
 
-This scores a segmentor's per-point predictions (the pseudo-labels that feed
-the semantic prior) against the ground-truth point labels — the "point mIoU"
-column of the paper's Table 1. The rules are those of the semantic-kitti-api
-point evaluator (``evaluate_semantics.py`` with ``auxiliary/np_ioueval.py``):
-
-* both files are ``.label`` (uint32; the lower 16 bits are the raw semantic
-  id, the upper 16 bits the instance id, which is dropped) and are mapped to
-  train ids with ``learning_map``;
-* points whose **ground truth** is an ignored class (``learning_ignore``:
-  train id 0 = unlabeled / outlier / other-structure / other-object) are not
-  scored; a *prediction* of train id 0 on a scored point counts as a miss;
-* a ``(C, C)`` confusion matrix with **rows = prediction, columns = ground
-  truth** is summed over every frame;
-* class IoU ``tp / (tp + fp + fn + 1e-15)``; ``mIoU`` is the mean over the
-  19 non-ignored classes — a class absent from both GT and prediction scores
-  0 and still counts, as in the official script (on the full SemanticKITTI
-  val split every class is present). ``mIoU_present`` (mean over the classes
-  with GT points) is reported as well for small subsets;
-* accuracy ``Σtp / (Σtp[incl] + Σfp[incl] + 1e-15)`` — the official
-  ``getacc``: correct points over scored points predicted as a non-ignored
-  class.
-
-All reported values are percent. The frame loop reads two files per frame
-and reduces them with one ``np.bincount``; ``nproc > 1`` spreads frames over
-worker processes (only the 20x20 matrices travel back).
-
-Examples:
-    >>> import numpy as np
-    >>> gt = np.array([1, 1, 9, 9, 0])       # car, car, road, road, unlabeled
-    >>> pred = np.array([1, 9, 9, 9, 1])     # the unlabeled point is skipped
-    >>> conf = point_confusion_matrix(pred, gt, num_classes=20)
-    >>> s = point_scores(conf)
-    >>> [round(float(s['class_iou'][i]), 4) for i in (1, 9)]  # 1/2, 2/3
-    [0.5, 0.6667]
-    >>> round(s['miou_present'], 4), round(s['acc'], 4)
-    (0.5833, 0.75)
+Scores a segmentor's per-point predictions (the pseudo-labels of the
+semantic prior) against the GT point labels, the "point mIoU" column of the
+paper's Table 1, with the rules of ``evaluate_semantics.py`` and
+``np_ioueval.py``: :func:`point_confusion_matrix` and :func:`point_scores`
+per matrix, :func:`evaluate_point_predictions` for a tree (``nproc``
+processes), :class:`PointSegMetric` in the Runner; reported values are
+percent. The rules: docs/pseudo_labels.md, "Point mIoU of a segmentor".
 """
 import os.path as osp
 import sys
@@ -129,6 +100,10 @@ def point_scores(
     conf: np.ndarray, ignore: Sequence[int] = (0, )) -> Dict[str, Any]:
     """Official point-level scores of a summed confusion matrix (fractions).
 
+    Class IoU is ``tp / (tp + fp + fn + 1e-15)``; ``acc`` is ``getacc``,
+    ``sum(tp) / (sum(tp[incl]) + sum(fp[incl]) + 1e-15)``: correct points
+    over the scored points predicted as a non-ignored class.
+
     Args:
         conf: ``(C, C)`` counts, rows = prediction, columns = GT.
         ignore: Ignored train ids (their GT columns are cleared and they are
@@ -152,6 +127,13 @@ def point_scores(
         0.375
         >>> round(s['miou_present'], 4)
         0.75
+        >>> gt = np.array([1, 1, 9, 9, 0])    # car, car, road, road, unlabeled
+        >>> pred = np.array([1, 9, 9, 9, 1])  # the unlabeled point is skipped
+        >>> s = point_scores(point_confusion_matrix(pred, gt, num_classes=20))
+        >>> [round(float(s['class_iou'][i]), 4) for i in (1, 9)]  # 1/2, 2/3
+        [0.5, 0.6667]
+        >>> round(s['miou_present'], 4), round(s['acc'], 4)
+        (0.5833, 0.75)
     """
     conf = np.array(conf, dtype=np.int64)
     if conf.ndim != 2 or conf.shape[0] != conf.shape[1]:
@@ -434,7 +416,9 @@ def evaluate_point_predictions(data_root: str,
             ``voxels/*.bin`` only); see :func:`list_point_frames`.
         allow_missing: Skip frames whose prediction file is absent and list
             them in the result instead of raising.
-        nproc: Worker processes (1 = in-process).
+        nproc: Worker processes (1 = in-process); each frame is two file
+            reads and one ``np.bincount``, and only its confusion matrix
+            travels back.
         progress: Show an mmengine progress bar (on stderr).
 
     Returns:

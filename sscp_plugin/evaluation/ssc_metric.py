@@ -1,21 +1,12 @@
 """Semantic scene completion metric (official SemanticKITTI rules).
 
-The rules are those of ``evaluate_completion.py`` of the semantic-kitti-api:
-
-* voxels whose target is 255 (raw classes that ``learning_map`` sends to 0
-  except raw 0, and ``.invalid`` voxels — :class:`LoadSSCTarget` folds both
-  into 255) are not scored;
-* a 20×20 confusion matrix is accumulated with **rows = prediction,
-  columns = ground truth** (``np_ioueval.iouEval(n_classes, [])``, no class
-  ignored);
-* class IoU ``tp / (tp + fp + fn + 1e-15)`` (so a class absent from both
-  prediction and target scores 0, as in the official script);
-  ``mIoU = mean(IoU[1:])`` (the 19 semantic classes, empty excluded);
-* completion ``IoU = Σconf[1:,1:] / (Σconf − conf[0,0])``, ``Precision =
-  Σconf[1:,1:] / (Σconf[1:,:] + eps)``, ``Recall = Σconf[1:,1:] /
-  (Σconf[:,1:] + eps)`` with ``eps = float32 eps``.
-
-All values are reported in percent.
+:class:`SSCMetric` scores completions as ``evaluate_completion.py`` of the
+semantic-kitti-api does: voxels whose target is 255 (ignored raw classes and
+``.invalid`` voxels) are not scored, a 20x20 confusion matrix (rows =
+prediction, columns = ground truth, no class ignored) is summed
+(:func:`ssc_confusion_matrix`), and :func:`ssc_scores` gives the completion
+IoU, precision, recall, class IoU and mIoU (the 19 semantic classes), all
+reported in percent. See docs/semantickitti.md#training-testing-submission.
 """
 import logging
 import os.path as osp
@@ -162,6 +153,12 @@ def _check_range_torch(pred: torch.Tensor, gt: torch.Tensor, num_classes: int,
 
 def ssc_scores(conf: np.ndarray) -> Dict[str, Any]:
     """Scores of a summed confusion matrix, official formulas, as fractions.
+
+    Class IoU ``tp / (tp + fp + fn + 1e-15)`` (a class absent from both
+    prediction and target scores 0), ``miou = mean(class_iou[1:])``;
+    completion ``IoU = sum(conf[1:, 1:]) / (sum(conf) - conf[0, 0])``,
+    ``precision = sum(conf[1:, 1:]) / (sum(conf[1:, :]) + eps)``, ``recall =
+    sum(conf[1:, 1:]) / (sum(conf[:, 1:]) + eps)``, ``eps`` the float32 eps.
 
     Args:
         conf: ``(C, C)`` confusion matrix, rows = prediction, cols = GT.

@@ -1,21 +1,12 @@
-"""SemanticKITTI SSC submission writer.
+"""SemanticKITTI SSC submission writer and checker.
 
-Writes ``DIR/sequences/XX/predictions/NNNNNN.label``: one uint16 **raw** id
-per voxel (train ids through ``learning_map_inv``), ``[x, y, z]`` order with
-z fastest — exactly what ``evaluate_completion.py`` and the benchmark's
-validator read. Every file is written atomically
-(:func:`sscp_plugin.fileio.write_voxel_labels`). :func:`check_submission`
-applies the benchmark server's rules to a folder or zip (and checks the
-values); :func:`write_submission_zip` writes the archive the server takes.
-
-Examples:
-    >>> import numpy as np, tempfile
-    >>> out = tempfile.mkdtemp()
-    >>> path = SubmissionWriter(out).write(dict(
-    ...     pred_ssc=np.ones((256, 256, 32), np.uint8),
-    ...     sequence='11', frame_id='000005'))
-    >>> path.endswith('sequences/11/predictions/000005.label')
-    True
+:class:`SubmissionWriter` writes ``DIR/sequences/XX/predictions/NNNNNN.label``
+atomically: one uint16 raw id per voxel (train ids through
+``learning_map_inv``), ``[x, y, z]`` with z fastest, what
+``evaluate_completion.py`` and the benchmark's validator read.
+:func:`check_submission` applies the server's rules to a folder or zip (and
+checks the values); :func:`write_submission_zip` writes the archive. See
+docs/semantickitti.md#submissions-to-the-benchmark-server.
 """
 import os
 import os.path as osp
@@ -141,8 +132,12 @@ class SubmissionWriter:
         dims: Optional expected grid shape checked on every prediction.
 
     Examples:
-        >>> writer = SubmissionWriter('work_dirs/submission')  # doctest: +SKIP
-        >>> writer.write(data_sample)  # doctest: +SKIP
+        >>> import tempfile
+        >>> path = SubmissionWriter(tempfile.mkdtemp()).write(dict(
+        ...     pred_ssc=np.ones((256, 256, 32), np.uint8),
+        ...     sequence='11', frame_id='000005'))
+        >>> path.endswith('sequences/11/predictions/000005.label')
+        True
     """
 
     def __init__(self,

@@ -1,31 +1,12 @@
 """The SemanticKITTI directory tree: sequence ids, frame ids and every path.
 
-This module is the one place that knows where a file of a frame lives::
-
-    ROOT/sequences/XX/velodyne/NNNNNN.bin       scan            'velodyne'
-                     /labels/NNNNNN.label       point labels    'labels'
-                     /voxels/NNNNNN.bin         input occupancy 'bin'
-                     /voxels/NNNNNN.label       SSC labels      'label'
-                     /voxels/NNNNNN.invalid     invalid mask    'invalid'
-                     /voxels/NNNNNN.occluded    occluded mask   'occluded'
-                     /predictions/NNNNNN.label  pseudo-labels or an SSC
-                                                submission      'predictions'
-                     /probs/NNNNNN.npy          per-point class
-                                                scores (N, 19)  'probs'
-                     /poses.txt, calib.txt
-
-Sequence ids are two digits (``'00'`` .. ``'99'``), frame ids six
-(``'000000'`` .. ``'999999'``); every function accepts ints or digit strings
-and raises :class:`ValueError` (naming the value) for anything else, so a bad
-id fails where it enters instead of as a missing file later.
-
-Examples:
-    >>> scan_path('/r', 8, 5)
-    '/r/sequences/08/velodyne/000005.bin'
-    >>> voxel_path('/r', '08', '000005', 'invalid')
-    '/r/sequences/08/voxels/000005.invalid'
-    >>> SPLITS['val']
-    ['08']
+The one place that knows where a frame's files live under
+``ROOT/sequences/XX/`` (:data:`FRAME_FILES`: ``velodyne/``, ``labels/``,
+``voxels/``, ``predictions/``, ``probs/``; ``poses.txt``, ``calib.txt``) and
+the official :data:`SPLITS`. Sequence ids are two digits, frame ids six;
+every function takes ints or digit strings and raises :class:`ValueError`
+naming anything else, so a bad id fails where it enters, not as a missing
+file later. The tree: docs/semantickitti.md#data-layout-and-splits.
 """
 import os
 import os.path as osp
@@ -179,7 +160,12 @@ def frame_path(root: str, seq: Id, frame: Id, kind: str) -> str:
 
 
 def scan_path(root: str, seq: Id, frame: Id) -> str:
-    """``root/sequences/XX/velodyne/NNNNNN.bin``."""
+    """``root/sequences/XX/velodyne/NNNNNN.bin``.
+
+    Examples:
+        >>> scan_path('/r', 8, 5)
+        '/r/sequences/08/velodyne/000005.bin'
+    """
     return frame_path(root, seq, frame, 'velodyne')
 
 
@@ -193,6 +179,10 @@ def voxel_path(root: str, seq: Id, frame: Id, kind: str = 'bin') -> str:
 
     Raises:
         ValueError: ``kind`` is not one of :data:`VOXEL_KINDS`, or a bad id.
+
+    Examples:
+        >>> voxel_path('/r', '08', '000005', 'invalid')
+        '/r/sequences/08/voxels/000005.invalid'
     """
     if kind not in VOXEL_KINDS:
         raise ValueError(f'unknown voxel file kind {kind!r}; choose one of '
@@ -278,6 +268,8 @@ def parse_sequence_frame(name: str,
 
     Examples:
         >>> parse_sequence_frame('out/sequences/8/velodyne/5.bin')
+        ('08', '000005')
+        >>> parse_sequence_frame('08_000005_pred.npy')
         ('08', '000005')
         >>> parse_sequence_frame('preds/000005.json', sequence='08')
         ('08', '000005')

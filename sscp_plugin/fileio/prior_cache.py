@@ -1,20 +1,12 @@
 """Priors cache store: keys, digests and atomic entry files.
 
 The on-disk half of :class:`~sscp_plugin.datasets.transforms.CachedPriors`
-(which decides what a key covers; see docs/priors_cache.md). Layout (``K`` =
-the first 12 hex digits of the *settings key*, ``S`` = the first 8 of the
-frame's *source key*)::
-
-    CACHE_ROOT/K/cache_meta.json            settings of this key (JSON)
-    CACHE_ROOT/K/sequences/XX/NNNNNN-S.npz  prior (+ visibility) + meta JSON
-
-Keys are SHA-1 digests of canonical JSON (:func:`spec_key`), so equal
-settings give equal keys whatever the dict order. An entry is one
-``np.savez_compressed`` archive with the uint8 ``prior`` grid, an optional
-``visibility`` grid and the ``meta`` JSON (as uint8 bytes); it is written
-atomically (temp file + ``os.replace``), so a crash never leaves a partial
-entry under the final name, and an unreadable one raises
-:class:`PriorCacheError` naming the file.
+(which decides what a key covers): :func:`spec_key` (SHA-1 of canonical
+JSON, so equal settings give equal keys in any dict order),
+:func:`diff_specs`, :func:`file_identity`, and :func:`write_cache_entry` /
+:func:`read_cache_entry` for ``CACHE_ROOT/K/sequences/XX/NNNNNN-S.npz``
+entries (``K``, ``S``: the settings and source keys, shortened) beside
+``CACHE_ROOT/K/cache_meta.json``. Layout and failures: docs/priors_cache.md.
 """
 import hashlib
 import io
@@ -174,6 +166,9 @@ def write_cache_entry(path: str,
                       meta: dict,
                       visibility: Optional[np.ndarray] = None) -> int:
     """Write one cache entry atomically (``np.savez_compressed``).
+
+    The archive holds ``prior``, the optional ``visibility`` and ``meta``
+    (the JSON text as uint8 bytes).
 
     Args:
         path: Final ``.npz`` path (parents are created).

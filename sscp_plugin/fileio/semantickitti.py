@@ -1,33 +1,12 @@
 """Readers and writers of the SemanticKITTI (SSC) file formats.
 
-Every reader checks size and dtype and raises :class:`SSCDataError` naming
-the file; every writer is atomic (temp file in the same directory, then
-``os.replace``), so a crash never leaves a half-written file behind.
-
-=====================  =====================================  ==========
-file                   content                                reader
-=====================  =====================================  ==========
-``velodyne/*.bin``     float32 x, y, z, remission per point   read_scan
-``labels/*.label``     uint32 per point, low 16 bits: raw id  read_point_labels
-``voxels/*.bin``       bits (MSB first) 256*256*32, [x,y,z]   read_voxel_mask
-``.invalid/.occluded`` same packing                           read_voxel_mask
-``voxels/*.label``     uint16 raw id per voxel, [x,y,z]       read_voxel_labels
-``poses.txt``          12 floats per line (3x4 camera pose)   read_poses
-``calib.txt``          ``NAME: 12 floats`` per line           read_calib
-=====================  =====================================  ==========
-
-Callers trust what a reader returns: the checks live here, once.
-:func:`check_file_size` applies the same size rules from ``os.stat`` for
-tree checkers; where the files are is :mod:`sscp_plugin.fileio.layout`'s
-business.
-
-Examples:
-    >>> import numpy as np, tempfile, os
-    >>> from sscp_plugin.fileio import write_scan, read_scan
-    >>> path = os.path.join(tempfile.mkdtemp(), '000000.bin')
-    >>> write_scan(path, np.zeros((3, 4), np.float32))
-    >>> read_scan(path).shape
-    (3, 4)
+``read_*`` / ``write_*`` of scans, point labels, packed voxel masks, voxel
+labels, poses and calibration. Every reader checks size and dtype and
+raises :class:`SSCDataError` naming the file; every writer is atomic
+(:func:`atomic_output`: temp file, then ``os.replace``);
+:func:`check_file_size` applies the size rules from ``os.stat``. Where the
+files are is :mod:`sscp_plugin.fileio.layout`'s business. The formats:
+docs/semantickitti.md#file-formats.
 """
 import os
 import os.path as osp
@@ -255,7 +234,15 @@ def read_scan(path: str, backend_args: Optional[dict] = None) -> np.ndarray:
 
 
 def write_scan(path: str, points: np.ndarray) -> None:
-    """Write an (N, 4) float32 scan atomically."""
+    """Write an (N, 4) float32 scan atomically.
+
+    Examples:
+        >>> import os, tempfile
+        >>> path = os.path.join(tempfile.mkdtemp(), '000000.bin')
+        >>> write_scan(path, np.zeros((3, 4), np.float32))
+        >>> read_scan(path).shape
+        (3, 4)
+    """
     points = np.asarray(points)
     if points.ndim != 2 or points.shape[1] != 4:
         raise SSCDataError(

@@ -1,20 +1,13 @@
 """SSC models: one sub-package per model family, shared pieces at this level.
 
-* :mod:`.lmscnet_ss`, :mod:`.semcity_ae`, :mod:`.ssa_sc`, :mod:`.js3c_net`
-  — each a ``backbone`` (plain ``nn.Module``) and a ``model`` (the mmengine
-  wrapper; JS3C-Net also has its ``loss``);
-* :mod:`.waffleiron` — the WaffleIron point segmentor whose predictions
-  become the semantic prior (official-checkpoint compatible), with its
-  preprocessing;
-* :mod:`.ssc_model` (the wrappers' base classes), :mod:`.data_preprocessor`,
-  :mod:`.losses`, :mod:`.utils` (the prior's BEV coding, per-batch input
-  helpers) and :mod:`.layers`.
-
-Registered in :data:`sscp_plugin.registry.MODELS` (scope ``sscp``) are the
-types the configs name: ``SSCDataPreprocessor``, ``LMSCNetSS``,
-``SemCityAE``, ``SSASC``, ``JS3CNet`` and ``WaffleIronSegmentor``.
-Backbones and losses are built by their wrappers, not from configs, and are
-not registered.
+:mod:`.lmscnet_ss`, :mod:`.semcity_ae`, :mod:`.ssa_sc` and :mod:`.js3c_net`
+each hold a ``backbone`` (plain ``nn.Module``) and a ``model`` (the
+mmengine wrapper; JS3C-Net also its ``loss``); :mod:`.waffleiron` is the
+point segmentor of the semantic prior. Shared: :mod:`.ssc_model` (the
+wrappers' bases), :mod:`.data_preprocessor`, :mod:`.losses`, :mod:`.utils`,
+:mod:`.layers`. Registered (``MODELS``, scope ``sscp``): the wrappers,
+``SSCDataPreprocessor`` and ``WaffleIronSegmentor``; backbones and losses
+are built by their wrappers. See docs/priors.md#backbone-notes.
 """
 from .data_preprocessor import SSCDataPreprocessor, one_hot_prior
 from .js3c_net import JS3CNet

@@ -1,25 +1,13 @@
 """Collate SSC samples and expand the index-encoded prior on the device.
 
-The pack transform hands every frame as ``inputs=dict(prior=uint8 [X, Y, Z],
-points=(N, 4) float32 (optional))`` and an :class:`SSCDataSample` whose
-metainfo carries ``num_states``. :class:`SSCDataPreprocessor` accepts the
-batch in any of the shapes mmengine's collate functions produce:
-
-* ``pseudo_collate`` (the default of mmengine's runner):
-  ``dict(inputs=dict(prior=[t0, t1, ...], points=[p0, p1, ...]),
-  data_samples=[s0, s1, ...])``;
-* ``default_collate``: the same, with ``prior`` already stacked to
-  ``[B, X, Y, Z]``;
-* a list of per-frame input dicts under ``inputs``, or even an uncollated
-  list of ``dict(inputs=..., data_samples=...)`` items.
-
-It moves the (small, uint8) prior to the model's device first and only then
-expands it, so the float one-hot volume never crosses the PCIe bus.
-
-The frames are trusted to be what :class:`PackSSCInputs` produces (that
-transform validates each field); this module checks what spans frames or
-meets the model: the number of states, state ids, and shapes that differ
-within a batch.
+:class:`SSCDataPreprocessor` takes the frames of ``PackSSCInputs``
+(``inputs=dict(prior=uint8 [X, Y, Z], points=(N, 4))`` and an
+``SSCDataSample`` carrying ``num_states``) in any shape mmengine's collate
+functions produce, moves the small uint8 prior to the model's device and
+only then expands it, so the float one-hot volume never crosses the PCIe
+bus. It checks what spans frames or meets the model (the number of states,
+state ids, shapes that differ within a batch); each frame's own fields are
+validated by ``PackSSCInputs``.
 """
 from typing import Any, Dict, List, Mapping, Optional, Sequence, Union
 
@@ -114,6 +102,12 @@ class SSCDataPreprocessor(BaseDataPreprocessor):
     preprocessor was configured with ``num_states`` (the SSC models fill it
     in from their own ``num_states``), a different value in the data is a
     clear :class:`ValueError` instead of a shape error deep in a conv.
+
+    Accepted batches: ``pseudo_collate`` (mmengine's default,
+    ``dict(inputs=dict(prior=[t0, ...], points=[p0, ...]), data_samples=[s0,
+    ...])``), ``default_collate`` (``prior`` stacked to ``[B, X, Y, Z]``), a
+    list of per-frame input dicts under ``inputs``, or an uncollated list of
+    ``dict(inputs=..., data_samples=...)`` items.
 
     Args:
         one_hot: Expand the prior to float one-hot channels (LMSCNet-SS).
@@ -250,7 +244,7 @@ class SSCDataPreprocessor(BaseDataPreprocessor):
         """Collate, cast to the device and (optionally) one-hot the prior.
 
         Args:
-            data: A collated batch (see the module docstring).
+            data: A collated batch (any shape the class docstring lists).
             training: Unused (no batch augmentation here).
 
         Returns:

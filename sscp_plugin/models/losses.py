@@ -1,23 +1,11 @@
 """Losses of the SSC models: class-weighted cross-entropy and Lovász-softmax.
 
-Lovász-softmax (Berman, Rannen Triki & Blaschko, CVPR 2018) is the convex
-Lovász extension of the Jaccard loss, evaluated on the per-class errors
-``m_c(i) = |[y_i == c] - p_c(i)|``: with the errors of class ``c`` sorted in
-decreasing order, ``loss_c = sum_i m_(i) * (J(i) - J(i-1))`` where ``J(i)``
-is the Jaccard loss ``|M| / |F ∪ M|`` of the set ``M`` of the ``i`` largest
-errors and ``F`` the pixels of class ``c``. The loss is the mean of
-``loss_c`` over the classes (the "present" ones by default). This module is
-written from the paper's definition (vectorised over classes with torch
-ops), not taken from any code base.
-
-SemCity adaptation (``num_unqueried_empty``): SemCity evaluates Lovász on a
-dense grid filled only at the query points; every other voxel gets all-zero
-probabilities and label 0 (empty). Such a voxel has error 1 for class 0 and
-error 0 (not in F) for every other class, so it leaves classes 1..19
-unchanged and only adds ``M`` maximal false negatives to class 0. We add them
-analytically (they sort first, so class 0's running intersection starts at
-``M``) instead of allocating the ``[B, 20, X, Y, Z]`` grid; the result equals
-SemCity's dense computation (tested).
+:func:`weighted_cross_entropy` / :class:`SSCCrossEntropyLoss` and
+:func:`lovasz_softmax` / :class:`LovaszSoftmaxLoss`. Lovász-softmax (Berman,
+Rannen Triki & Blaschko, CVPR 2018) is written from the paper's definition,
+vectorised over classes with torch ops, not taken from any code base;
+``num_unqueried_empty`` gives SemCity's dense-grid value without the dense
+grid (:func:`lovasz_softmax_flat`).
 """
 from typing import Optional, Sequence, Union
 
@@ -111,6 +99,19 @@ def lovasz_softmax_flat(probs: torch.Tensor,
                         empty_index: int = 0) -> torch.Tensor:
     """Lovász-softmax of flat probabilities.
 
+    The convex Lovász extension of the Jaccard loss on the per-class errors
+    ``m_c(i) = |[y_i == c] - p_c(i)|``: with the errors of class ``c``
+    sorted in decreasing order, ``loss_c = sum_i m_(i) * (J(i) - J(i-1))``,
+    ``J(i)`` the Jaccard loss ``|M| / |F ∪ M|`` of the set ``M`` of the ``i``
+    largest errors and ``F`` the entries of class ``c``; the loss is the mean
+    of ``loss_c`` over ``classes``. SemCity evaluates it on a dense grid
+    filled only at the queries (other voxels: zero probabilities, label 0).
+    Such a voxel has error 1 for class 0 and 0 (not in ``F``) for the other
+    classes, so it leaves classes 1..19 unchanged and adds ``M`` maximal
+    false negatives to class 0: added analytically here (they sort first, so
+    class 0's running intersection starts at ``M``), equal to the dense
+    value (tested) without the ``[B, 20, X, Y, Z]`` grid.
+
     Args:
         probs: ``[P, C]`` class probabilities (softmax outputs).
         labels: ``[P]`` labels in ``0..C-1`` (ignored entries removed
@@ -120,7 +121,7 @@ def lovasz_softmax_flat(probs: torch.Tensor,
             an explicit list of class ids to average over.
         num_unqueried_empty: Number ``M`` of extra virtual entries with label
             ``empty_index`` and all-zero probabilities (SemCity's dense grid
-            filled only at the queries; see the module docstring).
+            filled only at the queries; see above).
         empty_index: The class of those virtual entries.
 
     Returns:

@@ -51,7 +51,7 @@ def prior_to_bev(one_hot: torch.Tensor,
     Args:
         one_hot: Float one-hot prior.
         zero_state: A state fed as zeros (the reference state of reference
-            coding: UNKNOWN, see :mod:`sscp_plugin.models.lmscnet_ss.model`);
+            coding: UNKNOWN, docs/priors.md#how-the-backbones-take-the-prior);
             None keeps all.
 
     Returns:

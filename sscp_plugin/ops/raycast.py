@@ -1,58 +1,13 @@
 """Visibility ray casting: the paper's dense free-space markers, fast.
 
-Semantics (paper §3 "Visibility prior"; journal App. B): one ray per lidar
-point ``p`` from the sensor origin ``o``; free-space markers
-``q_k = o + k·δ·(p - o)/|p - o|`` for ``k >= 1`` while ``k·δ < |p - o|``.
-Markers and returns are voxelized with the grid's own rule
-(``floor((x - min_bound) / voxel_size)`` inside the metric extent, then
-``z_offset`` added to the layer and the shifted layer bounds-checked again,
-exactly as :meth:`VoxelGrid.points_to_voxels`) and clipped to the grid one
-by one, so a ray to a point outside the grid
-still marks the in-grid part of its path. A voxel is
-
-* **occupied** (2) iff it holds a return,
-* **empty** (1) iff it holds a marker, no return, and lies outside the safety
-  volume (the occupied voxels dilated by a ``safety_margin``³ cube; 0 or 1 =
-  no dilation),
-* **unknown** (0) otherwise.
-
-Points with a non-finite coordinate or zero range are dropped (neither a
-return nor a ray); an empty scan gives an all-unknown grid.
-
-Two implementations with identical results:
-
-* :func:`raycast_visibility` — numba kernels (CPU). Each ray's parameter
-  range is first clipped to the grid box by a slab test, so the ~half of the
-  rays that start away from the grid (``x < 0``) cost nothing and the others
-  only sample their in-grid part; every sampled marker is then voxelized and
-  bounds-checked exactly as the straightforward implementation would, so the
-  clipping only skips work, never changes a voxel. The marker loop is
-  written to vectorize with AVX2 alone (no int64 <-> float64 conversions,
-  which only AVX-512 vectorizes), and the threads take work units of 256
-  rays in turn (a scan stored ring by ring has its long in-grid rays in one
-  half). The safety dilation runs on per-column bit masks (``z`` fits in one
-  ``uint64``), separably.
-* :func:`raycast_visibility_torch` — the same sampling in torch ops on any
-  device (used for CUDA tensors). Both compute in float64 with the same
-  operation order, and torch divides by a tensor rather than a Python scalar
-  (CUDA turns a scalar division into a reciprocal multiplication), so the two
-  agree voxel for voxel.
-
-Threads: importing this module asks numba for a fork-safe threading layer
-(``'forksafe'``: TBB if installed, else the workqueue) unless
-``NUMBA_THREADING_LAYER`` is set or numba's pool already runs: with numba's
-default GNU OpenMP layer, a data loader forking its workers after the main
-process ran a parallel kernel kills every worker.
-
-Examples:
-    >>> import numpy as np
-    >>> from sscp_plugin.core.grid import VoxelGrid
-    >>> from sscp_plugin.ops.raycast import raycast_visibility
-    >>> grid = VoxelGrid((0., -1., -1.), 0.5, (8, 4, 4))
-    >>> pts = np.array([[2.25, 0.25, 0.25, 0.]], np.float32)
-    >>> vis = raycast_visibility(pts, grid, delta=0.5, safety_margin=0)
-    >>> vis[:, 2, 2].tolist()
-    [1, 1, 1, 1, 2, 0, 0, 0]
+One ray per lidar point from the sensor (paper §3 "Visibility prior";
+journal App. B) with free-space markers every ``delta`` along it, each
+voxelized by the grid's own rule and clipped to the grid: a voxel is
+occupied (2) iff it holds a return, empty (1) iff it holds a marker, no
+return and lies outside the safety volume, unknown (0) otherwise.
+:func:`raycast_visibility` (numba, CPU) and :func:`raycast_visibility_torch`
+(any device) agree voxel for voxel; :func:`oracle_visibility` is the ICIP
+oracle. Every rule and option: docs/priors.md#the-transforms.
 """
 import math
 import threading
@@ -581,6 +536,16 @@ def raycast_visibility(points: np.ndarray,
                        parallel: bool = True) -> np.ndarray:
     """Visibility grid of one scan (numba, CPU).
 
+    Markers ``o + k·delta·(p - o)/|p - o|`` for ``k >= 1`` while ``k·delta <
+    |p - o|``. Each ray's step range is first clipped to the grid box by a
+    slab test, so the rays that start away from the grid (about half: ``x <
+    0``) cost nothing and the others sample only their in-grid part; every
+    sampled marker is then voxelized and bounds-checked as the plain
+    implementation would, so the clipping never changes a voxel. Threads
+    take work units of 256 rays in turn (a scan stored ring by ring has its
+    long in-grid rays in one half); the safety dilation runs on per-column
+    bit masks, separably.
+
     Args:
         points: (N, >=3) float array, velodyne frame (extra columns unused).
         grid: Grid geometry; its ``z_offset`` applies to returns and markers.
@@ -608,6 +573,11 @@ def raycast_visibility(points: np.ndarray,
     Examples:
         >>> raycast_visibility(np.zeros((0, 4), np.float32)).max()
         np.uint8(0)
+        >>> grid = VoxelGrid((0., -1., -1.), 0.5, (8, 4, 4))
+        >>> pts = np.array([[2.25, 0.25, 0.25, 0.]], np.float32)
+        >>> vis = raycast_visibility(pts, grid, delta=0.5, safety_margin=0)
+        >>> vis[:, 2, 2].tolist()
+        [1, 1, 1, 1, 2, 0, 0, 0]
     """
     delta, safety_margin, origin = check_raycast_args(delta, safety_margin,
                                                       origin)
@@ -662,8 +632,10 @@ def raycast_visibility_torch(
         max_markers: Optional[int] = None) -> torch.Tensor:
     """Visibility grid of one scan in torch ops, on ``points.device``.
 
-    Same semantics and the same float64 arithmetic as
-    :func:`raycast_visibility` (voxel-for-voxel equal results). Markers are
+    Same semantics and the same float64 arithmetic, in the same operation
+    order, as :func:`raycast_visibility` (voxel-for-voxel equal results); it
+    divides by a tensor, not a Python scalar, because CUDA turns a scalar
+    division into a reciprocal multiplication. Markers are
     generated only for each ray's in-grid step range (slab test), in chunks
     of at most ``max_markers``.
 

@@ -1,25 +1,11 @@
 """Per-voxel majority vote and assembly of the prior state grid ``V``.
 
-State ids come from :mod:`sscp_plugin.core.prior_states` (re-exported here).
-Rules of :func:`build_prior`:
-
-* a voxel is occupied iff it holds a valid return (finite, non-zero range,
-  in-grid) — with a visibility grid, iff ``visibility == 2`` (the same set);
-* with semantics, an occupied voxel takes the **majority vote** of its
-  labelled points (train ids 1..C; 0 = unlabelled does not vote), ties go to
-  the **smallest class id**; a voxel whose points are all unlabelled is
-  occupied but class-less and gets the UNKNOWN state;
-* EMPTY where ``visibility == 1`` (never without visibility);
-* UNKNOWN everywhere else.
-
-Examples:
-    >>> import numpy as np
-    >>> from sscp_plugin.core.grid import VoxelGrid
-    >>> from sscp_plugin.ops.voxel_vote import build_prior
-    >>> grid = VoxelGrid((0., 0., 0.), 1.0, (2, 1, 1))
-    >>> pts = np.array([[0.5, 0.5, 0.5], [0.6, 0.5, 0.5], [0.7, 0.5, 0.5]])
-    >>> build_prior(grid, pts, labels=np.array([3, 2, 3])).ravel().tolist()
-    [2, 20]
+:func:`majority_vote` votes the labelled points of every occupied voxel
+(ties go to the smallest class id; unlabelled points do not vote) and
+:func:`build_prior` assembles the state ids of
+:mod:`sscp_plugin.core.prior_states` (re-exported here): a class for voted
+voxels, EMPTY where the visibility grid is 1, UNKNOWN elsewhere (class-less
+occupied voxels included). The rules: docs/priors.md#the-transforms.
 """
 import math
 from typing import Optional, Sequence
@@ -173,6 +159,14 @@ def build_prior(grid: VoxelGrid,
                 use_empty: Optional[bool] = None) -> np.ndarray:
     """Assemble the uint8 prior state grid (index encoding).
 
+    A voxel is occupied iff it holds a valid return (finite, non-zero range,
+    in-grid); with a visibility grid, iff ``visibility == 2`` (the same
+    set). With semantics an occupied voxel takes the majority vote of its
+    labelled points (train ids 1..C; 0 does not vote; ties go to the
+    smallest class id), and one whose points are all unlabelled gets
+    UNKNOWN. EMPTY where ``visibility == 1`` (never without visibility);
+    UNKNOWN everywhere else.
+
     Args:
         grid: Grid geometry (``z_offset`` honoured).
         points: (N, >=3) array; needed with semantics or without
@@ -201,6 +195,10 @@ def build_prior(grid: VoxelGrid,
         >>> vis = np.array([1, 2, 0], np.uint8).reshape(3, 1, 1)
         >>> build_prior(g, visibility=vis, semantic=False).ravel().tolist()
         [1, 0, 2]
+        >>> g = VoxelGrid((0., 0., 0.), 1.0, (2, 1, 1))
+        >>> pts = np.array([[0.5, 0.5, 0.5], [0.6, 0.5, 0.5], [0.7, 0.5, 0.5]])
+        >>> build_prior(g, pts, labels=np.array([3, 2, 3])).ravel().tolist()
+        [2, 20]
     """
     if use_empty is None:
         use_empty = visibility is not None

@@ -1,32 +1,13 @@
 """SSC ground truth from labelled scan sequences, by SemanticKITTI's rules.
 
 For a sequence with ``velodyne/``, ``labels/``, ``poses.txt`` and
-``calib.txt`` this builds, for every selected frame ``t``, the four
-``voxels/`` files of the release:
-
-* ``.bin``: frame t's own scan, voxelized (a voxel is set when the majority
-  raw label of its points is not 0 -- a voxel most of whose points are
-  unlabelled stays empty, as in the release);
-* ``.label``: the majority raw label (uint16, smallest id on a tie) over the
-  scans t ... t + window (clamped at the sequence end), all moved into frame
-  t's velodyne frame through the camera poses (``Tr^-1 . P . Tr``);
-* ``.occluded``: occluded from frame t's sensor in the accumulated grid (an
-  occupied voxel occludes itself);
-* ``.invalid``: occluded from every sensor position of the window and not
-  occupied.
-
-Per scan, in its own sensor frame, points closer than 2.5 m or farther than
-70 m and points in the ego-car box (-2 < x < 3, |y| < 2) are dropped. Frames
-are the multiples of ``stride`` (5) up to the last scan; a frame whose later
-scans carry no labelled point is skipped, as the official tool does. The
-arithmetic is float32 like the official tool's, its 4 x 4 pose inverse
-included (Eigen's vectorized one, :func:`_inv_f32`); :mod:`.kernels` has
-the voxel rules.
-
-``layout='v1.0'`` reproduces the release before 2020-08 (every file shifted
-by one element of the flat ``[x, y, z]`` array: one layer up, the top layer
-wrapping to the next column), which is what ``tools/check_dataset.py``
-detects as ``z_offset = 1``.
+``calib.txt`` this builds, for every selected frame, the four ``voxels/``
+files of the release (``.bin``, ``.label``, ``.occluded``, ``.invalid``)
+from the frame's scan and the later scans of its window, moved into its
+velodyne frame through the camera poses, in float32 like the official tool
+(its 4 x 4 pose inverse included: :func:`_inv_f32`); :mod:`.kernels` has
+the voxel rules, ``layout='v1.0'`` writes the old v1.0 layout. The rules:
+docs/ssc_labels.md#the-rules-the-official-tools-checked-against-the-release.
 """
 import os
 import os.path as osp
@@ -118,7 +99,9 @@ def select_frames(num_scans: int, stride: int) -> List[int]:
 
 def shift_v10(flat: np.ndarray) -> np.ndarray:
     """The v1.0 release's off-by-one write: element n goes to n + 1 (the
-    first element is 0, the last one is lost)."""
+    first element is 0, the last one is lost): one layer up in the flat
+    ``[x, y, z]`` array, the top layer wrapping to the next column, which
+    ``tools/check_dataset.py`` detects as ``z_offset = 1``."""
     out = np.zeros_like(flat)
     out[1:] = flat[:-1]
     return out

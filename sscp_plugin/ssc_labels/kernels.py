@@ -1,27 +1,13 @@
 """Compiled kernels of the SSC ground-truth generator.
 
-The rules are those of SemanticKITTI's official generator (the MIT-licensed
+The rules of SemanticKITTI's official generator (the MIT-licensed
 ``jbehley/voxelizer``, read for its rules; this is our own code):
-
-* **vote** (:func:`vote_labels`): every voxel keeps the label most of its
-  points carry; on a tie the *smallest* raw id wins (the official histogram is
-  an ordered map scanned with a strict ``>``), so unlabelled (0) wins every
-  tie it takes part in.
-* **occlusion** (:func:`occlusion_grid`): from each voxel centre a ray walks
-  voxel by voxel (Amanatides-Woo) toward a sensor position; the first
-  occupied voxel it meets occludes it -- an occupied voxel occludes itself --
-  and a ray that reaches the sensor's voxel or leaves the grid sees it. The
-  walk stops *before* index 0 of an axis it descends along (the official
-  exit test compares with 0, not -1), and the float32 arithmetic, the visit
-  order (outer shells first) and the memo (every voxel a ray passed through
-  takes that ray's answer) are the official tool's, because all three change
-  the answer of some voxels.
-* **invalid** (:func:`invalid_grid`): occluded from every sensor position of
-  the window and not occupied.
-
-Voxel indices inside the kernels are C-order ``(x * ny + y) * nz + z`` of the
-``[x, y, z]`` grid (the official tool stores x fastest; only equality with a
-voxel's own index and the -1 sentinel are ever used, so the order is free).
+:func:`vote_labels` (majority raw label, smallest id on a tie),
+:func:`occlusion_grid` (a voxel-by-voxel walk from each voxel centre toward
+the sensor, with the official float32 arithmetic, visit order and memo) and
+:func:`invalid_grid` (occluded from every sensor position of the window and
+not occupied). Why each detail is kept:
+docs/ssc_labels.md#the-rules-the-official-tools-checked-against-the-release.
 """
 import math
 
@@ -231,7 +217,10 @@ def occlusion_grid(occupied: np.ndarray,
     Returns:
         np.ndarray: (n_voxels,) int64: -1 where the voxel is seen, else the
         flat index of its occluder (its own index if it is occupied).
-        ``.occluded`` is ``result > -1``.
+        ``.occluded`` is ``result > -1``. Indices are the C order
+        ``(x * ny + y) * nz + z`` of the ``[x, y, z]`` grid, while the
+        official tool stores x fastest: only equality with a voxel's own
+        index and the -1 sentinel are ever used, so the order is free.
     """
     nx, ny, nz, off, res = _geometry(dims, min_bound, voxel_size)
     occupied = np.ascontiguousarray(occupied, dtype=np.bool_).reshape(-1)

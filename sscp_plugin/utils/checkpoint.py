@@ -1,75 +1,13 @@
-"""Checkpoints with mmengine 0.10.7 under torch >= 2.6: explicit
-``weights_only`` on every load path, atomic saving.
+"""Checkpoints with mmengine 0.10.7 under torch >= 2.6: explicit weights_only.
 
-torch 2.6 changed the default of ``torch.load`` to ``weights_only=True``.
-mmengine 0.10.7's local-file loader calls ``torch.load(filename,
-map_location)`` without the argument, so ``resume=True``, ``load_from`` and
-``mmengine.runner.load_checkpoint`` fail on every checkpoint the Runner
-saved: its ``message_hub`` holds ``mmengine.logging.HistoryBuffer`` objects
-whose bound statistics methods are pickled through ``builtins.getattr``,
-which no safe allow-list can admit (upstream mmengine issue 1655, no
-released fix).
-
-``import sscp_plugin`` replaces the local-file scheme (``prefixes=''``) of
-:class:`mmengine.runner.checkpoint.CheckpointLoader` by
-:func:`load_from_local`, which makes the ``weights_only`` choice explicit:
-
-* **trusted (default)** — ``weights_only=False``: checkpoints written by our
-  own Runner runs (``meta``, ``message_hub``, optimizer and scheduler
-  states) load and resume as they did before torch 2.6. Only load files you
-  (or a party you trust) produced: unpickling can run code.
-* **weights only** — ``weights_only=True`` with a small allow-list of numpy
-  types: for external weights of unknown origin. Enable it with
-
-  - the environment variable ``SSCP_CKPT_WEIGHTS_ONLY=1``,
-  - the top-level config key ``checkpoint_weights_only = True``
-    (applied by ``tools/train.py``/``tools/test.py`` through
-    :func:`sscp_plugin.utils.apply_checkpoint_cfg`),
-  - :func:`set_weights_only` in code, or
-  - per file, the prefix ``load_from = 'weights-only://path/to/file.pth'``.
-
-  A full Runner checkpoint cannot be resumed in this mode (see above); the
-  error says so.
-
-:func:`load_external_weights` always loads with ``weights_only=True`` and
-returns the state dict.
-
-**Downloads are external weights**: mmengine fetches ``http(s)://``,
-``torchvision://``, ``open-mmlab://`` and ``mmcls://`` checkpoints through
-``mmengine.runner.checkpoint.load_url`` (torch's
-``load_state_dict_from_url``, whose default is ``weights_only=False``:
-a downloaded pickle could run code). ``import sscp_plugin`` replaces it by
-:func:`load_url_weights_only`, which always passes ``weights_only=True``. To
-use a *trusted* Runner checkpoint from a URL, download it and load the local
-file. ``pavi://`` and ``s3://`` / ``petrel://`` keep mmengine's loaders
-(``torch.load`` without the argument: ``weights_only=True`` on torch >= 2.6).
-
-Which path uses which choice:
-
-* ``resume``, ``load_from`` and ``tools/test.py CONFIG CKPT`` with a local
-  path: **trusted** (``weights_only=False``) -- they are meant for the
-  checkpoints our own Runner wrote, which a weights-only load cannot read
-  (``message_hub``) -- unless ``SSCP_CKPT_WEIGHTS_ONLY=1``,
-  ``checkpoint_weights_only=True`` or :func:`set_weights_only` turns the
-  weights-only mode on;
-* a ``weights-only://PATH`` path (also as ``tools/test.py``'s CKPT
-  argument or ``load_from``): ``weights_only=True``;
-* :func:`load_external_weights`: ``weights_only=True``;
-* URLs and model-zoo schemes: ``weights_only=True``.
-
-**Atomic checkpoint saving**: mmengine's ``LocalBackend.put`` (used by
-``Runner.save_checkpoint``, so by ``CheckpointHook`` and its ``save_best``)
-writes the file in place, so a crash or a full disk mid-save leaves a
-truncated ``.pth``. ``import sscp_plugin`` registers
-:class:`AtomicLocalBackend` as mmengine's ``'local'`` file backend: the same
-backend with ``put``/``put_text`` going through
-:func:`sscp_plugin.fileio.atomic_write_bytes` (temp file + ``os.replace``),
-so a checkpoint is either complete or absent.
-
-Examples:
-    >>> import sscp_plugin  # doctest: +SKIP
-    >>> from mmengine.runner import load_checkpoint  # doctest: +SKIP
-    >>> load_checkpoint(model, 'work_dirs/x/epoch_80.pth')  # doctest: +SKIP
+mmengine 0.10.7 calls ``torch.load`` without ``weights_only``, so under
+torch >= 2.6 its Runner cannot load its own checkpoints. ``import
+sscp_plugin`` registers loaders with an explicit choice
+(:func:`register_checkpoint_loaders`): our own checkpoints are trusted,
+external weights (:func:`load_external_weights`, ``weights-only://``,
+downloads) load weights-only; and it makes saving atomic
+(:class:`AtomicLocalBackend`). The policy:
+docs/reliability.md#checkpoint-safety-the-weights_only-policy.
 """
 import os
 import os.path as osp
@@ -321,9 +259,10 @@ def load_url_weights_only(url: str,
     """Download (or reuse the cached copy of) ``url`` and load it with
     ``weights_only=True``.
 
-    Replaces ``mmengine.runner.checkpoint.load_url`` (see the module
-    docstring): a downloaded checkpoint is external, so the ``weights_only``
-    argument is ignored and always True.
+    Replaces ``mmengine.runner.checkpoint.load_url`` (torch's
+    ``load_state_dict_from_url``, whose default is ``weights_only=False``):
+    a downloaded checkpoint is external, so the ``weights_only`` argument
+    is ignored and always True.
 
     Args:
         url: ``http(s)://`` address of the checkpoint.

@@ -1,18 +1,12 @@
 """Environment helpers for runner tools and notebooks.
 
-* :func:`register_all_modules` — import every sub-package (so all modules
-  are in the ``sscp`` registries) and make ``sscp`` the default scope, the
-  programmatic equivalent of a config's ``default_scope='sscp'`` +
-  ``custom_imports=dict(imports=['sscp_plugin'])``.
-* :func:`registry_hint` — re-raise mmengine's "X is not in the ... registry"
-  ``KeyError`` with a hint about ``custom_imports``/``default_scope``.
-* :func:`prepare_demo_data` — generate the built-in demo dataset when a
-  config asks for it with a top-level ``demo_data = dict(root=..., ...)``.
-* :func:`setup_cpu_distributed` — let ``--launcher pytorch`` (torchrun) run
-  on machines without CUDA (gloo), which mmengine 0.10.7 does not support.
-* :func:`add_epoch_seed_hook` — add
-  :class:`~sscp_plugin.engine.EpochSeedHook` (per-epoch reseeding, so a
-  resumed run draws the same augmentations as an uninterrupted one).
+:func:`register_all_modules` (every module in the ``sscp`` registries and
+``sscp`` the default scope, as a config's ``default_scope`` +
+``custom_imports``), :func:`registry_hint` (mmengine's "not in the registry"
+``KeyError`` with a hint), :func:`prepare_demo_data` (the demo dataset a
+config's ``demo_data`` asks for), :func:`setup_cpu_distributed` (torchrun on
+machines without CUDA, with gloo, which mmengine 0.10.7 cannot do) and
+:func:`add_epoch_seed_hook` (``EpochSeedHook``, bit-identical resumes).
 """
 import contextlib
 import importlib

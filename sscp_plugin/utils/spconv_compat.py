@@ -1,47 +1,13 @@
 """spconv 2.3.x helpers: the CPU fixes and a safe ``SparseConvTensor``.
 
 Three traps of spconv 2.3.x (measured with spconv 2.3.8, torch 2.13 CPU):
-
-1. **Backward fails on CPU-only machines.** The backward kernels (and a few
-   forward ones) ask ``torch.cuda.current_stream().cuda_stream`` through
-   ``spconv.pytorch.cppcore.get_current_stream`` even on the CPU path, which
-   raises ``Torch not compiled with CUDA enabled`` / ``Found no NVIDIA
-   driver``. The CPU kernels never use the stream, so
-   :func:`apply_spconv_cpu_fix` replaces that function (in every spconv module
-   that imported it by name) with one that returns ``0`` **only when CUDA is
-   unavailable** and otherwise calls the original, so GPU behaviour is
-   untouched.
-2. **Non-contiguous indices give silently wrong results.** spconv reads the
-   index buffer as if it were contiguous int32.
-   :func:`make_sparse_tensor` always passes ``indices.int().contiguous()``
-   and validates shapes and ranges with readable errors.
-3. **CPU results are racy with more than one torch thread.** spconv's CPU
-   ``scatter_add_cpu`` (used by every sparse convolution, forward and
-   backward) gives sporadically wrong sums when torch runs with > 1
-   intra-op threads (found while writing the dense-equivalence tests: with
-   2 threads about 1 call in 3 of a small SubMConv3d, ~130 active sites, is
-   off by 0.1-0.4; called alone, ``scatter_add_cpu`` writes a wrong value
-   into one row in 5-40 % of the calls; with 1 thread every call matches
-   dense ``conv3d`` to 1e-16, and replacing that one kernel with
-   ``index_add_`` also fixes it). The fix runs spconv's
-   CPU conv / pool / pair kernels with one torch thread for the duration of
-   the call and restores the thread count afterwards; CUDA tensors take the
-   original functions unchanged.
-
-The backbones call :func:`apply_spconv_cpu_fix` lazily (it is idempotent and
-cheap), so importing the plugin does not import spconv.
-
-Examples:
-    >>> import torch
-    >>> from sscp_plugin.utils.spconv_compat import (
-    ...     apply_spconv_cpu_fix, make_sparse_tensor)
-    >>> apply_spconv_cpu_fix()
-    True
-    >>> x = make_sparse_tensor(torch.ones(2, 3),
-    ...                        torch.tensor([[0, 0, 0, 0], [0, 1, 2, 3]]),
-    ...                        spatial_shape=(4, 4, 4), batch_size=1)
-    >>> x.indices.dtype, x.indices.is_contiguous()
-    (torch.int32, True)
+its backward asks for the CUDA stream even on CPU
+(:func:`cpu_safe_get_current_stream`), non-contiguous indices give silently
+wrong results (:func:`make_sparse_tensor`), and its CPU kernels race with
+more than one torch thread (:func:`single_thread_on_cpu`).
+:func:`apply_spconv_cpu_fix` installs the fixes (idempotent and cheap; the
+backbones call it lazily, so importing the plugin does not import spconv);
+CUDA runs are unchanged. See docs/priors.md#backbone-notes.
 """
 import functools
 import importlib
@@ -101,7 +67,13 @@ def _first_tensor(args: tuple, kwargs: dict) -> Optional[torch.Tensor]:
 def single_thread_on_cpu(fn: Callable[..., Any]) -> Callable[..., Any]:
     """Wrap a spconv op so that its CPU path runs with one torch thread.
 
-    The first tensor argument decides: a CUDA tensor calls ``fn`` unchanged;
+    spconv's CPU ``scatter_add_cpu`` (every sparse convolution, forward and
+    backward) gives sporadically wrong sums with > 1 intra-op thread: with 2
+    threads about 1 call in 3 of a small SubMConv3d (~130 active sites) is
+    off by 0.1-0.4, and called alone it writes a wrong row in 5-40 % of the
+    calls; with 1 thread every call matches a dense ``conv3d`` to 1e-16
+    (``index_add_`` in its place also fixes it). The first tensor argument
+    decides: a CUDA tensor calls ``fn`` unchanged;
     a CPU tensor calls it under ``torch.set_num_threads(1)`` and restores the
     previous thread count afterwards (also on errors).
 
@@ -141,6 +113,12 @@ def single_thread_on_cpu(fn: Callable[..., Any]) -> Callable[..., Any]:
 
 def cpu_safe_get_current_stream() -> int:
     """``get_current_stream`` that works without CUDA.
+
+    spconv's backward kernels (and a few forward ones) ask for
+    ``torch.cuda.current_stream().cuda_stream`` through
+    ``spconv.pytorch.cppcore.get_current_stream`` even on the CPU path,
+    which raises ``Torch not compiled with CUDA enabled`` / ``Found no
+    NVIDIA driver``; the CPU kernels never use the stream.
 
     Returns:
         int: ``0`` (the null stream, ignored by spconv's CPU kernels) when
@@ -193,7 +171,7 @@ def apply_spconv_cpu_fix() -> bool:
     :func:`cpu_safe_get_current_stream` in its place in every module of
     :data:`SPCONV_STREAM_MODULES` that exists, and wraps the functions of
     :data:`SPCONV_THREAD_GUARDED_OPS` with :func:`single_thread_on_cpu`
-    (the multi-thread race of the CPU kernels, see the module docstring).
+    (the multi-thread race of the CPU kernels).
     Calling it again is a no-op.
 
     Returns:
@@ -281,6 +259,8 @@ def make_sparse_tensor(features: torch.Tensor,
         >>> t = make_sparse_tensor(torch.zeros(2, 1), idx, (4, 4, 4), 2)
         >>> t.indices.tolist()
         [[0, 2, 1, 0], [1, 3, 0, 0]]
+        >>> t.indices.dtype, t.indices.is_contiguous()
+        (torch.int32, True)
     """
     apply_spconv_cpu_fix()
     import spconv.pytorch as spconv

@@ -1,15 +1,13 @@
 """Headless SSC pictures: scan | prior | prediction | GT in one PNG.
 
-* :mod:`.colors` — label grids → SemanticKITTI palette, prior states →
-  colours (EMPTY light cyan, UNKNOWN dark grey), scans → height colours;
-* :mod:`.scene` — backend-independent panels;
-* :mod:`.render_open3d` — 3-D voxel cubes with open3d's offscreen renderer
-  (probed once per process in a child process);
-* :mod:`.render_matplotlib` — the renderer-free bird's-eye view + slice;
-* :mod:`.compose` — tiles panels with titles and a legend into one PNG;
-* :mod:`.ply` — ``.ply`` export of voxel centres or cubes;
-* :mod:`.visualizer` — :func:`render_ssc` and the mmengine
-  :class:`SSCLocalVisualizer` (``VISUALIZERS``, scope ``sscp``).
+:mod:`.colors` (palette, prior-state and height colours), :mod:`.scene`
+(backend-independent panels), :mod:`.geometry` (visible cube faces),
+:mod:`.render_open3d` (3-D voxel cubes, offscreen) and
+:mod:`.render_matplotlib` (renderer-free bird's-eye view + slice),
+:mod:`.compose` (tiles, titles, legend), :mod:`.ply` (``.ply`` export),
+:mod:`.visualizer` (:func:`render_ssc`, the mmengine
+:class:`SSCLocalVisualizer`) and :mod:`.html_viewer` (the offline HTML
+viewer). See docs/visualization.md.
 """
 from .colors import (EMPTY_COLOR, OCCUPIED_COLOR, UNKNOWN_COLOR,
                      infer_prior_states, label_colors, prior_colors,

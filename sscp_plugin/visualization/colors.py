@@ -1,26 +1,12 @@
 """Colours of SSC pictures: label grids, prior states and scans.
 
-* label grids (prediction, GT): train id ``c`` → the SemanticKITTI palette
-  (:attr:`sscp_plugin.core.label_map.LabelMap.palette`, RGB); 0 (empty) is
-  not drawn and ``IGNORE_INDEX`` (255) is not drawn either (GT voxels of
-  ignored classes / never observed);
-* prior grids: a class state ``c - 1`` → the palette colour of class ``c``;
-  EMPTY (ray-cast free space) → :data:`EMPTY_COLOR` (light cyan); UNKNOWN →
-  :data:`UNKNOWN_COLOR` (dark grey); the class-less OCCUPIED state of the
-  visibility-only and baseline layouts → :data:`OCCUPIED_COLOR` (orange,
-  never confused with a class: those layouts have no classes);
-* scans: height → matplotlib's ``viridis`` colour map.
-
-Examples:
-    >>> import numpy as np
-    >>> from sscp_plugin.core.prior_states import prior_states
-    >>> lut = prior_state_lut(prior_states(True, True))
-    >>> lut.shape, tuple(lut[19]) == EMPTY_COLOR
-    ((21, 3), True)
-    >>> tuple(lut[20]) == UNKNOWN_COLOR
-    True
-    >>> label_colors(np.array([1, 9]))[:, 0].tolist()   # car, road (R)
-    [100, 255]
+Label grids (prediction, GT) take the SemanticKITTI palette
+(:func:`label_colors`; empty 0 and ignore 255 voxels are not drawn). Prior
+grids (:func:`prior_state_lut`): a class state ``c - 1`` the colour of class
+``c``, EMPTY :data:`EMPTY_COLOR` (light cyan), UNKNOWN :data:`UNKNOWN_COLOR`
+(dark grey), the class-less OCCUPIED state of the geometry-only layouts
+:data:`OCCUPIED_COLOR` (orange: those layouts have no classes to confuse it
+with). Scans: the height in matplotlib's ``viridis`` (:func:`height_colors`).
 """
 from typing import List, Optional, Sequence, Tuple
 
@@ -81,6 +67,10 @@ def label_colors(labels: np.ndarray,
 
     Raises:
         ValueError: an id that is neither a class nor ``IGNORE_INDEX``.
+
+    Examples:
+        >>> label_colors(np.array([1, 9]))[:, 0].tolist()   # car, road (R)
+        [100, 255]
     """
     pal = as_palette(palette)
     labels = np.asarray(labels)
@@ -107,6 +97,14 @@ def prior_state_lut(states: PriorStates,
 
     Returns:
         np.ndarray: row ``s`` = colour of state ``s``.
+
+    Examples:
+        >>> from sscp_plugin.core.prior_states import prior_states
+        >>> lut = prior_state_lut(prior_states(True, True))
+        >>> lut.shape, tuple(lut[19]) == EMPTY_COLOR
+        ((21, 3), True)
+        >>> tuple(lut[20]) == UNKNOWN_COLOR
+        True
     """
     pal = as_palette(palette)
     lut = np.zeros((states.num_states, 3), dtype=np.uint8)

@@ -1,16 +1,9 @@
 """Tile panel images with titles and a legend into one picture (matplotlib).
 
-The figure is drawn with matplotlib's Agg canvas (no pyplot, no display) at
-an exact pixel size: ``ncols * panel_width`` wide and ``nrows * (title +
-panel_height) + header + legend`` high; :func:`save_png` writes it
-atomically.
-
-Examples:
-    >>> import numpy as np
-    >>> img = compose_panels([np.zeros((40, 60, 3), np.uint8)] * 2,
-    ...                      ['a', 'b'], [('car', (100, 150, 245))])
-    >>> img.shape[1], img.dtype.name
-    (120, 'uint8')
+:func:`compose_panels` draws on matplotlib's Agg canvas (no pyplot, no
+display) at an exact pixel size, ``ncols * panel_width`` wide and ``nrows *
+(title + panel_height) + header + legend`` high (:func:`composite_size`);
+:func:`save_png` writes the picture atomically.
 """
 import io
 import math
@@ -77,6 +70,12 @@ def compose_panels(images: Sequence[np.ndarray],
 
     Raises:
         ValueError: no panels, unequal panel sizes or title count mismatch.
+
+    Examples:
+        >>> img = compose_panels([np.zeros((40, 60, 3), np.uint8)] * 2,
+        ...                      ['a', 'b'], [('car', (100, 150, 245))])
+        >>> img.shape[1], img.dtype.name
+        (120, 'uint8')
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure

@@ -1,26 +1,13 @@
 """Voxel grids as triangle meshes and point sets (numpy, batched).
 
-:func:`voxel_surface_mesh` turns a boolean voxel mask into the *visible*
-faces of its cubes only: a face is emitted where the neighbouring voxel is
-not in the mask, so a solid block of ``n`` voxels costs its surface, not
-``12 n`` triangles (the 816k occupied voxels of a demo GT frame give about
-200k faces). Each face gets its own four vertices so it can carry a flat,
-direction-dependent shade baked into the vertex colours (top faces bright,
-sides darker): the picture has depth cues with an unlit shader, which
-renders the same on every (software) renderer.
-
-Coordinates are metric (velodyne frame): voxel ``[i, j, k]`` spans
-``min_bound + ([i, j, k - z_offset] + [0..1]) * voxel_size``.
-
-Examples:
-    >>> import numpy as np
-    >>> from sscp_plugin.core.grid import VoxelGrid
-    >>> m = np.zeros((3, 3, 3), bool); m[1, 1, 1] = True
-    >>> v, t, c = voxel_surface_mesh(m, np.full((3, 3, 3, 3), 200, np.uint8),
-    ...                              VoxelGrid(dims=(3, 3, 3)),
-    ...                              cull_bottom=False)
-    >>> v.shape, t.shape, c.shape   # 6 faces x 4 corners, 2 triangles each
-    ((24, 3), (12, 3), (24, 3))
+:func:`voxel_surface_mesh` turns a voxel mask into the *visible* faces of
+its cubes only (a face where the neighbouring voxel is not in the mask): a
+solid block costs its surface, not 12 triangles per voxel. Each face has
+its own four vertices, so it carries a flat, direction-dependent shade
+baked into the vertex colours (top faces bright, sides darker): depth cues
+with an unlit shader, the same on every (software) renderer. Coordinates
+are metric (velodyne frame): voxel ``[i, j, k]`` spans ``min_bound + ([i,
+j, k - z_offset] + [0..1]) * voxel_size``.
 """
 from typing import Dict, Tuple
 
@@ -83,6 +70,14 @@ def voxel_surface_mesh(
     Returns:
         tuple: ``(vertices (4F, 3) float64, triangles (2F, 3) int32,
         vertex_colors (4F, 3) uint8)``.
+
+    Examples:
+        >>> m = np.zeros((3, 3, 3), bool); m[1, 1, 1] = True
+        >>> rgb = np.full((3, 3, 3, 3), 200, np.uint8)
+        >>> v, t, c = voxel_surface_mesh(m, rgb, VoxelGrid(dims=(3, 3, 3)),
+        ...                              cull_bottom=False)
+        >>> v.shape, t.shape, c.shape  # 6 faces x 4 corners, 2 triangles each
+        ((24, 3), (12, 3), (24, 3))
     """
     mask = np.asarray(mask, dtype=bool)
     if mask.ndim != 3:

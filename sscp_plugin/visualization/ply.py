@@ -1,29 +1,11 @@
 """``.ply`` export of SSC panels (binary, atomic, no extra dependency).
 
-A small writer of our own (binary little-endian PLY 1.0: ``float x, y, z;
-uchar red, green, blue`` per vertex, optionally ``list uchar int
-vertex_indices`` per face) that open3d, MeshLab, CloudCompare and Blender
-read. Files are written through
-:func:`sscp_plugin.fileio.atomic_write_bytes`.
-
-Two modes for voxel panels:
-
-* ``'points'`` — one vertex per drawn voxel at its metric centre: the
-  panel's solid voxels (classes, OCCUPIED) and the prior's EMPTY dots; the
-  prior's UNKNOWN voxels (the bulk of the grid) are left out;
-* ``'cubes'`` — the visible cube faces of the solid voxels
-  (:func:`sscp_plugin.visualization.geometry.voxel_surface_mesh`, no baked
-  shading, bottom faces kept), a closed surface for mesh viewers.
-
-A scan panel is always written as its points inside the grid, coloured by
-height.
-
-Examples:
-    >>> import numpy as np, os, tempfile
-    >>> path = os.path.join(tempfile.mkdtemp(), 'p.ply')
-    >>> write_ply(path, np.zeros((2, 3)), np.full((2, 3), 255, np.uint8))
-    >>> open(path, 'rb').read(16)
-    b'ply\\nformat binar'
+:func:`write_ply` is a small writer of our own (binary little-endian PLY
+1.0 that open3d, MeshLab, CloudCompare and Blender read), writing through
+:func:`sscp_plugin.fileio.atomic_write_bytes`; :func:`export_panels_ply`
+writes a picture's panels as voxel centres (``'points'``) or visible cube
+faces (``'cubes'``). The modes:
+docs/visualization.md#one-frame-toolsvisualizepy.
 """
 import os.path as osp
 from typing import List, Optional, Sequence
@@ -45,6 +27,9 @@ def write_ply(path: str,
               triangles: Optional[np.ndarray] = None) -> None:
     """Write a binary little-endian PLY atomically.
 
+    Per vertex ``float x, y, z; uchar red, green, blue``, per face (with
+    ``triangles``) ``list uchar int vertex_indices``.
+
     Args:
         path: Output file (parents are created).
         vertices: ``(N, 3)`` coordinates (stored as float32).
@@ -53,6 +38,13 @@ def write_ply(path: str,
 
     Raises:
         ValueError: inconsistent shapes or indices out of range.
+
+    Examples:
+        >>> import os, tempfile
+        >>> path = os.path.join(tempfile.mkdtemp(), 'p.ply')
+        >>> write_ply(path, np.zeros((2, 3)), np.full((2, 3), 255, np.uint8))
+        >>> open(path, 'rb').read(16)
+        b'ply\\nformat binar'
     """
     vertices = np.asarray(vertices)
     if vertices.ndim != 2 or vertices.shape[1] != 3:
@@ -139,7 +131,13 @@ def export_panels_ply(panels: Sequence[Panel],
         panels: The picture's panels.
         out_dir: Output directory (created).
         stem: File name prefix, e.g. ``'08_000000'``.
-        mode: ``'points'`` or ``'cubes'`` (see the module docstring).
+        mode: ``'points'``: one vertex per drawn voxel at its metric centre
+            (the panel's solid voxels and the prior's EMPTY dots; UNKNOWN
+            voxels are left out); ``'cubes'``: the visible faces of the
+            solid voxels (:func:`~sscp_plugin.visualization.geometry.
+            voxel_surface_mesh`, no baked shading, bottom faces kept), a
+            closed surface for mesh viewers. A scan panel is always its
+            points inside the grid, coloured by height.
 
     Returns:
         list: The paths written.

@@ -1,27 +1,12 @@
 """Renderer-free panel images: bird's-eye view + a vertical slice (numpy).
 
 Works everywhere (no GPU, no Vulkan/EGL): every pixel is computed with
-vectorised numpy, matplotlib only composes the picture afterwards.
-
-* **BEV** (``X x Y`` pixels, forward = up, left = left, the sensor at the
-  bottom centre): each column shows its top-most *solid* voxel, shaded by
-  height (``0.6 + 0.4 (k + 1) / Z``: low voxels darker). Columns without
-  one show the prior's EMPTY colour when the column holds an EMPTY voxel,
-  else the panel canvas (white; UNKNOWN dark grey for a prior). A scan
-  column shows its highest point in the height colour map.
-* **side slice** (``Z x X`` pixels, forward = right, up = up): the
-  vertical ``x``-``z`` plane through the sensor's ``y`` row, every voxel in
-  its own colour (the prior's EMPTY fan and UNKNOWN shadows are visible
-  here).
-
-Examples:
-    >>> import numpy as np
-    >>> from sscp_plugin.core.grid import VoxelGrid
-    >>> from sscp_plugin.visualization.scene import labels_panel
-    >>> lab = np.zeros((4, 6, 2), np.uint8); lab[0, 0, 1] = 9  # near, right
-    >>> img = bev_image(labels_panel(lab, VoxelGrid(dims=(4, 6, 2)), 'gt'))
-    >>> img.shape, img[3, 5].tolist()           # bottom row, right column
-    ((4, 6, 3), [255, 0, 255])
+vectorised numpy and matplotlib only composes the picture afterwards.
+:func:`bev_image` shows each column's top-most solid voxel shaded by height
+(forward = up, the sensor at the bottom centre), :func:`side_slice_image`
+the vertical x-z plane through the sensor's row, where the prior's EMPTY
+fan and UNKNOWN shadows are visible; :func:`render_panel_matplotlib` stacks
+them on a panel canvas.
 """
 from typing import Optional, Sequence, Tuple
 
@@ -52,7 +37,23 @@ def _to_image(xy: np.ndarray) -> np.ndarray:
 
 
 def bev_image(panel: Panel) -> np.ndarray:
-    """uint8 RGB ``(X, Y, 3)`` bird's-eye view of a panel (see module)."""
+    """uint8 RGB ``(X, Y, 3)`` bird's-eye view of a panel.
+
+    Forward = up, left = left, the sensor at the bottom centre. Each column
+    shows its top-most *solid* voxel, shaded by height (``0.6 + 0.4 (k + 1)
+    / Z``: low voxels darker); a column without one shows the prior's EMPTY
+    colour when it holds an EMPTY voxel, else the panel canvas (white;
+    UNKNOWN dark grey for a prior). A scan column shows its highest point
+    in the height colour map.
+
+    Examples:
+        >>> from sscp_plugin.core.grid import VoxelGrid
+        >>> from sscp_plugin.visualization.scene import labels_panel
+        >>> lab = np.zeros((4, 6, 2), np.uint8); lab[0, 0, 1] = 9  # near right
+        >>> img = bev_image(labels_panel(lab, VoxelGrid(dims=(4, 6, 2)), 'gt'))
+        >>> img.shape, img[3, 5].tolist()           # bottom row, right column
+        ((4, 6, 3), [255, 0, 255])
+    """
     nx, ny, nz = panel.grid.dims
     img = np.empty((nx, ny, 3), dtype=np.uint8)
     img[:] = panel.canvas_color
@@ -81,7 +82,8 @@ def bev_image(panel: Panel) -> np.ndarray:
 
 def side_slice_image(panel: Panel, row: Optional[int] = None) -> np.ndarray:
     """uint8 RGB ``(Z, X, 3)`` slice ``y = row`` (default: the sensor's
-    row, clipped to the grid)."""
+    row, clipped to the grid): forward = right, up = up, every voxel in its
+    own colour."""
     nx, ny, nz = panel.grid.dims
     if row is None:
         row = int(np.floor(panel.grid.sensor_voxel()[1]))

@@ -1,38 +1,13 @@
 """Headless 3-D panels with open3d's ``OffscreenRenderer`` (Filament).
 
-Solid voxels become one batched ``TriangleMesh`` of their visible faces
-(:func:`~sscp_plugin.visualization.geometry.voxel_surface_mesh`, shading
-baked into vertex colours, unlit shader, no post-processing: the palette
-colours come out unchanged); the prior's EMPTY voxels and scans become point
-clouds. The camera looks at the grid from behind and above the sensor.
-
-Three traps of open3d 0.20 on Mesa's software Vulkan (lavapipe 22.3), found
-here and avoided:
-
-* geometries are handed over as **tensor** geometries
-  (``open3d.t.geometry``): with the legacy ``open3d.geometry`` objects,
-  ``render_to_image`` span forever in llvmpipe in about half the runs of a
-  few small scenes (never in 120 renders with tensor geometries);
-* the background is never set (``scene.set_background`` made the same hang
-  frequent); a non-white canvas is painted afterwards where the depth image
-  is at the far plane;
-* only one ``OffscreenRenderer`` is alive at a time: with two, Filament
-  aborts the process at exit (``destroying MaterialInstance ... still in
-  use``); transparent point materials segfault, so EMPTY dots are opaque.
-
-open3d needs a renderer: on a headless Linux machine that is Mesa's software
-Vulkan (Debian ``libvulkan1 mesa-vulkan-drivers``, plus ``libegl1 libgl1
-libusb-1.0-0`` to import open3d at all). Without one, creating the renderer
-does not raise: Filament *aborts the process* (``Unable to create Vulkan
-instance``) or may hang. :func:`open3d_status` therefore first renders a
-tiny scene in a **child process** with a timeout and caches the verdict for
-the life of this process; only after it succeeded is the renderer created
-here.
-
-Examples:
-    >>> ok, reason = open3d_status()  # doctest: +SKIP
-    >>> ok, reason  # doctest: +SKIP
-    (True, 'open3d 0.20.0 offscreen rendering works')
+:func:`render_panel_open3d` draws a panel's solid voxels as one batched
+mesh of their visible faces (shading baked into the vertex colours, unlit,
+no post-processing: the palette colours come out unchanged) and the
+prior's EMPTY voxels and scans as point clouds, from behind and above the
+sensor. :func:`open3d_status` first renders a tiny scene in a child process
+(without a renderer Filament aborts or hangs the process) and caches the
+verdict. The system packages and the open3d traps avoided here:
+docs/visualization.md#renderers.
 """
 import importlib.util
 import os
@@ -278,7 +253,8 @@ def render_panel_open3d(panel: Panel,
     canvas = tuple(panel.canvas_color)
     if canvas != _DEFAULT_BACKGROUND:
         # paint the canvas where nothing was drawn (depth = far plane)
-        # rather than with scene.set_background (see the module docstring)
+        # rather than with scene.set_background (it made renders hang,
+        # docs/visualization.md#renderers)
         depth = np.asarray(r.render_to_depth_image())
         img[depth >= 1.0] = canvas
     scene.clear_geometry()

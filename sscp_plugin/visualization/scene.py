@@ -1,26 +1,13 @@
 """Backend-independent description of what an SSC picture shows.
 
-A picture is a row of :class:`Panel` objects — the scan, the prior, the
-prediction, the ground truth — each knowing its grid geometry and how its
-voxels are drawn:
-
-* **solid** voxels are drawn as cubes (3-D) / as the top-most voxel of a
-  column (bird's-eye view): classes of label grids and of the prior, and the
-  class-less OCCUPIED state of geometry-only priors;
-* **dot** voxels are drawn as small points: the prior's EMPTY (ray-cast free
-  space);
-* everything else is not drawn: empty (0) and ignore (255) voxels of label
-  grids, the prior's UNKNOWN voxels (the prior panel's canvas *is* the
-  UNKNOWN colour, dark grey, so unobserved space reads as dark).
-
-Examples:
-    >>> import numpy as np
-    >>> from sscp_plugin.core.grid import VoxelGrid
-    >>> g = VoxelGrid(dims=(4, 4, 2))
-    >>> labels = np.zeros((4, 4, 2), np.uint8); labels[1, 2, 0] = 9
-    >>> p = labels_panel(labels, g, 'GT', name='gt')
-    >>> int(p.solid_mask().sum()), [n for n, _ in p.legend()]
-    (1, ['road'])
+A picture is a row of :class:`Panel` objects (scan, prior, prediction,
+ground truth), each knowing its grid and how its voxels are drawn:
+**solid** voxels (classes of label grids and of the prior, the class-less
+OCCUPIED state of geometry-only priors) as cubes in 3-D and as the top-most
+voxel of a column in the bird's-eye view; **dot** voxels (the prior's
+EMPTY) as small points; nothing for empty (0) and ignore (255) voxels and
+the prior's UNKNOWN, whose dark grey is the prior panel's canvas, so
+unobserved space reads as dark.
 """
 from dataclasses import dataclass, field, replace
 from typing import List, Optional, Sequence, Tuple
@@ -73,6 +60,13 @@ class Panel:
         class_names: The C train-id names (index 0 = ``'empty'``).
         name: Short key used in file names (``'scan'``, ``'prior'``,
             ``'pred'``, ``'gt'``).
+
+    Examples:
+        >>> g = VoxelGrid(dims=(4, 4, 2))
+        >>> labels = np.zeros((4, 4, 2), np.uint8); labels[1, 2, 0] = 9
+        >>> p = labels_panel(labels, g, 'GT', name='gt')
+        >>> int(p.solid_mask().sum()), [n for n, _ in p.legend()]
+        (1, ['road'])
     """
 
     title: str

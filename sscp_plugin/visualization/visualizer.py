@@ -1,28 +1,12 @@
 """SSC pictures: scan | prior | prediction | GT side by side, headless.
 
-:func:`render_ssc` is the one entry point (used by ``tools/visualize.py``,
-:class:`SSCLocalVisualizer` and the ``SSCVisualizationHook``): it builds the
-panels of a frame, renders each with the chosen backend, tiles them with
-titles and a legend, optionally writes the PNG and ``.ply`` files, and
-returns the picture.
-
-Backends (``backend=``):
-
-* ``'open3d'`` — 3-D voxel cubes, offscreen (needs a working renderer,
-  checked once per process in a child process, see
-  :func:`sscp_plugin.visualization.render_open3d.open3d_status`);
-* ``'matplotlib'`` — bird's-eye view + vertical slice, pure numpy: works
-  everywhere;
-* ``'auto'`` — open3d when its probe succeeds, else matplotlib with a
-  logged warning saying why.
-
-Examples:
-    >>> import numpy as np
-    >>> gt = np.zeros((8, 8, 4), np.uint8); gt[:, :, 0] = 9   # road
-    >>> img = render_ssc(gt=gt, pred=gt, backend='matplotlib',
-    ...                  panel_size=(160, 160))
-    >>> img.shape[1]    # two panels of 160 px
-    320
+:func:`render_ssc` is the one entry point (``tools/visualize.py``,
+:class:`SSCLocalVisualizer`, the ``SSCVisualizationHook``): it builds the
+panels of a frame, renders each with the chosen backend (``'open3d'``,
+``'matplotlib'`` or ``'auto'``: open3d when its probe succeeds, else
+matplotlib with a logged warning saying why), tiles them with titles and a
+legend, optionally writes the PNG and ``.ply`` files, and returns the
+picture. The backends: docs/visualization.md#renderers.
 """
 import logging
 import os.path as osp
@@ -251,6 +235,13 @@ def render_ssc(out_file: Optional[str] = None,
 
     Raises:
         ValueError: nothing to draw, or bad inputs.
+
+    Examples:
+        >>> gt = np.zeros((8, 8, 4), np.uint8); gt[:, :, 0] = 9   # road
+        >>> img = render_ssc(gt=gt, pred=gt, backend='matplotlib',
+        ...                  panel_size=(160, 160))
+        >>> img.shape[1]    # two panels of 160 px
+        320
     """
     if ply_mode not in PLY_MODES:
         raise ValueError(f'ply_mode must be one of {PLY_MODES}, got '

@@ -1,38 +1,12 @@
 """Procedural street scenes for the synthetic demo dataset.
 
-A :class:`StreetWorld` is a semantic world on the lattice of the SSC grid
-(cells of ``grid.voxel_size``, the grid's own z layers): every solid cell
-holds a raw SemanticKITTI id and an object id, and a continuous ground
-heightfield (one height and one ground class per column) carries the road,
-parking, sidewalks with curbs, terrain and other-ground. Ego poses are pure
-translations by whole cells, so the SSC volume of every frame is an *exact*
-crop of the world (no resampling: the scans and the voxel ground truth agree
-voxel for voxel).
-
-:func:`build_street` lays out one street per sequence (x along the street,
-y to the left, z up, z = 0 at the sensor height): a 2- or 4-lane road with
-lane-marking-free asphalt, optional median, parking strips, curbs and
-sidewalks, cross streets, building rows with varied setbacks, heights and
-facades (window and door recesses), lawns with bushes, hedges, fences,
-walls, paved forecourts, tree avenues (trunks and crowns), street lights,
-traffic signs, bins and benches (raw ``other-object``), bus shelters (raw
-``other-structure``), parked cars / vans / trucks / motorcycles / bicycles,
-standing persons and *movers* (moving cars, trucks, buses, bicyclists,
-pedestrians) whose position changes from frame to frame.
-
-Raw ids are looked up by name in
-:data:`~sscp_plugin.core.label_map.SEMANTIC_KITTI`.
-
-Examples:
-    >>> import numpy as np
-    >>> from sscp_plugin.core.grid import SEMANTIC_KITTI_GRID
-    >>> from sscp_plugin.datasets.demo.city import build_street
-    >>> street = build_street(np.random.default_rng(0), SEMANTIC_KITTI_GRID,
-    ...                       n_frames=5)  # doctest: +SKIP
-    >>> gt = street.world.crop_labels(street.ego_cells[0],
-    ...                               SEMANTIC_KITTI_GRID)  # doctest: +SKIP
-    >>> gt.shape  # doctest: +SKIP
-    (256, 256, 32)
+:class:`StreetWorld` is a semantic world on the lattice of the SSC grid (a
+raw id and an object id per solid cell, a ground heightfield per column);
+:func:`build_street` lays out one street per sequence (road, buildings,
+vegetation, street furniture, parked vehicles, movers) and the ego
+trajectory through it in whole cells, so every frame's SSC volume is an
+exact crop of the world. What a street holds:
+docs/demo_recipe.md#the-demo-data.
 """
 import math
 from dataclasses import dataclass, field
@@ -460,6 +434,15 @@ def build_street(rng: np.random.Generator,
     Returns:
         Street: The world (static objects drawn, movers listed) and the ego
         cells of every frame.
+
+    Examples:
+        >>> from sscp_plugin.core.grid import SEMANTIC_KITTI_GRID as G
+        >>> street = build_street(np.random.default_rng(0), G,
+        ...                       n_frames=5)  # doctest: +SKIP
+        >>> gt = street.world.crop_labels(street.ego_cells[0],
+        ...                               G)  # doctest: +SKIP
+        >>> gt.shape  # doctest: +SKIP
+        (256, 256, 32)
     """
     v = float(grid.voxel_size)
     for ax in (0, 1):

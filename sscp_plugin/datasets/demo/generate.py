@@ -1,39 +1,12 @@
 """Write the synthetic demo dataset as a SemanticKITTI-format tree.
 
-::
-
-    OUT_ROOT/demo_meta.json                     parameters, version, stats
-                                                (written last: the tree is
-                                                complete when it exists)
-    OUT_ROOT/sequences/XX/velodyne/NNNNNN.bin   float32 x, y, z, remission
-                         /labels/NNNNNN.label   uint32 raw id | instance << 16
-                         /predictions/NNNNNN.label  emulated segmentor, uint32
-                         /voxels/NNNNNN.{bin,label,invalid,occluded}
-                         /poses.txt, calib.txt, times.txt
-
-Every ``frame_stride``-th frame (0, 5, 10, ... by default) has voxel files,
-as in the official release; by default only those frames' scans, point
-labels and predictions are written (``write_all_scans=True`` writes every
-frame), but every frame's scan is simulated and counts for ``.invalid``.
-
-* ``voxels/*.bin``: the frame's own scan voxelized on the grid (v1.1
-  convention, ``z_offset = 0``);
-* ``voxels/*.label``: the complete scene in the frame's SSC volume (raw ids,
-  movers at their position of that frame);
-* ``voxels/*.occluded``: voxels that no ray of the frame's own scan
-  traversed or hit;
-* ``voxels/*.invalid``: voxels that no ray of any scan of the sequence
-  traversed or hit (a subset of ``.occluded``, never overlapping ``.bin``).
-
-Rays without a return count as traversing up to the maximum range.
-
-Examples:
-    >>> from sscp_plugin.datasets.demo import generate_demo_dataset
-    >>> stats = generate_demo_dataset('/tmp/tiny_demo', sequences={'00': 1},
-    ...                               frame_stride=1, azimuth_steps=64,
-    ...                               progress=False)  # doctest: +SKIP
-    >>> stats['points_per_scan']['max'] > 0  # doctest: +SKIP
-    True
+:func:`generate_demo_dataset` simulates every frame of each sequence and
+writes ``velodyne/``, ``labels/``, ``predictions/`` (the emulated
+segmentor), ``voxels/`` and the pose / calibration files, then
+``demo_meta.json`` last (the tree is complete when it exists);
+:func:`ensure_demo_data` regenerates only when that file or its parameters
+differ. The layout and the rule of each voxel file:
+docs/demo_recipe.md#the-demo-data.
 """
 import json
 import os
@@ -285,6 +258,13 @@ def generate_demo_dataset(out_root: str,
         FileExistsError: ``out_root`` holds other data and not
             ``overwrite``.
         ValueError: Bad parameters.
+
+    Examples:
+        >>> stats = generate_demo_dataset(
+        ...     '/tmp/tiny_demo', sequences={'00': 1}, frame_stride=1,
+        ...     azimuth_steps=64, progress=False)  # doctest: +SKIP
+        >>> stats['points_per_scan']['max'] > 0  # doctest: +SKIP
+        True
     """
     t_start = time.perf_counter()
     params = demo_params(

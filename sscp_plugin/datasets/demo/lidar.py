@@ -1,25 +1,11 @@
 """Simulated HDL-64E-like spinning lidar for the synthetic demo dataset.
 
-The sensor casts one ray per (beam, azimuth step) against a
-:class:`~sscp_plugin.datasets.demo.city.StreetWorld` with a 3D DDA
-(Amanatides-Woo traversal) compiled with numba. The traversal also records
-every world cell a ray passes through or hits (the "seen" masks behind the
-``.invalid`` and ``.occluded`` voxel files).
-
-Two choices keep the scans *exactly* consistent with the voxel ground truth:
-
-* the range noise is kept inside the hit cell (a return always lies in the
-  cell it hit, 1 mm away from the cell faces), so the voxel of every return
-  carries the return's class;
-* rays that get no return (sky, beyond ``max_range``, leaving the world)
-  still count as traversing the space up to ``max_range``: the emitted pulse
-  proves that space free.
-
-Examples:
-    >>> from sscp_plugin.datasets.demo.lidar import hdl64_elevations
-    >>> elev = hdl64_elevations()
-    >>> elev.shape, round(float(elev.max()), 1), round(float(elev.min()), 1)
-    ((64,), 2.0, -24.8)
+:func:`cast_rays` casts one ray per (beam, azimuth step) against a
+:class:`~sscp_plugin.datasets.demo.city.StreetWorld` with a numba 3D DDA
+(Amanatides-Woo) that also records every cell a ray passes through or hits
+(the "seen" masks behind ``.invalid`` / ``.occluded``); returns stay inside
+the cell they hit, so the scans agree voxel for voxel with the ground truth
+(docs/demo_recipe.md#the-demo-data).
 """
 from typing import Dict, Optional, Sequence
 
@@ -53,6 +39,9 @@ def hdl64_elevations(beams: int = 64) -> np.ndarray:
     Examples:
         >>> hdl64_elevations(4).round(2).tolist()
         [2.0, -5.0, -13.98, -24.8]
+        >>> e = hdl64_elevations()
+        >>> e.shape, round(float(e.max()), 1), round(float(e.min()), 1)
+        ((64,), 2.0, -24.8)
     """
     if int(beams) != beams or beams < 2:
         raise ValueError(f'beams must be an integer >= 2, got {beams!r}')

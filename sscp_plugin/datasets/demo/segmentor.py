@@ -1,28 +1,11 @@
 """Emulated lidar segmentor: GT point labels corrupted by confusion noise.
 
-Stands in for WaffleIron-style pseudo-labels on the demo data. Errors are
-*spatially coherent*: points are grouped into segments (object id x class x
-2 m tile), and within a segment a contiguous chunk (the points below a
-random plane through the segment) switches to one plausible confused class
-(car -> truck / other-vehicle, road -> parking / sidewalk, building ->
-fence / vegetation, ...). The chunk size of a segment is
-``min(1, 2 u r_c)``, with ``u ~ U(0, 1)`` per segment and a per-class noise
-rate ``r_c = min(0.95, alpha * difficulty_c)``; ``difficulty_c`` mimics the
-per-class pattern of real segmentors (cars and roads easy; other-ground,
-motorcyclist, bicycle hard). One global ``alpha`` is calibrated by bisection
-so that the point mIoU over the classes present hits a target (default 0.70,
-like WaffleIron on SemanticKITTI val).
-
-Predictions are train ids 1..19 (never 0): GT points of classes that
-``learning_map`` sends to 0 (other-object, other-structure, unlabeled) get a
-plausible substitute, as a real segmentor would give them.
-
-Examples:
-    >>> import numpy as np
-    >>> from sscp_plugin.datasets.demo.segmentor import point_miou
-    >>> gt = np.array([1, 1, 9, 9]); pred = np.array([1, 4, 9, 9])
-    >>> round(point_miou(gt, pred)[0], 3)  # car 0.5, road 1.0 (no GT truck)
-    0.75
+Stands in for WaffleIron-style pseudo-labels on the demo data: spatially
+coherent chunks of segments (:func:`draw_segments`, :func:`predict`) switch
+to a plausible confused class, and one noise scale is bisected
+(:func:`calibrate_alpha`) to hit a target point mIoU (default 0.70).
+Predictions are train ids 1..19. The noise model:
+docs/demo_recipe.md#the-demo-data.
 """
 from dataclasses import dataclass
 from typing import Dict, List, Sequence, Tuple
@@ -230,6 +213,11 @@ def point_miou(gt: np.ndarray,
 
     Returns:
         tuple: ``(miou, per-class iou)`` for classes 1..num_classes-1.
+
+    Examples:
+        >>> gt = np.array([1, 1, 9, 9]); pred = np.array([1, 4, 9, 9])
+        >>> round(point_miou(gt, pred)[0], 3)  # car 0.5, road 1, no GT truck
+        0.75
     """
     return miou_from_confusion(confusion(gt, pred, num_classes))
 

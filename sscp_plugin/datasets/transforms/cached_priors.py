@@ -1,69 +1,11 @@
 """Priors cache: compute each frame's prior grid once, read it back later.
 
-The prior of a frame (``LoadPseudoLabels`` -> ``RaycastVisibility`` ->
-``BuildPriorTensor``, the uint8 state-id grid ``prior``) depends only on the
-scan, the per-point labels and a handful of settings, yet ray casting it is
-the most expensive step of a data pipeline. :class:`CachedPriors` wraps those
-transforms: it reads a frame's grid from the cache when the entry is valid
-and runs the wrapped transforms otherwise. ``tools/precompute_priors.py``
-fills the cache for whole splits in worker processes.
-
-Entries live in ``CACHE_ROOT/K/sequences/XX/NNNNNN-S.npz`` (``K``: the
-settings key, ``S``: the frame's source key; layout and entry format:
-:mod:`sscp_plugin.fileio.prior_cache`; user guide: docs/priors_cache.md).
-What a key covers (everything that changes the grid, nothing else):
-
-* **settings** (directory ``K``): the cache format version and, per wrapped
-  transform, its type and every argument that changes the result —
-  ``LoadPseudoLabels``: ``source``, ``label_space`` (``'npy'`` only),
-  ``npz_key`` (``'npy'``/``'probs'`` only); ``RaycastVisibility``:
-  ``delta``, ``safety_margin``, ``origin``, ``mode``, ``oracle_ignore``
-  (``mode='denoised'`` only), the grid, plus a subclass's ``cache_spec()``
-  (``RaycastVisibilityMultiFrame``: ``num_past``, ``stride``, ``moving``,
-  ...; its ``cache_source()`` adds the past frame ids to the source key and
-  ``cache_inputs()`` the past files' identities to the inputs);
-  ``BuildPriorTensor``: ``semantic``,
-  ``visibility``, ``encoding``, ``origin``, ``coding`` (when not
-  ``'states'``), the grid. Grid = ``min_bound``,
-  ``voxel_size``, ``dims``. Not covered (they do not change the grid):
-  ``backend``, ``parallel``, ``num_threads``, ``backend_args``, the
-  transforms' fallback ``z_offset`` argument (the frame's effective
-  ``z_offset`` is in the source key), the error policies ``missing`` and
-  ``out_of_grid`` and everything outside the wrapped transforms (crop size,
-  flips, packing). Error policies: an entry exists only for a frame whose
-  computation succeeded; a frame whose label file is missing is never served
-  from the cache under ``missing='raise'`` (the wrapped transform raises),
-  while the out-of-grid check is not repeated on a hit.
-* **source** (file suffix ``S``): the frame's effective ``z_offset``, the
-  label map (digest of ``learning_map`` + ``learning_map_inv``) and the real
-  path of the per-point label file. Two label sources (e.g. WaffleIron and
-  MinkUNet predictions) thus live side by side under one settings key.
-* **inputs** (stored in the entry, checked on every read): a content digest
-  of the ``points`` array as loaded (it is in memory anyway: SHA-1 of 2 MB,
-  1.5-3 ms; any change counts, even of the unused remission column or
-  ``use_dim``), the label file's size and ``mtime_ns`` (the usual make-style
-  cache identity: its content is exactly what a hit avoids reading; remote
-  ``scheme://`` files are content-hashed instead) and, for the oracles
-  (``mode='oracle'`` or ``'denoised'``), a digest of ``gt_ssc`` (it depends on
-  ``LoadSSCTarget``'s arguments, which the cache cannot see).
-
-A changed *setting* or *source* selects another entry (a miss); the first miss
-of a process compares with what the cache holds and logs which fields differ
-(``transforms[1].delta: 0.2 -> 0.3``). A changed *input* makes the entry
-**stale**; an unreadable one is **corrupt**. Both are logged with the file
-and the reason and recomputed (``on_stale`` / ``on_corrupt='recompute'``,
-rewritten when ``write=True``) or raise :class:`PriorCacheError`
-(``'error'``). Entries are written atomically (temp file + ``os.replace``):
-a crash never leaves a partial entry under the final name.
-
-Examples:
-    >>> pipeline = [
-    ...     dict(type='LoadLidarScan'),
-    ...     dict(type='CachedPriors', cache_root='data/x/priors_cache',
-    ...          transforms=[dict(type='LoadPseudoLabels', source='label'),
-    ...                      dict(type='RaycastVisibility'),
-    ...                      dict(type='BuildPriorTensor')]),
-    ...     dict(type='PackSSCInputs', keys=('prior', ))]
+:class:`CachedPriors` wraps ``LoadPseudoLabels`` -> ``RaycastVisibility`` ->
+``BuildPriorTensor`` (the most expensive steps of a data pipeline): it reads
+a frame's ``prior`` from the cache when its entry is valid and runs the
+transforms otherwise; ``tools/precompute_priors.py`` fills the cache. What a
+key covers, when an entry is stale or corrupt, the layout:
+docs/priors_cache.md; the store is :mod:`sscp_plugin.fileio.prior_cache`.
 """
 import json
 import logging
@@ -147,7 +89,8 @@ def transform_spec(t: BaseTransform) -> dict:
             ``BuildPriorTensor`` (or a subclass) instance.
 
     Returns:
-        dict: ``type`` plus the arguments listed in the module docstring.
+        dict: ``type`` plus the arguments that change the grid
+        (docs/priors_cache.md).
 
     Raises:
         TypeError: ``t`` is not one of the three prior transforms.
@@ -241,11 +184,10 @@ class CachedPriors(BaseTransform):
     On a valid cache entry the frame's ``prior`` (and ``num_states``, and
     the optional ``keys``) come from the cache and the wrapped transforms do
     not run; otherwise they run as usual (and the result is written when
-    ``write=True``). Keys, layout and validity rules: see
-    :mod:`sscp_plugin.datasets.transforms.cached_priors` and
-    :mod:`sscp_plugin.fileio.prior_cache`. Hit and miss give the same output
-    keys: keys the wrapped transforms add that are not in ``keys`` are
-    dropped, so a pipeline never depends on whether a frame was cached.
+    ``write=True``). Keys, layout and validity rules: docs/priors_cache.md.
+    Hit and miss give the same output keys: keys the wrapped transforms add
+    that are not in ``keys`` are dropped, so a pipeline never depends on
+    whether a frame was cached.
 
     Works in DataLoader worker processes (each has its own counters and log
     limits; concurrent writers of one entry are safe, the last atomic rename

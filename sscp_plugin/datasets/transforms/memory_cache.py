@@ -1,18 +1,12 @@
 """Keep the deterministic head of a pipeline in memory (one run's cache).
 
-A training epoch of a small dataset (the demo's 24 frames, a debugging
-subset) recomputes the same frames over and over: reading the scan and the
-target, ray casting, voting the prior. :class:`CacheInMemory` runs the
-transforms it wraps once per frame and answers later calls from memory; the
-random transforms that follow (flip, crop) still draw fresh each time, so a
-training with the cache is the same training, step for step, as one
-without it (tested: equal weights after the same steps).
-
-Unlike :class:`~sscp_plugin.datasets.transforms.CachedPriors` (on disk,
-content-keyed, shared by runs) this cache lives in the process that runs
-the pipeline — the main process with ``num_workers=0``, else every worker
-holds its own, kept across epochs only with ``persistent_workers=True`` —
-and trusts the files not to change during the run.
+:class:`CacheInMemory` runs the transforms it wraps (reading the scan and
+the target, ray casting, voting the prior) once per frame and answers later
+calls from memory; the random transforms after it still draw every time, so
+the training is the same, step for step. Unlike ``CachedPriors`` (on disk,
+shared by runs) it lives in the process that runs the pipeline and trusts
+the files not to change during the run; see
+docs/priors_cache.md#in-memory-for-one-run-memory_cache-cacheinmemory.
 """
 import copy
 import logging

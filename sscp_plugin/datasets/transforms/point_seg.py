@@ -1,32 +1,13 @@
 """Transforms of the point segmentor's data path (WaffleIron training).
 
-The official WaffleIron data path (``datasets/pc_dataset.py`` and
-``launch_train.py`` of valeoai/WaffleIron, Apache-2.0), step by step as
-registered transforms::
-
-    LoadLidarScan -> LoadPointSegLabels -> PointSegFeatures
-      -> PointVoxelDownsample(shuffle=True)            (train: random pick)
-      -> LimitNumPoints -> RandomRotatePoints x 2 -> RandomFlipPoints
-      -> RandomScalePoints                             (train augmentations)
-      -> PackPointSegInputs                            (crop, cells, k-NN)
-
-Validation / test skip the augmentations and keep the first point of each
-voxel; :class:`PackPointSegInputs` then also packs the indices that carry
-the outputs back to every point of the scan (the metric scores all of
-them, as the official evaluation).
-
-The numerical steps (features, voxel pick, crop, projection cells,
-neighbours, upsampling) are those of
-:mod:`sscp_plugin.models.waffleiron.preprocess`, the model's input
-contract, which the pseudo-labelling path uses as well. Random draws come
-from numpy's global generator, seeded per worker and epoch by mmengine (and
-``EpochSeedHook``), like every other random transform of the plugin; the
-official code draws from torch's, so a run is reproducible but not
-draw-for-draw the official one.
-
-Not included: the official *Instance CutMix* and *PolarMix* (they need an
-instance bank extracted from the whole training set and a second scan per
-sample); see ``docs/pseudo_labels.md``.
+The official WaffleIron data path as registered transforms:
+``LoadLidarScan -> LoadPointSegLabels -> PointSegFeatures ->
+PointVoxelDownsample -> LimitNumPoints -> RandomRotatePoints x 2 ->
+RandomFlipPoints -> RandomScalePoints -> PackPointSegInputs``; validation
+and test skip the augmentations and pack the indices that carry the outputs
+back to every point. The numerical steps are those of
+:mod:`sscp_plugin.models.waffleiron.preprocess`. The recipe and what it
+leaves out: docs/pseudo_labels.md#training-a-waffleiron-under-the-runner.
 """
 import logging
 from typing import Optional, Sequence

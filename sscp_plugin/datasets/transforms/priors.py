@@ -1,18 +1,12 @@
 """The three input priors: pseudo-labels, ray-cast visibility, prior grid.
 
-A typical pipeline (any scope; from another scope write ``'sscp.<Name>'``)::
-
-    [dict(type='LoadLidarScan'),
-     dict(type='LoadPseudoLabels', source='label'),   # WaffleIron .label
-     dict(type='RaycastVisibility'),                  # delta 0.2, margin 5
-     dict(type='BuildPriorTensor'),                   # 21 states, uint8
-     dict(type='LoadSSCTarget'),
-     dict(type='RandomFlipSSC'),
-     dict(type='PackSSCInputs')]
-
-Grid: every transform uses ``SEMANTIC_KITTI_GRID`` (or its own ``grid``
-argument) with ``results['z_offset']`` when present (the dataset always sets
-it), else the transform's ``z_offset`` argument.
+:class:`LoadPseudoLabels`, :class:`RaycastVisibility` and
+:class:`BuildPriorTensor` run in this order after ``LoadLidarScan`` (any
+scope; from another one ``type='sscp.<Name>'``). Each uses
+``SEMANTIC_KITTI_GRID`` (or its own ``grid``) with the frame's
+``results['z_offset']``, else its ``z_offset`` argument
+(:func:`resolve_grid`). The pipeline: README "The priors: three
+transforms"; every option: docs/priors.md#the-transforms.
 """
 import io
 import logging

@@ -49,6 +49,10 @@ def to_raw_ids(values: np.ndarray,
                source: Optional[str] = None) -> np.ndarray:
     """Per-point class ids of ``id_space`` -> raw SemanticKITTI ids.
 
+    ``'raw'`` ids (e.g. a ``.npy`` dump of a ``.label``) are only validated
+    against ``learning_map``; their upper 16 bits (an instance id) are
+    dropped.
+
     Args:
         values: (N,) (or (N, 1) / (1, N)) integer labels.
         id_space: One of :data:`ID_SPACES`.
@@ -66,6 +70,10 @@ def to_raw_ids(values: np.ndarray,
         >>> import numpy as np
         >>> to_raw_ids(np.array([[12], [19]]), 'zero_based').tolist()
         [50, 0]
+        >>> to_raw_ids(np.array([0, 8, 18, -1]), 'zero_based').tolist()
+        [10, 40, 81, 0]
+        >>> to_raw_ids(np.array([1, 9, 0]), 'learning_map').tolist()
+        [10, 40, 0]
     """
     label_map = label_map or SEMANTIC_KITTI
     where = f'{source}: ' if source else ''

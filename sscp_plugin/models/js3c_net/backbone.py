@@ -1,84 +1,13 @@
 """JS3C-Net (joint semantic segmentation and scene completion) on spconv 2.
 
-A re-implementation, written from the architecture facts in
-``shared/reference/method_and_backbones.md`` §3.3 (the original uses FAIR's
-SparseConvNet, spconv 1.0 and a compiled nanoflann kNN; here everything is
-spconv 2 + torch ops). Pure ``nn.Module``\\ s; the mmengine wrapper lives in
-``sscp_plugin/models/js3c_net/model.py``, the loss in ``loss.py`` beside it.
-
-Pipeline (``B`` scans, SSC grid ``X × Y × Z``):
-
-1. **Segmentation branch** (:class:`JS3CSegmentationNet`): points are
-   voxelized at ``1 / seg_scale`` m (mean of the features of the points of a
-   voxel, like ``scn.InputLayer(mode=4)``), a ``SubMConv3d(in → 16)`` and a
-   7-level sparse U-Net with planes 16, 32, ..., 112 (:class:`SparseUNet`, the
-   ``scn.UNet`` design: BN-ReLU-SubMConv blocks, 2×2×2 stride-2 down /
-   inverse-conv up, skip concatenation) run on spconv 2; the voxel features go
-   back to the points, then BN-ReLU, the "shape embedding" (1×1 + BN +
-   LeakyReLU(0.2), residual) and ``Linear(16 → 19)``. Per-point input
-   features = remission (1 channel) **plus, with the semantic prior, the
-   one-hot pseudo-label**: ``pseudo_label_channels = 19`` encodes train ids
-   1..19 (id 0 "unlabeled" and 255 → all-zero vector; WaffleIron never emits
-   0), ``= 20`` encodes 0..19 with an explicit "unlabeled" channel.
-2. **Point → voxel pooling** (:func:`pool_points_to_voxels`): for every SSC
-   voxel, the mean of the ``[19 logits, 16 features]`` (35 channels) of its
-   first ``fuse_k = 5`` points (in scan order). Voxel indices come from the
-   :class:`~sscp_plugin.core.grid.VoxelGrid`, whose ``z_offset`` handles the
-   v1.0 / v1.1 shift — **no "+1 on z" hack**.
-3. **Completion head** (:class:`SSCNetDecoder`): densified to
-   ``(B, 35, X, Y, Z)``; with the visibility prior **one extra channel**
-   (1 where the prior voxel is EMPTY) is concatenated after densification
-   (36 channels); SSCNet-style: 7×7×7 stride-2 conv (→ 16), two residual
-   blocks at m = 32, three two-conv blocks (dilation 1, 2, 2), concat of the
-   last three → 1×1 (96 → 64) → 1×1 (→ 20) at half resolution.
-4. **Point-voxel interaction** (:class:`PointVoxelInteraction`): every
-   half-resolution voxel finds its k = 8 nearest point-voxels (full-res
-   voxels that hold points; ``torch.cdist`` + ``topk`` in chunks, no
-   nanoflann), weights their (detached) 16-d features with an MLP of the
-   10-d relative geometry ``[offset, query, neighbour, distance]``, averages
-   them and fuses with the 20 logits (``FC(16 + 20 → 20)`` + BN +
-   LeakyReLU(0.2)).
-5. **Upsampling**: 1×1 conv 20 → 160 + BN + ReLU + 3D pixel shuffle ×2 →
-   ``(B, 20, X, Y, Z)``. (The ReLU before the shuffle makes the final logits
-   non-negative; this is the original's design and is kept.)
-
-Loss (:class:`~sscp_plugin.models.js3c_net.loss.JS3CUncertaintyLoss`):
-``L_seg / σ₁² + L_c / σ₂² + 2 log σ₁ + 2 log σ₂`` with learnable σ's
-(initialised uniformly in [0.2, 1] as in the original); per-point CE with
-``(max/f)^(1/3)`` weights over 19 classes and completion CE with the same
-formula over 20 classes, ignore 255.
-
-Parameter counts (default configuration, counted layer by layer, see
-:func:`js3cnet_parameter_breakdown`): segmentation network 2,689,267 with
-remission only (2,697,475 / 2,697,907 with 19 / 20 pseudo-label channels)
-— this is the "2.69 M" of the JS3C-Net README: the segmentation network,
-which the original's training script reports on its own ("Segmentation
-head parameters") and which is all that runs when the network is used as
-a segmenter. Completion head 509,676 (decoder 505,044 + interaction 952 +
-upsampling 3,680; 35 input channels). Whole network 3,198,943 (3,212,639 /
-3,213,071 with 19 / 20 pseudo-label channels and the visibility channel;
-the wrapper adds the loss's 2 σ's), i.e. ≈ 19 % above 2.69 M. With
-``residual_blocks=True`` (the released ``args.txt``) the U-Net alone has
-4.33 M parameters (whole network 4,843,775, consistent with the released
-18.5 MB checkpoint).
-
-Layers of the original that are never used and are not built here: the
-``VoxelPooling.relation_w`` conv (only used by ``pooling_type='relation'``)
-and ``SSCNet_Decoder.pool1`` (no parameters).
-
-Examples:
-    >>> import torch
-    >>> from sscp_plugin.core.grid import VoxelGrid
-    >>> from sscp_plugin.models.js3c_net.backbone import JS3CNetBackbone
-    >>> grid = VoxelGrid(min_bound=(0.0, -3.2, -2.0), dims=(32, 32, 16))
-    >>> net = JS3CNetBackbone(grid=grid, pseudo_label_channels=19,
-    ...               use_visibility=True).eval()
-    >>> pts = torch.rand(200, 4) * torch.tensor([6.4, 6.4, 3.2, 1.0]) \\
-    ...     + torch.tensor([0.0, -3.2, -2.0, 0.0])
-    >>> out = net([pts], pseudo_labels=[torch.randint(1, 20, (200,))],
-    ...           empty_mask=torch.zeros(1, 32, 32, 16, dtype=torch.bool))
-    >>> out['ssc_logits'].shape, out['seg_logits'][0].shape
-    (torch.Size([1, 20, 32, 32, 16]), torch.Size([200, 19]))
+A re-implementation written from the architecture facts in
+``shared/reference/method_and_backbones.md`` §3.3: the point segmentation
+network (:class:`JS3CSegmentationNet`, a :class:`SparseUNet`), the
+point-to-voxel pooling, the completion head (:class:`SSCNetDecoder`), the
+point-voxel interaction and the upsampling, assembled in
+:class:`JS3CNetBackbone`. Plain ``nn.Module`` classes; the wrapper is
+:mod:`.model`, the loss :mod:`.loss`. How it differs from the original:
+docs/fidelity.md#js3c-net-tab-3.
 """
 import math
 from typing import Dict, List, Optional, Sequence, Tuple, Union
@@ -189,7 +118,8 @@ def pseudo_label_onehot(labels: torch.Tensor, channels: int) -> torch.Tensor:
     Args:
         labels: (N,) integer train ids (0 = unlabeled, 1..19, 255 = none).
         channels: 19 (ids 1..19 → channels 0..18; 0 and anything else →
-            zeros) or 20 (ids 0..19 → channels 0..19; anything else → zeros).
+            zeros; WaffleIron never emits 0) or 20 (ids 0..19 → channels
+            0..19; anything else → zeros).
 
     Returns:
         (N, channels) float32.
@@ -369,6 +299,11 @@ class SparseUNet(nn.Module):
 class JS3CSegmentationNet(nn.Module):
     """JS3C-Net's point segmentation network (the "2.69 M" part).
 
+    ``SubMConv3d(in -> m)`` and a 7-level :class:`SparseUNet` (planes 16 ..
+    112) on the segmentation voxels; the voxel features go back to the
+    points, then BN-ReLU, the residual "shape embedding" (1x1 + BN +
+    LeakyReLU(0.2)) and ``Linear(m -> num_classes)``.
+
     Args:
         in_channels: Per-point input width (1 remission + pseudo-label
             channels).
@@ -472,6 +407,10 @@ def _cbr(cin: int,
 class SSCNetDecoder(nn.Module):
     """SSCNet-style dense completion head (output at half resolution).
 
+    A 7x7x7 stride-2 conv (-> 16), two residual blocks at ``m``, three
+    two-conv blocks (dilation 1, 2, 2), the last three concatenated, then
+    1x1 (96 -> 64) and 1x1 (-> ``num_classes``).
+
     Args:
         in_channels: Input width (35, or 36 with the visibility channel).
         m: Width of the residual / dilated blocks (32).
@@ -515,6 +454,12 @@ class SSCNetDecoder(nn.Module):
 
 class PointVoxelInteraction(nn.Module):
     """kNN point-voxel interaction of JS3C-Net (torch ops, no nanoflann).
+
+    Every half-resolution voxel takes its ``k`` nearest point-voxels (the
+    full-resolution voxels that hold points, :func:`knn_indices`), weights
+    their detached features with an MLP of the 10-d relative geometry
+    ``[offset, query, neighbour, distance]``, averages them and fuses them
+    with the logits (``FC(16 + 20 -> 20)`` + BN + LeakyReLU(0.2)).
 
     Args:
         feat_channels: Width of the point-voxel features (16).
@@ -586,6 +531,17 @@ class PointVoxelInteraction(nn.Module):
 class JS3CNetBackbone(nn.Module):
     """JS3C-Net backbone (segmentation + completion + interaction).
 
+    The points are voxelized at ``1 / seg_scale`` m (the mean of a voxel's
+    point features, like ``scn.InputLayer(mode=4)``) for the segmentation
+    network, whose input is the remission plus, with the semantic prior, the
+    one-hot pseudo-labels. Every SSC voxel (indices from ``grid`` with the
+    batch's ``z_offset``) takes the mean ``[19 logits, 16 features]`` of its
+    first ``fuse_k`` points in scan order; the densified 35 channels (36 with
+    the EMPTY channel of the visibility prior) go through
+    :class:`SSCNetDecoder` and :class:`PointVoxelInteraction`, then a 1x1
+    conv 20 -> 160 + BN + ReLU + :class:`PixelShuffle3d` (x2) gives
+    ``(B, 20, X, Y, Z)``.
+
     Args:
         grid: SSC voxel grid (dims even; defaults to SemanticKITTI).
         pseudo_label_channels: 0 (no semantic prior), 19 or 20 one-hot
@@ -616,6 +572,17 @@ class JS3CNetBackbone(nn.Module):
         21
         >>> JS3CNetBackbone(use_visibility=True).decoder.stem[0].in_channels
         36
+        >>> import torch
+        >>> from sscp_plugin.core.grid import VoxelGrid
+        >>> grid = VoxelGrid(min_bound=(0.0, -3.2, -2.0), dims=(32, 32, 16))
+        >>> net = JS3CNetBackbone(grid=grid, pseudo_label_channels=19,
+        ...               use_visibility=True).eval()
+        >>> pts = (torch.rand(200, 4) * torch.tensor([6.4, 6.4, 3.2, 1.0])
+        ...        + torch.tensor([0.0, -3.2, -2.0, 0.0]))
+        >>> out = net([pts], pseudo_labels=[torch.randint(1, 20, (200,))],
+        ...           empty_mask=torch.zeros(1, 32, 32, 16, dtype=torch.bool))
+        >>> out['ssc_logits'].shape, out['seg_logits'][0].shape
+        (torch.Size([1, 20, 32, 32, 16]), torch.Size([200, 19]))
     """
 
     def __init__(self,
@@ -865,6 +832,17 @@ class JS3CNetBackbone(nn.Module):
 
 def js3cnet_parameter_breakdown(net: JS3CNetBackbone) -> Dict[str, int]:
     """Parameter count of every part of a :class:`JS3CNetBackbone`.
+
+    Default configuration: segmentation network 2,689,267 with remission
+    only (2,697,475 / 2,697,907 with 19 / 20 pseudo-label channels), the
+    "2.69 M" of the JS3C-Net README (the part its training script reports
+    as "Segmentation head parameters", all that runs as a segmenter);
+    completion 509,676 (decoder 505,044 + interaction 952 + upsampling
+    3,680; 35 input channels); whole network 3,198,943 (3,212,639 /
+    3,213,071 with 19 / 20 pseudo-label channels and the visibility
+    channel; the wrapper's loss adds 2 σ's), ≈ 19 % above 2.69 M. With
+    ``residual_blocks=True`` the U-Net alone has 4.33 M (whole network
+    4,843,775, consistent with the released 18.5 MB checkpoint).
 
     Args:
         net: The network.

@@ -1,45 +1,13 @@
-"""JS3C-Net wrapper: scan (+ pseudo-labels, + EMPTY channel) → SSC logits.
+"""JS3C-Net wrapper: scan (+ pseudo-labels, + EMPTY channel) -> SSC logits.
 
-How the priors enter (paper §3.1, ``method_and_backbones.md`` §2c):
-
-* **semantic prior** — the per-point pseudo-labels (``inputs[
-  'pts_semantic_mask']``, the labels :class:`LoadPseudoLabels` loaded and
-  from which the prior grid was built) are one-hot encoded (19 or 20
-  channels, ``pseudo_label_channels``) and concatenated to the remission of
-  the segmentation branch's per-point input;
-* **visibility prior** — one extra completion-input channel, 1 where the
-  prior grid's state is EMPTY (``PriorStates.empty``: 19 with semantics,
-  1 for visibility only), concatenated after densification.
-
-The prior *grid* is otherwise unused by JS3C-Net (its completion input is
-the pooled point features), so ``num_states`` only tells which states the
-data uses: 2 vanilla (no prior), 3 visibility, 21 semantics (+ visibility).
-``semantic_prior`` / ``visibility_prior`` default from it (21 → both on;
-set ``visibility_prior=False`` for semantics only).
-
-Loss: JS3C-Net's uncertainty-weighted sum of the per-point segmentation CE
-(GT point labels from ``inputs[seg_label_key]``, train ids; 0 = unlabeled
-is ignored; 19 classes, ``(max/f)^(1/3)`` weights) and the completion CE
-(20 classes, ``(max/f)^(1/3)``, ignore 255), with learnable σ's. The total
-is ``loss_js3c``; ``seg_ce`` / ``ssc_ce`` / ``sigma_*`` are logged only.
-
-No "+1 on z": the voxel indices come from the grid with the data's
-``z_offset`` (data samples' metainfo), see
-:mod:`sscp_plugin.models.js3c_net.backbone`.
-
-Original recipe: Adam lr 1e-3, weight decay 1e-4, lr × 0.7 every 10
-epochs, 100 epochs, batch 2 (yaml), no completion-grid flips.
-
-Examples:
-    >>> import torch
-    >>> from sscp_plugin.models import JS3CNet
-    >>> model = JS3CNet(num_states=21, grid=dict(min_bound=(0., -3.2, -2.),
-    ...                                          dims=(32, 32, 16))).eval()
-    >>> inputs = dict(prior_index=torch.randint(0, 21, (1, 32, 32, 16)),
-    ...               points=[torch.rand(100, 4) * 3],
-    ...               pts_semantic_mask=[torch.randint(0, 20, (100,))])
-    >>> model(inputs, mode='tensor').shape
-    torch.Size([1, 20, 32, 32, 16])
+The semantic prior enters as the one-hot per-point pseudo-labels
+(``inputs['pts_semantic_mask']``, 19 or 20 channels) beside the remission of
+the segmentation branch, the visibility prior as one extra completion
+channel (1 where the prior is EMPTY) after densification; the prior grid is
+otherwise unused, so ``num_states`` (2, 3 or 21) only says which priors are
+on. The loss is JS3C-Net's uncertainty-weighted pair of CEs
+(:class:`~sscp_plugin.models.js3c_net.loss.JS3CUncertaintyLoss`). Recipe and
+deviations: docs/fidelity.md#js3c-net-tab-3.
 """
 from typing import Dict, List, Optional, Sequence, Union
 
@@ -63,13 +31,19 @@ __all__ = ['JS3CNet']
 class JS3CNet(GridSSCModel):
     """JS3C-Net with semantic (per-point) and visibility (channel) priors.
 
+    The total loss is ``loss_js3c`` (segmentation CE against the GT point
+    train ids of ``inputs[seg_label_key]``, 0 = unlabeled ignored; completion
+    CE ignoring 255); ``seg_ce``, ``ssc_ce`` and ``sigma_*`` are logged only.
+    Voxel indices use the data samples' ``z_offset``.
+
     Args:
         num_states: Number of prior states of the data (2, 3 or C + 2).
         num_classes: SSC classes (20).
         semantic_prior: Feed one-hot pseudo-labels to the segmentation
             branch (default: ``num_states == num_seg_classes + 2``).
-        visibility_prior: Feed the EMPTY channel to the completion head
-            (default: ``num_states`` is 3 or C + 2).
+        visibility_prior: Feed the EMPTY channel (``PriorStates.empty``:
+            19 with semantics, 1 without) to the completion head (default:
+            ``num_states`` is 3 or C + 2; False for semantics only).
         pseudo_label_channels: 19 (ids 1..19; 0 → zeros) or 20 (0..19).
         grid: Voxel grid (``VoxelGrid`` or dict; default SemanticKITTI).
         num_seg_classes: Point classes C (19).
@@ -99,6 +73,14 @@ class JS3CNet(GridSSCModel):
         >>> b = JS3CNet(num_states=2).backbone
         >>> b.seg_net.in_channels, b.decoder.stem[0].in_channels
         (1, 35)
+        >>> import torch
+        >>> model = JS3CNet(num_states=21, grid=dict(min_bound=(0., -3.2, -2.),
+        ...                                          dims=(32, 32, 16))).eval()
+        >>> inputs = dict(prior_index=torch.randint(0, 21, (1, 32, 32, 16)),
+        ...               points=[torch.rand(100, 4) * 3],
+        ...               pts_semantic_mask=[torch.randint(0, 20, (100,))])
+        >>> model(inputs, mode='tensor').shape
+        torch.Size([1, 20, 32, 32, 16])
     """
 
     default_one_hot = False

@@ -1,14 +1,13 @@
 """Dilated 3D convolution that stays on PyTorch's fast CPU path.
 
-PyTorch runs a dilated ``Conv3d`` on CPU through ``slow_conv_dilated3d``
-(measured here: 1.1 s forward+backward for 8→8 channels on a 32×64×64 volume,
-about 10× the undilated oneDNN kernel in ``channels_last_3d``). A 3×3×3
-convolution with dilation ``d`` is exactly an undilated one on each of the
-``d³`` phase sub-grids ``x[..., a::d, b::d, c::d]`` (zero padding included,
-once every spatial size is a multiple of ``d``), so we fold the phases into
-the batch, run the fast kernel and unfold. Same parameters, same result (to
-float rounding), same state-dict keys as :class:`torch.nn.Conv3d`; other
-devices keep the native op.
+On CPU, PyTorch runs a dilated ``Conv3d`` through ``slow_conv_dilated3d``,
+about 10× slower than the undilated oneDNN kernel in ``channels_last_3d``.
+A 3×3×3 convolution with dilation ``d`` is exactly an undilated one on each
+of the ``d³`` phase sub-grids ``x[..., a::d, b::d, c::d]`` (zero padding
+included, once every spatial size is a multiple of ``d``), so
+:class:`PhaseDilatedConv3d` folds the phases into the batch, runs the fast
+kernel and unfolds; parameters, result (to float rounding) and state-dict
+keys are those of :class:`torch.nn.Conv3d`. Other devices keep the native op.
 """
 from typing import Sequence
 

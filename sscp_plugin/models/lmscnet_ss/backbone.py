@@ -1,15 +1,11 @@
 """LMSCNet-SS network (Roldão, de Charette & Verroust-Blondet, 3DV 2020).
 
-Written from the architecture description (method_and_backbones.md §3.1):
-a 2D U-Net over the bird's-eye view with the height bins as channels
-(width ``f = Z = 32``; Conv2d 3×3 + ReLU, no batch norm), a decoder with
-multiscale skips, and the 3D ``SegmentationHead(1, 8, 20, [1, 2, 3])`` that
-turns the ``f`` output channels back into ``Z`` height bins. Only the first
-convolution's input width depends on the prior (``in_channels``); every
-other width is tied to ``f`` and must stay 32 for SemanticKITTI.
-
-Parameter counts (tested): 348,044 with ``in_channels = 32`` (the original)
-and 532,364 with ``in_channels = 21 · 32 = 672``.
+Written from the architecture description (``method_and_backbones.md``
+§3.1): :class:`LMSCNetSSBackbone`, a 2D U-Net over the bird's-eye view with
+the height bins as channels, and its 3D :class:`SegmentationHead3D`. Only
+the first convolution's input width depends on the prior: 348,044
+parameters with 32 inputs (the original), 532,364 with 21 · 32 (tested).
+Against the original: docs/fidelity.md#lmscnet-ss-tab-1-ae-tab-2-ac-tab-3.
 """
 from typing import Sequence
 
@@ -88,7 +84,9 @@ class LMSCNetSSBackbone(nn.Module):
     wrapper :class:`~sscp_plugin.models.LMSCNetSS` builds it), output logits
     ``[B, num_classes, Z, X, Y]`` with ``Z = height`` (the head convolves
     the ``height`` output channels of the U-Net as a depth axis). ``X`` and
-    ``Y`` must be multiples of 8 (three 2× poolings).
+    ``Y`` must be multiples of 8 (three 2× poolings). Conv2d 3×3 + ReLU
+    blocks without batch norm and a decoder with multiscale skips; only the
+    first conv's input width depends on the prior.
 
     Args:
         in_channels: Input channels of the first conv (32 for the original

@@ -1,49 +1,12 @@
 """LMSCNet-SS wrapper: the prior as BEV channels, weighted CE.
 
-Input layout ("each height bin carries the full one-hot vector"): the
-one-hot prior ``[B, S, X, Y, Z]`` becomes the BEV image ``[B, Z·S, X, Y]``
-with **channel = z · S + state** — the S channels of height bin 0 first,
-then those of bin 1, and so on. Only the first convolution of the network
-sees this width; everything after it is the original LMSCNet-SS.
-
-Vanilla baseline (``num_states == 2``: OCCUPIED = 0, UNKNOWN = 1): the two
-states are complementary, so by default (``binary_baseline=True``) only the
-OCCUPIED channel is fed — exactly the original binary occupancy input with
-``Z = 32`` channels and the original 348,044 parameters. Set
-``binary_baseline=False`` to feed both channels (64 inputs) instead.
-
-Input coding (default: the paper's literal one-hot). The paper says every
-height bin carries "the complete one-hot vector", so by default
-(``unknown_as_zero=False``) all S channels of a bin are fed, UNKNOWN
-included. Two re-codings of the same information stay available (measured
-on the demo data: README "Demo results", docs/demo_recipe.md):
-
-* ``unknown_as_zero=True`` (reference coding): the S channels of a bin are
-  one-hot, so the UNKNOWN channel is exactly ``1 - (sum of the others)``: it
-  carries no information beyond a per-bin bias, but it is 1 in ~90 % of the
-  voxels. With this option UNKNOWN is fed as the all-zero vector -- the
-  coding of the binary baseline, whose only channel is OCCUPIED. The first
-  conv keeps the published ``S · 32`` input width (532,364 parameters for 21
-  states); the UNKNOWN slice of its kernel multiplies zeros.
-* ``shared_occupancy=True`` (with ``unknown_as_zero`` and semantics): the
-  UNKNOWN slot of each bin -- zero under reference coding -- carries
-  "occupied by any class" (the sum of the C class channels), so an occupied
-  voxel of class c activates channel c *and* the shared occupancy channel.
-  A fixed linear re-coding: the first conv computes exactly the same family
-  of functions (weights ``W`` here equal ``W_c + W_occ`` under reference
-  coding, tested), but geometry is learned through one set of weights
-  shared by every class, as in the binary baseline. Without semantics
-  (3 states) OCCUPIED is shared already and nothing changes.
-
-Initialisation (default, as the original): before training from scratch
-LMSCNet re-initialises every ``Conv2d`` with He / kaiming-uniform weights
-(``nn.init.kaiming_uniform_`` defaults: fan-in, gain sqrt(2)) and zero
-biases (its ``weights_init``); the ``ConvTranspose2d`` and 3D head layers
-keep PyTorch's defaults. The 2D U-Net has no batch norm, so this changes
-convergence. It is the wrapper's default ``init_cfg``
-(:data:`LMSCNET_INIT_CFG`), applied by ``init_weights()`` -- which mmengine's
-Runner calls before training; ``init_cfg=dict()`` keeps PyTorch's default
-initialisation.
+:class:`LMSCNetSS` folds the one-hot prior ``[B, S, X, Y, Z]`` into the BEV
+image ``[B, Z·S, X, Y]`` (channel ``z · S + state``: "each height bin
+carries the full one-hot vector"); only the first convolution sees this
+width, the rest is the original LMSCNet-SS. The 2-state baseline feeds the
+OCCUPIED channel alone, the original binary input. Input codings:
+docs/priors.md#how-the-backbones-take-the-prior; initialisation and recipe:
+docs/fidelity.md#lmscnet-ss-tab-1-ae-tab-2-ac-tab-3.
 """
 from typing import Dict, List, Optional, Sequence, Union
 
@@ -76,13 +39,16 @@ class LMSCNetSS(BaseSSCModel):
         num_classes: Output classes (20).
         height: Number of height bins Z of the grid (32); all widths of the
             network derive from it, as in the original.
-        binary_baseline: With 2 states, feed only the OCCUPIED channel.
+        binary_baseline: With 2 states, feed only the OCCUPIED channel (the
+            original's 32 inputs and 348,044 parameters); False feeds both
+            (64 inputs).
         unknown_as_zero: Feed UNKNOWN as the all-zero vector (reference
-            coding, see the module docstring); False (default) feeds the
-            paper's literal one-hot vector.
+            coding, docs/priors.md#how-the-backbones-take-the-prior); False
+            (default) feeds the paper's literal one-hot vector.
         shared_occupancy: With semantic states and ``unknown_as_zero``,
-            feed "occupied by any class" in the UNKNOWN slot (see the module
-            docstring); ignored otherwise. Default False.
+            feed "occupied by any class" (the sum of the class channels) in
+            the UNKNOWN slot (same docs section); ignored otherwise (with 3
+            states OCCUPIED is shared already). Default False.
         class_weights: CE class weights: ``'lmscnet'`` (``1/ln(f+0.001)``
             of LMSCNet's frequencies), another name, a list, None, or
             ``dict(counts=[...], scheme='cube_root')`` -- the weights of

@@ -1,32 +1,13 @@
 """SemCity's triplane autoencoder (Lee et al., CVPR 2024), as an SSC network.
 
-Written from the architecture description (method_and_backbones.md §3.4):
-
-* **encoder** — ``nn.Embedding(num_states, 16)`` of the integer prior
-  (SSC-Priors widens SemCity's 20-class embedding to the prior's states),
-  Conv3d 5×5×3 (replicate padding), a residual block (conv-IN-LeakyReLU(0.1)
-  -conv-IN), a Conv3d k(2,2,1) s(2,2,1) downsampling (+IN), a second
-  residual block; axis-mean pooling to the xy / xz / yz planes,
-  InstanceNorm2d, ``tanh(0.5 x)``;
-* **triplane decoder** — a grouped-conv (groups = 3, one per plane) ResNet
-  block 16 → 64 channels, kernel 5, per-plane InstanceNorm (affine), SiLU,
-  zero-initialised second conv, 1×1 grouped shortcut. The three planes are
-  zero-padded to a common size and stacked channel-wise, which equals three
-  zero-padded per-plane convolutions;
-* **implicit MLP** — bilinear sampling of the three planes at the query
-  points, summed, concatenated with a sin/cos positional encoding (6
-  frequencies ``2^k``, 36 values), an MLP 100 → 256 (4 hidden layers, the
-  input concatenated again half way) → ``num_classes`` logits.
-
-Parameters: 320 (embedding with 20 entries) + 97,120 (encoder) + 388,032
-(triplane block) + 319,764 (MLP) = 805,236; ``16 · num_states`` for the
-embedding; the release's ``scene_head`` conv adds 19,216 (824,468 at 21).
-
-Query coordinates are normalised voxel *centres* by default (``2 (i + 0.5)
-/ n - 1``, sampled with ``align_corners=False``: geometrically exact for
-the 2× coarser planes). SemCity and the SSC-Priors release divide by ``n -
-1`` with the same sampling, shifting the planes by up to half a plane pixel;
-``convention='release'`` of :func:`normalize_voxel_coords` does that.
+Written from the architecture description (``method_and_backbones.md``
+§3.4): :class:`TriplaneEncoder` (the prior's widened embedding, 3D convs,
+axis-mean projection to the xy / xz / yz planes),
+:class:`TriplaneGroupResBlock` over the planes and an implicit
+:class:`SkipConcatMLP` decoding query points, assembled in
+:class:`SemCityTriplaneAE`; :func:`normalize_voxel_coords` has both query
+conventions. Against SemCity and the release:
+docs/fidelity.md#semcity-ae-tab-1-fj-tab-2-df-tab-3-the-paper-the-release-ours.
 """
 from typing import List, Sequence, Tuple
 
@@ -135,6 +116,13 @@ class _ResBlock3d(nn.Module):
 class TriplaneEncoder(nn.Module):
     """Embedding + 3D conv encoder + axis-mean triplane projection.
 
+    ``nn.Embedding(num_states, 16)`` of the integer prior (SSC-Priors widens
+    SemCity's 20-class embedding to the prior's states), Conv3d 5×5×3
+    (replicate padding), a residual block (conv-IN-LeakyReLU(0.1)-conv-IN), a
+    Conv3d k(2, 2, 1) s(2, 2, 1) downsampling (+ IN), a second residual
+    block; then the axis means to the xy / xz / yz planes, InstanceNorm2d
+    and ``tanh(0.5 x)``.
+
     Args:
         num_states: Embedding entries (prior states).
         channels: Feature width (16).
@@ -213,8 +201,11 @@ def _decompose(stacked: torch.Tensor, sizes: list) -> List[torch.Tensor]:
 class TriplaneGroupResBlock(nn.Module):
     """Grouped-conv ResNet block over the three planes (one group each).
 
-    ``out = conv2(SiLU(IN_plane(conv1(x)))) + shortcut(x)``; ``conv2`` is
-    zero-initialised (the block starts as its shortcut), as in SemCity.
+    ``out = conv2(SiLU(IN_plane(conv1(x)))) + shortcut(x)``, per-plane
+    affine InstanceNorm and a 1×1 grouped shortcut; ``conv2`` is
+    zero-initialised (the block starts as its shortcut), as in SemCity. The
+    planes are zero-padded to a common size and stacked channel-wise, which
+    equals three zero-padded per-plane convolutions.
 
     Args:
         in_channels: Per-plane input channels (16).
@@ -308,7 +299,13 @@ class SemCityTriplaneAE(nn.Module):
     """The triplane autoencoder: prior volume → planes → logits at queries.
 
     Use :meth:`encode` once per frame and :meth:`decode` for any number of
-    query chunks (dense inference), or :meth:`forward` for both.
+    query chunks (dense inference), or :meth:`forward` for both. Decoding
+    samples the three planes bilinearly at the queries, sums them, adds a
+    sin/cos positional encoding (6 frequencies ``2^k``, 36 values) and runs
+    the MLP (100 -> 256 -> ``num_classes``). Parameters: 320 (embedding, 20
+    entries; ``16 · num_states`` in general) + 97,120 (encoder) + 388,032
+    (triplane block) + 319,764 (MLP) = 805,236; the release's ``scene_head``
+    adds 19,216.
 
     Args:
         num_states: Embedding entries (prior states).

@@ -1,21 +1,13 @@
 """SemCity-AE wrapper: the triplane autoencoder repurposed as an SSC network.
 
-The prior's integer states go through the widened embedding (baseline: 2
-states, occupied / unknown). Training decodes a set of query voxels drawn
-from the **target** grid as SemCity's dataset does
-(:func:`sample_training_queries`); inference decodes **every voxel** of the
-grid densely, chunk by chunk (:func:`dense_voxel_coords`).
-
-Loss: class-weighted CE (``(max f / f)^(1/3)`` of the JS3C / SemCity
-frequencies) at the queries + Lovász-softmax. SemCity evaluates Lovász on a
-dense grid filled only at the queries (non-queried voxels: zero
-probabilities, label empty, no ignore). With
-``lovasz_unqueried_as_empty=True`` (default) we reproduce that value
-exactly without the dense grid: Lovász over the distinct query voxels plus,
-for class 0, ``X·Y·Z - n_distinct`` virtual maximal-error empty voxels per
-frame (see :mod:`sscp_plugin.models.losses`). With False, Lovász uses the
-queries only. The SSC-Priors release's network, queries and loss:
-``RELEASE_MODEL_OPTIONS`` of :mod:`.release`.
+:class:`SemCityAE` embeds the prior's integer states (baseline: 2 states,
+occupied / unknown). Training decodes query voxels drawn from the
+**target** grid (:func:`sample_training_queries` as SemCity's dataset, or
+:func:`.release.sample_release_queries`); inference decodes **every voxel**,
+chunk by chunk (:func:`dense_voxel_coords`). Loss: class-weighted CE at the
+queries + Lovász-softmax with SemCity's dense-grid value. The release's
+options (``RELEASE_MODEL_OPTIONS`` of :mod:`.release`) and the deviations:
+docs/fidelity.md#semcity-ae-tab-1-fj-tab-2-df-tab-3-the-paper-the-release-ours.
 """
 import math
 from typing import Dict, List, Optional, Sequence, Tuple, Union
@@ -248,10 +240,14 @@ class SemCityAE(BaseSSCModel):
             name, a list, or None.
         ce_weight: Multiplier of the CE loss.
         lovasz_weight: Multiplier of the Lovász loss (0 disables it).
-        lovasz_unqueried_as_empty: Reproduce SemCity's dense Lovász (see
-            the module docstring; queried 255 voxels are dropped, not
-            counted as unqueried empties); False = Lovász over the queries
-            only.
+        lovasz_unqueried_as_empty: Reproduce SemCity's dense Lovász (its
+            grid filled only at the queries; non-queried voxels: zero
+            probabilities, label empty) exactly: Lovász over the distinct
+            query voxels plus, for class 0, ``X·Y·Z - n_distinct`` virtual
+            maximal-error empty voxels per frame
+            (:func:`~sscp_plugin.models.losses.lovasz_softmax_flat`; queried
+            255 voxels are dropped, not counted as unqueried empties); False
+            = Lovász over the queries only.
         inference_chunk: Voxels decoded per chunk at inference.
         ignore_index: Never-queried target label (255).
         data_preprocessor: Preprocessor config (default

@@ -1,97 +1,13 @@
 """SSA-SC (semantic segmentation-assisted scene completion) on spconv 2.
 
-A re-implementation, written from the architecture facts in
-``shared/reference/method_and_backbones.md`` §3.2 (the public SSA-SC code has
-no licence; nothing is copied from it). Pure ``nn.Module``\\ s; the mmengine
-wrapper lives in ``sscp_plugin/models/ssa_sc/model.py``.
-
-The network has three branches:
-
-1. **Point branch** — a PointNet (BN(7) → 64 → 128 → 256 → 512, BN + ReLU
-   between layers) on 7-d per-point features ``[xyz - voxel centre, xyz,
-   intensity]``, max-pooled (``Tensor.scatter_reduce_(..., 'amax')``, no
-   torch_scatter) once per BEV cell and once per voxel, each followed by a
-   ``Linear(512, 32) + ReLU`` compression. The BEV features get a 3×3
-   stride-1 max-pool.
-2. **3D semantic branch** — the asymmetric residual sparse encoder
-   (``ResContextBlock(32→16)`` and three ``ResBlock``\\ s 16→32→64→128, each
-   ending with a stride-2 ``SparseConv3d``) on the voxel features. Only the
-   part the original actually runs is built: the original constructs a full
-   encoder-decoder (≈ 13.96 M parameters) but its forward is hard-coded to
-   return after the encoder, so the decoder (≈ 12.8 M never-used parameters)
-   is **not built here**. The three outputs (1/2, 1/4, 1/8 resolution) are
-   densified, flattened over height (``C·Z'`` channels, index ``c·Z' + z``)
-   and channel-summed over groups of ``(4, 2, 1)`` adjacent channels (i.e.
-   adjacent heights), giving 128 / 256 / 512 channels at the full grid.
-3. **BEV completion branch** — a 2D U-Net (input BN + double conv, 4 max-pool
-   down blocks, 4 bilinear up blocks, dropout 0.5, 1×1 head) whose down
-   blocks 2..4 take the concatenation of the previous level and the 3D
-   branch's feature of the same resolution; the head predicts ``20 × Z``
-   channels = 20 classes × 32 heights.
-
-Input priors change only the U-Net's first BN and conv: the input is the
-BEV prior / occupancy (``bev_channels``, folded by
-:func:`sscp_plugin.models.utils.prior_to_bev`) concatenated with the 32
-PointNet BEV channels, i.e. ``32 + 32 = 64`` for the baseline (binary
-occupancy, one channel per height) and ``num_states · 32 + 32`` with a prior
-(``21·32 + 32 = 704`` for semantics + visibility).
-
-Parameter counts (full 256×256×32 grid, counted layer by layer, see
-:func:`ssasc_parameter_breakdown`): BEV U-Net 26,860,928 (input 64) /
-27,230,848 (input 704); PointNet + compressions 207,182; sparse encoder
-1,176,960; total 28,245,070 (baseline) / 28,614,990 (21 states).
-
-Voxel size: the original's point voxelizer divides the volume by
-``grid - 1`` (51.2 / 255 ≈ 0.2008 m in x, y and 6.4 / 31 ≈ 0.2065 m in z),
-so point features drift by up to one voxel from the SSC grid towards the
-far edge — a known bug. Here the point branch uses the true SSC grid
-(:class:`~sscp_plugin.core.grid.VoxelGrid`, 0.2 m, with its ``z_offset``),
-so points, occupancy and targets share one voxelization.
-
-Layer order and kernels of the 3D blocks, as the original computes them:
-
-* every sparse conv is followed by LeakyReLU(0.01) **then** BatchNorm
-  (the Cylinder3D order of the original's ``ResContextBlock`` / ``ResBlock``);
-  the U-Net double convs are conv → BN → LeakyReLU, as there.
-* **Shared rulebook** (``shared_rulebook=True``, the default). The original
-  (spconv 1.x) gives all four SubM convs of a block one ``indice_key``
-  (``"prebef"``, ``"down2bef"``, ...). spconv 1.x builds the block's rulebook
-  for the kernel of the conv that runs first and every later conv with that
-  key reuses it without checking its own kernel shape. So in the context
-  block (first conv 1×3×3) the two 3×1×3 convs apply their 9 weights at the
-  9 offsets of the 1×3×3 kernel, and in the res blocks (first conv 3×1×3)
-  the two 1×3×3 convs act as 3×1×3 convs: each block is one kernel shape,
-  not the asymmetric pair its code reads as. The weight ``W[a, 0, c]`` of a
-  "3×1×3" conv meets the offset ``(0, a - 1, c - 1)``: exactly a 1×3×3 conv
-  with the same 9 weights. spconv 2 refuses a shared key across kernel
-  shapes, so we build that computation directly: every conv of a block has
-  the block's first kernel and the block's one key (same parameter count).
-  ``shared_rulebook=False`` builds the asymmetric kernels the code names
-  (one key per kernel shape) -- the Cylinder3D design as intended, not what
-  the published SSA-SC numbers were trained with.
-
-Unstated details we chose: the bilinear up-sampling resizes to the skip's
-size with ``align_corners=True`` (= the original's ``scale_factor=2`` on
-these even sizes); the dropout (p = 0.5) sits right before the 1×1 head;
-the 640 head channels are read as ``[class, height]`` (channel =
-``class · Z + z``).
-
-Examples:
-    >>> import torch
-    >>> from sscp_plugin.core.grid import VoxelGrid
-    >>> from sscp_plugin.models import one_hot_prior
-    >>> from sscp_plugin.models.ssa_sc.backbone import SSASCBackbone
-    >>> from sscp_plugin.models.utils import prior_to_bev
-    >>> grid = VoxelGrid(min_bound=(0.0, -3.2, -2.0), dims=(32, 32, 32))
-    >>> net = SSASCBackbone(grid=grid, num_states=21).eval()
-    >>> prior = torch.randint(0, 21, (1, 32, 32, 32))
-    >>> bev = prior_to_bev(one_hot_prior(prior, 21))
-    >>> bev.shape
-    torch.Size([1, 672, 32, 32])
-    >>> pts = torch.tensor([[1.0, 0.0, 0.0, 0.5], [2.0, 1.0, 1.0, 0.1]])
-    >>> out = net(bev, [pts])
-    >>> out['ssc_logits'].shape
-    torch.Size([1, 20, 32, 32, 32])
+A re-implementation written from the architecture facts in
+``shared/reference/method_and_backbones.md`` §3.2 (the public SSA-SC code
+has no licence; nothing is copied from it): a PointNet point branch
+(:class:`PointNetFeatureNet`), the sparse 3D semantic branch
+(:class:`AsymmetricSparseEncoder`) and the BEV completion U-Net
+(:class:`BEVCompletionUNet`), assembled in :class:`SSASCBackbone`; the
+wrapper is :mod:`.model`. Against the original (voxel size, block order,
+the shared rulebook): docs/fidelity.md#ssa-sc-tab-3.
 """
 from typing import Dict, List, Optional, Sequence, Tuple, Union
 
@@ -223,7 +139,7 @@ def _block_kernels(first: Tuple[int, int, int], second: Tuple[int, int, int],
     """Kernels and keys of a block's four convs (short1, short2, res1, res2).
 
     The code names ``first, second, second, first``; with the original's
-    shared rulebook all four compute with ``first`` (module docstring) under
+    shared rulebook all four compute with ``first`` (docs/fidelity.md) under
     one key of the block's own (``block``: the context block and the first
     res block share a resolution but not a kernel).
     """
@@ -241,7 +157,8 @@ class SparseResContextBlock(nn.Module):
     """Residual context block: (1,3,3)→(3,1,3) ‖ (3,1,3)→(1,3,3) as written.
 
     With ``shared_rulebook`` (default) every conv computes with the 1×3×3
-    kernel, as the original does on spconv 1.x (module docstring).
+    kernel, as the original does on spconv 1.x
+    (docs/fidelity.md#ssa-sc-tab-3).
 
     Args:
         in_channels: Input width.
@@ -277,7 +194,8 @@ class SparseResBlock(nn.Module):
     """Residual block (3,1,3)→(1,3,3) ‖ (1,3,3)→(3,1,3) + stride-2 conv.
 
     With ``shared_rulebook`` (default) every SubM conv computes with the
-    3×1×3 kernel, as the original does on spconv 1.x (module docstring).
+    3×1×3 kernel, as the original does on spconv 1.x
+    (docs/fidelity.md#ssa-sc-tab-3).
 
     Args:
         in_channels: Input width.
@@ -321,13 +239,17 @@ class SparseResBlock(nn.Module):
 class AsymmetricSparseEncoder(nn.Module):
     """The part of SSA-SC's 3D branch that runs: context block + 3 res blocks.
 
+    ``ResContextBlock(32 -> 16)`` and three ``ResBlock`` s 16 -> 32 -> 64 ->
+    128, each ending with a stride-2 ``SparseConv3d``, on the voxel features.
+
     Args:
         in_channels: Voxel feature width (32).
         init_channels: Width of the context block (16); the res blocks
             double it each level (32, 64, 128).
         num_down: Number of stride-2 res blocks (3).
         shared_rulebook: One kernel shape per block, as the original
-            computes (module docstring); False = the asymmetric kernels.
+            computes (docs/fidelity.md#ssa-sc-tab-3); False = the asymmetric
+            kernels.
 
     Returns (forward):
         tuple: ``(context, [down_1, down_2, down_3])`` SparseConvTensors at
@@ -387,6 +309,11 @@ class _Up(nn.Module):
 
 class BEVCompletionUNet(nn.Module):
     """SSA-SC's 2D completion U-Net fed with the 3D branch's features.
+
+    Input BN + :class:`DoubleConv`, 4 max-pool down blocks (blocks 2..4 take
+    the concatenation of the previous level and the 3D branch's feature of
+    the same resolution), 4 bilinear up blocks, dropout and a 1×1 head of
+    ``num_classes · Z`` channels (20 classes × 32 heights).
 
     Args:
         in_channels: Input width (BEV prior/occupancy + 32 point channels:
@@ -462,6 +389,16 @@ class BEVCompletionUNet(nn.Module):
 class SSASCBackbone(nn.Module):
     """SSA-SC backbone (point branch + sparse 3D branch + BEV U-Net).
 
+    Point branch: :class:`PointNetFeatureNet` on the 7-d features ``[xyz -
+    voxel centre, xyz, intensity]``, max-pooled (:func:`scatter_max`) once
+    per BEV cell and once per voxel of ``grid`` (the true 0.2 m grid, with
+    its ``z_offset``), each then ``Linear(512, 32) + ReLU``; the BEV features
+    get a 3×3 stride-1 max-pool. The 1/2, 1/4 and 1/8 outputs of the 3D
+    branch are densified, flattened over height (channel ``c · Z' + z``) and
+    summed over groups of (4, 2, 1) adjacent channels (adjacent heights):
+    128 / 256 / 512 channels for the U-Net, whose input is the BEV prior
+    (``bev_channels``) and the 32 point channels.
+
     Args:
         grid: Voxel grid (dims must be divisible by 16 in x, y and by 8 in
             z; defaults to the SemanticKITTI 256×256×32 grid at 0.2 m).
@@ -479,8 +416,9 @@ class SSASCBackbone(nn.Module):
             resolutions). Off by default: the original gives the
             segmentation branch no direct loss and has no such head.
         shared_rulebook: The 3D blocks compute as the original does on
-            spconv 1.x, one kernel shape per block (module docstring);
-            False builds the asymmetric kernels its code names.
+            spconv 1.x, one kernel shape per block
+            (docs/fidelity.md#ssa-sc-tab-3); False builds the asymmetric
+            kernels its code names.
 
     Examples:
         >>> net = SSASCBackbone(num_states=21)
@@ -488,6 +426,20 @@ class SSASCBackbone(nn.Module):
         (672, 704)
         >>> SSASCBackbone(num_states=None).unet.in_channels
         64
+        >>> import torch
+        >>> from sscp_plugin.core.grid import VoxelGrid
+        >>> from sscp_plugin.models import one_hot_prior
+        >>> from sscp_plugin.models.utils import prior_to_bev
+        >>> grid = VoxelGrid(min_bound=(0.0, -3.2, -2.0), dims=(32, 32, 32))
+        >>> net = SSASCBackbone(grid=grid, num_states=21).eval()
+        >>> prior = torch.randint(0, 21, (1, 32, 32, 32))
+        >>> bev = prior_to_bev(one_hot_prior(prior, 21))
+        >>> bev.shape
+        torch.Size([1, 672, 32, 32])
+        >>> pts = torch.tensor([[1.0, 0.0, 0.0, 0.5], [2.0, 1.0, 1.0, 0.1]])
+        >>> out = net(bev, [pts])
+        >>> out['ssc_logits'].shape
+        torch.Size([1, 20, 32, 32, 32])
     """
 
     def __init__(self,
@@ -736,6 +688,10 @@ class SSASCBackbone(nn.Module):
 
 def ssasc_parameter_breakdown(net: SSASCBackbone) -> Dict[str, int]:
     """Parameter count of every part of an :class:`SSASCBackbone`.
+
+    On the full 256×256×32 grid: BEV U-Net 26,860,928 (input 64) /
+    27,230,848 (input 704); PointNet + compressions 207,182; sparse encoder
+    1,176,960; total 28,245,070 (baseline) / 28,614,990 (21 states).
 
     Args:
         net: The network.

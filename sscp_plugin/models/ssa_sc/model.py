@@ -1,55 +1,12 @@
-"""SSA-SC wrapper: prior BEV + raw scan → SSC logits; weighted CE + Lovász.
+"""SSA-SC wrapper: prior BEV + raw scan -> SSC logits; weighted CE + Lovász.
 
-The prior goes **only into the BEV completion U-Net** (paper §3.1): the
-one-hot prior ``[B, S, X, Y, Z]`` is folded into ``[B, Z·S, X, Y]`` with
-channel ``z · S + state`` (the same layout as LMSCNet-SS,
-:func:`~sscp_plugin.models.utils.prior_to_bev`) and concatenated with the
-32 PointNet BEV channels — 704 inputs for 21 states. The vanilla baseline
-(``num_states == 2``: OCCUPIED = 0, UNKNOWN = 1) feeds the binary occupancy
-(state 0), 32 channels + 32 = the original's 64 (``binary_baseline=True``).
-By default the prior is the paper's literal one-hot (``unknown_as_zero=True``
-feeds UNKNOWN as the zero vector instead; reference coding, see
-:mod:`sscp_plugin.models.lmscnet_ss.model`).
-
-As the original: before training from scratch every ``Conv2d`` (the BEV
-U-Net's) is re-initialised kaiming-uniform with zero biases (its
-``weights_init``; the default ``init_cfg``,
-:data:`~sscp_plugin.models.utils.CONV2D_KAIMING_INIT`, applied by
-``init_weights()``, which mmengine's Runner calls); the sparse 3D blocks run
-conv → LeakyReLU → BN with one kernel shape per block (the original's shared
-spconv 1.x rulebook, :mod:`sscp_plugin.models.ssa_sc.backbone`).
-The PointNet and the 3D segmentation branch are unchanged and read the raw
-scan, so the pipeline must pack ``points``.
-
-Loss (``SSA_SC.py`` of the original): class-weighted CE with
-``1 / ln(f + 0.001)`` weights (LMSCNet frequencies) + Lovász-softmax on the
-softmax of the logits, both ignoring 255. As in the original (and in the
-paper's runs) the segmentation branch gets **no direct loss** by default;
-``point_seg_loss_weight > 0`` builds a per-point segmentation head on the 3D
-branch's features and adds a per-point CE against GT point labels (read from
-``inputs[point_label_key]``, train ids 0..19, 0 = unlabeled is ignored).
-
-Recipe of the paper: Adam 1e-3, lr × 0.98 per epoch, 80 epochs, batch 2.
-
-Inputs (from :class:`~sscp_plugin.models.SSCDataPreprocessor`)::
-
-    inputs = dict(prior=[B, S, X, Y, Z] one-hot, prior_index=[B, X, Y, Z],
-                  points=[(N_b, 4) float32, ...],           # required
-                  gt_pts_semantic_mask=[(N_b,) int64, ...])  # seg loss only
-
-The grid's ``z_offset`` of a batch is taken from the data samples'
-``z_offset`` metainfo (set by the dataset) when present, else from
-``grid`` (:class:`~sscp_plugin.models.ssc_model.GridSSCModel`).
-
-Examples:
-    >>> import torch
-    >>> from sscp_plugin.models import SSASC
-    >>> model = SSASC(num_states=21, grid=dict(min_bound=(0., -3.2, -2.),
-    ...                                        dims=(32, 32, 32))).eval()
-    >>> inputs = dict(prior_index=torch.randint(0, 21, (1, 32, 32, 32)),
-    ...               points=[torch.rand(100, 4) * 3])
-    >>> model(inputs, mode='tensor').shape
-    torch.Size([1, 20, 32, 32, 32])
+:class:`SSASC` feeds the prior **only to the BEV completion U-Net** (paper
+§3.1): the one-hot prior folded as for LMSCNet-SS
+(:func:`~sscp_plugin.models.utils.prior_to_bev`) beside the 32 PointNet BEV
+channels, 704 inputs for 21 states (the 2-state baseline feeds the binary
+occupancy, the original's 64). The PointNet and the 3D branch read the raw
+scan, so the pipeline must pack ``points``. Initialisation, loss, recipe
+and deviations: docs/fidelity.md#ssa-sc-tab-3.
 """
 from typing import Dict, List, Optional, Sequence, Union
 
@@ -75,6 +32,15 @@ __all__ = ['SSASC']
 class SSASC(GridSSCModel):
     """SSA-SC with an S-state input prior in its BEV completion branch.
 
+    Inputs (from :class:`~sscp_plugin.models.SSCDataPreprocessor`)::
+
+        inputs = dict(prior=[B, S, X, Y, Z] one-hot, prior_index=[B, X, Y, Z],
+                      points=[(N_b, 4) float32, ...],          # required
+                      gt_pts_semantic_mask=[(N_b,) int64, ...])  # seg loss
+
+    A batch's ``z_offset`` comes from the data samples' metainfo (set by the
+    dataset) when present, else from ``grid``.
+
     Args:
         num_states: Number of prior states S (2 vanilla, 3 visibility, 21
             semantics (+ visibility)).
@@ -92,8 +58,8 @@ class SSASC(GridSSCModel):
             segmentation head and adds its CE (default 0: the original's
             behaviour, no segmentation loss).
         point_seg_class_weights: 19 per-point CE weights or None.
-        point_label_key: Input key of the GT per-point train ids used by
-            the per-point loss.
+        point_label_key: Input key of the GT per-point train ids (0..19,
+            0 = unlabeled is ignored) used by the per-point loss.
         dropout: Dropout before the completion head (0.5).
         ignore_index: Ignored target label (255).
         unknown_as_zero: Feed UNKNOWN as the all-zero vector (reference
@@ -101,7 +67,7 @@ class SSASC(GridSSCModel):
             width and parameter count stay those of the full one-hot).
             Default False: the paper's literal one-hot.
         shared_rulebook: The 3D blocks compute as the original on spconv
-            1.x (default True; see the backbone's module docstring).
+            1.x (default True; docs/fidelity.md#ssa-sc-tab-3).
         data_preprocessor: Preprocessor config (default
             ``SSCDataPreprocessor(one_hot=True, num_states=num_states)``).
         init_cfg: mmengine weight-init config; ``None`` = the original's
@@ -114,6 +80,13 @@ class SSASC(GridSSCModel):
         704
         >>> SSASC(num_states=2).backbone.unet.in_channels
         64
+        >>> import torch
+        >>> model = SSASC(num_states=21, grid=dict(min_bound=(0., -3.2, -2.),
+        ...                                        dims=(32, 32, 32))).eval()
+        >>> inputs = dict(prior_index=torch.randint(0, 21, (1, 32, 32, 32)),
+        ...               points=[torch.rand(100, 4) * 3])
+        >>> model(inputs, mode='tensor').shape
+        torch.Size([1, 20, 32, 32, 32])
     """
 
     default_one_hot = True

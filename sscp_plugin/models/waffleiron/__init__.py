@@ -1,22 +1,13 @@
 """WaffleIron (Puy et al., ICCV 2023): the point segmentor of the prior.
 
 Our implementation of the official valeoai/WaffleIron model (Apache-2.0),
-checkpoint-compatible with its released weights:
-
-* :mod:`.embedding` -- the k-NN point embedding;
-* :mod:`.backbone` -- channel-mixing / spatial-mixing layers over 2D
-  projections;
-* :mod:`.model` -- :class:`WaffleIronSegmentor` (registered mmengine
-  model: embedding, backbone, classification conv) and
-  :func:`load_official_checkpoint`;
-* :mod:`.data_preprocessor` -- :class:`WaffleIronDataPreprocessor`
-  (pads and stacks the packed scans of a training / validation batch);
-* :mod:`.preprocess` -- the official input features, voxel downsampling,
-  field-of-view crop, projection cells, neighbours, upsampling, collation;
-* :mod:`.tta` -- the official test-time augmentation and vote
-  (:func:`tta_predict`);
-* :mod:`.inference` -- pseudo-labels of a SemanticKITTI tree
-  (``tools/make_pseudo_labels.py``).
+checkpoint-compatible with its released weights: :mod:`.embedding` (k-NN
+point embedding), :mod:`.backbone` (mixing layers over 2D projections),
+:mod:`.model` (:class:`WaffleIronSegmentor`), :mod:`.data_preprocessor`
+(batch padding), :mod:`.preprocess` (the official input path), :mod:`.tta`
+(test-time augmentation) and :mod:`.inference` (pseudo-labels of a tree,
+``tools/make_pseudo_labels.py``). See
+docs/pseudo_labels.md#waffleiron-pseudo-labels-inside-the-plugin.
 """
 from .backbone import (ChannelLayerNorm, ChannelMix, DropPath, SpatialMix,
                        WaffleIronBackbone, plane_projections)

@@ -1,29 +1,13 @@
 """The WaffleIron backbone: point tokens mixed over 2D projections.
 
-The backbone (Puy et al., ICCV 2023; official ``waffleiron/backbone.py`` of
-valeoai/WaffleIron, Apache-2.0) is a stack of ``depth`` layers on tokens
-``[B, F, N]``; layer ``l`` is a spatial-mixing block followed by a
-channel-mixing block, both residual:
-
-* **spatial mix** (plane ``l mod P``): normalise, average the tokens of the
-  points that fall in each cell of a 2D grid (the "flatten"), run two
-  depthwise 3x3 convolutions with a ReLU between them on that grid, scale
-  per channel (LayerScale), and read the grid back at each point's cell
-  (the "inflate");
-* **channel mix**: normalise, 1x1 conv → ReLU → 1x1 conv, LayerScale.
-
-Each residual branch goes through drop path (stochastic depth, one draw
-per scan). The norm is BatchNorm1d by default, or a LayerNorm over the
-channels. Module and parameter names match the official ones
-(``channel_mix.<l>.{norm,mlp.0,mlp.2,scale}``,
-``spatial_mix.<l>.{norm,ffn.0,ffn.2,scale}``), so the official state dict
-loads as is.
-
-The cell average follows the official scatter implementation (the one used
-with ``pytorch >= 2``): each point carries the weight
-``occupied / (count + 1e-6)``, where ``count`` sums the occupancy flags of
-the points of its cell and ``occupied`` is 0 for zero-padding points; the
-``1e-6`` is kept so that the numbers agree with the official model.
+:class:`WaffleIronBackbone` (Puy et al., ICCV 2023; the official
+``waffleiron/backbone.py`` of valeoai/WaffleIron, Apache-2.0) stacks
+``depth`` layers on tokens ``[B, F, N]``, each a residual
+:class:`SpatialMix` (cell average, two depthwise 3x3 convs, read back, over
+plane ``l mod P``) and a residual :class:`ChannelMix` (1x1 MLP), both with
+LayerScale and :class:`DropPath` (one draw per scan). Module and parameter
+names match the official ones (``channel_mix.<l>.{norm,mlp.0,mlp.2,scale}``,
+``spatial_mix.<l>.{norm,ffn.0,ffn.2,scale}``), so its state dict loads as is.
 """
 from typing import List, Optional, Sequence, Tuple
 
@@ -105,6 +89,8 @@ def _layer_scale(channels: int) -> nn.Conv1d:
 class ChannelMix(nn.Module):
     """Residual point-wise MLP: ``x + drop(scale(mlp(norm(x))))``.
 
+    ``mlp``: 1x1 conv, ReLU, 1x1 conv.
+
     Args:
         channels: Token width ``F``.
         drop_path_prob: Drop-path probability of the branch.
@@ -155,7 +141,8 @@ class SpatialMix(nn.Module):
     """Residual 2D mixing on one projection plane.
 
     ``x + drop(inflate(scale(ffn(flatten(norm(x))))))``, where ``flatten``
-    averages the tokens of each cell of the ``H x W`` grid and ``inflate``
+    averages the tokens of each cell of the ``H x W`` grid, ``ffn`` is two
+    depthwise 3x3 convolutions with a ReLU between them and ``inflate``
     reads each point's cell back.
 
     Args:
@@ -239,7 +226,8 @@ def plane_projections(
     Returns:
         For each plane, ``(cells [B, 1, N], weights [B, 1, N])`` with
         ``weight = occupied / (count of occupied points in the cell +
-        1e-6)``.
+        1e-6)``: the official scatter implementation (the one used with
+        ``pytorch >= 2``), its ``1e-6`` kept so that the numbers agree.
     """
     if cell_ind.shape[1] != len(grids_shape):
         raise ValueError(f'cell_ind has {cell_ind.shape[1]} planes but the '

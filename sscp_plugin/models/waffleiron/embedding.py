@@ -1,18 +1,8 @@
 """WaffleIron's point embedding: a per-point term plus a k-NN term.
 
-Each point's token is built from two parts, as in the official
-``waffleiron/embedding.py`` (valeoai/WaffleIron, Apache-2.0):
-
-* the point term: the batch-normalised input features through a 1x1 conv;
-* the neighbourhood term: for the ``K`` nearest neighbours of the point
-  (the first index of each neighbour list is the point itself and is left
-  out), the differences "neighbour minus centre" of the normalised
-  features go through BN2d → 1x1 conv → BN2d → ReLU → 1x1 conv and are
-  max-pooled over the neighbours;
-
-and the two terms are concatenated and mixed by a last 1x1 conv. The
-attribute names (``norm``, ``conv1``, ``conv2.{0..4}``, ``final``) are those
-of the official module, so its state dict loads unchanged.
+:class:`PointEmbedding` is the official ``waffleiron/embedding.py``
+(valeoai/WaffleIron, Apache-2.0) with the same attribute names (``norm``,
+``conv1``, ``conv2.{0..4}``, ``final``), so its state dict loads unchanged.
 """
 from typing import Optional
 
@@ -24,6 +14,13 @@ __all__ = ['PointEmbedding']
 
 class PointEmbedding(nn.Module):
     """Point tokens from input features and k-NN differences.
+
+    The point term is the batch-normalised input features through a 1x1
+    conv; the neighbourhood term takes, for the ``K`` nearest neighbours
+    (the first index of each list is the point itself and is left out), the
+    differences "neighbour minus centre" of the normalised features through
+    BN2d -> 1x1 conv -> BN2d -> ReLU -> 1x1 conv and max-pools them over the
+    neighbours. A last 1x1 conv mixes the two concatenated terms.
 
     Args:
         in_channels: Number of input features per point (5 for

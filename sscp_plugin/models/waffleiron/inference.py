@@ -1,22 +1,13 @@
-"""WaffleIron pseudo-labels for a SemanticKITTI tree (the library side of
-``tools/make_pseudo_labels.py``).
+"""WaffleIron pseudo-labels of a SemanticKITTI tree (the library side).
 
-For every selected scan ``DATA_ROOT/sequences/XX/velodyne/NNNNNN.bin``:
-:func:`~sscp_plugin.models.waffleiron.tta.tta_predict` (one plain forward
-or the official test-time votes), then
-``PRED_ROOT/sequences/XX/predictions/NNNNNN.label`` (uint32 raw ids, what
-``LoadPseudoLabels(source='label')`` reads) and optionally
-``PRED_ROOT/sequences/XX/probs/NNNNNN.npy`` (``(N, 19)`` float32 summed
-softmax, what ``LoadPseudoLabels(source='probs')`` reads with
-``pseudo_label_pattern=PROBS_PATTERN``). Both are written atomically, so a
-file is either absent or complete and a killed run resumes by skipping the
-frames already done. A manifest (:data:`MANIFEST_FILE`) records the
-settings that decide the outputs, so that a rerun with other settings
-cannot silently mix its files with the earlier ones.
-
-Frame seeds (:func:`frame_seed`) depend only on the run's seed and the
-frame, so the votes of a frame do not depend on the order, the resume
-point or the number of processes.
+:func:`make_pseudo_labels` (behind ``tools/make_pseudo_labels.py``) runs
+:func:`~sscp_plugin.models.waffleiron.tta.tta_predict` on every selected
+scan and writes ``predictions/NNNNNN.label`` (uint32 raw ids) and optionally
+``probs/NNNNNN.npy`` (the summed softmax) atomically, so a killed run
+resumes by skipping the finished frames; a manifest (:data:`MANIFEST_FILE`)
+keeps a rerun with other settings from mixing files, and :func:`frame_seed`
+makes a frame's votes independent of order, resume point and process count.
+See docs/pseudo_labels.md#waffleiron-pseudo-labels-inside-the-plugin.
 """
 import json
 import logging

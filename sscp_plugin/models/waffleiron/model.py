@@ -2,35 +2,12 @@
 
 :class:`WaffleIronSegmentor` is the official ``Segmenter`` (embedding,
 backbone, 1x1 classification conv; valeoai/WaffleIron, Apache-2.0) as an
-mmengine model. Its state dict has exactly the official keys and shapes
-(``embed.*``, ``waffleiron.channel_mix.<l>.*``,
-``waffleiron.spatial_mix.<l>.*``, ``classif.*``): the released
-SemanticKITTI checkpoint loads strictly through
-:func:`load_official_checkpoint`.
-
-Defaults are the official ``WaffleIron-48-256__kitti.yaml``: 5 input
-features (intensity, xyz, radius), 256 channels, depth 48, planes x-y
-(250 x 250), x-z and y-z (250 x 12) over the field of view
-``[-50, 50] x [-50, 50] x [-3, 2]`` m, drop path 0.2, 19 classes (the
-SemanticKITTI training ids without "unlabeled": output ``c`` is learning
-id ``c + 1``), 16 neighbours, 0.1 m voxels.
-
-Inputs (``inputs`` dict, the keys of the official ``Collate``; build them
-with :func:`~sscp_plugin.models.waffleiron.preprocess.preprocess_scan`
-and :func:`~sscp_plugin.models.waffleiron.preprocess.collate`):
-``feat`` ``[B, C_in, N]``, ``cell_ind`` ``[B, P, N]``, ``neighbors_emb``
-``[B, K + 1, N]``, optionally ``occupied_cells`` ``[B, N]`` (all ones when
-absent) and ``upsample`` (list of per-scan indices to the full scan).
-
-How the official evaluation runs the model (``eval_kitti.py``), for the
-callers that reproduce it: load the checkpoint, fold the norms
-(``compress()``, here :meth:`WaffleIronSegmentor.fold_norms`), ``eval()``;
-for test-time augmentation put the drop-path modules back in training mode
-(:meth:`WaffleIronSegmentor.set_drop_path`); per vote take the softmax of
-the upsampled logits and sum the votes; the label is ``argmax + 1`` mapped
-through ``learning_map_inv``. It runs under CUDA autocast (fp16).
-:func:`~sscp_plugin.models.waffleiron.tta.tta_predict` does all of this
-for one scan, with the official test-time augmentations.
+mmengine model, with the defaults of ``WaffleIron-48-256__kitti.yaml`` and
+exactly the official state-dict keys (``embed.*``, ``waffleiron.*``,
+``classif.*``): the released SemanticKITTI checkpoint loads strictly through
+:func:`load_official_checkpoint`. The official evaluation (folded norms,
+drop path for the votes, summed softmax, fp16 autocast on CUDA) is
+:func:`~sscp_plugin.models.waffleiron.tta.tta_predict`.
 """
 import os
 from collections import OrderedDict
@@ -58,6 +35,11 @@ _MODULE_PREFIX = 'module.'
 @MODELS.register_module()
 class WaffleIronSegmentor(BaseModel):
     """WaffleIron semantic segmentation of lidar points.
+
+    The defaults are the official ``WaffleIron-48-256__kitti.yaml``: 5 input
+    features (intensity, xyz, radius), planes x-y (250 x 250), x-z and y-z
+    (250 x 12) over ``[-50, 50] x [-50, 50] x [-3, 2]`` m, 19 classes (the
+    training ids without "unlabeled": output ``c`` is learning id ``c + 1``).
 
     Args:
         input_channels: Input features per point (``size_input``, 5).
@@ -156,7 +138,13 @@ class WaffleIronSegmentor(BaseModel):
         """mmengine entry point.
 
         Args:
-            inputs: The network inputs (see the module docstring); for
+            inputs: The network inputs, the keys of the official
+                ``Collate`` (build them with
+                :func:`~sscp_plugin.models.waffleiron.preprocess.collate`):
+                ``feat`` ``[B, C_in, N]``, ``cell_ind`` ``[B, P, N]``,
+                ``neighbors_emb`` ``[B, K + 1, N]``, optionally
+                ``occupied_cells`` ``[B, N]`` (all ones when absent) and
+                ``upsample`` (per-scan indices to the full scan); for
                 ``mode='loss'`` also ``labels``: per scan a ``[N_b]`` long
                 tensor of train ids ``0..18`` (255 ignored) for its first
                 ``N_b`` (real) points.

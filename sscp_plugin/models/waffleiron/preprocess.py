@@ -1,26 +1,13 @@
 """WaffleIron's input preprocessing, as pure functions.
 
-The steps and their order are those of the official evaluation data path
-(``datasets/pc_dataset.py`` and ``utils/transforms.py`` of
-valeoai/WaffleIron, phase ``'val'`` / ``'test'``):
-
-1. :func:`point_features`: ``[x, y, z]`` followed by the network features
-   (SemanticKITTI: intensity, x, y, z, radius; 5 channels);
-2. (test-time augmentation, if any, acts on that array here);
-3. :func:`voxel_downsample`: one point per 0.1 m voxel;
-4. :func:`fov_mask`: keep the points strictly inside the field of view;
-5. :func:`projection_cell_indices`: the cell of each point on each plane;
-6. :func:`neighbor_indices`: the ``K + 1`` nearest kept points (itself
-   first) for the embedding;
-7. :func:`upsample_indices`: for every point of the full scan (before
-   downsampling and cropping), its nearest kept point, to carry the
-   predictions back.
-
-:func:`preprocess_points` chains 3-7, :func:`preprocess_scan` adds 1, and
-:func:`collate` zero-pads and stacks scans into a batch as the official
-``Collate``. The k-d tree queries use ``scipy.spatial.cKDTree`` as the
-official code does, so ties between equidistant neighbours resolve the
-same way.
+The official evaluation data path (``datasets/pc_dataset.py`` and
+``utils/transforms.py`` of valeoai/WaffleIron, phase ``'val'``/``'test'``),
+in its order: :func:`point_features`, then any test-time augmentation,
+:func:`voxel_downsample`, :func:`fov_mask`, :func:`projection_cell_indices`,
+:func:`neighbor_indices` and :func:`upsample_indices` (back to every point
+of the full scan). :func:`preprocess_points` chains the steps after the
+augmentation, :func:`preprocess_scan` adds the features, and :func:`collate`
+pads and stacks scans as the official ``Collate``.
 """
 from typing import Dict, Optional, Sequence
 
@@ -209,7 +196,9 @@ def neighbor_indices(coords: np.ndarray,
 
     Returns:
         ``[K + 1, N]`` int64, column ``i`` sorted by distance to point
-        ``i`` (exact k-d tree search on xyz).
+        ``i`` (exact k-d tree search on xyz with ``scipy.spatial.cKDTree``,
+        as the official code, so ties between equidistant neighbours
+        resolve the same way; :func:`upsample_indices` too).
 
     Raises:
         ValueError: fewer than ``K + 1`` points.

@@ -1,49 +1,13 @@
 """Test-time augmentation (TTA) of WaffleIron, as the official evaluation.
 
-What the official ``eval_kitti.py --num_votes N`` does (valeoai/WaffleIron;
-the facts were read from its code, the implementation below is ours):
-
-* ``N > 1`` switches TTA on; ``N = 1`` is the plain evaluation forward (no
-  augmentation, drop path off) (``eval_kitti.py`` l. 59, 113-116).
-* Each vote runs the data path of ``datasets/pc_dataset.py`` again with
-  its test-time augmentation (l. 88-97, transforms in
-  ``utils/transforms.py``). The augmentation acts on the array of
-  :func:`~sscp_plugin.models.waffleiron.preprocess.point_features`
-  (``[x, y, z | intensity, x, y, z, radius]`` for SemanticKITTI), after
-  the features are built (l. 160) and before the voxel downsampling
-  (l. 164-167). In order:
-
-  1. a rotation about z of the coordinates (columns 0, 1) by
-     ``theta ~ U(-pi, pi)`` (``Rotation(dim=2)``, default range ``pi``);
-  2. a second rotation, with its own angle, of columns 4, 5: the feature
-     copy of x, y (``Rotation(dim=6)``). The coordinates and the
-     network's xyz features therefore end up rotated differently;
-  3. with probability 2/3 (``RandomApply(FlipXY, prob=2/3)``), a sign
-     flip of column 0 or 1 (x or y, equally likely): coordinates only;
-  4. a scale ``s ~ U(0.9, 1.1)`` of columns 0-2 (``Scale(dims=(0, 1, 2),
-     range=0.1)``): coordinates only. The features, radius included, keep
-     their values.
-
-  A rotation is the row-vector product ``[a, b] @ [[cos t, sin t],
-  [-sin t, cos t]]``, i.e. counter-clockwise by ``t``, in float32 (the
-  scan's dtype).
-* The upsampling target is the whole augmented scan (``pc_dataset.py``
-  l. 188), so every point of the scan gets a score in every vote.
-* The network has its norms folded and is in eval mode, except that the
-  DropPath modules are put back in training mode (``eval_kitti.py``
-  l. 109-116): each vote sees another random sub-network.
-* Per vote, the softmax of the logits upsampled to every point; the votes
-  are summed (l. 141-146). The label is ``argmax + 1`` (learning ids
-  1..19) mapped through ``learning_map_inv`` (l. 152-159).
-
-Randomness: the official draws come from torch's global generator in the
-data-loader workers, so its runs are not reproducible. Here one CPU
-``torch.Generator`` (passed in or seeded from ``seed``) makes every draw:
-per vote the augmentation's draws, with the same calls in the same order
-as the official transforms (``rand`` for each angle, ``rand`` for the flip
-gate, ``randint(2)`` for the axis only when the flip applies, ``rand`` for
-the scale), then the drop-path draws of the forward. The same seed gives
-the same votes on any device.
+:func:`tta_predict` does for one scan what ``eval_kitti.py --num_votes N``
+of valeoai/WaffleIron does (facts read from its code; the implementation is
+ours): ``N = 1`` is the plain forward, ``N > 1`` sums the softmax of ``N``
+votes, each with a random rotation, feature rotation, flip and scale
+(:func:`draw_augmentation`, :func:`augment_points`) and a random drop-path
+sub-network. One seeded CPU generator makes every draw, so a seed gives the
+same votes on any device. The steps and how they were checked:
+docs/pseudo_labels.md#waffleiron-pseudo-labels-inside-the-plugin.
 """
 import math
 from dataclasses import dataclass
@@ -102,6 +66,13 @@ def _angle(generator: torch.Generator) -> float:
 
 def draw_augmentation(generator: torch.Generator) -> Augmentation:
     """Draw one vote's augmentation (the official calls, in its order).
+
+    The official ``Rotation(dim=2)``, ``Rotation(dim=6)``,
+    ``RandomApply(FlipXY, prob=2/3)`` and ``Scale(dims=(0, 1, 2),
+    range=0.1)`` of ``utils/transforms.py``: ``rand`` for each angle,
+    ``rand`` for the flip gate, ``randint(2)`` for the axis only when the
+    flip applies, ``rand`` for the scale; the forward's drop-path draws
+    follow.
 
     Args:
         generator: CPU generator all draws come from.
@@ -212,7 +183,11 @@ def tta_predict(model,
 
     ``num_votes = 1``: one plain evaluation forward. ``num_votes > 1``:
     that many votes with the official test-time augmentation and drop path
-    (see the module docstring). Fold the norms first
+    (docs/pseudo_labels.md; read from ``eval_kitti.py``: votes l. 59,
+    113-116, drop path l. 109-116, sum l. 141-146, labels l. 152-159; and
+    ``datasets/pc_dataset.py``: augmentation l. 88-97, after the features
+    l. 160 and before the voxel pick l. 164-167, upsampling target the whole
+    augmented scan l. 188). Fold the norms first
     (:meth:`~sscp_plugin.models.waffleiron.model.WaffleIronSegmentor.
     fold_norms`), as the official evaluation does; the model is left in
     eval mode with drop path off.
