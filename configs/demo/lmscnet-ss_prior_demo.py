@@ -11,7 +11,7 @@
 # the 8 full-grid val frames.
 #
 # Demo recipe (shared by the baseline), measured on the demo val split
-# (README "Demo results"): 540 steps instead of the paper's ~77k, so
+# (docs/demo_results.md): 540 steps instead of the paper's ~77k, so
 # * class weights: LMSCNet's 1 / ln(f) -- nearly flat, max/min < 2 -- leave
 #   every rare class unlearned in both models; the cube-root inverse
 #   frequency weights of the JS3C-Net / SemCity recipes ('semcity') give
@@ -23,15 +23,15 @@
 # * input coding: the shared-occupancy re-coding of the one-hot prior
 #   (unknown_as_zero + shared_occupancy; docs/priors.md), not the paper's
 #   literal one-hot: with the original LMSCNet init the literal one-hot fell
-#   below the baseline here (README "Demo results", seeds 0-2: 12.3 vs 17.3
+#   below the baseline here (docs/demo_recipe.md, seeds 0-2: 12.3 vs 17.3
 #   mIoU), the re-coding did not (19.0).
 #   The full configs keep the paper's recipe (literal one-hot).
 # * initialisation: PyTorch's default (init_cfg=dict()), not the original
 #   LMSCNet one the paper configs use -- a demo-only deviation, measured
-#   (README "Demo results", docs/demo_recipe.md): under the original init
+#   (docs/demo_recipe.md): under the original init
 #   the prior model reaches the same ~19 mIoU but the baseline learns
 #   faster within 540 steps (17.3 vs 11.2 mIoU), so the gap is +1.7
-#   instead of the default init's; both tables are in the README.
+#   instead of the default init's; both tables are in docs/demo_recipe.md.
 _base_ = [
     '../_base_/models/lmscnet-ss.py',
     '../_base_/datasets/sscp_demo.py',

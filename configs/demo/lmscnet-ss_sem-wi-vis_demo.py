@@ -9,7 +9,7 @@
 #       --out data/sscp_demo_wi
 #   python tools/train.py configs/demo/lmscnet-ss_sem-wi-vis_demo.py
 # Point mIoU of those pseudo-labels and the SSC result next to the
-# emulator's: README "Demo results".
+# emulator's: docs/demo_results.md.
 _base_ = ['./lmscnet-ss_prior_demo.py']
 
 pseudo_label_root = 'data/sscp_demo_wi'

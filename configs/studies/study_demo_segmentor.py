@@ -1,5 +1,5 @@
 # The demo's semantic prior from its own trained WaffleIron against the noise
-# emulator's (README "Demo results"): the main job (+sem+vis, emulated
+# emulator's (docs/demo_results.md): the main job (+sem+vis, emulated
 # segmentor) and the same job on the pseudo-labels of
 # configs/waffleiron/waffleiron-small_1xb4-30e_demo.py, with the baseline,
 # three seeds each, the schedule of the demo study. The work root is the

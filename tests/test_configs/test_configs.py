@@ -439,7 +439,7 @@ def test_lmscnet_initialisation_per_config_family(path):
     """The paper and real-data configs start from the original LMSCNet init
     (the wrapper's default, ``init_cfg`` None); only the synthetic demo takes
     PyTorch's default (``init_cfg={}``), its documented, measured deviation
-    (configs/demo/lmscnet-ss_prior_demo.py, README "Demo results")."""
+    (configs/demo/lmscnet-ss_prior_demo.py, docs/demo_results.md)."""
     cfg = Config.fromfile(path)
     init_cfg = cfg.model.get('init_cfg')
     if '/demo/' in path:

@@ -31,7 +31,7 @@ def _require(results: dict, key: str, owner: str) -> str:
 class LoadLidarScan(BaseTransform):
     """Load a ``velodyne/*.bin`` scan and check its points.
 
-    Bad scans (see the troubleshooting table of the README):
+    Bad scans (troubleshooting: docs/reliability.md):
 
     * a size that is not a multiple of 16 bytes (truncated file) raises
       :class:`SSCDataError` naming the file (:func:`read_scan`);

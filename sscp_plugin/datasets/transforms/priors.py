@@ -5,8 +5,8 @@
 scope; from another one ``type='sscp.<Name>'``). Each uses
 ``SEMANTIC_KITTI_GRID`` (or its own ``grid``) with the frame's
 ``results['z_offset']``, else its ``z_offset`` argument
-(:func:`resolve_grid`). The pipeline: README "The priors: three
-transforms"; every option: docs/priors.md#the-transforms.
+(:func:`resolve_grid`). The pipeline: README "The priors in your
+pipeline"; every option: docs/priors.md#the-transforms.
 """
 import io
 import logging
