@@ -433,7 +433,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     from mmengine.utils import import_modules_from_strings
 
     import sscp_plugin  # noqa: F401  (registries)
-    from sscp_plugin.utils import prepare_demo_data
+    from sscp_plugin.cli.demo_data import prepare_demo_data
     cfg = Config.fromfile(args.config)
     if args.cfg_options:
         cfg.merge_from_dict(args.cfg_options)

@@ -32,13 +32,13 @@ from mmengine.config import Config, DictAction
 from mmengine.logging import print_log
 from mmengine.utils import ProgressBar
 
+from sscp_plugin.cli.demo_data import prepare_demo_data
 from sscp_plugin.core.label_map import SEMANTIC_KITTI
 from sscp_plugin.evaluation.submission import (sample_sequence_frame,
                                                submission_path)
 from sscp_plugin.fileio import SSCDataError, read_voxel_labels
 from sscp_plugin.registry import DATASETS, MODELS, build_in_scope
-from sscp_plugin.utils import (apply_checkpoint_cfg, prepare_demo_data,
-                               registry_hint)
+from sscp_plugin.utils import apply_checkpoint_cfg, registry_hint
 from sscp_plugin.visualization import BACKENDS, PANEL_NAMES, SSCLocalVisualizer
 from sscp_plugin.visualization.ply import PLY_MODES
 

@@ -19,11 +19,12 @@ from mmengine.logging import print_log
 from sscp_plugin.cli.common import (add_runner_args, build_runner,
                                     default_work_dir, load_config,
                                     parse_runner_args, run_console)
+from sscp_plugin.cli.demo_data import prepare_demo_data
 from sscp_plugin.evaluation.submission import (SubmissionError,
                                                check_submission,
                                                write_submission_zip)
-from sscp_plugin.utils import (apply_checkpoint_cfg, prepare_demo_data,
-                               registry_hint, setup_cpu_distributed)
+from sscp_plugin.utils import (apply_checkpoint_cfg, registry_hint,
+                               setup_cpu_distributed)
 
 METRIC_TYPES = ('SSCMetric', 'sscp.SSCMetric')
 VIS_HOOK_TYPES = ('SSCVisualizationHook', 'sscp.SSCVisualizationHook')

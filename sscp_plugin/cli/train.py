@@ -21,9 +21,9 @@ from mmengine.runner import Runner
 from sscp_plugin.cli.common import (add_runner_args, build_runner,
                                     default_work_dir, load_config,
                                     parse_runner_args, run_console)
+from sscp_plugin.cli.demo_data import prepare_demo_data
 from sscp_plugin.utils import (add_epoch_seed_hook, apply_checkpoint_cfg,
-                               prepare_demo_data, registry_hint,
-                               setup_cpu_distributed)
+                               registry_hint, setup_cpu_distributed)
 
 __all__ = [
     'build_runner', 'console_main', 'default_work_dir', 'main', 'parse_args',

@@ -10,7 +10,7 @@ from .checkpoint import (WEIGHTS_ONLY_ENV, WEIGHTS_ONLY_PREFIX,
                          load_from_local, load_torch_file,
                          register_checkpoint_loaders, set_weights_only)
 from .config import to_plain
-from .setup_env import (REGISTRY_HINT, add_epoch_seed_hook, prepare_demo_data,
+from .setup_env import (REGISTRY_HINT, add_epoch_seed_hook,
                         register_all_modules, registry_hint,
                         setup_cpu_distributed)
 from .spconv_compat import apply_spconv_cpu_fix, make_sparse_tensor
@@ -19,8 +19,7 @@ __all__ = [
     'CheckpointLoadError', 'WEIGHTS_ONLY_ENV', 'WEIGHTS_ONLY_PREFIX',
     'apply_checkpoint_cfg', 'get_weights_only', 'load_external_weights',
     'load_from_local', 'load_torch_file', 'register_checkpoint_loaders',
-    'set_weights_only', 'REGISTRY_HINT', 'prepare_demo_data',
-    'register_all_modules', 'registry_hint', 'setup_cpu_distributed',
-    'add_epoch_seed_hook', 'apply_spconv_cpu_fix', 'make_sparse_tensor',
-    'to_numpy', 'to_plain'
+    'set_weights_only', 'REGISTRY_HINT', 'register_all_modules',
+    'registry_hint', 'setup_cpu_distributed', 'add_epoch_seed_hook',
+    'apply_spconv_cpu_fix', 'make_sparse_tensor', 'to_numpy', 'to_plain'
 ]

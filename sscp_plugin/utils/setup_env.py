@@ -3,17 +3,14 @@
 :func:`register_all_modules` (every module in the ``sscp`` registries and
 ``sscp`` the default scope, as a config's ``default_scope`` +
 ``custom_imports``), :func:`registry_hint` (mmengine's "not in the registry"
-``KeyError`` with a hint), :func:`prepare_demo_data` (the demo dataset a
-config's ``demo_data`` asks for), :func:`setup_cpu_distributed` (torchrun on
+``KeyError`` with a hint), :func:`setup_cpu_distributed` (torchrun on
 machines without CUDA, with gloo, which mmengine 0.10.7 cannot do) and
 :func:`add_epoch_seed_hook` (``EpochSeedHook``, bit-identical resumes).
 """
 import contextlib
 import importlib
-import logging
 import os
-import os.path as osp
-from typing import Any, Iterator, Optional
+from typing import Any, Iterator
 
 import torch
 from mmengine.logging import print_log
@@ -23,8 +20,7 @@ from ..registry import SCOPE
 
 __all__ = [
     'register_all_modules', 'registry_hint', 'REGISTRY_HINT',
-    'UnregisteredTypeError', 'prepare_demo_data', 'setup_cpu_distributed',
-    'add_epoch_seed_hook'
+    'UnregisteredTypeError', 'setup_cpu_distributed', 'add_epoch_seed_hook'
 ]
 
 #: Sub-packages whose import registers modules.
@@ -107,66 +103,6 @@ def registry_hint() -> Iterator[None]:
             raise
         msg = e.args[0] if e.args else str(e)
         raise UnregisteredTypeError(f'{msg}\n{REGISTRY_HINT}') from e
-
-
-def prepare_demo_data(cfg: Any) -> Optional[str]:
-    """Generate the demo dataset if the config asks for it and it is missing.
-
-    A config opts in with a top-level ``demo_data = dict(root='data/sscp_demo',
-    **generator_kwargs)``; the keyword arguments go to
-    :func:`sscp_plugin.datasets.demo.ensure_demo_data`, which returns at once
-    when a complete tree with the same parameters exists. ``demo_data=None``
-    (e.g. ``--cfg-options demo_data=None``) turns it off.
-
-    Args:
-        cfg: An mmengine ``Config`` or dict.
-
-    Returns:
-        str or None: The demo root, or None when the config has no
-        ``demo_data``.
-
-    Raises:
-        ImportError: the demo generator is not available.
-        TypeError: ``demo_data`` is not a dict.
-    """
-    spec = cfg.get('demo_data', None)
-    if spec is None:
-        return None
-    if not hasattr(spec, 'items'):
-        raise TypeError(f'config key `demo_data` must be a dict such as '
-                        f"dict(root='data/sscp_demo'), got {spec!r}")
-    kwargs = dict(spec)
-    try:
-        from ..datasets.demo import ensure_demo_data
-    except ImportError as e:
-        raise ImportError('the config sets `demo_data`, but '
-                          'sscp_plugin.datasets.demo.ensure_demo_data cannot '
-                          f'be imported ({e})') from e
-    root = kwargs.pop('root', 'data/sscp_demo')
-    print_log(
-        f'demo data: ensuring {osp.abspath(root)} (demo_data={spec})',
-        logger='current',
-        level=logging.INFO)
-    # Several processes of one machine (torchrun) take turns: the first
-    # generates, the others then find the tree up to date.
-    with _file_lock(osp.abspath(root).rstrip(os.sep) + '.lock'):
-        return ensure_demo_data(root, **kwargs)
-
-
-@contextlib.contextmanager
-def _file_lock(path: str) -> Iterator[None]:
-    try:
-        import fcntl
-    except ImportError:  # not POSIX: no inter-process lock
-        yield
-        return
-    os.makedirs(osp.dirname(path) or '.', exist_ok=True)
-    with open(path, 'a') as f:
-        fcntl.flock(f, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(f, fcntl.LOCK_UN)
 
 
 def _slurm_to_torch_env() -> None:

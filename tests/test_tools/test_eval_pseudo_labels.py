@@ -127,7 +127,7 @@ def test_main_job_demo_tree(tool, tmp_path, request):
     (slow switch on) generates the same tree under ``tmp_path``."""
     from mmengine.config import Config
 
-    from sscp_plugin.utils import prepare_demo_data
+    from sscp_plugin.cli.demo_data import prepare_demo_data
     from .._switches import slow_requested
     root = osp.join(REPO, 'data', 'sscp_demo')
     if not osp.isfile(osp.join(root, 'demo_meta.json')):
