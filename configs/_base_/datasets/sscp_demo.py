@@ -8,9 +8,9 @@ _base_ = ['./semantickitti_ssc.py']
 
 data_root = 'data/sscp_demo'
 # tools/train.py and tools/test.py generate the demo tree first if it is
-# missing (sscp_plugin.cli.demo_data.prepare_demo_data -> ensure_demo_data(root,
-# **kwargs)); extra keys are passed to the generator. Disable with
-# --cfg-options demo_data=None.
+# missing (sscp_plugin.cli.demo_data.prepare_demo_data ->
+# ensure_demo_data(root, **kwargs)); extra keys are passed to the generator.
+# Disable with --cfg-options demo_data=None.
 demo_data = dict(root=data_root)
 
 # Training on crops keeps the dense backbone within a CPU budget; the priors
