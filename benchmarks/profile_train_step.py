@@ -73,7 +73,7 @@ def main() -> None:
 
     import sscp_plugin  # noqa: F401  (registers; numba's fork-safe layer)
     from sscp_plugin.cli import train as train_cli
-    from sscp_plugin.utils import prepare_demo_data
+    from sscp_plugin.cli.demo_data import prepare_demo_data
     numba.set_num_threads(min(args.threads, numba.config.NUMBA_NUM_THREADS))
     torch.set_num_threads(args.threads)
 

@@ -66,12 +66,13 @@ def main(argv: Optional[List[str]] = None) -> int:
     args = parse_args(argv)
     from mmengine.utils import import_modules_from_strings
 
+    from sscp_plugin.cli.demo_data import prepare_demo_data
     from sscp_plugin.core.class_frequencies import weights_from_counts
     from sscp_plugin.core.label_map import SEMANTIC_KITTI
     from sscp_plugin.datasets.class_counts import count_ssc_classes
     from sscp_plugin.fileio import SSCDataError, atomic_write_bytes
     from sscp_plugin.registry import DATASETS, build_in_scope
-    from sscp_plugin.utils import prepare_demo_data, to_plain
+    from sscp_plugin.utils import to_plain
 
     def fail(msg: str) -> int:
         print(f'class_frequencies: error: {msg}', file=sys.stderr)
