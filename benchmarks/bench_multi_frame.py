@@ -3,7 +3,8 @@
 Usage::
 
     NUMBA_NUM_THREADS=2 python benchmarks/bench_multi_frame.py \
-        [DATA_ROOT] [--iters 5] [--max-past-points 60000 40000]
+        [DATA_ROOT] [--iters 5] [--max-past-points 60000 40000] \
+        [--past-ray-cells 0.3 0.4]
 
 Median wall time per frame of ``RaycastVisibility(mode='ours')`` and of
 ``RaycastVisibilityMultiFrame(num_past=4)`` (reading and moving the past
@@ -40,6 +41,7 @@ def main() -> None:
     ap.add_argument('--sequences', nargs='+', default=['00', '01', '02', '03'])
     ap.add_argument('--iters', type=int, default=5)
     ap.add_argument('--max-past-points', type=int, nargs='*', default=[])
+    ap.add_argument('--past-ray-cells', type=float, nargs='*', default=[])
     args = ap.parse_args()
     ds = SemanticKittiSSCDataset(
         data_root=args.data_root,
@@ -62,6 +64,10 @@ def main() -> None:
                  '(past_ray_cell=None)',
                  RaycastVisibilityMultiFrame(
                      num_past=4, moving='semantic', past_ray_cell=None))]
+    for c in args.past_ray_cells:
+        variants.append((f'K=4, moving=semantic, past_ray_cell={c:g}',
+                         RaycastVisibilityMultiFrame(
+                             num_past=4, moving='semantic', past_ray_cell=c)))
     for n in args.max_past_points:
         variants.append((f'K=4, moving=semantic, max_past_points={n}',
                          RaycastVisibilityMultiFrame(

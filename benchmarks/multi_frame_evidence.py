@@ -45,7 +45,7 @@ def counts(vis: np.ndarray, gt: np.ndarray) -> dict:
         false_movable=int((empty & mov).sum()))
 
 
-def variants(extra_points=None, radius=None):
+def variants(extra_points=None, radius=None, ray_cells=()):
     """``(name, K, policy, transform)`` of every measured prior."""
     out = [('K=0', 0, '-', RaycastVisibility(mode='ours'))]
     for k in KS[1:]:
@@ -58,6 +58,10 @@ def variants(extra_points=None, radius=None):
         out.append((f'K={k}, every past ray', k, 'semantic',
                     RaycastVisibilityMultiFrame(
                         num_past=k, moving='semantic', past_ray_cell=None)))
+    for c in ray_cells:  # coarser ray pooling: fewer, cheaper past rays
+        out.append((f'K=4, past_ray_cell={c:g}', 4, 'semantic',
+                    RaycastVisibilityMultiFrame(
+                        num_past=4, moving='semantic', past_ray_cell=c)))
     for n in extra_points or ():
         out.append((f'K=4 max_past_points={n}', 4, 'semantic',
                     RaycastVisibilityMultiFrame(
@@ -85,6 +89,11 @@ def main() -> None:
     ap.add_argument('--sequences', nargs='+', default=['00', '01', '02', '03'])
     ap.add_argument('--max-past-points', type=int, nargs='*', default=[])
     ap.add_argument('--moving-radius', type=int, default=None)
+    ap.add_argument('--past-ray-cells', type=float, nargs='*', default=[])
+    ap.add_argument(
+        '--only-k4',
+        action='store_true',
+        help='measure K=0 and the K=4 semantic variants only')
     ap.add_argument('--json', help='write the per-frame counts here')
     args = ap.parse_args()
     ds = SemanticKittiSSCDataset(
@@ -94,7 +103,10 @@ def main() -> None:
         pipeline=[],
         lazy_init=False)
     load = [LoadLidarScan(), LoadSSCTarget(), LoadPseudoLabels(source='gt')]
-    vs = variants(args.max_past_points, args.moving_radius)
+    vs = variants(args.max_past_points, args.moving_radius,
+                  args.past_ray_cells)
+    if args.only_k4:
+        vs = [v for v in vs if v[1] == 0 or (v[1] == 4 and v[2] == 'semantic')]
     per_frame = []
     t0 = time.perf_counter()
     for i in range(len(ds)):
@@ -141,6 +153,8 @@ def main() -> None:
     print(table(agg(lambda f, k: True), 'All frames:'))
     print()
     for k in KS[1:]:
+        if f'K={k}|none' not in per_frame[0]['res']:
+            continue  # --only-k4
         fewer = sum(1 for f in per_frame
                     if f['res'][f'K={k}|none']['used'] < k)
         print(f'K={k}: {fewer} of {len(per_frame)} frames had fewer than '

@@ -42,6 +42,40 @@ def _read_bytes(path: str, backend_args: Optional[dict] = None) -> bytes:
         raise SSCDataError(f'{path}: cannot read ({e})') from e
 
 
+def _read_array(path: str,
+                dtype,
+                fmt: str,
+                backend_args: Optional[dict] = None,
+                **size_rule) -> np.ndarray:
+    """A fresh, writable 1-D ``dtype`` array of the file's bytes, size
+    checked by ``_check_size(path, size, fmt, **size_rule)``.
+
+    Local files are read straight into the array: copying a 2 MB ``bytes``
+    object into a new array costs ~2.5 ms of page faults here, ``readinto``
+    ~0.1 ms.
+    """
+    if '://' in str(path) or backend_args is not None:
+        data = _read_bytes(path, backend_args)
+        _check_size(path, len(data), fmt, **size_rule)
+        return np.frombuffer(data, dtype=dtype).copy()
+    try:
+        with open(path, 'rb') as f:
+            size = os.fstat(f.fileno()).st_size
+            _check_size(path, size, fmt, **size_rule)
+            out = np.empty(size // np.dtype(dtype).itemsize, dtype=dtype)
+            got = f.readinto(memoryview(out).cast('B')) if size else 0
+    except FileNotFoundError:
+        raise SSCDataError(f'{path}: file not found') from None
+    except IsADirectoryError:
+        raise SSCDataError(f'{path}: file not found (a directory)') from None
+    except OSError as e:
+        raise SSCDataError(f'{path}: cannot read ({e})') from e
+    if got != size:
+        raise SSCDataError(f'{path}: read {got} of {size} bytes (the file '
+                           'changed while being read)')
+    return out
+
+
 @contextmanager
 def atomic_output(path: str):
     """Yield a temporary file path next to ``path``; on success it replaces
@@ -228,9 +262,7 @@ def read_scan(path: str, backend_args: Optional[dict] = None) -> np.ndarray:
     Raises:
         SSCDataError: missing file or size not a multiple of 16 bytes.
     """
-    data = _read_bytes(path, backend_args)
-    _check_size(path, len(data), 'scan')
-    return np.frombuffer(data, dtype=np.float32).reshape(-1, 4).copy()
+    return _read_array(path, np.float32, 'scan', backend_args).reshape(-1, 4)
 
 
 def write_scan(path: str, points: np.ndarray) -> None:
@@ -266,12 +298,11 @@ def read_point_labels(path: str,
         SSCDataError: missing file, size not a multiple of 4, or a count that
             differs from ``num_points``.
     """
-    data = _read_bytes(path, backend_args)
-    _check_size(path, len(data), 'point_labels', num_points=num_points)
-    labels = np.frombuffer(data, dtype=np.uint32)
+    labels = _read_array(
+        path, np.uint32, 'point_labels', backend_args, num_points=num_points)
     if semantic_only:
         return (labels & 0xFFFF).astype(np.uint16)
-    return labels.copy()
+    return labels
 
 
 def write_point_labels(path: str,
@@ -314,9 +345,9 @@ def read_voxel_mask(path: str,
     Returns:
         np.ndarray: bool array of shape ``dims`` in ``[x, y, z]`` order.
     """
-    data = _read_bytes(path, backend_args)
-    _check_size(path, len(data), 'voxel_mask', dims)
-    return unpack_bits(np.frombuffer(data, dtype=np.uint8), dims)
+    return unpack_bits(
+        _read_array(path, np.uint8, 'voxel_mask', backend_args, dims=dims),
+        dims)
 
 
 def write_voxel_mask(path: str, mask: np.ndarray) -> None:
@@ -336,9 +367,9 @@ def read_voxel_labels(path: str,
     Returns:
         np.ndarray: uint16 array of shape ``dims`` (``[x, y, z]``).
     """
-    data = _read_bytes(path, backend_args)
-    _check_size(path, len(data), 'voxel_labels', dims)
-    return np.frombuffer(data, dtype=np.uint16).reshape(tuple(dims)).copy()
+    return _read_array(
+        path, np.uint16, 'voxel_labels', backend_args,
+        dims=dims).reshape(tuple(dims))
 
 
 def write_voxel_labels(path: str, labels: np.ndarray) -> None:

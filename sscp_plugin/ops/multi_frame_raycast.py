@@ -9,7 +9,10 @@ only where it is UNKNOWN, outside the current safety volume and outside a
 equivalent (K calls of ``raycast_visibility``), used by the tests.
 """
 import math
-from typing import Optional, Sequence
+import os
+import threading
+from concurrent.futures import ThreadPoolExecutor
+from typing import NamedTuple, Optional, Sequence
 
 import numba
 import numpy as np
@@ -18,18 +21,34 @@ from numba import njit, prange
 from ..core.grid import VoxelGrid
 from ..core.prior_states import VISIBILITY_EMPTY, VISIBILITY_UNKNOWN
 from .raycast import (_BLOCK, _MAX_KERNEL_VOXELS, _PARALLEL_LOCK,
-                      _RAYS_PER_UNIT, _check_points, _grid_arrays, _mark_rays,
-                      _ray_setup, _voxelize_valid, check_raycast_args,
-                      raycast_visibility)
+                      _RAYS_PER_UNIT, _check_points, _grid_arrays,
+                      _mark_free_parallel, _mark_free_serial, _mark_rays,
+                      _voxelize_valid, check_raycast_args, raycast_visibility)
 
 __all__ = [
     'velo_past_to_current', 'past_free_space', 'past_free_space_reference',
     'merge_past_free', 'merge_past_scans', 'dilate_mask', 'rigid_transform',
-    'first_per_cell'
+    'first_per_cell', 'points_cols', 'mask_cols', 'PastScan',
+    'prepare_past_scan', 'merge_prepared'
 ]
 
 #: Most past scans one call takes (one bit-free uint8 plane each).
 MAX_PAST_SCANS = 64
+
+_POOLS = {}
+
+
+def _thread_pool(n: int) -> ThreadPoolExecutor:
+    """A process-local pool of ``n`` threads for the per-scan kernels (numba
+    ``nogil``); fresh ones after a fork (DataLoader workers)."""
+    if _POOLS.get('pid') != os.getpid():
+        _POOLS.clear()  # pools of a parent process are not ours to use
+        _POOLS['pid'] = os.getpid()
+    pool = _POOLS.get(n)
+    if pool is None:
+        pool = _POOLS[n] = ThreadPoolExecutor(
+            n, thread_name_prefix='sscp-past-scans')
+    return pool
 
 
 def velo_past_to_current(pose_t: np.ndarray, pose_j: np.ndarray,
@@ -61,19 +80,36 @@ def velo_past_to_current(pose_t: np.ndarray, pose_j: np.ndarray,
 
 # --------------------------------------------------------------------------- #
 # kernels
-@njit(cache=True)
-def rigid_transform(xyz: np.ndarray, rot: np.ndarray,
-                    shift: np.ndarray) -> np.ndarray:
-    """``xyz @ rot.T + shift`` in float64, one point at a time: no BLAS call
-    (multi-threaded OpenBLAS took ~29 ms per scan here, this ~1 ms)."""
+@njit(cache=True, nogil=True, inline='always')
+def _moved(points, i, rot, shift, move):
+    """Point ``i`` as float64, moved by ``rot``/``shift`` if ``move``."""
+    x = np.float64(points[i, 0])
+    y = np.float64(points[i, 1])
+    z = np.float64(points[i, 2])
+    if not move:
+        return x, y, z
+    return (rot[0, 0] * x + rot[0, 1] * y + rot[0, 2] * z + shift[0],
+            rot[1, 0] * x + rot[1, 1] * y + rot[1, 2] * z + shift[1],
+            rot[2, 0] * x + rot[2, 1] * y + rot[2, 2] * z + shift[2])
+
+
+@njit(cache=True, nogil=True)
+def _moved_points(xyz, rot, shift, move):
     n = xyz.shape[0]
     out = np.empty((n, 3), np.float64)
     for i in range(n):
-        x, y, z = float(xyz[i, 0]), float(xyz[i, 1]), float(xyz[i, 2])
-        for a in range(3):
-            out[i, a] = rot[a, 0] * x + rot[a, 1] * y + rot[a, 2] * z + \
-                shift[a]
+        out[i, 0], out[i, 1], out[i, 2] = _moved(xyz, i, rot, shift, move)
     return out
+
+
+def rigid_transform(xyz: np.ndarray, rot: np.ndarray,
+                    shift: np.ndarray) -> np.ndarray:
+    """``xyz @ rot.T + shift`` in float64, one point at a time: no BLAS call
+    (multi-threaded OpenBLAS took ~29 ms per scan here, this ~1 ms); the
+    arithmetic :func:`merge_past_scans` applies with ``transforms``."""
+    return _moved_points(
+        np.ascontiguousarray(xyz), np.ascontiguousarray(rot, np.float64),
+        np.ascontiguousarray(shift, np.float64), True)
 
 
 #: Cell coordinates beyond this many cells from the sensor are not pooled
@@ -87,7 +123,7 @@ _DENSE_XY = 256
 _DENSE_Z = 32
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _first_per_cell(xyz, cell):
     n = xyz.shape[0]
     hxy = _DENSE_XY
@@ -96,6 +132,7 @@ def _first_per_cell(xyz, cell):
     keep = np.zeros(n, np.bool_)
     far = np.empty(n, np.int64)  # points outside the dense map, in order
     n_far = 0
+    lx, ly, lb = -1, -1, np.uint64(0)  # the previous point's dense cell
     for i in range(n):
         x = np.float64(xyz[i, 0]) / cell
         y = np.float64(xyz[i, 1]) / cell
@@ -104,6 +141,9 @@ def _first_per_cell(xyz, cell):
             fx = int(math.floor(x)) + hxy
             fy = int(math.floor(y)) + hxy
             b = np.uint64(1) << np.uint64(int(math.floor(z)) + hz)
+            if fx == lx and fy == ly and b == lb:
+                continue  # consecutive returns share cells (cheap test)
+            lx, ly, lb = fx, fy, b
             if not dense[fx, fy] & b:
                 dense[fx, fy] |= b
                 keep[i] = True
@@ -158,7 +198,7 @@ def first_per_cell(xyz: np.ndarray, cell: float) -> np.ndarray:
     """
     if not cell > 0:
         raise ValueError(f'first_per_cell: cell must be > 0, got {cell!r}')
-    return _first_per_cell(np.ascontiguousarray(xyz[:, :3]), float(cell))
+    return _first_per_cell(_check_points(xyz), float(cell))
 
 
 @njit(cache=True, parallel=True)
@@ -202,33 +242,48 @@ def _col_masks(grid3, value):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _dilate_cols(m, hx, hy, hz, nz):
-    """Box dilation (half-widths ``hx, hy, hz``) of column bit masks."""
+    """Box dilation (half-widths ``hx, hy, hz``) of column bit masks (z by
+    shifts, then x and y as separable ORs of whole rows: loops LLVM
+    vectorizes)."""
     nx, ny = m.shape
     full = np.uint64(0xFFFFFFFFFFFFFFFF)
     if nz < 64:
         full = (np.uint64(1) << np.uint64(nz)) - np.uint64(1)
-    a = np.empty_like(m)
-    for x in range(nx):
-        for y in range(ny):
-            v = m[x, y]
-            d = v
-            for s in range(1, hz + 1):
-                d |= (v << np.uint64(s)) | (v >> np.uint64(s))
-            a[x, y] = d & full
-    b = np.zeros_like(m)
-    for x in range(nx):
-        for xx in range(max(0, x - hx), min(nx, x + hx + 1)):
+    a = m.copy()
+    for s in range(1, hz + 1):
+        sh = np.uint64(s)
+        for x in range(nx):
+            ax = a[x]
+            mx = m[x]
             for y in range(ny):
-                b[x, y] |= a[xx, y]
-    c = np.zeros_like(m)
+                ax[y] |= (mx[y] << sh) | (mx[y] >> sh)
     for x in range(nx):
+        ax = a[x]
         for y in range(ny):
-            d = np.uint64(0)
-            for yy in range(max(0, y - hy), min(ny, y + hy + 1)):
-                d |= b[x, yy]
-            c[x, y] = d
+            ax[y] &= full
+    b = a.copy()
+    for s in range(1, hx + 1):
+        for x in range(nx):
+            bx = b[x]
+            if x - s >= 0:
+                src = a[x - s]
+                for y in range(ny):
+                    bx[y] |= src[y]
+            if x + s < nx:
+                src = a[x + s]
+                for y in range(ny):
+                    bx[y] |= src[y]
+    c = b.copy()
+    for x in range(nx):
+        bx = b[x]
+        cx = c[x]
+        for s in range(1, hy + 1):
+            for y in range(ny - s):
+                cx[y] |= bx[y + s]
+            for y in range(s, ny):
+                cx[y] |= bx[y - s]
     return c
 
 
@@ -264,31 +319,115 @@ def _past_empty_cols(free, occ, has_ret, half):
 
 
 # --------------------------------------------------------------------------- #
-# fused path: past markers straight into column bits, gated by what can change
-#: Layers per column code (``col * 64 + layer`` in the marker buffers).
-_ZSLOTS = 64
+# fused path: per scan one marker plane, kept where its allowed mask has bits
+#: SWAR constants: eight 0/1 bytes of a little-endian uint64 <-> 8 bits.
+_BYTES_LSB = np.uint64(0x0101010101010101)
+_PACK8 = np.uint64(0x0102040810204080)  # (w * _PACK8) >> 56: byte i -> bit i
+_SPREAD8 = np.uint64(0x8040201008040201)
+_SEVEN = np.uint64(0x7F7F7F7F7F7F7F7F)
 
 
-@njit(cache=True)
-def _vis_cols(vis3):
-    """Column bits of the UNKNOWN (0) and OCCUPIED (2) voxels of ``vis3``."""
-    nx, ny, nz = vis3.shape
+@njit(cache=True, nogil=True, inline='always')
+def _pack8(w):
+    """Bit i = byte i of ``w`` (each byte 0 or 1)."""
+    return (w * _PACK8) >> np.uint64(56)
+
+
+@njit(cache=True, nogil=True, inline='always')
+def _spread8(m):
+    """Byte i = bit i of the low 8 bits of ``m`` (inverse of _pack8)."""
+    t = ((m & np.uint64(0xFF)) * _BYTES_LSB) & _SPREAD8
+    return ((t + _SEVEN) >> np.uint64(7)) & _BYTES_LSB
+
+
+@njit(cache=True, nogil=True)
+def _target_cols(cur_words, half, nz):
+    """Column bits of the voxels a past marker may change: UNKNOWN (0) in
+    the visibility grid (states 0/1/2, its bytes read 8 at a time as
+    ``(nx, ny, nz / 8)`` uint64) outside the ``half``-Chebyshev dilation of
+    its OCCUPIED (2) voxels. Returns ``(target, any_occupied)``."""
+    nx, ny, nw = cur_words.shape
     unk = np.zeros((nx, ny), dtype=np.uint64)
     occ = np.zeros((nx, ny), dtype=np.uint64)
+    full = np.uint64(0xFFFFFFFFFFFFFFFF)
+    if nz < 64:
+        full = (np.uint64(1) << np.uint64(nz)) - np.uint64(1)
+    any_occ = False
     for x in range(nx):
         for y in range(ny):
             u = np.uint64(0)
             o = np.uint64(0)
-            for z in range(nz):
-                v = vis3[x, y, z]
-                u |= np.uint64(v == 0) << np.uint64(z)
-                o |= np.uint64(v == 2) << np.uint64(z)
-            unk[x, y] = u
+            for k in range(nw):
+                w = cur_words[x, y, k]
+                sh = np.uint64(8 * k)
+                u |= _pack8(~(w | (w >> np.uint64(1))) & _BYTES_LSB) << sh
+                o |= _pack8((w >> np.uint64(1)) & _BYTES_LSB) << sh
+            unk[x, y] = u & full  # padding layers are no voxels
             occ[x, y] = o
-    return unk, occ
+            any_occ |= o != 0
+    if half > 0 and any_occ:
+        d = _dilate_cols(occ, half, half, half, nz)
+        for x in range(nx):
+            for y in range(ny):
+                unk[x, y] &= ~d[x, y]
+    return unk, any_occ
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
+def _prepare_scan(points, ray_idx, all_rays, rot, shift, move, origin, mn, vs,
+                  dims, zlim, z_offset, half):
+    """One past scan, one pass over its points: moved into frame t, its own
+    returns (``_voxelize_valid``'s rule) as column bits; returns ``(rays,
+    blocked)``: the moved ray-casting points (``ray_idx``, or all) and the
+    own returns with their ``half``-Chebyshev safety volume."""
+    nx, ny, nz = dims[0], dims[1], dims[2]
+    own = np.zeros((nx, ny), dtype=np.uint64)
+    n = points.shape[0]
+    n_ret = 0
+    for i in range(n):
+        px, py, pz = _moved(points, i, rot, shift, move)
+        if not (math.isfinite(px) and math.isfinite(py) and math.isfinite(pz)):
+            continue
+        dx = px - origin[0]
+        dy = py - origin[1]
+        dz = pz - origin[2]
+        if not (dx * dx + dy * dy + dz * dz) > 0.0:
+            continue
+        fx = math.floor((px - mn[0]) / vs)
+        fy = math.floor((py - mn[1]) / vs)
+        fz = math.floor((pz - mn[2]) / vs)
+        if (fx < 0.0 or fx >= nx or fy < 0.0 or fy >= ny or fz < zlim[0]
+                or fz >= zlim[1]):
+            continue
+        fz += z_offset
+        own[int(fx), int(fy)] |= np.uint64(1) << np.uint64(int(fz))
+        n_ret += 1
+    blocked = own
+    if half > 0 and n_ret > 0:
+        blocked = _dilate_cols(own, half, half, half, nz)  # holds own
+    m = n if all_rays else ray_idx.shape[0]
+    rays = np.empty((m, 3), dtype=np.float64)
+    for q in range(m):
+        i = q if all_rays else ray_idx[q]
+        rays[q, 0], rays[q, 1], rays[q, 2] = _moved(points, i, rot, shift,
+                                                    move)
+    return rays, blocked
+
+
+@njit(cache=True, nogil=True)
+def _allowed_cols(target, blocked, allow):
+    """``allow = target & ~blocked``; returns whether any bit is set."""
+    nx, ny = target.shape
+    anyb = False
+    for x in range(nx):
+        for y in range(ny):
+            v = target[x, y] & ~blocked[x, y]
+            allow[x, y] = v
+            anyb |= v != 0
+    return anyb
+
+
+@njit(cache=True, nogil=True)
 def _returns_cols(points, origin, mn, vs, dims, zlim, z_offset, cols):
     """Set the bit of every valid in-grid return (``_voxelize_valid``'s rule)
     in the ``(nx, ny)`` column masks; returns the count."""
@@ -317,113 +456,95 @@ def _returns_cols(points, origin, mn, vs, dims, zlim, z_offset, cols):
     return n
 
 
-@njit(cache=True, inline='always')
-def _ray_block_cols(buf, n, k0, r, ux, uy, uz, origin, mn, vs, fnx, fny, zlo,
-                    zhi, z_offset, delta, steps):
-    """``_ray_block`` (the same float64 arithmetic, hence the same voxels)
-    writing column codes ``(x * ny + y) * 64 + layer`` (or -1)."""
-    ox, oy, oz = origin[0], origin[1], origin[2]
-    mx, my, mz = mn[0], mn[1], mn[2]
-    fk0 = np.float64(k0)
-    for j in range(n):
-        t = (fk0 + steps[j]) * delta
-        fx = np.floor((ox + t * ux - mx) / vs)
-        fy = np.floor((oy + t * uy - my) / vs)
-        fz = np.floor((oz + t * uz - mz) / vs)
-        ok = ((t < r) & (fx >= 0.0) & (fx < fnx) & (fy >= 0.0) & (fy < fny)
-              & (fz >= zlo) & (fz < zhi))
-        code = (fx * fny + fy) * 64.0 + (fz + z_offset)
-        buf[j] = np.int32(code if ok else -1.0)
+def points_cols(points: np.ndarray,
+                grid: VoxelGrid,
+                half_xy: int = 0,
+                half_z: int = 0) -> np.ndarray:
+    """Column bits (``(nx, ny)`` uint64) of the voxels of ``points`` (the
+    ray cast's return rule, sensor at the origin), box-dilated.
+
+    Examples:
+        >>> g = VoxelGrid((0., 0., 0.), 1.0, (3, 1, 4))
+        >>> points_cols(np.array([[1.5, 0.5, 1.5]]), g, 1, 1)[:, 0].tolist()
+        [7, 7, 7]
+    """
+    mn, dims, _, zlim = _grid_arrays(grid)
+    cols = np.zeros((int(dims[0]), int(dims[1])), dtype=np.uint64)
+    _returns_cols(
+        _check_points(points), np.zeros(3), mn, float(grid.voxel_size), dims,
+        zlim, float(grid.z_offset), cols)
+    if half_xy > 0 or half_z > 0:
+        cols = _dilate_cols(cols, int(half_xy), int(half_xy), int(half_z),
+                            int(dims[2]))
+    return cols
 
 
-@njit(cache=True, inline='always')
-def _mark_rays_gated(points, lo, hi, origin, box, mn, vs, dims, zlim, z_offset,
-                     delta, allow, hit, buf, steps):
-    """Markers of rays ``lo..hi``: set ``hit`` bits where ``allow`` has one."""
-    fnx = np.float64(dims[0])
-    fny = np.float64(dims[1])
-    nb = buf.shape[0]
-    one = np.uint64(1)
-    for i in range(lo, hi):
-        ok, r, ux, uy, uz, k0, k1 = _ray_setup(points, i, origin, box, delta)
-        if not ok:
-            continue
-        k = k0
-        last = -1
-        while k <= k1:
-            n = min(k1 - k + 1, nb)
-            _ray_block_cols(buf, n, k, r, ux, uy, uz, origin, mn, vs, fnx, fny,
-                            zlim[0], zlim[1], z_offset, delta, steps)
-            for j in range(n):
-                v = buf[j]
-                if v >= 0 and v != last:
-                    last = v
-                    c = v >> 6
-                    b = one << np.uint64(v & 63)
-                    if allow[c] & b:
-                        hit[c] |= b
-            k += n
+def mask_cols(mask: np.ndarray,
+              half_xy: int = 0,
+              half_z: int = 0) -> np.ndarray:
+    """:func:`dilate_mask` as ``(nx, ny)`` uint64 column bit masks."""
+    nz = mask.shape[2]
+    if nz > 64:
+        raise ValueError(f'mask_cols: {nz} layers, at most 64')
+    cols = _col_masks(np.ascontiguousarray(mask, dtype=np.uint8), 1)
+    if half_xy > 0 or half_z > 0:
+        cols = _dilate_cols(cols, int(half_xy), int(half_xy), int(half_z), nz)
+    return cols
 
 
-@njit(cache=True, parallel=True)
-def _mark_gated_parallel(points, origin, box, mn, vs, dims, zlim, z_offset,
-                         delta, allow, hits, n_threads):
-    n = points.shape[0]
-    n_units = (n + _RAYS_PER_UNIT - 1) // _RAYS_PER_UNIT
-    steps = np.arange(_BLOCK).astype(np.float64)
-    for c in prange(n_threads):
-        buf = np.empty(_BLOCK, dtype=np.int32)
-        hit = hits[c]
-        for u in range(c, n_units, n_threads):
-            _mark_rays_gated(points, u * _RAYS_PER_UNIT,
-                             min(n, (u + 1) * _RAYS_PER_UNIT), origin, box, mn,
-                             vs, dims, zlim, z_offset, delta, allow, hit, buf,
-                             steps)
-
-
-@njit(cache=True)
-def _mark_gated_serial(points, origin, box, mn, vs, dims, zlim, z_offset,
-                       delta, allow, hit):
-    buf = np.empty(_BLOCK, dtype=np.int32)
-    steps = np.arange(_BLOCK).astype(np.float64)
-    _mark_rays_gated(points, 0, points.shape[0], origin, box, mn, vs, dims,
-                     zlim, z_offset, delta, allow, hit, buf, steps)
-
-
-@njit(cache=True)
-def _allow_cols(target, own, half, nz, has_ret, out):
-    """``out = target & ~(own returns dilated by half)``; returns any bit."""
-    dm = own
-    if half > 0 and has_ret:
-        dm = _dilate_cols(own, half, half, half, nz)
-    nx, ny = target.shape
-    anyb = False
+@njit(cache=True, nogil=True)
+def _or_plane_cols(plane_words, allow, acc):
+    """``acc |= column bits of the marker plane & allow``; the plane (0/1
+    bytes, as ``(nx, ny, nz / 8)`` uint64) is cleared."""
+    nx, ny, nw = plane_words.shape
+    zero = np.uint64(0)
     for x in range(nx):
         for y in range(ny):
-            v = target[x, y] & ~(dm[x, y] | own[x, y])
-            out[x * ny + y] = v
-            if v:
-                anyb = True
-    return anyb
+            m = zero
+            for k in range(nw):
+                m |= _pack8(plane_words[x, y, k]) << np.uint64(8 * k)
+                plane_words[x, y, k] = zero
+            acc[x, y] |= m & allow[x, y]
 
 
-@njit(cache=True)
-def _apply_hits(cur, hits):
-    """Copy of ``cur`` with EMPTY at every bit set in any of ``hits``."""
-    nx, ny, nz = cur.shape
-    out = cur.copy()
-    nt = hits.shape[0]
+@njit(cache=True, nogil=True)
+def _apply_cols(cur_words, acc):
+    """The visibility grid (as ``(nx, ny, nz / 8)`` uint64) with EMPTY at
+    every bit of ``acc`` (all UNKNOWN there, so an OR sets them)."""
+    nx, ny, nw = cur_words.shape
+    out = np.empty_like(cur_words)
     for x in range(nx):
         for y in range(ny):
-            c = x * ny + y
-            m = np.uint64(0)
-            for i in range(nt):
-                m |= hits[i, c]
-            if m:
-                for z in range(nz):
-                    if (m >> np.uint64(z)) & np.uint64(1):
-                        out[x, y, z] = 1
+            m = acc[x, y]
+            for k in range(nw):
+                out[x, y,
+                    k] = cur_words[x, y, k] | _spread8(m >> np.uint64(8 * k))
     return out
+
+
+_SCRATCH = threading.local()
+
+
+def _zero_plane(n: int) -> np.ndarray:
+    """This thread's all-zero uint8 marker plane of ``n`` voxels, reused
+    (users leave it zero): a fresh 2 MB buffer costs its page faults, under
+    two marker threads more than the marker pass saves elsewhere."""
+    plane = getattr(_SCRATCH, 'plane', None)
+    if plane is None or plane.size != n:
+        plane = _SCRATCH.plane = np.zeros(n, dtype=np.uint8)
+    return plane
+
+
+def _byte_words(grid3: np.ndarray) -> np.ndarray:
+    """A uint8 ``(nx, ny, nz)`` grid as ``(nx, ny, ceil(nz / 8))`` uint64
+    words: 8 layers a word (a view when ``nz % 8 == 0``, else a copy padded
+    with zero layers)."""
+    nx, ny, nz = grid3.shape
+    if nz % 8:
+        padded = np.zeros((nx, ny, nz + (-nz % 8)), dtype=np.uint8)
+        padded[:, :, :nz] = grid3
+        grid3 = padded
+    return np.ascontiguousarray(grid3).view(np.uint64)
 
 
 # --------------------------------------------------------------------------- #
@@ -524,6 +645,145 @@ def past_free_space(past_points: Sequence[np.ndarray],
     return _cols_to_grid(cols, grid.dims[2])
 
 
+class PastScan(NamedTuple):
+    """A past scan ready to merge (:func:`prepare_past_scan`)."""
+    #: (M, 3) float64: its ray-casting returns in frame t.
+    rays: np.ndarray
+    #: (3,) float64: its sensor origin in frame t.
+    origin: np.ndarray
+    #: (nx, ny) uint64 column bits: its own returns and safety volume.
+    blocked: np.ndarray
+
+
+def prepare_past_scan(points: np.ndarray,
+                      origin: Sequence[float],
+                      grid: VoxelGrid,
+                      safety_margin: int = 5,
+                      ray_points: Optional[np.ndarray] = None,
+                      transform: Optional[np.ndarray] = None) -> PastScan:
+    """One past scan's part of :func:`merge_past_scans`, in one pass over
+    its points: moved into frame t (``transform``, :func:`rigid_transform`'s
+    arithmetic), its own returns and their ``safety_margin``³ cube as column
+    bits, its rays (``ray_points``: points, or an int index array into
+    ``points``; None: all). Releases the GIL (run scans on threads)."""
+    _check_grid(grid)
+    _, safety_margin, o = check_raycast_args(0.2, safety_margin, origin)
+    p = _check_points(points)
+    o = np.asarray(o, dtype=np.float64)
+    if transform is None:
+        rot, shift, move = np.eye(3), np.zeros(3), False
+    else:
+        tj = np.asarray(transform, dtype=np.float64)
+        if tj.shape not in ((4, 4), (3, 4)):
+            raise ValueError(f'past scan transform of shape {tj.shape}, '
+                             'expected (4, 4) or (3, 4)')
+        rot = np.ascontiguousarray(tj[:3, :3])
+        shift = np.ascontiguousarray(tj[:3, 3])
+        move = True
+    idx, all_rays, rp = np.zeros(0, np.int64), ray_points is None, None
+    if ray_points is not None:
+        rp = np.asarray(ray_points)
+        if rp.ndim == 1 and (rp.dtype.kind in 'iu' or rp.size == 0):
+            idx = rp.astype(np.int64)
+            if len(idx) and (idx.min() < 0 or idx.max() >= len(p)):
+                raise ValueError(f'ray index out of range 0..{len(p) - 1}')
+            rp = None
+        else:  # points: rays cast from them, own returns from p
+            rp = _check_points(rp)
+    mn, dims, _, zlim = _grid_arrays(grid)
+    half = safety_margin // 2 if safety_margin > 1 else 0
+    rays, blocked = _prepare_scan(p, idx, all_rays, rot, shift, move, o, mn,
+                                  float(grid.voxel_size), dims, zlim,
+                                  float(grid.z_offset), half)
+    if rp is not None:
+        rays = _moved_points(rp, rot, shift, move)
+    return PastScan(rays, o, blocked)
+
+
+def merge_prepared(current: np.ndarray,
+                   scans: Sequence[PastScan],
+                   grid: VoxelGrid,
+                   delta: float = 0.2,
+                   safety_margin: int = 5,
+                   suppress: Optional[np.ndarray] = None,
+                   parallel: bool = True) -> np.ndarray:
+    """The merge of :func:`merge_past_scans` on prepared scans: the voxels
+    a past marker may change (UNKNOWN in ``current``, outside its safety
+    volume and ``suppress``) as column bits; per scan, less its
+    ``blocked`` bits, its rays mark one uint8 plane with
+    :func:`~sscp_plugin.ops.raycast_visibility`'s own marker kernel and
+    the allowed marked voxels become EMPTY."""
+    if len(scans) > MAX_PAST_SCANS:
+        raise ValueError(f'at most {MAX_PAST_SCANS} past scans, got '
+                         f'{len(scans)}')
+    _check_grid(grid)
+    delta, safety_margin, _ = check_raycast_args(delta, safety_margin,
+                                                 (0, 0, 0))
+    cur = np.ascontiguousarray(current, dtype=np.uint8)
+    if cur.shape != tuple(grid.dims):
+        raise ValueError(f'merge_past_scans: current grid {cur.shape}, '
+                         f'expected {tuple(grid.dims)}')
+    nx, ny, nz = (int(v) for v in grid.dims)
+    sup = None
+    if suppress is not None:
+        sup = np.asarray(suppress)
+        if sup.shape == (nx, ny, nz):
+            sup = _col_masks(np.ascontiguousarray(sup, np.uint8), 1)
+        elif not (sup.shape == (nx, ny) and sup.dtype == np.uint64):
+            raise ValueError(f'merge_past_scans: suppress of shape '
+                             f'{sup.shape}, expected {(nx, ny, nz)} (bool) '
+                             f'or {(nx, ny)} (uint64 columns)')
+    if not len(scans):
+        return cur.copy()
+    if cur.size and cur.max() > 2:
+        raise ValueError(f'merge_past_scans: current visibility holds state '
+                         f'{int(cur.max())}; the states are 0 unknown, 1 '
+                         'empty, 2 occupied')
+    cur_words = _byte_words(cur)
+    target, _ = _target_cols(cur_words,
+                             safety_margin // 2 if safety_margin > 1 else 0,
+                             nz)
+    if sup is not None:
+        target &= ~sup
+    if not target.any():
+        return cur.copy()
+    mn, dims, box, zlim = _grid_arrays(grid)
+    vs = float(grid.voxel_size)
+    zoff = float(grid.z_offset)
+    n_threads = numba.get_num_threads() if parallel else 1
+    acc = np.zeros((nx, ny), dtype=np.uint64)
+    allow = np.empty((nx, ny), dtype=np.uint64)
+    plane = _zero_plane(grid.num_voxels)  # left all zero after use
+    plane_words = None
+    if nz % 8 == 0:  # else: flat [x, y, z] ids need the unpadded layout
+        plane_words = plane.reshape(nx, ny, nz).view(np.uint64)
+    try:
+        for sc in scans:
+            if not len(sc.rays) or not _allowed_cols(target, sc.blocked,
+                                                     allow):
+                continue  # nothing this scan could still mark
+            if n_threads > 1 and _PARALLEL_LOCK.acquire(blocking=False):
+                try:
+                    _mark_free_parallel(sc.rays, sc.origin, box, mn, vs, dims,
+                                        zlim, zoff, delta, plane, n_threads)
+                finally:
+                    _PARALLEL_LOCK.release()
+            else:
+                _mark_free_serial(sc.rays, sc.origin, box, mn, vs, dims, zlim,
+                                  zoff, delta, plane)
+            if plane_words is None:
+                _or_plane_cols(
+                    _byte_words(plane.reshape(nx, ny, nz)), allow, acc)
+                plane[:] = 0
+            else:
+                _or_plane_cols(plane_words, allow, acc)
+    except BaseException:
+        plane[:] = 0  # the scratch plane stays all zero
+        raise
+    out = _apply_cols(cur_words, acc).view(np.uint8).reshape(nx, ny, -1)
+    return out if nz % 8 == 0 else np.ascontiguousarray(out[:, :, :nz])
+
+
 def merge_past_scans(
         current: np.ndarray,
         past_points: Sequence[np.ndarray],
@@ -533,28 +793,21 @@ def merge_past_scans(
         safety_margin: int = 5,
         suppress: Optional[np.ndarray] = None,
         parallel: bool = True,
-        ray_points: Optional[Sequence[np.ndarray]] = None) -> np.ndarray:
+        ray_points: Optional[Sequence[np.ndarray]] = None,
+        transforms: Optional[Sequence[np.ndarray]] = None) -> np.ndarray:
     """:func:`merge_past_free` of :func:`past_free_space`, fused and fast.
 
     Equal, voxel for voxel, to ``merge_past_free(current,
     past_free_space(past_points, origins, grid, delta, safety_margin),
     safety_margin, suppress)`` (tested against
-    :func:`past_free_space_reference` on every frame of the real sample),
-    but computed on per-column bit masks (one ``uint64`` per ``(x, y)``
-    column) without a voxel plane per scan:
-
-    1. the voxels a past marker may still change (UNKNOWN in ``current``,
-       outside the current safety volume and ``suppress``) form one column
-       mask; per scan its own returns and their safety cube are removed
-       from it (a scan with nothing left casts no ray);
-    2. each scan's rays (clipped to the grid box by the slab test of
-       :func:`~sscp_plugin.ops.raycast_visibility`, with its marker
-       arithmetic) set bits in per-thread column masks only where that
-       scan's mask has them; repeated voxels of a ray are tested once.
+    :func:`past_free_space_reference` on every frame of the real sample):
+    :func:`prepare_past_scan` per scan (threads over scans), then
+    :func:`merge_prepared`. No voxel plane per scan, no re-voxelizing.
 
     Args:
         current: uint8 ``[x, y, z]`` visibility of frame t (0/1/2).
-        past_points: Per scan an (N_j, >=3) array in frame t.
+        past_points: Per scan an (N_j, >=3) array in frame t (or in its
+            own frame, with ``transforms``).
         origins: Per scan its sensor position in frame t.
         grid: Grid geometry of ``current`` (``z_offset`` honoured), at most
             64 layers.
@@ -562,85 +815,47 @@ def merge_past_scans(
         safety_margin: Safety-cube edge (current and past scans).
         suppress: Optional voxels past rays may not mark: a bool ``[x, y,
             z]`` grid, or its ``(nx, ny)`` uint64 column bit masks.
-        parallel: Multi-threaded marker pass.
-        ray_points: Optional per scan the returns that cast rays (a subset
-            of its ``past_points``, e.g. :func:`first_per_cell`); its own
-            returns and safety volume still come from all ``past_points``.
-            ``None``: every return casts its ray.
+        parallel: Multi-threaded marker pass (and threads over scans).
+        ray_points: Optional per scan the returns that cast rays: a subset
+            of its ``past_points`` (points, or an int index array into
+            them, e.g. :func:`first_per_cell`); its own returns and safety
+            volume still come from all ``past_points``. ``None``: every
+            return casts its ray.
+        transforms: Optional per scan a 4x4 (or 3x4) rigid transform into
+            frame t, applied as :func:`rigid_transform` does (to
+            ``past_points`` and point-valued ``ray_points``).
 
     Returns:
         np.ndarray: a new uint8 grid.
     """
-    if len(past_points) != len(origins):
-        raise ValueError(f'{len(past_points)} past scans but {len(origins)} '
-                         'origins')
-    if ray_points is not None and len(ray_points) != len(past_points):
-        raise ValueError(f'{len(past_points)} past scans but '
-                         f'{len(ray_points)} ray point sets')
-    if len(past_points) > MAX_PAST_SCANS:
-        raise ValueError(f'at most {MAX_PAST_SCANS} past scans, got '
-                         f'{len(past_points)}')
-    _check_grid(grid)
+    k = len(past_points)
+    if k != len(origins):
+        raise ValueError(f'{k} past scans but {len(origins)} origins')
+    for name, seq in (('ray point sets', ray_points), ('transforms',
+                                                       transforms)):
+        if seq is not None and len(seq) != k:
+            raise ValueError(f'{k} past scans but {len(seq)} {name}')
+    if k > MAX_PAST_SCANS:
+        raise ValueError(f'at most {MAX_PAST_SCANS} past scans, got {k}')
     delta, safety_margin, _ = check_raycast_args(delta, safety_margin,
                                                  (0, 0, 0))
-    cur = np.ascontiguousarray(current, dtype=np.uint8)
-    if cur.shape != tuple(grid.dims):
-        raise ValueError(f'merge_past_scans: current grid {cur.shape}, '
-                         f'expected {tuple(grid.dims)}')
-    nx, ny, nz = (int(v) for v in grid.dims)
-    if nx * ny * _ZSLOTS >= 2**31 and ray_points is None:  # int32 codes
-        free = past_free_space(past_points, origins, grid, delta,
-                               safety_margin, parallel)
-        return merge_past_free(cur, free, safety_margin, suppress)
-    if len(past_points) == 0:
-        return cur.copy()
-    half = safety_margin // 2 if safety_margin > 1 else 0
-    target, occ = _vis_cols(cur)
-    if half and occ.any():
-        target &= ~_dilate_cols(occ, half, half, half, nz)
-    if suppress is not None:
-        sup = np.asarray(suppress)
-        if sup.shape == (nx, ny) and sup.dtype == np.uint64:
-            target &= ~sup
-        elif sup.shape == (nx, ny, nz):
-            target &= ~_col_masks(np.ascontiguousarray(sup, np.uint8), 1)
-        else:
-            raise ValueError(f'merge_past_scans: suppress of shape '
-                             f'{sup.shape}, expected {(nx, ny, nz)} (bool) '
-                             f'or {(nx, ny)} (uint64 columns)')
-    if not target.any():
-        return cur.copy()
-    mn, dims, box, zlim = _grid_arrays(grid)
-    vs = float(grid.voxel_size)
-    zoff = float(grid.z_offset)
+
+    def prepare(j):
+        try:
+            return prepare_past_scan(
+                past_points[j], origins[j], grid, safety_margin,
+                None if ray_points is None else ray_points[j],
+                None if transforms is None else transforms[j])
+        except ValueError as e:
+            raise ValueError(f'merge_past_scans: past scan {j}: {e}') from e
+
     n_threads = numba.get_num_threads() if parallel else 1
-    hits = np.zeros((n_threads, nx * ny), dtype=np.uint64)
-    allow = np.empty(nx * ny, dtype=np.uint64)
-    own = np.empty((nx, ny), dtype=np.uint64)
-    if nx * ny * _ZSLOTS >= 2**31:
-        raise ValueError(f'merge_past_scans: a grid of {nx} x {ny} columns '
-                         'overflows the int32 column codes of ray_points')
-    for j, (p, o) in enumerate(zip(past_points, origins)):
-        p = _check_points(p)
-        o = np.asarray(check_raycast_args(delta, 0, o)[2], dtype=np.float64)
-        rays = p if ray_points is None else _check_points(ray_points[j])
-        if rays.shape[0] == 0:
-            continue
-        own[:] = 0
-        n_ret = _returns_cols(p, o, mn, vs, dims, zlim, zoff, own)
-        if not _allow_cols(target, own, half, nz, n_ret > 0, allow):
-            continue  # nothing this scan could still mark
-        p = rays
-        if n_threads > 1 and _PARALLEL_LOCK.acquire(blocking=False):
-            try:
-                _mark_gated_parallel(p, o, box, mn, vs, dims, zlim, zoff,
-                                     delta, allow, hits, n_threads)
-            finally:
-                _PARALLEL_LOCK.release()
-        else:
-            _mark_gated_serial(p, o, box, mn, vs, dims, zlim, zoff, delta,
-                               allow, hits[0])
-    return _apply_hits(cur, hits)
+    if n_threads > 1 and k > 1:
+        scans = list(_thread_pool(n_threads).map(prepare, range(k)))
+    else:
+        scans = [prepare(j) for j in range(k)]
+    return merge_prepared(current, scans, grid, delta, safety_margin, suppress,
+                          parallel)
 
 
 def past_free_space_reference(past_points: Sequence[np.ndarray],

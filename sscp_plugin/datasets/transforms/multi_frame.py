@@ -11,6 +11,7 @@ import os.path as osp
 from collections import OrderedDict
 from typing import Dict, List, Optional, Tuple
 
+import numba
 import numpy as np
 import torch
 
@@ -18,11 +19,11 @@ from ...core.label_map import SEMANTIC_KITTI
 from ...fileio import (SSCDataError, layout, read_calib, read_point_labels,
                        read_poses, read_scan)
 from ...fileio.prior_cache import file_identity
-from ...ops.multi_frame_raycast import (_col_masks, _dilate_cols,
-                                        _returns_cols, first_per_cell,
-                                        merge_past_scans, rigid_transform,
+from ...ops.multi_frame_raycast import (_thread_pool, first_per_cell,
+                                        mask_cols, merge_prepared, points_cols,
+                                        prepare_past_scan,
                                         velo_past_to_current)
-from ...ops.raycast import _check_points, _grid_arrays
+from ...ops.raycast import set_threads
 from ...registry import TRANSFORMS
 from ...utils.arrays import to_numpy
 from .priors import GridLike, RaycastVisibility, _frame, resolve_grid
@@ -59,33 +60,6 @@ def _data_root(results: dict) -> str:
                            'ROOT/sequences/XX/velodyne/NNNNNN.bin; give the '
                            "frame a 'data_root'")
     return root
-
-
-def _mask_cols(mask: np.ndarray, half_xy: int, half_z: int) -> np.ndarray:
-    """:func:`~sscp_plugin.ops.multi_frame_raycast.dilate_mask` as
-    ``(nx, ny)`` uint64 column bit masks."""
-    nz = mask.shape[2]
-    if nz > 64:
-        raise ValueError(f'dilate_mask: {nz} layers, at most 64')
-    cols = _col_masks(np.ascontiguousarray(mask, dtype=np.uint8), 1)
-    if half_xy > 0 or half_z > 0:
-        cols = _dilate_cols(cols, int(half_xy), int(half_xy), int(half_z), nz)
-    return cols
-
-
-def _points_cols(points: np.ndarray, grid, half_xy: int,
-                 half_z: int) -> np.ndarray:
-    """``_mask_cols(occupancy_from_points(points, grid), ...)`` without
-    the dense grid: the return voxels straight into column bits."""
-    mn, dims, _, zlim = _grid_arrays(grid)
-    cols = np.zeros((int(dims[0]), int(dims[1])), dtype=np.uint64)
-    _returns_cols(
-        _check_points(points), np.zeros(3), mn, float(grid.voxel_size), dims,
-        zlim, float(grid.z_offset), cols)
-    if half_xy > 0 or half_z > 0:
-        cols = _dilate_cols(cols, int(half_xy), int(half_xy), int(half_z),
-                            int(dims[2]))
-    return cols
 
 
 @TRANSFORMS.register_module()
@@ -154,11 +128,11 @@ class RaycastVisibilityMultiFrame(RaycastVisibility):
             (docs/multi_frame.md). ``None``: every return casts its ray.
         missing_past: ``'raise'`` or ``'skip'`` for a past scan file that
             is absent although ``j >= 0``.
-        past_cache: Past scans (read, filtered, as float64 xyz in their own
-            frame) kept in an LRU cache keyed by the path, size and
-            ``mtime_ns`` of the scan (and label) file: consecutive frames
-            share ``num_past - 1`` of them. ``None`` = ``num_past + 1``;
-            0 disables it. Results never depend on it.
+        past_cache: Past scans (read, filtered, float32 in their own
+            frame, with their ray indices) kept in an LRU cache keyed by
+            the path, size and ``mtime_ns`` of the scan (and label) file:
+            consecutive frames share ``num_past - 1`` of them. ``None`` =
+            ``num_past + 1``; 0 disables it. Results never depend on it.
         z_offset, grid, parallel, num_threads, out_of_grid: as
             :class:`RaycastVisibility`.
 
@@ -286,60 +260,107 @@ class RaycastVisibilityMultiFrame(RaycastVisibility):
             self._seq_cache[key] = hit
         return hit
 
-    def _past_scans(self, results: dict, frames: List[str]):
+    def _start_past(self, results: dict, frames: List[str], grid):
+        """Read (through the LRU cache) and prepare the past scans
+        (:func:`prepare_past_scan`); on threads, so that it runs while the
+        current scan is cast. Returns a callable giving the prepared scans
+        (re-raising a worker's error)."""
         seq, t = self._ids(results)
         root = _data_root(results)
         poses, tr = self._poses(results, root, seq)
         if t >= len(poses):
             raise SSCDataError(f'{layout.poses_path(root, seq)}: no pose for '
                                f'frame {t} ({len(poses)} poses)')
-        pts, rays, origins = [], [], []
-        for fid in frames:
-            xyz, ray_idx = self._past_xyz(root, seq, fid)
-            T = velo_past_to_current(poses[t], poses[int(fid)], tr)
-            moved = rigid_transform(xyz, np.ascontiguousarray(T[:3, :3]),
-                                    np.ascontiguousarray(T[:3, 3]))
-            pts.append(moved)
-            rays.append(moved if ray_idx is None else moved[ray_idx])
-            origins.append(T[:3, 3].copy())
-        return pts, rays, origins
+        files = [self._past_files(root, seq, f) for f in frames]
+        keys = [
+            self._identity(fs) if self.past_cache else None for fs in files
+        ]
+        spec = (self.max_past_points, self.moving == 'labels',
+                self.past_ray_cell)
+        hits = []
+        for key in keys:
+            hit = None if key is None else self._scan_cache.get(key + spec)
+            if hit is not None:
+                self._scan_cache.move_to_end(key + spec)
+            hits.append(hit)
+        moves = [
+            velo_past_to_current(poses[t], poses[int(f)], tr) for f in frames
+        ]
+
+        def job(i):
+            entry = hits[i] or self._load_past(*files[i])
+            scan, ray_idx = entry
+            T = moves[i]
+            return entry, prepare_past_scan(scan, T[:3, 3], grid,
+                                            self.safety_margin, ray_idx, T)
+
+        # while the main thread casts the current scan: on 2 cores this beat
+        # preparing before the cast and a serial cast beside one worker
+        n = min(
+            len(frames),
+            numba.get_num_threads() - 1 if self.parallel else 0)
+        if n > 1:
+            pool = _thread_pool(n)
+            futures = [pool.submit(job, i) for i in range(len(frames))]
+
+            def collect():
+                return [f.result() for f in futures]
+        else:
+
+            def collect():
+                return [job(i) for i in range(len(frames))]
+
+        def finish():
+            done = collect()
+            for i, (entry, _) in enumerate(done):
+                # cache only what was read under an unchanged identity
+                key = keys[i]
+                if (hits[i] is None and key is not None
+                        and self._identity(files[i]) == key):
+                    for arr in entry:
+                        if arr is not None:
+                            arr.setflags(write=False)
+                    self._scan_cache[key + spec] = entry
+                    while len(self._scan_cache) > self.past_cache:
+                        self._scan_cache.popitem(last=False)
+            return [prepared for _, prepared in done]
+
+        return finish
 
     def clear_cache(self) -> None:
         """Forget the cached past scans (the poses stay)."""
         self._scan_cache.clear()
 
-    def _past_xyz(self, root: str, seq: str,
-                  fid: str) -> Tuple[np.ndarray, Optional[np.ndarray]]:
-        """float64 xyz of past scan ``fid`` in its own frame, filtered by
-        ``moving='labels'`` and ``max_past_points``, and the indices of its
-        ray-casting returns (``past_ray_cell``; None: all) -- LRU-cached."""
+    def _past_files(self, root: str, seq: str,
+                    fid: str) -> Tuple[str, Optional[str]]:
         path = layout.scan_path(root, seq, fid)
         lpath = (
             layout.point_label_path(root, seq, fid)
             if self.moving == 'labels' else None)
+        return path, lpath
 
-        def ident():
-            out = []
-            for f in (path, lpath):
-                if f is None:
-                    continue
-                if '://' in f:
-                    return None  # remote: no cheap identity, no caching
-                try:
-                    st = os.stat(f)
-                except OSError:
-                    return None
-                out.append((osp.realpath(f), st.st_size, st.st_mtime_ns))
-            return tuple(out)
+    @staticmethod
+    def _identity(files) -> Optional[tuple]:
+        """Path, size and ``mtime_ns`` of each file; None: not cacheable."""
+        out = []
+        for f in files:
+            if f is None:
+                continue
+            if '://' in f:
+                return None  # remote: no cheap identity, no caching
+            try:
+                st = os.stat(f)
+            except OSError:
+                return None
+            out.append((osp.realpath(f), st.st_size, st.st_mtime_ns))
+        return tuple(out)
 
-        key = ident() if self.past_cache else None
-        if key is not None:
-            key = key + (self.max_past_points, self.moving
-                         == 'labels', self.past_ray_cell)
-            hit = self._scan_cache.get(key)
-            if hit is not None:
-                self._scan_cache.move_to_end(key)
-                return hit
+    def _load_past(
+            self, path: str,
+            lpath: Optional[str]) -> Tuple[np.ndarray, Optional[np.ndarray]]:
+        """Past scan (float32, own frame) filtered by ``moving='labels'``
+        and ``max_past_points``, and its ray-casting returns' indices
+        (``past_ray_cell``; None: all). Thread-safe: no state touched."""
         scan = read_scan(path)
         if lpath is not None:
             raw = read_point_labels(lpath, num_points=len(scan))
@@ -350,19 +371,9 @@ class RaycastVisibilityMultiFrame(RaycastVisibility):
                                len(scan) - 1,
                                self.max_past_points).astype(np.int64)
             scan = scan[keep]
-        xyz = scan[:, :3].astype(np.float64)
         ray_idx = (None if self.past_ray_cell is None else first_per_cell(
-            xyz, self.past_ray_cell))
-        entry = (xyz, ray_idx)
-        # cache only what was read under an unchanged identity
-        if key is not None and ident() == key[:-3]:
-            xyz.setflags(write=False)
-            if ray_idx is not None:
-                ray_idx.setflags(write=False)
-            self._scan_cache[key] = entry
-            while len(self._scan_cache) > self.past_cache:
-                self._scan_cache.popitem(last=False)
-        return entry
+            scan, self.past_ray_cell))
+        return scan, ray_idx
 
     def _suppress(self, results: dict, points: np.ndarray,
                   grid) -> Optional[np.ndarray]:
@@ -381,7 +392,7 @@ class RaycastVisibilityMultiFrame(RaycastVisibility):
                                  f'{_frame(results)}: {len(sem)} labels for '
                                  f'{len(points)} points')
             sel = np.isin(sem, MOVABLE_TRAIN)
-            return _points_cols(points[sel], grid, hxy, hz)
+            return points_cols(points[sel], grid, hxy, hz)
         # labels: the frame's own label file, instance bits included
         seq, t = self._ids(results)
         lpath = results.get('pts_semantic_mask_path') or \
@@ -403,34 +414,38 @@ class RaycastVisibilityMultiFrame(RaycastVisibility):
                 b = idx[key == k]
                 lo, hi = b.min(axis=0), b.max(axis=0) + 1
                 mask[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]] = True
-        return _mask_cols(mask, hxy, hz)
+        return mask_cols(mask, hxy, hz)
 
     # ------------------------------------------------------------------ #
     def transform(self, results: dict) -> dict:
         """Add ``visibility``, ``num_past_scans`` and ``past_frame_ids``."""
-        results = super().transform(results)
         frames = self.past_frames(results)
+        past = None
+        if frames:  # past scans are read and prepared during the current cast
+            grid = resolve_grid(results, self.grid, self.z_offset)
+            set_threads(self.num_threads)
+            try:
+                past = self._start_past(results, frames, grid)
+            except SSCDataError:
+                raise
+            except ValueError as e:
+                raise ValueError(f'RaycastVisibilityMultiFrame: frame '
+                                 f'{_frame(results)}: {e}') from e
+        results = super().transform(results)
         results['num_past_scans'] = len(frames)
         results['past_frame_ids'] = frames
-        if not frames:
+        if past is None:
             return results
         vis = results['visibility']
         is_tensor = isinstance(vis, torch.Tensor)
-        vis = to_numpy(vis)
-        grid = resolve_grid(results, self.grid, self.z_offset)
         points = np.ascontiguousarray(to_numpy(results['points']))
-        pts, rays, origins = self._past_scans(results, frames)
         try:
-            out = merge_past_scans(
-                vis,
-                pts,
-                origins,
-                grid,
-                self.delta,
-                self.safety_margin,
-                self._suppress(results, points, grid),
-                self.parallel,
-                ray_points=None if self.past_ray_cell is None else rays)
+            suppress = self._suppress(results, points, grid)
+            out = merge_prepared(
+                to_numpy(vis), past(), grid, self.delta, self.safety_margin,
+                suppress, self.parallel)
+        except SSCDataError:
+            raise
         except ValueError as e:
             raise ValueError(f'RaycastVisibilityMultiFrame: frame '
                              f'{_frame(results)}: {e}') from e

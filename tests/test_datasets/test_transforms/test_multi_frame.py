@@ -482,6 +482,66 @@ def test_merge_past_scans_equals_two_step(real_root):
         mfr.merge_past_scans(cur, pp, oo[:1], grid)
 
 
+def test_merge_past_scans_moves_and_indexes(real_root):
+    """``transforms`` + index ``ray_points`` (own-frame scans, as the
+    transform passes them) equal points moved first and point subsets;
+    ``prepare_past_scan`` + ``merge_prepared`` are its two halves."""
+    seq, ti = '02', 8
+    frames = ['000007', '000005']
+    poses = read_poses(layout.poses_path(real_root, seq))
+    tr = read_calib(layout.calib_path(real_root, seq))['Tr']
+    grid = VoxelGrid().with_z_offset(1)
+    cur = RaycastVisibility(z_offset=1)(dict(
+        points=read_scan(layout.scan_path(real_root, seq, ti))))['visibility']
+    own, idx, moves, moved, origins = [], [], [], [], []
+    for fid in frames:
+        scan = read_scan(layout.scan_path(real_root, seq, fid))
+        T = velo_past_to_current(poses[ti], poses[int(fid)], tr)
+        own.append(scan)
+        idx.append(mfr.first_per_cell(scan, 0.3))
+        moves.append(T)
+        moved.append(mfr.rigid_transform(scan[:, :3], T[:3, :3], T[:3, 3]))
+        origins.append(T[:3, 3])
+    ref = mfr.merge_past_scans(
+        cur,
+        moved,
+        origins,
+        grid,
+        ray_points=[m[i] for m, i in zip(moved, idx)])
+    assert (ref == 1).sum() > (cur == 1).sum() + 1000
+    for parallel in (True, False):
+        np.testing.assert_array_equal(
+            mfr.merge_past_scans(
+                cur,
+                own,
+                origins,
+                grid,
+                parallel=parallel,
+                ray_points=idx,
+                transforms=moves), ref)
+    scans = [
+        mfr.prepare_past_scan(p, o, grid, 5, i, T)
+        for p, o, i, T in zip(own, origins, idx, moves)
+    ]
+    np.testing.assert_array_equal(mfr.merge_prepared(cur, scans, grid), ref)
+    # every return casting its ray: index-free, moved by the transforms
+    np.testing.assert_array_equal(
+        mfr.merge_past_scans(cur, own, origins, grid, transforms=moves),
+        mfr.merge_past_scans(cur, moved, origins, grid))
+    with pytest.raises(ValueError, match='out of range'):
+        mfr.merge_past_scans(
+            cur, own[:1], origins[:1], grid, ray_points=[np.array([10**7])])
+    with pytest.raises(ValueError, match='transform'):
+        mfr.merge_past_scans(
+            cur, own[:1], origins[:1], grid, transforms=[np.eye(3)])
+    with pytest.raises(ValueError, match='2 past scans but 1 transforms'):
+        mfr.merge_past_scans(cur, own, origins, grid, transforms=moves[:1])
+    bad = cur.copy()
+    bad[0, 0, 0] = 3
+    with pytest.raises(ValueError, match='state 3'):
+        mfr.merge_prepared(bad, scans, grid)
+
+
 def test_first_per_cell_equals_numpy_unique():
     """The first point (scan order) of every cube, as ``np.unique`` finds
     it; non-finite points dropped; cubes near and far from the sensor
