@@ -1,12 +1,12 @@
-"""Free space from past scans: one numba pass, merged under the current scan.
+"""Free space from past scans, merged under the current scan's visibility.
 
-Each past scan ``j`` (already moved into frame t, its own sensor origin) is
-ray cast by the paper's rule (:func:`~sscp_plugin.ops.raycast_visibility`:
-markers every δ, its own returns and its own safety volume) and its EMPTY
-voxels are united; :func:`merge_past_free` adds them to the current grid
-only where it is UNKNOWN, outside the current safety volume and outside a
-``suppress`` mask. :func:`past_free_space_reference` is the per-scan
-equivalent (K calls of ``raycast_visibility``), used by the tests.
+Each past scan (moved into frame t, its own sensor origin) is ray cast by the
+paper's rule (:func:`~sscp_plugin.ops.raycast_visibility`: markers every δ,
+its own returns and safety volume); its EMPTY voxels are added where the
+current grid is UNKNOWN, outside the current safety volume and a ``suppress``
+mask. Fast path: :func:`prepare_past_scan` (per scan, GIL-free) then
+:func:`merge_prepared`; :func:`merge_past_scans` is both; the references
+(:func:`past_free_space_reference`, :func:`merge_past_free`) back the tests.
 """
 import math
 import os
