@@ -6,7 +6,7 @@ PointVoxelDownsample -> LimitNumPoints -> RandomRotatePoints x 2 ->
 RandomFlipPoints -> RandomScalePoints -> PackPointSegInputs``; validation
 and test skip the augmentations and pack the indices that carry the outputs
 back to every point. The numerical steps are those of
-:mod:`sscp_plugin.models.waffleiron.preprocess`. The recipe and what it
+:mod:`sscp_plugin.ops.waffleiron_inputs`. The recipe and what it
 leaves out: docs/pseudo_labels.md#training-a-waffleiron-under-the-runner.
 """
 import logging
@@ -19,8 +19,8 @@ from mmengine.structures import BaseDataElement
 
 from ...core.label_map import SEMANTIC_KITTI, LabelMap
 from ...fileio import SSCDataError, read_point_labels
-from ...models.waffleiron import preprocess as wi
-from ...models.waffleiron.tta import rotate_columns
+from ...ops import waffleiron_inputs as wi
+from ...ops.waffleiron_inputs import rotate_columns
 from ...registry import TRANSFORMS
 
 __all__ = [
@@ -133,7 +133,7 @@ class PointSegFeatures(BaseTransform):
 
     Args:
         input_feat: Feature names (see
-            :func:`~sscp_plugin.models.waffleiron.preprocess.point_features`).
+            :func:`~sscp_plugin.ops.waffleiron_inputs.point_features`).
     """
 
     def __init__(self,

@@ -4,7 +4,8 @@ Our implementation of the official valeoai/WaffleIron model (Apache-2.0),
 checkpoint-compatible with its released weights: :mod:`.embedding` (k-NN
 point embedding), :mod:`.backbone` (mixing layers over 2D projections),
 :mod:`.model` (:class:`WaffleIronSegmentor`), :mod:`.data_preprocessor`
-(batch padding), :mod:`.preprocess` (the official input path), :mod:`.tta`
+(batch padding; the official input path is shared with the point-label
+transform: :mod:`sscp_plugin.ops.waffleiron_inputs`), :mod:`.tta`
 (test-time augmentation) and :mod:`.inference` (pseudo-labels of a tree,
 ``tools/make_pseudo_labels.py``). See
 docs/pseudo_labels.md#waffleiron-pseudo-labels-inside-the-plugin.
@@ -16,21 +17,13 @@ from .embedding import PointEmbedding
 from .inference import (frame_seed, list_scan_frames,
                         load_segmentor_checkpoint, make_pseudo_labels)
 from .model import WaffleIronSegmentor, load_official_checkpoint
-from .preprocess import (KITTI_DIM_PROJ, KITTI_FOV_XYZ, KITTI_GRIDS_SIZE,
-                         KITTI_INPUT_FEAT, collate, fov_mask, neighbor_indices,
-                         point_features, preprocess_points, preprocess_scan,
-                         projection_cell_indices, upsample_indices,
-                         voxel_downsample)
 from .tta import Augmentation, VoteResult, augment_points, tta_predict
 
 __all__ = [
     'WaffleIronSegmentor', 'WaffleIronDataPreprocessor',
     'load_official_checkpoint', 'PointEmbedding', 'WaffleIronBackbone',
     'ChannelMix', 'SpatialMix', 'DropPath', 'ChannelLayerNorm',
-    'plane_projections', 'KITTI_INPUT_FEAT', 'KITTI_FOV_XYZ', 'KITTI_DIM_PROJ',
-    'KITTI_GRIDS_SIZE', 'point_features', 'voxel_downsample', 'fov_mask',
-    'projection_cell_indices', 'neighbor_indices', 'upsample_indices',
-    'preprocess_points', 'preprocess_scan', 'collate', 'Augmentation',
-    'VoteResult', 'augment_points', 'tta_predict', 'frame_seed',
-    'list_scan_frames', 'load_segmentor_checkpoint', 'make_pseudo_labels'
+    'plane_projections', 'Augmentation', 'VoteResult', 'augment_points',
+    'tta_predict', 'frame_seed', 'list_scan_frames',
+    'load_segmentor_checkpoint', 'make_pseudo_labels'
 ]

@@ -4,7 +4,7 @@
 as numpy arrays; mmengine's default ``pseudo_collate`` turns a batch into
 ``dict(inputs=dict(feat=[...], cell_ind=[...], ...), data_samples=[...])``.
 :class:`WaffleIronDataPreprocessor` pads and stacks the scans as the
-official ``Collate`` (:func:`~sscp_plugin.models.waffleiron.preprocess.
+official ``Collate`` (:func:`~sscp_plugin.ops.waffleiron_inputs.
 collate`), keeps the per-scan ``labels`` as a list (the loss takes each
 scan's real points) and moves everything to the model's device.
 """
@@ -14,8 +14,8 @@ import numpy as np
 import torch
 from mmengine.model import BaseDataPreprocessor
 
+from ...ops.waffleiron_inputs import collate
 from ...registry import MODELS
-from .preprocess import collate
 
 __all__ = ['WaffleIronDataPreprocessor']
 

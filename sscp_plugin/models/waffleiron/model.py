@@ -20,12 +20,13 @@ import torch.nn.functional as F
 from mmengine.model import BaseModel
 from mmengine.structures import BaseDataElement
 
+from ...ops.waffleiron_inputs import (KITTI_DIM_PROJ, KITTI_FOV_XYZ,
+                                      KITTI_GRIDS_SIZE, KITTI_INPUT_FEAT,
+                                      collate, preprocess_scan)
 from ...registry import MODELS, build_in_scope
 from ..losses import lovasz_softmax_flat
 from .backbone import DropPath, WaffleIronBackbone
 from .embedding import PointEmbedding
-from .preprocess import (KITTI_DIM_PROJ, KITTI_FOV_XYZ, KITTI_GRIDS_SIZE,
-                         KITTI_INPUT_FEAT, collate, preprocess_scan)
 
 __all__ = ['WaffleIronSegmentor', 'load_official_checkpoint']
 
@@ -140,7 +141,7 @@ class WaffleIronSegmentor(BaseModel):
         Args:
             inputs: The network inputs, the keys of the official
                 ``Collate`` (build them with
-                :func:`~sscp_plugin.models.waffleiron.preprocess.collate`):
+                :func:`~sscp_plugin.ops.waffleiron_inputs.collate`):
                 ``feat`` ``[B, C_in, N]``, ``cell_ind`` ``[B, P, N]``,
                 ``neighbors_emb`` ``[B, K + 1, N]``, optionally
                 ``occupied_cells`` ``[B, N]`` (all ones when absent) and
@@ -269,7 +270,7 @@ class WaffleIronSegmentor(BaseModel):
             order: Optional point order of the voxel pick.
 
         Returns:
-            See :func:`~sscp_plugin.models.waffleiron.preprocess.
+            See :func:`~sscp_plugin.ops.waffleiron_inputs.
             preprocess_points`.
         """
         return preprocess_scan(

@@ -11,18 +11,19 @@ docs/pseudo_labels.md#waffleiron-pseudo-labels-inside-the-plugin.
 """
 import math
 from dataclasses import dataclass
-from typing import NamedTuple, Optional, Sequence, Tuple
+from typing import NamedTuple, Optional, Tuple
 
 import numpy as np
 import torch
 
 from ...core.label_map import SEMANTIC_KITTI, LabelMap
-from .preprocess import collate, point_features, preprocess_points
+from ...ops.waffleiron_inputs import (collate, point_features,
+                                      preprocess_points, rotate_columns)
 
 __all__ = [
     'TTA_ROTATION_RANGE', 'TTA_FLIP_PROB', 'TTA_SCALE_RANGE',
     'TTA_FEATURE_XY_COLUMNS', 'Augmentation', 'draw_augmentation',
-    'rotate_columns', 'augment_points', 'VoteResult', 'tta_predict'
+    'augment_points', 'VoteResult', 'tta_predict'
 ]
 
 #: Half-range of both rotation angles (radians): ``theta ~ U(-pi, pi)``.
@@ -90,26 +91,6 @@ def draw_augmentation(generator: torch.Generator) -> Augmentation:
     u = torch.rand(1, generator=generator).item()
     scale = 1 + (2 * u - 1) * TTA_SCALE_RANGE
     return Augmentation(theta_xyz, theta_feat, flip_axis, scale)
-
-
-def rotate_columns(points: np.ndarray, columns: Sequence[int],
-                   theta: float) -> None:
-    """Rotate two columns of ``points`` in place, counter-clockwise.
-
-    ``[a, b] <- [a, b] @ [[cos t, sin t], [-sin t, cos t]]``, i.e.
-    ``a' = a cos t - b sin t``, ``b' = a sin t + b cos t``; the matrix is
-    built in the dtype of ``points`` (float32 for a scan), as the official.
-
-    Args:
-        points: ``[N, C]`` array, modified in place.
-        columns: The two columns ``(a, b)``.
-        theta: Angle in radians.
-    """
-    t = np.asarray(theta, dtype=points.dtype)
-    c, s = np.cos(t), np.sin(t)
-    rot = np.array([[c, s], [-s, c]], dtype=points.dtype)
-    cols = list(columns)
-    points[:, cols] = points[:, cols] @ rot
 
 
 def augment_points(

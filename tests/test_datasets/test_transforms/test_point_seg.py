@@ -11,8 +11,8 @@ from mmcv.transforms import Compose
 
 from sscp_plugin.datasets.transforms import point_seg as ps
 from sscp_plugin.fileio import SSCDataError
-from sscp_plugin.models.waffleiron import (WaffleIronSegmentor,
-                                           projection_cell_indices)
+from sscp_plugin.models.waffleiron import WaffleIronSegmentor
+from sscp_plugin.ops.waffleiron_inputs import projection_cell_indices
 
 
 def _write_labels(path, raw):
@@ -259,7 +259,8 @@ def test_pack_too_few_points_names_the_scan():
 def test_eval_pipeline_equals_the_model_preprocessing_on_a_real_scan(
         real_root):
     """The registered eval path gives the inputs of ``preprocess_scan``
-    (proven equal to the official evaluation's in test_preprocess.py)."""
+    (proven equal to the official evaluation's in
+    tests/test_ops/test_waffleiron_inputs.py)."""
     from sscp_plugin.datasets.transforms import LoadLidarScan
     path = f'{real_root}/sequences/00/velodyne/000000.bin'
     pipe = Compose([

@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from sscp_plugin.models import WaffleIronSegmentor
-from sscp_plugin.models.waffleiron import collate
+from sscp_plugin.ops.waffleiron_inputs import collate
 from .._helpers import run_slow
 
 # a coarse, fast stand-in for the KITTI grids (same planes and field of view)

@@ -16,11 +16,11 @@ import torch
 from sscp_plugin.core.label_map import SEMANTIC_KITTI
 from sscp_plugin.models import WaffleIronSegmentor
 from sscp_plugin.models.waffleiron import (Augmentation, DropPath,
-                                           augment_points, point_features)
+                                           augment_points)
 from sscp_plugin.models.waffleiron import tta as tta_mod
 from sscp_plugin.models.waffleiron.tta import (TTA_FLIP_PROB,
-                                               draw_augmentation,
-                                               rotate_columns, tta_predict)
+                                               draw_augmentation, tta_predict)
+from sscp_plugin.ops.waffleiron_inputs import point_features, rotate_columns
 from .test_model import SMALL, _randomise_norms, _scan
 
 

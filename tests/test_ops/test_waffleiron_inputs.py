@@ -8,11 +8,8 @@ import numpy as np
 import pytest
 import torch
 
-from sscp_plugin.models.waffleiron import (collate, fov_mask, neighbor_indices,
-                                           plane_projections, point_features,
-                                           preprocess_points,
-                                           projection_cell_indices,
-                                           upsample_indices, voxel_downsample)
+from sscp_plugin.models.waffleiron import plane_projections
+from sscp_plugin.ops import waffleiron_inputs as wi
 
 
 def f32(rows):
@@ -21,13 +18,13 @@ def f32(rows):
 
 def test_point_features_kitti_order():
     # [x, y, z] then intensity, xyz, radius; radius of (3, 4, 0) is 5
-    out = point_features(f32([[3, 4, 0, 0.5]]))
+    out = wi.point_features(f32([[3, 4, 0, 0.5]]))
     np.testing.assert_allclose(out, [[3, 4, 0, 0.5, 3, 4, 0, 5]])
     assert out.dtype == np.float32
-    out = point_features(f32([[1, 2, 2, 0.25]]), ('height', 'radius'))
+    out = wi.point_features(f32([[1, 2, 2, 0.25]]), ('height', 'radius'))
     np.testing.assert_allclose(out, [[1, 2, 2, 2, 3]])
     with pytest.raises(ValueError, match='unknown feature'):
-        point_features(f32([[0, 0, 0, 0]]), ('colour', ))
+        wi.point_features(f32([[0, 0, 0, 0]]), ('colour', ))
 
 
 def test_voxel_pick_first_point_sorted_by_voxel():
@@ -42,13 +39,13 @@ def test_voxel_pick_first_point_sorted_by_voxel():
     # 0 -> voxels 0:(0,0,0) 1:(1,0,0) 2:(0,0,0) 3:(1,0,0) 4:(0,1,0).
     # First point of each voxel: (0,0,0)->0, (1,0,0)->1, (0,1,0)->4; the
     # result is sorted by voxel, x first: (0,0,0) < (0,1,0) < (1,0,0).
-    np.testing.assert_array_equal(voxel_downsample(pts, 1.0), [0, 4, 1])
+    np.testing.assert_array_equal(wi.voxel_downsample(pts, 1.0), [0, 4, 1])
     # with the (training) shuffle order 2, 3, 0, 1, 4 the first points of
     # the voxels become 2 (for (0,0,0)), 3 (for (1,0,0)) and 4
     np.testing.assert_array_equal(
-        voxel_downsample(pts, 1.0, order=[2, 3, 0, 1, 4]), [2, 4, 3])
+        wi.voxel_downsample(pts, 1.0, order=[2, 3, 0, 1, 4]), [2, 4, 3])
     # voxel_size <= 0 keeps everything in order
-    np.testing.assert_array_equal(voxel_downsample(pts, 0.0), range(5))
+    np.testing.assert_array_equal(wi.voxel_downsample(pts, 0.0), range(5))
 
 
 def test_voxel_index_is_computed_in_float32():
@@ -58,9 +55,9 @@ def test_voxel_index_is_computed_in_float32():
     # -> 6, the voxel of 0.65 (6.5 -> 6). The official divides in the
     # scan's float32, so all three points are kept.
     pts = f32([[0, 0, 0], [0.65, 0, 0], [0.7, 0, 0]])
-    np.testing.assert_array_equal(voxel_downsample(pts, 0.1), [0, 1, 2])
+    np.testing.assert_array_equal(wi.voxel_downsample(pts, 0.1), [0, 1, 2])
     np.testing.assert_array_equal(
-        voxel_downsample(pts.astype(np.float64), 0.1), [0, 1])
+        wi.voxel_downsample(pts.astype(np.float64), 0.1), [0, 1])
 
 
 def test_fov_mask_is_strict_with_margin():
@@ -74,7 +71,7 @@ def test_fov_mask_is_strict_with_margin():
         [0, 0, -1.0],  # on the lower z bound: out
     ])
     np.testing.assert_array_equal(
-        fov_mask(pts, fov), [True, False, False, True, True, False])
+        wi.fov_mask(pts, fov), [True, False, False, True, True, False])
 
 
 def test_projection_cell_indices_hand_worked():
@@ -89,13 +86,13 @@ def test_projection_cell_indices_hand_worked():
     #   p0: (2, 0) -> 2 * 2 + 0 = 4;  p1: (0, 1) -> 1
     # plane 2 drops x, keeps (y, z), grid 4 x 2 -> res (1, 1):
     #   p0: (1, 0) -> 2;  p1: (3, 1) -> 7
-    got = projection_cell_indices(pts, fov, dim_proj, grids)
+    got = wi.projection_cell_indices(pts, fov, dim_proj, grids)
     np.testing.assert_array_equal(got, [[10, 7], [4, 1], [2, 7]])
     assert got.dtype == np.int64
     with pytest.raises(ValueError, match='outside the field of view'):
-        projection_cell_indices(f32([[4.5, 1, 1]]), fov, dim_proj, grids)
+        wi.projection_cell_indices(f32([[4.5, 1, 1]]), fov, dim_proj, grids)
     with pytest.raises(ValueError, match='planes'):
-        projection_cell_indices(pts, fov, (2, 1), grids)
+        wi.projection_cell_indices(pts, fov, (2, 1), grids)
 
 
 def test_neighbor_indices_hand_worked():
@@ -108,11 +105,11 @@ def test_neighbor_indices_hand_worked():
     #   3: 2 (d 4), 1 (d 6)        -> 3, 2, 1
     #   4: 3 (d 8), 2 (d 12)       -> 4, 3, 2
     # laid out [K + 1, N]: one column per point
-    got = neighbor_indices(pts, num_neighbors=2)
+    got = wi.neighbor_indices(pts, num_neighbors=2)
     np.testing.assert_array_equal(
         got, [[0, 1, 2, 3, 4], [1, 0, 1, 2, 3], [2, 2, 0, 1, 2]])
     with pytest.raises(ValueError, match='need more than'):
-        neighbor_indices(pts, num_neighbors=5)
+        wi.neighbor_indices(pts, num_neighbors=5)
 
 
 def test_upsample_indices_hand_worked():
@@ -121,7 +118,7 @@ def test_upsample_indices_hand_worked():
     # nearest kept point: 1 -> 0; 9 -> 10; 4.9 -> 0 (4.9 < 5.1);
     # 20 -> 10 (outside anything, still the nearest); -3 -> 0
     np.testing.assert_array_equal(
-        upsample_indices(kept, full), [0, 1, 0, 1, 0])
+        wi.upsample_indices(kept, full), [0, 1, 0, 1, 0])
 
 
 # a, b share a voxel (b dropped), e lies beyond x = 50 (cropped)
@@ -136,7 +133,7 @@ SCAN = f32([
 
 
 def test_preprocess_chain_hand_worked():
-    out = preprocess_points(point_features(SCAN), num_neighbors=2)
+    out = wi.preprocess_points(wi.point_features(SCAN), num_neighbors=2)
     # Voxels (0.1 m) from the minimum a: a (0,0,0), b (.05/.1 = .5 -> 0:
     # same voxel, a first), c (10,0,0), d (0,20,0), e (600,0,0),
     # f (0,0,15). Sorted by voxel: a, f, d, c, e; e has x > 50 - 1e-4 and
@@ -173,10 +170,10 @@ def test_preprocess_chain_hand_worked():
 
 
 def test_collate_pads_like_the_official():
-    one = preprocess_points(point_features(SCAN), num_neighbors=2)
+    one = wi.preprocess_points(wi.point_features(SCAN), num_neighbors=2)
     two = {k: v[..., :3] if k != 'upsample' else v for k, v in one.items()}
     two['neighbors_emb'] = np.array([[0, 1, 2], [1, 0, 0], [2, 2, 1]])
-    batch = collate([one, two])
+    batch = wi.collate([one, two])
     assert batch['feat'].shape == (2, 5, 4)
     assert batch['num_points'] == [4, 3]
     # padded point (scan 1, position 3): zero features, cell 0 on every
@@ -188,7 +185,7 @@ def test_collate_pads_like_the_official():
     assert batch['feat'].dtype == torch.float32
     assert batch['cell_ind'].dtype == torch.long
     with pytest.raises(ValueError, match='num_points=3'):
-        collate([one], num_points=3)
+        wi.collate([one], num_points=3)
 
 
 def test_plane_projection_weights_average_occupied_points():

@@ -6,8 +6,10 @@ in its order: :func:`point_features`, then any test-time augmentation,
 :func:`voxel_downsample`, :func:`fov_mask`, :func:`projection_cell_indices`,
 :func:`neighbor_indices` and :func:`upsample_indices` (back to every point
 of the full scan). :func:`preprocess_points` chains the steps after the
-augmentation, :func:`preprocess_scan` adds the features, and :func:`collate`
-pads and stacks scans as the official ``Collate``.
+augmentation, :func:`preprocess_scan` adds the features, :func:`collate`
+pads and stacks scans as the official ``Collate``; :func:`rotate_columns` is
+the augmentations' rotation. Shared by the model and the point-label
+transform (neither imports the other's internals).
 """
 from typing import Dict, Optional, Sequence
 
@@ -18,7 +20,7 @@ __all__ = [
     'KITTI_INPUT_FEAT', 'KITTI_FOV_XYZ', 'KITTI_DIM_PROJ', 'KITTI_GRIDS_SIZE',
     'point_features', 'voxel_downsample', 'fov_mask',
     'projection_cell_indices', 'neighbor_indices', 'upsample_indices',
-    'preprocess_points', 'preprocess_scan', 'collate'
+    'rotate_columns', 'preprocess_points', 'preprocess_scan', 'collate'
 ]
 
 #: Point features of the official SemanticKITTI config (5 channels).
@@ -331,3 +333,23 @@ def collate(samples: Sequence[Dict[str, np.ndarray]],
                   for s in samples] if all('upsample' in s
                                            for s in samples) else None,
         num_points=sizes)
+
+
+def rotate_columns(points: np.ndarray, columns: Sequence[int],
+                   theta: float) -> None:
+    """Rotate two columns of ``points`` in place, counter-clockwise.
+
+    ``[a, b] <- [a, b] @ [[cos t, sin t], [-sin t, cos t]]``, i.e.
+    ``a' = a cos t - b sin t``, ``b' = a sin t + b cos t``; the matrix is
+    built in the dtype of ``points`` (float32 for a scan), as the official.
+
+    Args:
+        points: ``[N, C]`` array, modified in place.
+        columns: The two columns ``(a, b)``.
+        theta: Angle in radians.
+    """
+    t = np.asarray(theta, dtype=points.dtype)
+    c, s = np.cos(t), np.sin(t)
+    rot = np.array([[c, s], [-s, c]], dtype=points.dtype)
+    cols = list(columns)
+    points[:, cols] = points[:, cols] @ rot
