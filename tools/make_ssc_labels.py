@@ -78,7 +78,7 @@ def parse_args(argv: Optional[List[str]] = None) -> argparse.Namespace:
 
 def main(argv: Optional[List[str]] = None) -> int:
     args = parse_args(argv)
-    from sscp_plugin.fileio.semantickitti import SSCDataError
+    from sscp_plugin.fileio import SSCDataError
     from sscp_plugin.ssc_labels import VoxelizerRules, make_ssc_labels
     try:
         rules = VoxelizerRules(

@@ -14,7 +14,7 @@ from typing import List
 from mmengine.dist import is_main_process
 from mmengine.hooks import CheckpointHook
 
-from ..fileio.semantickitti import atomic_write_bytes
+from ..fileio import atomic_write_bytes
 from ..registry import HOOKS
 
 __all__ = ['AtomicCheckpointHook']

@@ -13,7 +13,7 @@ import os.path as osp
 import re
 from typing import Dict, List, Optional, Tuple, Union
 
-from .semantickitti import SSCDataError
+from .io import SSCDataError
 
 __all__ = [
     'SPLITS', 'FRAME_FILES', 'VOXEL_KINDS', 'PREDICTION_PATTERN',

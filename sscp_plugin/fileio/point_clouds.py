@@ -10,7 +10,8 @@ from typing import Optional, Tuple
 
 import numpy as np
 
-from .semantickitti import SSCDataError, read_scan
+from .io import SSCDataError
+from .semantickitti import read_scan
 
 __all__ = [
     'SCAN_EXTENSIONS', 'INTENSITY_ATTRIBUTES', 'read_point_cloud',

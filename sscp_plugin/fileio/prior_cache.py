@@ -18,7 +18,7 @@ from typing import Any, List, Optional, Tuple
 import numpy as np
 from mmengine.fileio import get as fileio_get
 
-from .semantickitti import SSCDataError, atomic_write_bytes
+from .io import SSCDataError, atomic_write_bytes
 
 __all__ = [
     'PRIOR_CACHE_VERSION', 'CACHE_META_FILE', 'DIGEST_CHARS',

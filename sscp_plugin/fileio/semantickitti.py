@@ -2,35 +2,29 @@
 
 ``read_*`` / ``write_*`` of scans, point labels, packed voxel masks, voxel
 labels, poses and calibration. Every reader checks size and dtype and
-raises :class:`SSCDataError` naming the file; every writer is atomic
-(:func:`atomic_output`: temp file, then ``os.replace``);
+raises :class:`~sscp_plugin.fileio.io.SSCDataError` naming the file; every
+writer is atomic (:mod:`sscp_plugin.fileio.io`: temp file, ``os.replace``);
 :func:`check_file_size` applies the size rules from ``os.stat``. Where the
 files are is :mod:`sscp_plugin.fileio.layout`'s business. The formats:
 docs/semantickitti.md#file-formats.
 """
 import os
 import os.path as osp
-import secrets
-import stat
-from contextlib import contextmanager
 from typing import Optional, Sequence, Tuple
 
 import numpy as np
 from mmengine.fileio import get as fileio_get
 
+from .io import SSCDataError, atomic_write_bytes
+
 __all__ = [
-    'SSCDataError', 'atomic_write_bytes', 'read_scan', 'write_scan',
-    'read_point_labels', 'write_point_labels', 'read_voxel_mask',
-    'write_voxel_mask', 'read_voxel_labels', 'write_voxel_labels', 'pack_bits',
-    'unpack_bits', 'atomic_save_npy', 'read_poses', 'read_calib',
-    'check_file_size', 'scan_num_points'
+    'read_scan', 'write_scan', 'read_point_labels', 'write_point_labels',
+    'read_voxel_mask', 'write_voxel_mask', 'read_voxel_labels',
+    'write_voxel_labels', 'pack_bits', 'unpack_bits', 'read_poses',
+    'read_calib', 'check_file_size', 'scan_num_points'
 ]
 
 DEFAULT_DIMS: Tuple[int, int, int] = (256, 256, 32)
-
-
-class SSCDataError(ValueError):
-    """A data file is missing, truncated or holds values it must not."""
 
 
 def _read_bytes(path: str, backend_args: Optional[dict] = None) -> bytes:
@@ -74,84 +68,6 @@ def _read_array(path: str,
         raise SSCDataError(f'{path}: read {got} of {size} bytes (the file '
                            'changed while being read)')
     return out
-
-
-@contextmanager
-def atomic_output(path: str):
-    """Yield a temporary file path next to ``path``; on success it replaces
-    ``path``, on any error it is removed and ``path`` keeps its content.
-
-    The temp file (``.NAME.<8 hex>.tmp``, same file system, so ``os.replace``
-    is atomic) is created empty; write it by name (e.g. a ``ZipFile``), it
-    is fsynced before the rename. Parent directories are created. It gets
-    the permissions a plain ``open(path, 'wb')`` would give: those of the
-    file it replaces, else ``0o666`` minus the umask (not ``mkstemp``'s
-    ``0o600``), so shared work dirs stay readable.
-
-    Args:
-        path: Destination file.
-    """
-    path = os.fspath(path)
-    parent = osp.dirname(osp.abspath(path))
-    os.makedirs(parent, exist_ok=True)
-    try:
-        mode = stat.S_IMODE(os.stat(path).st_mode)
-    except OSError:
-        mode = None
-    for _ in range(100):
-        tmp = osp.join(parent,
-                       f'.{osp.basename(path)}.{secrets.token_hex(4)}.tmp')
-        try:
-            # 0o666 & ~umask, exactly like open(); O_EXCL as mkstemp does
-            os.close(
-                os.open(
-                    tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL
-                    | getattr(os, 'O_BINARY', 0), 0o666))
-            break
-        except FileExistsError:
-            continue
-    else:  # pragma: no cover - 100 name collisions in a row
-        raise FileExistsError(f'{path}: no free temporary file name')
-    try:
-        yield tmp
-        with open(tmp, 'rb+') as f:
-            os.fsync(f.fileno())
-        if mode is not None:
-            os.chmod(tmp, mode)
-        os.replace(tmp, path)
-    except BaseException:
-        if osp.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
-def atomic_write_bytes(path: str, data: bytes) -> None:
-    """Write ``data`` to ``path`` atomically (:func:`atomic_output`: temp
-    file + rename; ``path`` keeps its previous content, or stays absent, on
-    any failure).
-
-    Args:
-        path: Destination file.
-        data: Bytes to write.
-
-    Examples:
-        >>> import os, tempfile
-        >>> p = os.path.join(tempfile.mkdtemp(), 'a', 'x.bin')
-        >>> atomic_write_bytes(p, b'abc')
-        >>> open(p, 'rb').read()
-        b'abc'
-    """
-    with atomic_output(path) as tmp:
-        with open(tmp, 'wb') as f:
-            f.write(data)
-
-
-def atomic_save_npy(path: str, array: np.ndarray) -> None:
-    """``np.save`` through :func:`atomic_write_bytes`."""
-    import io
-    buf = io.BytesIO()
-    np.save(buf, np.ascontiguousarray(array), allow_pickle=False)
-    atomic_write_bytes(path, buf.getvalue())
 
 
 # --------------------------------------------------------------------------- #

@@ -19,11 +19,10 @@ from typing import Dict, Iterable, List, Optional, Sequence, Tuple
 import numpy as np
 
 from ..core.grid import SEMANTIC_KITTI_GRID, VoxelGrid
-from ..fileio import layout
+from ..fileio import (SSCDataError, layout, read_calib, read_point_labels,
+                      read_poses, read_scan, write_voxel_labels,
+                      write_voxel_mask)
 from ..fileio.locks import WriterLock
-from ..fileio.semantickitti import (SSCDataError, read_calib,
-                                    read_point_labels, read_poses, read_scan,
-                                    write_voxel_labels, write_voxel_mask)
 from .kernels import invalid_grid, occlusion_grid, vote_labels
 
 __all__ = [

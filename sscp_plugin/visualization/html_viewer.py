@@ -20,7 +20,7 @@ import numpy as np
 from ..core.grid import SEMANTIC_KITTI_GRID, VoxelGrid
 from ..core.label_map import IGNORE_INDEX, SEMANTIC_KITTI, LabelMap
 from ..core.prior_states import PriorStates
-from ..fileio.semantickitti import atomic_write_bytes
+from ..fileio import atomic_write_bytes
 from .colors import prior_state_lut, prior_state_names
 
 __all__ = ['ViewerLayer', 'write_html_viewer', 'label_layer', 'prior_layer']

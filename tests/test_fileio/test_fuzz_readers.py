@@ -19,13 +19,11 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from sscp_plugin.datasets.transforms.priors import LoadPseudoLabels
+from sscp_plugin.fileio import (SSCDataError, pack_bits, read_calib,
+                                read_point_labels, read_poses, read_scan,
+                                read_voxel_labels, read_voxel_mask)
 from sscp_plugin.fileio.converters.common import npy_loader
 from sscp_plugin.fileio.prior_cache import read_cache_entry, write_cache_entry
-from sscp_plugin.fileio.semantickitti import (SSCDataError, pack_bits,
-                                              read_calib, read_point_labels,
-                                              read_poses, read_scan,
-                                              read_voxel_labels,
-                                              read_voxel_mask)
 
 SETTINGS = dict(
     derandomize=True,

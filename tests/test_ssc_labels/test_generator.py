@@ -9,10 +9,9 @@ import numpy as np
 import pytest
 
 from sscp_plugin.core.grid import VoxelGrid
-from sscp_plugin.fileio import layout
-from sscp_plugin.fileio.semantickitti import (SSCDataError, read_voxel_labels,
-                                              read_voxel_mask,
-                                              write_point_labels, write_scan)
+from sscp_plugin.fileio import (SSCDataError, layout, read_voxel_labels,
+                                read_voxel_mask, write_point_labels,
+                                write_scan)
 from sscp_plugin.ssc_labels import (ScanSequence, VoxelizerRules, invalid_grid,
                                     make_ssc_labels, occlusion_grid, shift_v10,
                                     vote_labels, voxelize_frame)

@@ -15,7 +15,8 @@ import numpy as np
 
 from ...core.label_map import SEMANTIC_KITTI, LabelMap
 from .. import layout
-from ..semantickitti import (SSCDataError, read_point_labels, scan_num_points,
+from ..io import SSCDataError
+from ..semantickitti import (read_point_labels, scan_num_points,
                              write_point_labels)
 
 __all__ = [

@@ -8,8 +8,8 @@ from typing import List, Optional, Tuple, Union
 import numpy as np
 
 from ...core.label_map import SEMANTIC_KITTI, LabelMap
+from ..io import SSCDataError
 from ..layout import parse_sequence_frame
-from ..semantickitti import SSCDataError
 from .common import (DEFAULT_ID_SPACE, ConversionReport, Item, list_sources,
                      run_conversion)
 

@@ -6,8 +6,8 @@ from typing import Optional, Sequence, Tuple, Union
 from mmengine.logging import print_log
 
 from ...core.label_map import SEMANTIC_KITTI, LabelMap
+from ..io import SSCDataError
 from ..layout import parse_sequence_frame
-from ..semantickitti import SSCDataError
 from .common import (DEFAULT_ID_SPACE, ConversionReport, Item, list_sources,
                      npy_loader, read_frame_list, run_conversion, scan_frames)
 
