@@ -20,6 +20,7 @@ from mmengine.logging import print_log
 from ..core.label_map import SEMANTIC_KITTI, LabelMap
 from ..fileio import SSCDataError, layout, read_point_labels
 from ..registry import METRICS
+from ..utils.arrays import to_numpy
 
 __all__ = [
     'PointSegMetric', 'point_confusion_matrix', 'point_scores',
@@ -515,12 +516,6 @@ def evaluate_point_predictions(data_root: str,
         sequences_without_labels=without)
 
 
-def _to_numpy(value) -> np.ndarray:
-    if hasattr(value, 'detach'):
-        return value.detach().cpu().numpy()
-    return np.asarray(value)
-
-
 @METRICS.register_module()
 class PointSegMetric(BaseMetric):
     """Point mIoU of a segmentor during training (semantic-kitti-api rules).
@@ -574,8 +569,8 @@ class PointSegMetric(BaseMetric):
             if gt is None:
                 self.results.append(dict(conf=None))
                 continue
-            pred = _to_numpy(sample['point_labels']).astype(np.int64) + 1
-            gt = _to_numpy(gt).astype(np.int64)
+            pred = to_numpy(sample['point_labels']).astype(np.int64) + 1
+            gt = to_numpy(gt).astype(np.int64)
             gt = np.where(gt == self.ignore_index, 0, gt + 1)
             self.results.append(
                 dict(

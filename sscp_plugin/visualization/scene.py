@@ -17,6 +17,7 @@ import numpy as np
 from ..core.grid import SEMANTIC_KITTI_GRID, VoxelGrid
 from ..core.label_map import IGNORE_INDEX, SEMANTIC_KITTI
 from ..core.prior_states import PriorStates
+from ..utils.arrays import to_numpy
 from .colors import (BACKGROUND_COLOR, UNKNOWN_COLOR, as_palette,
                      height_colors, label_colors, prior_state_lut,
                      prior_state_names)
@@ -196,12 +197,6 @@ class Panel:
 
 
 # --------------------------------------------------------------------------- #
-def _as_numpy(x) -> np.ndarray:
-    if hasattr(x, 'detach'):
-        x = x.detach().cpu().numpy()
-    return np.asarray(x)
-
-
 def labels_panel(labels,
                  grid: VoxelGrid,
                  title: str,
@@ -213,7 +208,7 @@ def labels_panel(labels,
         title,
         'labels',
         grid,
-        _as_numpy(labels),
+        to_numpy(labels),
         palette=as_palette(palette),
         class_names=tuple(class_names or SEMANTIC_KITTI.class_names),
         name=name)
@@ -230,7 +225,7 @@ def prior_panel(prior,
         title,
         'prior',
         grid,
-        _as_numpy(prior),
+        to_numpy(prior),
         states=states,
         palette=as_palette(palette),
         class_names=tuple(class_names or SEMANTIC_KITTI.class_names),
@@ -239,7 +234,7 @@ def prior_panel(prior,
 
 def scan_panel(points, grid: VoxelGrid, title: str = 'scan') -> Panel:
     """Panel of a lidar scan ``(N, >=3)`` (coloured by height)."""
-    return Panel(title, 'points', grid, _as_numpy(points), name='scan')
+    return Panel(title, 'points', grid, to_numpy(points), name='scan')
 
 
 def legend_entries(panels: Sequence[Panel]) -> List[LegendEntry]:

@@ -21,6 +21,7 @@ from ..core.label_map import IGNORE_INDEX, SEMANTIC_KITTI, LabelMap
 from ..core.prior_states import PriorStates
 from ..fileio import read_scan
 from ..registry import VISUALIZERS
+from ..utils.arrays import to_numpy
 from .colors import as_palette, infer_prior_states
 from .compose import compose_panels, save_png
 from .ply import PLY_MODES, export_panels_ply
@@ -89,11 +90,7 @@ def describe_prior(states: PriorStates) -> str:
 
 
 def _np(x) -> Optional[np.ndarray]:
-    if x is None:
-        return None
-    if hasattr(x, 'detach'):
-        x = x.detach().cpu().numpy()
-    return np.asarray(x)
+    return None if x is None else to_numpy(x)
 
 
 def build_panels(points=None,
