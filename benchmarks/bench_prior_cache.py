@@ -5,7 +5,8 @@ process (no DataLoader workers, no model), with
 
 * the config's own pipeline (priors computed every time), and
 * the same pipeline with the priors wrapped in ``CachedPriors`` reading a
-  cache filled beforehand by ``tools/precompute_priors.py``'s per-frame step,
+  cache filled beforehand by ``tools/precompute_priors.py``'s per-frame step
+  (``sscp_plugin.apis.precompute_job``),
 
 and reported as ms per frame (median over the epochs after one warm-up
 epoch, and the fastest epoch; the two variants alternate epoch by epoch so
@@ -35,7 +36,6 @@ Usage::
         --real-root /path/to/semantickitti_mini
 """
 import argparse
-import importlib.util
 import os
 import os.path as osp
 import shutil
@@ -48,15 +48,6 @@ from typing import Dict, List
 REPO = osp.dirname(osp.dirname(osp.abspath(__file__)))
 DEFAULT_REAL = osp.normpath(
     osp.join(REPO, '..', 'shared', 'data', 'semantickitti_mini'))
-
-
-def load_precompute_tool():
-    """``tools/precompute_priors.py`` as a module (its pipeline surgery)."""
-    path = osp.join(REPO, 'tools', 'precompute_priors.py')
-    spec = importlib.util.spec_from_file_location('precompute_priors', path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
 
 
 def parse_args() -> argparse.Namespace:
@@ -97,12 +88,12 @@ def time_epochs(datasets, epochs: int) -> List[List[float]]:
 def bench(name: str, ds_cfg: dict, cache_root: str, epochs: int) -> Dict:
     import numpy as np
 
+    from sscp_plugin.apis.precompute_job import wrap_prior_transforms
     from sscp_plugin.registry import DATASETS, TRANSFORMS, build_in_scope
 
     pipeline = list(ds_cfg['pipeline'])
     plain = build_in_scope(DATASETS, dict(ds_cfg))
-    wrapped = load_precompute_tool().wrap_prior_transforms(
-        pipeline, cache_root)
+    wrapped = wrap_prior_transforms(pipeline, cache_root)
     cached = build_in_scope(DATASETS, dict(ds_cfg, pipeline=wrapped))
     idx = next(i for i, t in enumerate(wrapped) if t['type'] == 'CachedPriors')
     cp = build_in_scope(TRANSFORMS, dict(wrapped[idx], write=True))

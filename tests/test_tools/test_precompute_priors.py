@@ -1,4 +1,5 @@
-"""tools/precompute_priors.py end to end on a tiny private demo tree.
+"""tools/precompute_priors.py end to end (and its library,
+sscp_plugin.apis.precompute_job) on a tiny private demo tree.
 
 The tree (train 00: 2 frames, val/test 08: 1 frame, 64 x 256 rays per scan)
 is generated once per module in a temp dir (~5 s); each test works on its
@@ -15,6 +16,8 @@ import sys
 import numpy as np
 import pytest
 from mmengine.config import Config
+
+from sscp_plugin.apis import precompute_job as api
 
 REPO = osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__))))
 TOOL = osp.join(REPO, 'tools', 'precompute_priors.py')
@@ -35,7 +38,6 @@ test_dataloader = dict(dataset=dict(data_root=root, pseudo_label_root=root))
 def _load_tool():
     spec = importlib.util.spec_from_file_location('precompute_priors', TOOL)
     mod = importlib.util.module_from_spec(spec)
-    sys.modules['precompute_priors'] = mod  # the worker pool pickles by name
     spec.loader.exec_module(mod)
     return mod
 
@@ -270,7 +272,7 @@ def test_interrupt_removes_the_temp_files_of_the_run(tree, tmp_path,
         open(osp.join(seq, '.000000-abcd.npz.x1.tmp'), 'wb').close()
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(tool, 'run_tasks', interrupted)
+    monkeypatch.setattr(api, 'run_tasks', interrupted)
     with pytest.raises(KeyboardInterrupt):
         tool.main(
             [write_cfg(tmp_path, tree), '--split', 'train', '--no-progress'])
@@ -309,7 +311,7 @@ def test_crop_size_and_other_pipeline_steps_do_not_change_the_key(tmp_path):
     from sscp_plugin.registry import TRANSFORMS, build_in_scope
     keys = set()
     for crop in ((16, 16, 8), (32, 32, 8)):
-        wrapped = tool.wrap_prior_transforms(pipeline(crop), str(tmp_path))
+        wrapped = api.wrap_prior_transforms(pipeline(crop), str(tmp_path))
         entry = next(e for e in wrapped if e['type'] == 'CachedPriors')
         keys.add(build_in_scope(TRANSFORMS, entry).settings_key)
     assert len(keys) == 1
@@ -322,8 +324,8 @@ def test_find_and_wrap_prior_transforms():
                      type='PackSSCInputs',
                      keys=('prior', 'points', 'pts_semantic_mask'))
              ])
-    assert tool.find_prior_transforms(pipe) == (2, 5)
-    wrapped = tool.wrap_prior_transforms(pipe, 'C', write=True)
+    assert api.find_prior_transforms(pipe) == (2, 5)
+    wrapped = api.wrap_prior_transforms(pipe, 'C', write=True)
     assert [e['type'] for e in wrapped] == [
         'LoadLidarScan', 'LoadSSCTarget', 'CachedPriors', 'PackSSCInputs'
     ]
@@ -332,18 +334,17 @@ def test_find_and_wrap_prior_transforms():
     assert wrapped[2]['write'] is True and wrapped[2]['cache_root'] == 'C'
     assert pipe[2]['type'] == 'LoadPseudoLabels'  # input untouched
     # already wrapped: found as one entry, cache_root replaced
-    assert tool.find_prior_transforms(wrapped) == (2, 3)
-    assert tool.wrap_prior_transforms(wrapped, 'D')[2]['cache_root'] == 'D'
-    assert tool.find_prior_transforms([dict(type='LoadLidarScan')]) is None
+    assert api.find_prior_transforms(wrapped) == (2, 3)
+    assert api.wrap_prior_transforms(wrapped, 'D')[2]['cache_root'] == 'D'
+    assert api.find_prior_transforms([dict(type='LoadLidarScan')]) is None
     with pytest.raises(ValueError, match='not adjacent'):
-        tool.find_prior_transforms(_prior_cfgs()[:1] +
-                                   [dict(type='LoadSSCTarget')] +
-                                   _prior_cfgs()[1:])
+        api.find_prior_transforms(_prior_cfgs()[:1] +
+                                  [dict(type='LoadSSCTarget')] +
+                                  _prior_cfgs()[1:])
     with pytest.raises(ValueError, match='RandomFlipSSC'):
-        tool.find_prior_transforms([dict(type='RandomFlipSSC')] +
-                                   _prior_cfgs())
+        api.find_prior_transforms([dict(type='RandomFlipSSC')] + _prior_cfgs())
     with pytest.raises(ValueError, match='no prior transforms'):
-        tool.wrap_prior_transforms([dict(type='LoadLidarScan')], 'C')
+        api.wrap_prior_transforms([dict(type='LoadLidarScan')], 'C')
 
 
 def test_child_config_text_parses_and_nests_dataset_wrappers(tmp_path):
@@ -353,9 +354,9 @@ def test_child_config_text_parses_and_nests_dataset_wrappers(tmp_path):
         dict(type='RandomCropSSC', crop_size=(64, 64, 32)),
         dict(type='PackSSCInputs', keys=('prior', ))
     ]
-    job = tool.Job('train', None, [], None, ('dataset', 'dataset'), pipeline,
-                   tool.wrap_prior_transforms(pipeline, 'C'))
-    text = tool.format_child_config(DEMO_PRIOR, [job])
+    job = api.PrecomputeJob('train', None, [], None, ('dataset', 'dataset'),
+                            pipeline, api.wrap_prior_transforms(pipeline, 'C'))
+    text = api.format_child_config(DEMO_PRIOR, [job])
     path = tmp_path / 'child.py'
     path.write_text(text)
     cfg = Config.fromfile(str(path))
