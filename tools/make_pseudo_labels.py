@@ -221,14 +221,16 @@ def _run(args: argparse.Namespace, cfg, config: str, rank: int,
     import torch
     from mmengine.dist import all_reduce, barrier
 
+    from sscp_plugin.apis.pseudo_label_job import (OutputLock, check_manifest,
+                                                   list_scan_frames,
+                                                   make_pseudo_labels,
+                                                   remove_stale_temps,
+                                                   write_manifest)
     from sscp_plugin.evaluation.point_metric import evaluate_point_predictions
     from sscp_plugin.fileio import SSCDataError
     from sscp_plugin.fileio.layout import SPLITS, sequence_id
-    from sscp_plugin.models.waffleiron import WaffleIronSegmentor
-    from sscp_plugin.models.waffleiron.inference import (
-        OutputLock, check_manifest, list_scan_frames,
-        load_segmentor_checkpoint, make_pseudo_labels, remove_stale_temps,
-        write_manifest)
+    from sscp_plugin.models.waffleiron import (WaffleIronSegmentor,
+                                               load_segmentor_checkpoint)
     from sscp_plugin.registry import MODELS, build_in_scope
     from sscp_plugin.utils.config import to_plain
 

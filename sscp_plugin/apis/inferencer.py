@@ -273,8 +273,8 @@ class SSCInferencer(BaseInferencer):
         return out
 
     def _build_segmentor(self, config: str, checkpoint: Optional[str]):
-        from ..models.waffleiron import WaffleIronSegmentor
-        from ..models.waffleiron.inference import load_segmentor_checkpoint
+        from ..models.waffleiron import (WaffleIronSegmentor,
+                                         load_segmentor_checkpoint)
         cfg = config if isinstance(config, Config) else Config.fromfile(config)
         seg = build_in_scope(MODELS, cfg.model)
         if not isinstance(seg, WaffleIronSegmentor):

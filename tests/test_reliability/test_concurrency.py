@@ -24,8 +24,8 @@ import time
 import numpy as np
 import pytest
 
+from sscp_plugin.apis.pseudo_label_job import OutputLock
 from sscp_plugin.fileio import layout, read_scan
-from sscp_plugin.models.waffleiron.inference import OutputLock
 
 REPO = osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__))))
 TOOL = osp.join(REPO, 'tools', 'make_pseudo_labels.py')

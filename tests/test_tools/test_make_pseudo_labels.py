@@ -26,14 +26,14 @@ import numpy as np
 import pytest
 import torch
 
+from sscp_plugin.apis.pseudo_label_job import (list_scan_frames,
+                                               make_pseudo_labels)
 from sscp_plugin.core.label_map import SEMANTIC_KITTI
 from sscp_plugin.datasets.transforms import LoadPseudoLabels
 from sscp_plugin.evaluation.point_metric import evaluate_point_predictions
 from sscp_plugin.fileio import layout, read_scan
 from sscp_plugin.models import WaffleIronSegmentor
-from sscp_plugin.models.waffleiron import (list_scan_frames,
-                                           load_segmentor_checkpoint,
-                                           make_pseudo_labels)
+from sscp_plugin.models.waffleiron import load_segmentor_checkpoint
 from sscp_plugin.registry import MODELS, build_in_scope
 from tests._switches import slow_requested
 from tests.test_tools.tiny_demo import free_port

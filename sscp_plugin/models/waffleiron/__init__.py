@@ -6,17 +6,16 @@ point embedding), :mod:`.backbone` (mixing layers over 2D projections),
 :mod:`.model` (:class:`WaffleIronSegmentor`), :mod:`.data_preprocessor`
 (batch padding; the official input path is shared with the point-label
 transform: :mod:`sscp_plugin.ops.waffleiron_inputs`), :mod:`.tta`
-(test-time augmentation) and :mod:`.inference` (pseudo-labels of a tree,
-``tools/make_pseudo_labels.py``). See
+(test-time augmentation); pseudo-labels of a tree are an offline job,
+:mod:`sscp_plugin.apis.pseudo_label_job` (``tools/make_pseudo_labels.py``). See
 docs/pseudo_labels.md#waffleiron-pseudo-labels-inside-the-plugin.
 """
 from .backbone import (ChannelLayerNorm, ChannelMix, DropPath, SpatialMix,
                        WaffleIronBackbone, plane_projections)
 from .data_preprocessor import WaffleIronDataPreprocessor
 from .embedding import PointEmbedding
-from .inference import (frame_seed, list_scan_frames,
-                        load_segmentor_checkpoint, make_pseudo_labels)
-from .model import WaffleIronSegmentor, load_official_checkpoint
+from .model import (WaffleIronSegmentor, load_official_checkpoint,
+                    load_segmentor_checkpoint)
 from .tta import Augmentation, VoteResult, augment_points, tta_predict
 
 __all__ = [
@@ -24,6 +23,5 @@ __all__ = [
     'load_official_checkpoint', 'PointEmbedding', 'WaffleIronBackbone',
     'ChannelMix', 'SpatialMix', 'DropPath', 'ChannelLayerNorm',
     'plane_projections', 'Augmentation', 'VoteResult', 'augment_points',
-    'tta_predict', 'frame_seed', 'list_scan_frames',
-    'load_segmentor_checkpoint', 'make_pseudo_labels'
+    'tta_predict', 'load_segmentor_checkpoint'
 ]

@@ -20,6 +20,7 @@ import torch.nn.functional as F
 from mmengine.model import BaseModel
 from mmengine.structures import BaseDataElement
 
+from ...fileio import SSCDataError
 from ...ops.waffleiron_inputs import (KITTI_DIM_PROJ, KITTI_FOV_XYZ,
                                       KITTI_GRIDS_SIZE, KITTI_INPUT_FEAT,
                                       collate, preprocess_scan)
@@ -28,7 +29,10 @@ from ..losses import lovasz_softmax_flat
 from .backbone import DropPath, WaffleIronBackbone
 from .embedding import PointEmbedding
 
-__all__ = ['WaffleIronSegmentor', 'load_official_checkpoint']
+__all__ = [
+    'WaffleIronSegmentor', 'load_official_checkpoint',
+    'load_segmentor_checkpoint'
+]
 
 _MODULE_PREFIX = 'module.'
 
@@ -427,3 +431,64 @@ def load_official_checkpoint(model: nn.Module,
                          '; '.join(parts))
     model.load_state_dict(state, strict=strict)
     return dict(missing_keys=missing, unexpected_keys=unexpected)
+
+
+def load_segmentor_checkpoint(model: torch.nn.Module,
+                              path: str,
+                              trust: bool = False) -> str:
+    """Load WaffleIron weights, telling the layout from the file's content.
+
+    * ``{'net': state_dict, ...}``: the official trainer's file
+      (``ckpt_last.pth``; a ``module.`` prefix is stripped);
+    * ``{'state_dict': ..., 'meta': ...}``: an mmengine checkpoint of this
+      plugin's model;
+    * a bare state dict (tensors at the top level).
+
+    Keys and shapes must match exactly
+    (:func:`~sscp_plugin.models.waffleiron.model.load_official_checkpoint`).
+
+    Args:
+        model: The segmentor, norms not folded.
+        path: Checkpoint file.
+        trust: Unpickle with ``weights_only=False`` (only for a file you
+            trust: a full mmengine Runner checkpoint holds objects that the
+            safe loader refuses). Default: the safe loader.
+
+    Returns:
+        ``'official'``, ``'mmengine'`` or ``'state_dict'``.
+
+    Raises:
+        SSCDataError: missing, unreadable or unknown file, or weights that
+            do not fit the model; the message names the file.
+    """
+    from ...utils.checkpoint import CheckpointLoadError, load_torch_file
+    try:
+        obj = load_torch_file(path, map_location='cpu', weights_only=not trust)
+    except FileNotFoundError as e:
+        raise SSCDataError(str(e)) from e
+    except CheckpointLoadError as e:
+        if 'refused to unpickle' in str(e):
+            raise SSCDataError(
+                f'{path}: the safe loader refused its non-weight objects (a '
+                'full mmengine Runner checkpoint?); if you trust the file, '
+                'load it with trust=True (--trust-checkpoint)') from e
+        raise SSCDataError(str(e)) from e
+    if isinstance(obj, dict) and isinstance(obj.get('net'), dict):
+        state, kind = obj['net'], 'official'
+    elif isinstance(obj, dict) and isinstance(obj.get('state_dict'), dict):
+        state, kind = obj['state_dict'], 'mmengine'
+    elif isinstance(obj, dict) and obj and all(
+            isinstance(v, torch.Tensor) for v in obj.values()):
+        state, kind = obj, 'state_dict'
+    else:
+        what = (f'a dict with keys {sorted(map(str, obj))[:10]}' if isinstance(
+            obj, dict) else type(obj).__name__)
+        raise SSCDataError(
+            f'{path}: not a WaffleIron checkpoint: expected the official '
+            "{'net': state_dict} layout, an mmengine {'state_dict': ...} "
+            f'checkpoint or a bare state dict, got {what}')
+    try:
+        load_official_checkpoint(model, state)
+    except ValueError as e:
+        raise SSCDataError(f'{path} ({kind} layout): {e}') from e
+    return kind

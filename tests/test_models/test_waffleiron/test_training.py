@@ -214,11 +214,11 @@ def test_runner_trains_validates_and_the_checkpoint_labels_a_tree(
         tiny_demo, tmp_path):
     from mmengine.runner import Runner
 
+    from sscp_plugin.apis.pseudo_label_job import (list_scan_frames,
+                                                   make_pseudo_labels)
     from sscp_plugin.datasets.transforms import LoadPseudoLabels
     from sscp_plugin.fileio import layout
-    from sscp_plugin.models.waffleiron import (list_scan_frames,
-                                               load_segmentor_checkpoint,
-                                               make_pseudo_labels)
+    from sscp_plugin.models.waffleiron import load_segmentor_checkpoint
     from sscp_plugin.registry import MODELS
     cfg = Config.fromfile(osp.join(WI_CONFIGS, TRAIN_CFGS[1]))
     grids = SMALL['grids_size']

@@ -1,4 +1,4 @@
-"""WaffleIron pseudo-labels of a SemanticKITTI tree (the library side).
+"""WaffleIron pseudo-labels of a SemanticKITTI tree: the offline job.
 
 :func:`make_pseudo_labels` (behind ``tools/make_pseudo_labels.py``) runs
 :func:`~sscp_plugin.models.waffleiron.tta.tta_predict` on every selected
@@ -20,90 +20,26 @@ from dataclasses import dataclass, field
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
-import torch
 from mmengine.logging import print_log
 
-from ...core.label_map import SEMANTIC_KITTI, LabelMap
-from ...fileio import (SSCDataError, atomic_save_npy, atomic_write_bytes,
-                       layout, read_scan, write_point_labels)
-from ...fileio.locks import WriterLock
-from ...fileio.semantickitti import check_file_size
-from .tta import VoteResult, tta_predict
+from ..core.label_map import SEMANTIC_KITTI, LabelMap
+from ..fileio import (SSCDataError, atomic_save_npy, atomic_write_bytes,
+                      layout, read_scan, write_point_labels)
+from ..fileio.locks import WriterLock
+from ..fileio.semantickitti import check_file_size
+from ..models.waffleiron.tta import VoteResult, tta_predict
 
 __all__ = [
-    'MANIFEST_FILE', 'load_segmentor_checkpoint', 'frame_seed',
-    'list_scan_frames', 'frame_outputs_complete', 'predict_scan_file',
-    'write_frame_outputs', 'remove_stale_temps', 'OutputLock',
-    'check_manifest', 'write_manifest', 'PseudoLabelSummary',
-    'make_pseudo_labels'
+    'MANIFEST_FILE', 'frame_seed', 'list_scan_frames',
+    'frame_outputs_complete', 'predict_scan_file', 'write_frame_outputs',
+    'remove_stale_temps', 'OutputLock', 'check_manifest', 'write_manifest',
+    'PseudoLabelSummary', 'make_pseudo_labels'
 ]
 
 #: Settings of the run that wrote a prediction root, at its top level.
 MANIFEST_FILE = 'make_pseudo_labels.json'
 
 Frame = Tuple[str, str]  # (sequence, frame) ids
-
-
-def load_segmentor_checkpoint(model: torch.nn.Module,
-                              path: str,
-                              trust: bool = False) -> str:
-    """Load WaffleIron weights, telling the layout from the file's content.
-
-    * ``{'net': state_dict, ...}``: the official trainer's file
-      (``ckpt_last.pth``; a ``module.`` prefix is stripped);
-    * ``{'state_dict': ..., 'meta': ...}``: an mmengine checkpoint of this
-      plugin's model;
-    * a bare state dict (tensors at the top level).
-
-    Keys and shapes must match exactly
-    (:func:`~sscp_plugin.models.waffleiron.model.load_official_checkpoint`).
-
-    Args:
-        model: The segmentor, norms not folded.
-        path: Checkpoint file.
-        trust: Unpickle with ``weights_only=False`` (only for a file you
-            trust: a full mmengine Runner checkpoint holds objects that the
-            safe loader refuses). Default: the safe loader.
-
-    Returns:
-        ``'official'``, ``'mmengine'`` or ``'state_dict'``.
-
-    Raises:
-        SSCDataError: missing, unreadable or unknown file, or weights that
-            do not fit the model; the message names the file.
-    """
-    from ...utils.checkpoint import CheckpointLoadError, load_torch_file
-    from .model import load_official_checkpoint
-    try:
-        obj = load_torch_file(path, map_location='cpu', weights_only=not trust)
-    except FileNotFoundError as e:
-        raise SSCDataError(str(e)) from e
-    except CheckpointLoadError as e:
-        if 'refused to unpickle' in str(e):
-            raise SSCDataError(
-                f'{path}: the safe loader refused its non-weight objects (a '
-                'full mmengine Runner checkpoint?); if you trust the file, '
-                'load it with trust=True (--trust-checkpoint)') from e
-        raise SSCDataError(str(e)) from e
-    if isinstance(obj, dict) and isinstance(obj.get('net'), dict):
-        state, kind = obj['net'], 'official'
-    elif isinstance(obj, dict) and isinstance(obj.get('state_dict'), dict):
-        state, kind = obj['state_dict'], 'mmengine'
-    elif isinstance(obj, dict) and obj and all(
-            isinstance(v, torch.Tensor) for v in obj.values()):
-        state, kind = obj, 'state_dict'
-    else:
-        what = (f'a dict with keys {sorted(map(str, obj))[:10]}' if isinstance(
-            obj, dict) else type(obj).__name__)
-        raise SSCDataError(
-            f'{path}: not a WaffleIron checkpoint: expected the official '
-            "{'net': state_dict} layout, an mmengine {'state_dict': ...} "
-            f'checkpoint or a bare state dict, got {what}')
-    try:
-        load_official_checkpoint(model, state)
-    except ValueError as e:
-        raise SSCDataError(f'{path} ({kind} layout): {e}') from e
-    return kind
 
 
 def frame_seed(seed: int, seq: str, frame: str) -> int:
