@@ -1,13 +1,14 @@
 """The demo data step of ``sscp-train`` / ``sscp-test`` / the tools: a
 config's ``demo_data = dict(root=..., **generator_kwargs)`` generates the
 synthetic demo tree before the Runner starts (``docs/demo_recipe.md``)."""
-import contextlib
 import logging
 import os
 import os.path as osp
-from typing import Any, Iterator, Optional
+from typing import Any, Optional
 
 from mmengine.logging import print_log
+
+from ..fileio.locks import exclusive_lock
 
 __all__ = ['prepare_demo_data']
 
@@ -52,21 +53,5 @@ def prepare_demo_data(cfg: Any) -> Optional[str]:
         level=logging.INFO)
     # Several processes of one machine (torchrun) take turns: the first
     # generates, the others then find the tree up to date.
-    with _file_lock(osp.abspath(root).rstrip(os.sep) + '.lock'):
+    with exclusive_lock(osp.abspath(root).rstrip(os.sep) + '.lock'):
         return ensure_demo_data(root, **kwargs)
-
-
-@contextlib.contextmanager
-def _file_lock(path: str) -> Iterator[None]:
-    try:
-        import fcntl
-    except ImportError:  # not POSIX: no inter-process lock
-        yield
-        return
-    os.makedirs(osp.dirname(path) or '.', exist_ok=True)
-    with open(path, 'a') as f:
-        fcntl.flock(f, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(f, fcntl.LOCK_UN)

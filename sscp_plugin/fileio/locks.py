@@ -1,18 +1,54 @@
-"""Who writes an output tree: an advisory ``flock`` per tree.
+"""Advisory ``flock`` locks: who writes an output tree; one at a time.
 
 Our writers are atomic per file (temp file + ``os.replace``), so two
 processes may write the same tree side by side. Two decisions need to know
 whether another writer is active right now: removing temp files (a live
 writer's would break its rename) and refusing a half-written frame (a live
 writer is in the middle of it; a killed one left it). :class:`WriterLock`
-answers that: every writer holds it *shared* while it writes; a process that
-gets it *exclusively* knows that no other writer is active.
+answers that (shared while writing, exclusive = no other writer active);
+:func:`exclusive_lock` is the plain blocking lock: one holder at a time.
 """
 import os
 import os.path as osp
-from typing import Optional
+from contextlib import contextmanager
+from typing import Iterator, Optional
 
-__all__ = ['WriterLock']
+__all__ = ['WriterLock', 'exclusive_lock']
+
+
+@contextmanager
+def exclusive_lock(path: str) -> Iterator[None]:
+    """Hold an exclusive ``flock`` on the file ``path``, waiting for it.
+
+    Processes (or threads) that enter it with the same ``path`` take turns:
+    e.g. the ranks of one machine preparing the same data, the first does
+    the work, the others then find it done. The file (and its parent
+    directories) is created if missing and stays; the lock is released on
+    exit, and dies with its process. Without ``fcntl`` (not POSIX) there is
+    no inter-process lock: the body runs unguarded.
+
+    Args:
+        path: The lock file.
+
+    Examples:
+        >>> import os, tempfile
+        >>> path = os.path.join(tempfile.mkdtemp(), 'a', 'demo.lock')
+        >>> with exclusive_lock(path):
+        ...     os.path.isfile(path)
+        True
+    """
+    try:
+        import fcntl
+    except ImportError:  # not POSIX: no inter-process lock
+        yield
+        return
+    os.makedirs(osp.dirname(path) or '.', exist_ok=True)
+    with open(path, 'a') as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
 
 
 class WriterLock:
