@@ -93,7 +93,7 @@ def main(argv=None):
         help='frames of the synthetic drive per window')
     args = p.parse_args(argv)
     sys.path.insert(0, REPO)
-    from sscp_plugin.datasets.demo.generate import generate_demo_dataset
+    from sscp_plugin.demo.generate import generate_demo_dataset
     from sscp_plugin.ssc_labels import VoxelizerRules
     print('| window | scans per frame | accumulate s | vote s | '
           'occlusion s | invalid s | 1 worker s/frame | tool s/frame |')

@@ -243,7 +243,7 @@ def check_training(device, demo_root: str, iters: int) -> None:
     from mmengine.config import Config
     from mmengine.runner import Runner
 
-    from sscp_plugin.datasets.demo import ensure_demo_data
+    from sscp_plugin.demo import ensure_demo_data
     from sscp_plugin.fileio import layout
     from sscp_plugin.utils import add_epoch_seed_hook
     root = ensure_demo_data(demo_root, progress=False) \

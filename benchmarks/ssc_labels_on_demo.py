@@ -34,7 +34,7 @@ def main(argv=None):
     p.add_argument('--workers', type=int, default=2)
     args = p.parse_args(argv)
     sys.path.insert(0, REPO)
-    from sscp_plugin.datasets.demo.generate import generate_demo_dataset
+    from sscp_plugin.demo.generate import generate_demo_dataset
     from sscp_plugin.fileio import layout
     from sscp_plugin.fileio.semantickitti import (read_voxel_labels,
                                                   read_voxel_mask)

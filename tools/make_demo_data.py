@@ -9,7 +9,7 @@ Usage::
 Writes ``OUT_ROOT/sequences/{00,08}/`` (train / val) with scans, point
 labels, emulated segmentor predictions, voxel files, poses and calibration,
 and ``OUT_ROOT/demo_meta.json`` last. Prints the sanity figures. See
-:mod:`sscp_plugin.datasets.demo`.
+:mod:`sscp_plugin.demo`.
 """
 import argparse
 import sys
@@ -100,7 +100,7 @@ def format_stats(stats: dict) -> str:
 def main(argv: Optional[List[str]] = None) -> int:
     """Entry point; returns the exit status."""
     args = parse_args(argv)
-    from sscp_plugin.datasets.demo import generate_demo_dataset
+    from sscp_plugin.demo import generate_demo_dataset
     sequences = {'00': args.frames_train}
     if args.frames_val > 0:
         sequences['08'] = args.frames_val

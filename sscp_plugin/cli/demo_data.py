@@ -18,7 +18,7 @@ def prepare_demo_data(cfg: Any) -> Optional[str]:
 
     A config opts in with a top-level ``demo_data = dict(root='data/sscp_demo',
     **generator_kwargs)``; the keyword arguments go to
-    :func:`sscp_plugin.datasets.demo.ensure_demo_data`, which returns at once
+    :func:`sscp_plugin.demo.ensure_demo_data`, which returns at once
     when a complete tree with the same parameters exists. ``demo_data=None``
     (e.g. ``--cfg-options demo_data=None``) turns it off.
 
@@ -41,10 +41,10 @@ def prepare_demo_data(cfg: Any) -> Optional[str]:
                         f"dict(root='data/sscp_demo'), got {spec!r}")
     kwargs = dict(spec)
     try:
-        from sscp_plugin.datasets.demo import ensure_demo_data
+        from sscp_plugin.demo import ensure_demo_data
     except ImportError as e:
         raise ImportError('the config sets `demo_data`, but '
-                          'sscp_plugin.datasets.demo.ensure_demo_data cannot '
+                          'sscp_plugin.demo.ensure_demo_data cannot '
                           f'be imported ({e})') from e
     root = kwargs.pop('root', 'data/sscp_demo')
     print_log(

@@ -1,6 +1,5 @@
 """Datasets and transforms."""
 from .class_counts import count_ssc_classes  # noqa: F401
-from .demo import ensure_demo_data, generate_demo_dataset  # noqa: F401
 from .semantickitti_points import SemanticKittiPointDataset
 from .semantickitti_ssc import SPLITS, SemanticKittiSSCDataset, list_frames
 from .transforms import *  # noqa: F401,F403

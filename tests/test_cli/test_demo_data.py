@@ -13,7 +13,7 @@ def test_prepare_demo_data(monkeypatch, tmp_path):
     with pytest.raises(TypeError, match='demo_data'):
         prepare_demo_data(dict(demo_data='data/sscp_demo'))
 
-    demo = importlib.import_module('sscp_plugin.datasets.demo')
+    demo = importlib.import_module('sscp_plugin.demo')
     calls = []
 
     def fake_ensure(root, **kwargs):

@@ -93,7 +93,7 @@ def _scope_and_threads():
 
 @pytest.fixture(scope='module')
 def tiny_demo(tmp_path_factory):
-    from sscp_plugin.datasets.demo import ensure_demo_data
+    from sscp_plugin.demo import ensure_demo_data
     root = str(tmp_path_factory.mktemp('demo') / 'sscp_demo')
     return ensure_demo_data(
         root, sequences={
@@ -498,7 +498,7 @@ def two_iteration_options(root, generate=True):
 @pytest.mark.slow
 def test_ssasc_prior_two_iterations(tmp_path, request):
     _skip_unless_slow_enabled(request.config)
-    from sscp_plugin.datasets.demo import ensure_demo_data
+    from sscp_plugin.demo import ensure_demo_data
     root = ensure_demo_data(
         str(tmp_path / 'sscp_demo'),
         sequences={

@@ -26,7 +26,7 @@ N_FRAMES = 4
 
 @pytest.fixture(scope='module')
 def demo_cfg(tmp_path_factory):
-    from sscp_plugin.datasets.demo import ensure_demo_data
+    from sscp_plugin.demo import ensure_demo_data
     from sscp_plugin.utils import register_all_modules
     register_all_modules()
     root = ensure_demo_data(

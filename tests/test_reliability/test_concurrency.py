@@ -35,7 +35,7 @@ ENV = dict(os.environ, OMP_NUM_THREADS='1', MKL_NUM_THREADS='1')
 
 @pytest.fixture(scope='module')
 def demo(tmp_path_factory):
-    from sscp_plugin.datasets.demo import ensure_demo_data
+    from sscp_plugin.demo import ensure_demo_data
     root = str(tmp_path_factory.mktemp('concurrency') / 'demo')
     ensure_demo_data(
         root, sequences={'08': 6}, azimuth_steps=256, progress=False)

@@ -69,7 +69,7 @@ def _run(script, args, cwd):
 
 @pytest.fixture(scope='module')
 def tiny_demo(tmp_path_factory):
-    from sscp_plugin.datasets.demo import ensure_demo_data
+    from sscp_plugin.demo import ensure_demo_data
     root = str(tmp_path_factory.mktemp('demo') / 'sscp_demo')
     return ensure_demo_data(
         root, sequences={

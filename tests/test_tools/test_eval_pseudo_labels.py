@@ -30,7 +30,7 @@ def tool():
 
 @pytest.fixture(scope='module')
 def demo(tmp_path_factory):
-    from sscp_plugin.datasets.demo import ensure_demo_data
+    from sscp_plugin.demo import ensure_demo_data
     root = str(tmp_path_factory.mktemp('pseudo_demo') / 'demo')
     ensure_demo_data(
         root, sequences={'08': 2}, azimuth_steps=256, progress=False)

@@ -56,7 +56,7 @@ def tool():
 
 @pytest.fixture(scope='module')
 def demo(tmp_path_factory):
-    from sscp_plugin.datasets.demo import ensure_demo_data
+    from sscp_plugin.demo import ensure_demo_data
     root = str(tmp_path_factory.mktemp('wi_pseudo') / 'demo')
     ensure_demo_data(
         root, sequences={'08': 3}, azimuth_steps=256, progress=False)

@@ -47,7 +47,7 @@ tool = _load_tool()
 
 @pytest.fixture(scope='module')
 def demo_tree(tmp_path_factory):
-    from sscp_plugin.datasets.demo import generate_demo_dataset
+    from sscp_plugin.demo import generate_demo_dataset
     root = str(tmp_path_factory.mktemp('demo') / 'tree')
     generate_demo_dataset(
         root, sequences={

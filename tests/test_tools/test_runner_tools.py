@@ -21,7 +21,7 @@ from mmengine.config import Config
 from mmengine.registry import init_default_scope
 
 from sscp_plugin.core.label_map import SEMANTIC_KITTI
-from sscp_plugin.datasets.demo import ensure_demo_data
+from sscp_plugin.demo import ensure_demo_data
 from sscp_plugin.evaluation.submission import check_submission
 from sscp_plugin.fileio import read_voxel_labels
 from sscp_plugin.registry import MODELS

@@ -37,7 +37,7 @@ def vis_tool():
 def demo_cfg(tmp_path_factory):
     """A one-frame private demo tree (sequence 08) and a config of the main
     demo job pointing at it."""
-    from sscp_plugin.datasets.demo import ensure_demo_data
+    from sscp_plugin.demo import ensure_demo_data
     tmp = tmp_path_factory.mktemp('vis_demo')
     root = str(tmp / 'demo')
     ensure_demo_data(root, progress=False, **DEMO_PARAMS)

@@ -78,7 +78,7 @@ def skip_unless_slow(config) -> None:
 def make_demo(root) -> str:
     """Generate the private demo tree (the parameters the config asks for, so
     the tools find it up to date)."""
-    from sscp_plugin.datasets.demo import ensure_demo_data
+    from sscp_plugin.demo import ensure_demo_data
     return ensure_demo_data(str(root), progress=False, **DEMO_PARAMS)
 
 

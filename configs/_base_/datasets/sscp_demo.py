@@ -1,4 +1,4 @@
-# The built-in synthetic demo dataset (sscp_plugin.datasets.demo), laid out
+# The built-in synthetic demo dataset (sscp_plugin.demo), laid out
 # like SemanticKITTI: sequences/00 (train) and sequences/08 (val), each with
 # velodyne/, labels/, voxels/ and predictions/ (an emulated segmentor's
 # per-point labels, uint32 raw ids -- the WaffleIron/Pointcept format).

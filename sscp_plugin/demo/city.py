@@ -14,8 +14,8 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from ...core.grid import VoxelGrid
-from ...core.label_map import SEMANTIC_KITTI
+from ..core.grid import VoxelGrid
+from ..core.label_map import SEMANTIC_KITTI
 
 __all__ = [
     'RAW', 'StreetWorld', 'Mover', 'Street', 'build_street', 'THING_RAW_IDS'

@@ -15,16 +15,14 @@ from sscp_plugin.core.grid import (SEMANTIC_KITTI_GRID, VoxelGrid,
                                    detect_z_offset)
 from sscp_plugin.core.label_map import IGNORE_INDEX, SEMANTIC_KITTI
 from sscp_plugin.datasets import SemanticKittiSSCDataset
-from sscp_plugin.datasets.demo import (DEMO_VERSION, META_FILE, demo_params,
-                                       ensure_demo_data)
-from sscp_plugin.datasets.demo import generate as demo_generate
-from sscp_plugin.datasets.demo import generate_demo_dataset, read_demo_meta
-from sscp_plugin.datasets.demo.city import RAW, StreetWorld
-from sscp_plugin.datasets.demo.lidar import (cast_rays, hdl64_elevations,
-                                             ray_directions)
-from sscp_plugin.datasets.demo.segmentor import (calibrate_alpha,
-                                                 draw_segments, predict)
 from sscp_plugin.datasets.transforms import LoadLidarScan, LoadSSCTarget
+from sscp_plugin.demo import (DEMO_VERSION, META_FILE, demo_params,
+                              ensure_demo_data)
+from sscp_plugin.demo import generate as demo_generate
+from sscp_plugin.demo import generate_demo_dataset, read_demo_meta
+from sscp_plugin.demo.city import RAW, StreetWorld
+from sscp_plugin.demo.lidar import cast_rays, hdl64_elevations, ray_directions
+from sscp_plugin.demo.segmentor import calibrate_alpha, draw_segments, predict
 from sscp_plugin.fileio import (read_calib, read_point_labels, read_poses,
                                 read_scan, read_voxel_labels, read_voxel_mask)
 

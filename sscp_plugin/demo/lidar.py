@@ -1,7 +1,7 @@
 """Simulated HDL-64E-like spinning lidar for the synthetic demo dataset.
 
 :func:`cast_rays` casts one ray per (beam, azimuth step) against a
-:class:`~sscp_plugin.datasets.demo.city.StreetWorld` with a numba 3D DDA
+:class:`~sscp_plugin.demo.city.StreetWorld` with a numba 3D DDA
 (Amanatides-Woo) that also records every cell a ray passes through or hits
 (the "seen" masks behind ``.invalid`` / ``.occluded``); returns stay inside
 the cell they hit, so the scans agree voxel for voxel with the ground truth
@@ -12,7 +12,7 @@ from typing import Dict, Optional, Sequence
 import numpy as np
 from numba import njit, prange
 
-from ...core.label_map import SEMANTIC_KITTI
+from ..core.label_map import SEMANTIC_KITTI
 
 __all__ = [
     'hdl64_elevations', 'ray_directions', 'cast_rays', 'remission_model'
@@ -206,7 +206,7 @@ def cast_rays(
     """Cast rays from a lattice point of the world and collect the returns.
 
     Args:
-        world: A :class:`~sscp_plugin.datasets.demo.city.StreetWorld`
+        world: A :class:`~sscp_plugin.demo.city.StreetWorld`
             (movers stamped as wanted).
         origin_cell: World cell ``(i, j)`` of the sensor; the sensor sits
             at the lower x/y corner of that column at z = 0 (a lattice point,

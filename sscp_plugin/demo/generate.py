@@ -21,10 +21,10 @@ import numpy as np
 from mmengine.logging import print_log
 from mmengine.utils import ProgressBar
 
-from ...core.grid import SEMANTIC_KITTI_GRID, VoxelGrid
-from ...core.label_map import IGNORE_INDEX, SEMANTIC_KITTI
-from ...fileio import (atomic_write_bytes, layout, write_point_labels,
-                       write_scan, write_voxel_labels, write_voxel_mask)
+from ..core.grid import SEMANTIC_KITTI_GRID, VoxelGrid
+from ..core.label_map import IGNORE_INDEX, SEMANTIC_KITTI
+from ..fileio import (atomic_write_bytes, layout, write_point_labels,
+                      write_scan, write_voxel_labels, write_voxel_mask)
 from .city import THING_RAW_IDS, build_street
 from .lidar import cast_rays, hdl64_elevations, ray_directions, remission_model
 from .segmentor import (NUM_CLASSES, calibrate_alpha, confusion, draw_segments,
@@ -465,7 +465,7 @@ def generate_demo_dataset(out_root: str,
         sequences=seq_stats)
     meta = dict(
         format='SemanticKITTI',
-        generator='sscp_plugin.datasets.demo',
+        generator='sscp_plugin.demo',
         version=DEMO_VERSION,
         z_offset=0,
         params=params,
