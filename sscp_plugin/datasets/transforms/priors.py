@@ -10,7 +10,6 @@ pipeline"; every option: docs/priors.md#the-transforms.
 """
 import io
 import logging
-import math
 import os.path as osp
 from typing import Dict, Optional, Sequence, Union
 
@@ -19,9 +18,10 @@ import torch
 from mmcv.transforms import BaseTransform
 from mmengine.fileio import get as fileio_get
 from mmengine.logging import print_log
-from numba import njit
 
 from ...core.grid import VoxelGrid
+from ...core.grid_guard import (grid_z_range, in_grid_counts,
+                                in_grid_counts_torch)
 from ...core.label_map import SEMANTIC_KITTI
 from ...core.prior_states import (RELEASE_NUM_STATES, VISIBILITY_EMPTY,
                                   VISIBILITY_OCCUPIED, VISIBILITY_UNKNOWN,
@@ -79,54 +79,12 @@ def _get_points(results: dict, owner: str):
 OUT_OF_GRID_MODES = ('raise', 'warn')
 
 
-@njit(cache=True)
-def _scan_in_grid(xyz, lo, voxel_size, dims, z_offset, origin):
-    """``(found, n_valid)``: stops at the first valid point inside the grid
-    (``n_valid`` is then partial); scans all points otherwise."""
-    n_valid = 0
-    for i in range(xyz.shape[0]):
-        px, py, pz = float(xyz[i, 0]), float(xyz[i, 1]), float(xyz[i, 2])
-        if not (math.isfinite(px) and math.isfinite(py) and math.isfinite(pz)):
-            continue
-        dx, dy, dz = px - origin[0], py - origin[1], pz - origin[2]
-        if not dx * dx + dy * dy + dz * dz > 0:
-            continue
-        n_valid += 1
-        i0 = math.floor((px - lo[0]) / voxel_size)
-        i1 = math.floor((py - lo[1]) / voxel_size)
-        i2 = math.floor((pz - lo[2]) / voxel_size)
-        if (0 <= i0 < dims[0] and 0 <= i1 < dims[1] and 0 <= i2 < dims[2]
-                and 0 <= i2 + z_offset < dims[2]):
-            return True, n_valid
-    return False, n_valid
-
-
 def _in_grid_counts(points, grid: VoxelGrid, origin: Sequence[float]):
-    """``(found, n_valid)``: whether a valid return (finite, non-zero range
-    from ``origin``) lies inside ``grid``, by the rule of
-    :meth:`VoxelGrid.points_to_voxels`, and the number of valid returns
-    (complete only when none is inside). Stops at the first point inside:
-    microseconds for a normal scan. CUDA tensors are checked on their
-    device."""
+    """:func:`~sscp_plugin.core.grid_guard.in_grid_counts` of a scan; CUDA
+    tensors are checked on their device."""
     if isinstance(points, torch.Tensor) and points.device.type != 'cpu':
-        xyz = points[:, :3].to(torch.float64)
-        org = torch.as_tensor(origin, dtype=torch.float64, device=xyz.device)
-        finite = torch.isfinite(xyz).all(dim=1)
-        valid = finite & (((xyz - org)**2).sum(dim=1) > 0)
-        lo = torch.as_tensor(
-            grid.min_bound, dtype=torch.float64, device=xyz.device)
-        rel = torch.floor((xyz - lo) / grid.voxel_size)
-        dims = torch.as_tensor(
-            grid.dims, dtype=torch.float64, device=xyz.device)
-        inside = valid & (rel >= 0).all(dim=1) & (rel < dims).all(dim=1)
-        kz = rel[:, 2] + grid.z_offset
-        inside &= (kz >= 0) & (kz < grid.dims[2])
-        return bool(inside.any()), int(valid.sum())
-    xyz = np.ascontiguousarray(to_numpy(points))  # (N, >=3), no copy
-    return _scan_in_grid(xyz, np.asarray(grid.min_bound, np.float64),
-                         float(grid.voxel_size),
-                         np.asarray(grid.dims, np.int64), int(grid.z_offset),
-                         np.asarray(origin, np.float64))
+        return in_grid_counts_torch(points, grid, origin)
+    return in_grid_counts(to_numpy(points), grid, origin)
 
 
 def _span(points) -> str:
@@ -149,10 +107,7 @@ def _check_in_grid(results: dict, points, grid: VoxelGrid,
     found, n_valid = _in_grid_counts(points, grid, origin)
     if found or n_valid == 0:
         return
-    nz = grid.dims[2]
-    k_lo, k_hi = max(0, -grid.z_offset), min(nz, nz - grid.z_offset)
-    z_lo = grid.min_bound[2] + k_lo * grid.voxel_size
-    z_hi = grid.min_bound[2] + k_hi * grid.voxel_size
+    z_lo, z_hi = grid_z_range(grid)
     (x0, y0, _), (x1, y1, _) = grid.min_bound, grid.max_bound
     src = results.get('lidar_path')
     where = f'frame {_frame(results)}' + (f' ({src})' if src else '')
