@@ -13,8 +13,12 @@ error, so a typo such as ``SSCP_RUN_SLOW=yes`` cannot turn tests off quietly.
   tests fail instead of skipping.
 * ``SSCP_REQUIRE_BROWSER``: headless Chromium, chromedriver and selenium
   must be there for the HTML viewer's browser tests.
+* ``SSCP_KILL_ALL_EVENTS``: the kill-anywhere test
+  (``tests/test_engine/test_kill_anywhere.py``, slow) SIGKILLs the training
+  at every traced checkpoint event instead of the first of each kind; run
+  it whenever the checkpoint hook changes.
 
-``.ci/run`` sets all four; docs/testing.md lists what each one guards.
+``.ci/run`` sets the first four; docs/testing.md lists what each one guards.
 """
 import os
 
@@ -68,6 +72,12 @@ def require_real_sample() -> bool:
 def require_open3d() -> bool:
     """Whether open3d must work (``SSCP_REQUIRE_OPEN3D``)."""
     return env_flag('SSCP_REQUIRE_OPEN3D')
+
+
+def kill_all_events() -> bool:
+    """Whether kill-anywhere kills at every event (``SSCP_KILL_ALL_EVENTS``).
+    """
+    return env_flag('SSCP_KILL_ALL_EVENTS')
 
 
 def import_open3d():

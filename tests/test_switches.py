@@ -4,7 +4,7 @@ import sys
 import pytest
 
 from tests import conftest
-from tests._switches import env_flag, import_open3d
+from tests._switches import env_flag, import_open3d, kill_all_events
 
 
 @pytest.mark.parametrize('value, on', [('1', True), ('true', True),
@@ -22,6 +22,16 @@ def test_env_flag_unset_is_off_and_typos_are_errors(monkeypatch):
         monkeypatch.setenv('SSCP_TEST_SWITCH', typo)
         with pytest.raises(ValueError, match='SSCP_TEST_SWITCH'):
             env_flag('SSCP_TEST_SWITCH')
+
+
+def test_kill_all_events_switch(monkeypatch):
+    monkeypatch.delenv('SSCP_KILL_ALL_EVENTS', raising=False)
+    assert kill_all_events() is False  # default: first event of each kind
+    monkeypatch.setenv('SSCP_KILL_ALL_EVENTS', '1')
+    assert kill_all_events() is True
+    monkeypatch.setenv('SSCP_KILL_ALL_EVENTS', 'all')
+    with pytest.raises(ValueError, match='SSCP_KILL_ALL_EVENTS'):
+        kill_all_events()
 
 
 @pytest.mark.parametrize('required, outcome', [('1', pytest.fail.Exception),

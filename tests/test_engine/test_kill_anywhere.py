@@ -7,9 +7,13 @@ checkpoint is the only one) runs once uninterrupted with
 :mod:`tests.test_engine.kill_points` tracing every rename / remove under
 its work dir; ``save_best`` watches two metrics with opposite rules, so
 one of them improves in epoch 2 and a best file is replaced. Then, for
-every traced event that touches a checkpoint
-(``*.pth``, ``last_checkpoint``), a fresh run is SIGKILLed
-at exactly that instant and checked:
+the first traced event of each *kind* that touches a checkpoint
+(``*.pth``, ``last_checkpoint``; the kind is the operation, the file
+kind -- ``epoch_N.pth``, ``best_*.pth``, ``last_checkpoint``, a temp file
+-- whether the target existed, and before / after: 14 of the 26 events),
+or for every such event with ``SSCP_KILL_ALL_EVENTS=1`` (run it whenever
+the checkpoint hook changes), a fresh run is SIGKILLed at exactly that
+instant and checked:
 
 * the work dir is resumable: ``last_checkpoint``, when present, names a
   complete checkpoint, and every ``*.pth`` left loads;
@@ -25,11 +29,13 @@ is a fresh single-threaded interpreter; two run at a time.
 import concurrent.futures as futures
 import os
 import os.path as osp
+import re
 import signal
 import subprocess
 
 import pytest
 
+from tests._switches import kill_all_events
 from tests.test_tools.tiny_demo import (differing_tensors, load_checkpoint,
                                         make_demo, skip_unless_slow, tool_argv,
                                         tool_env, write_tiny_config)
@@ -161,14 +167,78 @@ def _kill_and_resume(setup, hook, index):
     return dict(index=index, event=events[index], problems=problems)
 
 
-def _kill_points(events):
-    return [i for i, _, _, rel in events if _is_checkpoint_event(rel)]
+def _file_kind(rel: str) -> str:
+    name = osp.basename(rel)
+    if name.startswith('.'):  # atomic_output's .NAME.<hex>.tmp
+        return 'tmp'
+    if name == 'last_checkpoint':
+        return name
+    if name.startswith('best_') and name.endswith('.pth'):
+        return 'best_*.pth'
+    if re.fullmatch(r'epoch_\d+\.pth', name):
+        return 'epoch_N.pth'
+    return name
+
+
+def _event_kinds(events):
+    """``(op, file kind, 'new' | 'over', before | after)`` per event:
+    ``over`` when the path existed at the call (a replace onto an earlier
+    file, every remove), from the trace's own replaces and removes."""
+    present, kinds = set(), []
+    for _, when, op, rel in events:
+        target = 'over' if rel in present or op in ('remove',
+                                                    'unlink') else 'new'
+        kinds.append((op, _file_kind(rel), target, when))
+        if when == 'after':
+            if op in ('replace', 'rename'):
+                present.add(rel)
+            else:
+                present.discard(rel)
+    return kinds
+
+
+def _kill_points(events, every=False):
+    """The checkpoint events to kill at: all of them, or the first of each
+    kind (:func:`_event_kinds`)."""
+    points, seen = [], set()
+    for (i, _, _, rel), kind in zip(events, _event_kinds(events)):
+        if _is_checkpoint_event(rel) and (every or kind not in seen):
+            points.append(i)
+            seen.add(kind)
+    return points
+
+
+def test_kill_points_first_of_each_kind():
+    """The default set on the tiny training's trace: each kind once."""
+    steps = [('replace', 'epoch_1.pth'), ('replace', 'last_checkpoint'),
+             ('replace', 'best_a_epoch_1.pth'), ('replace', 'epoch_1.pth'),
+             ('replace', 'last_checkpoint'), ('replace', 'epoch_2.pth'),
+             ('replace', 'log.json'), ('remove', 'epoch_1.pth'),
+             ('replace', 'best_a_epoch_2.pth'),
+             ('remove', 'best_a_epoch_1.pth'),
+             ('remove', '.last_checkpoint.0123abcd.tmp')]
+    events = [(2 * k + j, when, op, rel) for k, (op, rel) in enumerate(steps)
+              for j, when in enumerate(('before', 'after'))]
+    assert _kill_points(
+        events,
+        every=True) == [i for i, _, _, rel in events if rel != 'log.json']
+    # first writes (0-5), overwrites (6-9), the prune, the replaced best's
+    # removal and a temp file's; not epoch_2 / best_a_epoch_2 (new again)
+    assert _kill_points(events) == [
+        0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 14, 15, 18, 19, 20, 21
+    ]
+    kinds = _event_kinds(events)
+    assert kinds[6] == ('replace', 'epoch_N.pth', 'over', 'before')
+    assert kinds[10] == ('replace', 'epoch_N.pth', 'new', 'before')
+    assert kinds[21] == ('remove', 'tmp', 'over', 'after')
 
 
 @pytest.mark.slow
-def test_kill_at_every_checkpoint_event_then_resume(kill_setup):
+def test_kill_at_checkpoint_events_then_resume(kill_setup):
+    """The first event of each kind; every event under
+    ``SSCP_KILL_ALL_EVENTS=1``."""
     events = kill_setup['events']
-    points = _kill_points(events)
+    points = _kill_points(events, every=kill_all_events())
     # the trace covers every kind of step: epoch, best and re-saved epoch
     # checkpoints, pointers, the prune of epoch 1 and a replaced best file
     # (two indicators with opposite rules: one of them improves in epoch 2)
@@ -179,14 +249,23 @@ def test_kill_at_every_checkpoint_event_then_resume(kill_setup):
                for op, name in done), events
     assert any(op == 'replace' and name.startswith('best_')
                for op, name in done), events
+    # each kind of write (new file or over an earlier one) and removal
+    kinds = {k[:3] for k in _event_kinds(events)}
+    assert {('replace', 'epoch_N.pth', 'new'),
+            ('replace', 'epoch_N.pth', 'over'),
+            ('replace', 'last_checkpoint', 'new'),
+            ('replace', 'last_checkpoint', 'over'),
+            ('replace', 'best_*.pth', 'new'),
+            ('remove', 'epoch_N.pth', 'over'),
+            ('remove', 'best_*.pth', 'over')} <= kinds, events
     with futures.ThreadPoolExecutor(max_workers=2) as pool:
         results = list(
             pool.map(
                 lambda i: _kill_and_resume(kill_setup, 'AtomicCheckpointHook',
                                            i), points))
     failed = [r for r in results if r['problems']]
-    print(f'kill-anywhere: {len(points)} kill points, '
-          f'{len(points) - len(failed)} passed')
+    print(f'kill-anywhere: {len(points)} of {len(_kill_points(events, True))}'
+          f' kill points, {len(points) - len(failed)} passed')
     assert not failed, '\n'.join(f"{r['index']} {r.get('event')}: "
                                  f"{r['problems']}" for r in failed)
 
