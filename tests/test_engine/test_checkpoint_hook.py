@@ -4,8 +4,8 @@ The order of the file operations of a toy Runner's checkpointing, traced by
 wrapping ``os.replace`` / ``os.remove``, for our hook and for mmengine's
 stock ``CheckpointHook`` (whose order is the fault: it removes the old
 checkpoint or best file before it writes the new one). The kill-anywhere
-test (``test_kill_anywhere.py``, slow) kills a real training at each of
-these instants.
+test (``test_kill_anywhere.py``, slow) kills a real training at the first
+of each kind of these instants (at all with ``SSCP_KILL_ALL_EVENTS=1``).
 """
 import os
 import os.path as osp
