@@ -380,28 +380,11 @@ def _prepare_scan(points, ray_idx, all_rays, rot, shift, move, origin, mn, vs,
     returns (``_voxelize_valid``'s rule) as column bits; returns ``(rays,
     blocked)``: the moved ray-casting points (``ray_idx``, or all) and the
     own returns with their ``half``-Chebyshev safety volume."""
-    nx, ny, nz = dims[0], dims[1], dims[2]
-    own = np.zeros((nx, ny), dtype=np.uint64)
+    nz = dims[2]
+    own = np.zeros((dims[0], dims[1]), dtype=np.uint64)
     n = points.shape[0]
-    n_ret = 0
-    for i in range(n):
-        px, py, pz = _moved(points, i, rot, shift, move)
-        if not (math.isfinite(px) and math.isfinite(py) and math.isfinite(pz)):
-            continue
-        dx = px - origin[0]
-        dy = py - origin[1]
-        dz = pz - origin[2]
-        if not (dx * dx + dy * dy + dz * dz) > 0.0:
-            continue
-        fx = math.floor((px - mn[0]) / vs)
-        fy = math.floor((py - mn[1]) / vs)
-        fz = math.floor((pz - mn[2]) / vs)
-        if (fx < 0.0 or fx >= nx or fy < 0.0 or fy >= ny or fz < zlim[0]
-                or fz >= zlim[1]):
-            continue
-        fz += z_offset
-        own[int(fx), int(fy)] |= np.uint64(1) << np.uint64(int(fz))
-        n_ret += 1
+    n_ret = _returns_cols(points, rot, shift, move, origin, mn, vs, dims, zlim,
+                          z_offset, own)
     blocked = own
     if half > 0 and n_ret > 0:
         blocked = _dilate_cols(own, half, half, half, nz)  # holds own
@@ -428,15 +411,15 @@ def _allowed_cols(target, blocked, allow):
 
 
 @njit(cache=True, nogil=True)
-def _returns_cols(points, origin, mn, vs, dims, zlim, z_offset, cols):
-    """Set the bit of every valid in-grid return (``_voxelize_valid``'s rule)
-    in the ``(nx, ny)`` column masks; returns the count."""
+def _returns_cols(points, rot, shift, move, origin, mn, vs, dims, zlim,
+                  z_offset, cols):
+    """Set the bit of every valid in-grid return (``_voxelize_valid``'s rule;
+    the points moved first if ``move``) in the ``(nx, ny)`` column masks;
+    returns the count."""
     nx, ny = dims[0], dims[1]
     n = 0
     for i in range(points.shape[0]):
-        px = np.float64(points[i, 0])
-        py = np.float64(points[i, 1])
-        pz = np.float64(points[i, 2])
+        px, py, pz = _moved(points, i, rot, shift, move)
         if not (math.isfinite(px) and math.isfinite(py) and math.isfinite(pz)):
             continue
         dx = px - origin[0]
@@ -471,8 +454,8 @@ def points_cols(points: np.ndarray,
     mn, dims, _, zlim = _grid_arrays(grid)
     cols = np.zeros((int(dims[0]), int(dims[1])), dtype=np.uint64)
     _returns_cols(
-        _check_points(points), np.zeros(3), mn, float(grid.voxel_size), dims,
-        zlim, float(grid.z_offset), cols)
+        _check_points(points), np.eye(3), np.zeros(3), False, np.zeros(3), mn,
+        float(grid.voxel_size), dims, zlim, float(grid.z_offset), cols)
     if half_xy > 0 or half_z > 0:
         cols = _dilate_cols(cols, int(half_xy), int(half_xy), int(half_z),
                             int(dims[2]))
