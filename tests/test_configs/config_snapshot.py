@@ -1,4 +1,4 @@
-"""Canonical form and digest of a resolved config (the redesign's safety net).
+"""Canonical form and digest of what a config runs (the redesign's safety net).
 
 ``python tests/test_configs/config_snapshot.py --write`` regenerates
 ``tests/test_configs/config_digests.json`` after a *deliberate* change of
@@ -24,10 +24,27 @@ def leaf_configs(repo: str = REPO) -> list:
         if '_base_' not in osp.relpath(p, repo).split(os.sep))
 
 
+def runs(cfg: dict) -> dict:
+    """What a resolved config runs: each dataloader's dataset with its prior
+    stage expanded into one ``pipeline`` by the function the dataset uses
+    (:func:`~sscp_plugin.datasets.prior_stage.runnable_dataset_cfg`), and
+    without the top-level ``*_pipeline`` variables (only the dataloaders
+    run: a pipeline variable no dataloader reads runs nowhere)."""
+    from sscp_plugin.datasets.prior_stage import runnable_dataset_cfg
+    out = {k: v for k, v in cfg.items() if not k.endswith('_pipeline')}
+    for key, loader in out.items():
+        if key.endswith('_dataloader') and isinstance(
+                loader, dict) and isinstance(loader.get('dataset'), dict):
+            out[key] = dict(
+                loader, dataset=runnable_dataset_cfg(loader['dataset']))
+    return out
+
+
 def canonical(path: str) -> str:
-    """``Config.fromfile(path).to_dict()`` as sorted, indented JSON."""
+    """:func:`runs` of ``Config.fromfile(path).to_dict()`` as sorted,
+    indented JSON."""
     from mmengine.config import Config
-    cfg = Config.fromfile(path).to_dict()
+    cfg = runs(Config.fromfile(path).to_dict())
     return json.dumps(cfg, sort_keys=True, indent=1, default=repr)
 
 
