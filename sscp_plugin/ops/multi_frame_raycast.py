@@ -398,16 +398,12 @@ def _prepare_scan(points, ray_idx, all_rays, rot, shift, move, origin, mn, vs,
 
 
 @njit(cache=True, nogil=True)
-def _allowed_cols(target, blocked, allow):
-    """``allow = target & ~blocked``; returns whether any bit is set."""
+def _acc_marked(acc, target, blocked, marked):
+    """``acc |= marked & target & ~blocked`` (column bits)."""
     nx, ny = target.shape
-    anyb = False
     for x in range(nx):
         for y in range(ny):
-            v = target[x, y] & ~blocked[x, y]
-            allow[x, y] = v
-            anyb |= v != 0
-    return anyb
+            acc[x, y] |= marked[x, y] & target[x, y] & ~blocked[x, y]
 
 
 @njit(cache=True, nogil=True)
@@ -476,9 +472,9 @@ def mask_cols(mask: np.ndarray,
 
 
 @njit(cache=True, nogil=True)
-def _or_plane_cols(plane_words, allow, acc):
-    """``acc |= column bits of the marker plane & allow``; the plane (0/1
-    bytes, as ``(nx, ny, nz / 8)`` uint64) is cleared."""
+def _take_plane_cols(plane_words, cols):
+    """``cols |=`` the column bits of a marker plane (0/1 bytes, as ``(nx,
+    ny, nz / 8)`` uint64), which is cleared."""
     nx, ny, nw = plane_words.shape
     zero = np.uint64(0)
     for x in range(nx):
@@ -487,7 +483,7 @@ def _or_plane_cols(plane_words, allow, acc):
             for k in range(nw):
                 m |= _pack8(plane_words[x, y, k]) << np.uint64(8 * k)
                 plane_words[x, y, k] = zero
-            acc[x, y] |= m & allow[x, y]
+            cols[x, y] |= m
 
 
 @njit(cache=True, nogil=True)
@@ -630,12 +626,44 @@ def past_free_space(past_points: Sequence[np.ndarray],
 
 class PastScan(NamedTuple):
     """A past scan ready to merge (:func:`prepare_past_scan`)."""
-    #: (M, 3) float64: its ray-casting returns in frame t.
-    rays: np.ndarray
-    #: (3,) float64: its sensor origin in frame t.
-    origin: np.ndarray
+    #: (nx, ny) uint64 column bits: the voxels its rays' markers fall in.
+    marked: np.ndarray
     #: (nx, ny) uint64 column bits: its own returns and safety volume.
     blocked: np.ndarray
+
+
+def _marked_cols(rays: np.ndarray, origin: np.ndarray, grid: VoxelGrid,
+                 delta: float, parallel: bool) -> np.ndarray:
+    """Column bits of the voxels the markers of ``rays`` (frame t, cast
+    from ``origin``) fall in: :func:`~sscp_plugin.ops.raycast_visibility`'s
+    own marker kernel on this thread's reused uint8 plane."""
+    nx, ny, nz = (int(v) for v in grid.dims)
+    marked = np.zeros((nx, ny), dtype=np.uint64)
+    if not len(rays):
+        return marked
+    mn, dims, box, zlim = _grid_arrays(grid)
+    args = (rays, origin, box, mn, float(grid.voxel_size), dims, zlim,
+            float(grid.z_offset), delta)
+    plane = _zero_plane(grid.num_voxels)  # left all zero after use
+    try:
+        n_threads = numba.get_num_threads()
+        if (parallel and n_threads > 1
+                and _PARALLEL_LOCK.acquire(blocking=False)):
+            try:
+                _mark_free_parallel(*args, plane, n_threads)
+            finally:
+                _PARALLEL_LOCK.release()
+        else:
+            _mark_free_serial(*args, plane)
+        if nz % 8 == 0:
+            _take_plane_cols(plane.reshape(nx, ny, nz).view(np.uint64), marked)
+        else:  # flat [x, y, z] ids need the unpadded layout: pad a copy
+            _take_plane_cols(_byte_words(plane.reshape(nx, ny, nz)), marked)
+            plane[:] = 0
+    except BaseException:
+        plane[:] = 0  # the scratch plane stays all zero
+        raise
+    return marked
 
 
 def prepare_past_scan(points: np.ndarray,
@@ -643,14 +671,21 @@ def prepare_past_scan(points: np.ndarray,
                       grid: VoxelGrid,
                       safety_margin: int = 5,
                       ray_points: Optional[np.ndarray] = None,
-                      transform: Optional[np.ndarray] = None) -> PastScan:
-    """One past scan's part of :func:`merge_past_scans`, in one pass over
-    its points: moved into frame t (``transform``, :func:`rigid_transform`'s
-    arithmetic), its own returns and their ``safety_margin``³ cube as column
-    bits, its rays (``ray_points``: points, or an int index array into
-    ``points``; None: all). Releases the GIL (run scans on threads)."""
+                      transform: Optional[np.ndarray] = None,
+                      delta: float = 0.2,
+                      parallel: bool = False) -> PastScan:
+    """One past scan's part of :func:`merge_past_scans`; it needs nothing of
+    the current scan, so it may run while that is cast.
+
+    In one pass over its points: moved into frame t (``transform``,
+    :func:`rigid_transform`'s arithmetic), its own returns and their
+    ``safety_margin``³ cube as column bits, its rays (``ray_points``:
+    points, or an int index array into ``points``; None: all); then its
+    rays' markers every ``delta`` as column bits. Releases the GIL (run
+    scans on threads); ``parallel``: the marker pass on numba's threads
+    (one caller at a time; others mark serially)."""
     _check_grid(grid)
-    _, safety_margin, o = check_raycast_args(0.2, safety_margin, origin)
+    delta, safety_margin, o = check_raycast_args(delta, safety_margin, origin)
     p = _check_points(points)
     o = np.asarray(o, dtype=np.float64)
     if transform is None:
@@ -680,28 +715,24 @@ def prepare_past_scan(points: np.ndarray,
                                   float(grid.z_offset), half)
     if rp is not None:
         rays = _moved_points(rp, rot, shift, move)
-    return PastScan(rays, o, blocked)
+    return PastScan(_marked_cols(rays, o, grid, delta, parallel), blocked)
 
 
 def merge_prepared(current: np.ndarray,
                    scans: Sequence[PastScan],
                    grid: VoxelGrid,
-                   delta: float = 0.2,
+                   *,
                    safety_margin: int = 5,
-                   suppress: Optional[np.ndarray] = None,
-                   parallel: bool = True) -> np.ndarray:
+                   suppress: Optional[np.ndarray] = None) -> np.ndarray:
     """The merge of :func:`merge_past_scans` on prepared scans: the voxels
     a past marker may change (UNKNOWN in ``current``, outside its safety
-    volume and ``suppress``) as column bits; per scan, less its
-    ``blocked`` bits, its rays mark one uint8 plane with
-    :func:`~sscp_plugin.ops.raycast_visibility`'s own marker kernel and
-    the allowed marked voxels become EMPTY."""
+    volume and ``suppress``) as column bits; per scan, its ``marked`` bits
+    there, less its ``blocked`` bits, become EMPTY."""
     if len(scans) > MAX_PAST_SCANS:
         raise ValueError(f'at most {MAX_PAST_SCANS} past scans, got '
                          f'{len(scans)}')
     _check_grid(grid)
-    delta, safety_margin, _ = check_raycast_args(delta, safety_margin,
-                                                 (0, 0, 0))
+    _, safety_margin, _ = check_raycast_args(0.2, safety_margin, (0, 0, 0))
     cur = np.ascontiguousarray(current, dtype=np.uint8)
     if cur.shape != tuple(grid.dims):
         raise ValueError(f'merge_past_scans: current grid {cur.shape}, '
@@ -728,41 +759,9 @@ def merge_prepared(current: np.ndarray,
                              nz)
     if sup is not None:
         target &= ~sup
-    if not target.any():
-        return cur.copy()
-    mn, dims, box, zlim = _grid_arrays(grid)
-    vs = float(grid.voxel_size)
-    zoff = float(grid.z_offset)
-    n_threads = numba.get_num_threads() if parallel else 1
     acc = np.zeros((nx, ny), dtype=np.uint64)
-    allow = np.empty((nx, ny), dtype=np.uint64)
-    plane = _zero_plane(grid.num_voxels)  # left all zero after use
-    plane_words = None
-    if nz % 8 == 0:  # else: flat [x, y, z] ids need the unpadded layout
-        plane_words = plane.reshape(nx, ny, nz).view(np.uint64)
-    try:
-        for sc in scans:
-            if not len(sc.rays) or not _allowed_cols(target, sc.blocked,
-                                                     allow):
-                continue  # nothing this scan could still mark
-            if n_threads > 1 and _PARALLEL_LOCK.acquire(blocking=False):
-                try:
-                    _mark_free_parallel(sc.rays, sc.origin, box, mn, vs, dims,
-                                        zlim, zoff, delta, plane, n_threads)
-                finally:
-                    _PARALLEL_LOCK.release()
-            else:
-                _mark_free_serial(sc.rays, sc.origin, box, mn, vs, dims, zlim,
-                                  zoff, delta, plane)
-            if plane_words is None:
-                _or_plane_cols(
-                    _byte_words(plane.reshape(nx, ny, nz)), allow, acc)
-                plane[:] = 0
-            else:
-                _or_plane_cols(plane_words, allow, acc)
-    except BaseException:
-        plane[:] = 0  # the scratch plane stays all zero
-        raise
+    for sc in scans:
+        _acc_marked(acc, target, sc.blocked, sc.marked)
     out = _apply_cols(cur_words, acc).view(np.uint8).reshape(nx, ny, -1)
     return out if nz % 8 == 0 else np.ascontiguousarray(out[:, :, :nz])
 
@@ -823,22 +822,25 @@ def merge_past_scans(
     delta, safety_margin, _ = check_raycast_args(delta, safety_margin,
                                                  (0, 0, 0))
 
+    n_threads = numba.get_num_threads() if parallel else 1
+    on_pool = n_threads > 1 and k > 1  # threads over scans, each serial
+
     def prepare(j):
         try:
             return prepare_past_scan(
                 past_points[j], origins[j], grid, safety_margin,
                 None if ray_points is None else ray_points[j],
-                None if transforms is None else transforms[j])
+                None if transforms is None else transforms[j], delta, parallel
+                and not on_pool)
         except ValueError as e:
             raise ValueError(f'merge_past_scans: past scan {j}: {e}') from e
 
-    n_threads = numba.get_num_threads() if parallel else 1
-    if n_threads > 1 and k > 1:
-        scans = list(_thread_pool(n_threads).map(prepare, range(k)))
+    if on_pool:
+        scans = list(_thread_pool(min(k, n_threads)).map(prepare, range(k)))
     else:
         scans = [prepare(j) for j in range(k)]
-    return merge_prepared(current, scans, grid, delta, safety_margin, suppress,
-                          parallel)
+    return merge_prepared(
+        current, scans, grid, safety_margin=safety_margin, suppress=suppress)
 
 
 def past_free_space_reference(past_points: Sequence[np.ndarray],

@@ -250,7 +250,7 @@ def _mark_free_parallel(points, origin, box, mn, vs, dims, zlim, z_offset,
                        dims, zlim, z_offset, delta, out, buf, steps)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _mark_free_serial(points, origin, box, mn, vs, dims, zlim, z_offset, delta,
                       out):
     buf = np.empty(_BLOCK, dtype=np.int32)

@@ -287,20 +287,21 @@ class RaycastVisibilityMultiFrame(RaycastVisibility):
             velo_past_to_current(poses[t], poses[int(f)], tr) for f in frames
         ]
 
-        def job(i):
+        n_threads = numba.get_num_threads() if self.parallel else 1
+
+        def job(i, parallel=False):
             entry = hits[i] or self._load_past(*files[i])
             scan, ray_idx = entry
             T = moves[i]
             return entry, prepare_past_scan(scan, T[:3, 3], grid,
-                                            self.safety_margin, ray_idx, T)
+                                            self.safety_margin, ray_idx, T,
+                                            self.delta, parallel)
 
-        # while the main thread casts the current scan: on 2 cores this beat
-        # preparing before the cast and a serial cast beside one worker
-        n = min(
-            len(frames),
-            numba.get_num_threads() - 1 if self.parallel else 0)
-        if n > 1:
-            pool = _thread_pool(n)
+        # past scans need nothing of the current one: read, moved and marked
+        # on threads (each serial) while the main thread casts the current
+        # scan, whose serial steps leave cores idle
+        if n_threads > 1:
+            pool = _thread_pool(min(len(frames), n_threads))
             futures = [pool.submit(job, i) for i in range(len(frames))]
 
             def collect():
@@ -442,8 +443,11 @@ class RaycastVisibilityMultiFrame(RaycastVisibility):
         try:
             suppress = self._suppress(results, points, grid)
             out = merge_prepared(
-                to_numpy(vis), past(), grid, self.delta, self.safety_margin,
-                suppress, self.parallel)
+                to_numpy(vis),
+                past(),
+                grid,
+                safety_margin=self.safety_margin,
+                suppress=suppress)
         except SSCDataError:
             raise
         except ValueError as e:

@@ -519,11 +519,13 @@ def test_merge_past_scans_moves_and_indexes(real_root):
                 parallel=parallel,
                 ray_points=idx,
                 transforms=moves), ref)
-    scans = [
-        mfr.prepare_past_scan(p, o, grid, 5, i, T)
-        for p, o, i, T in zip(own, origins, idx, moves)
-    ]
-    np.testing.assert_array_equal(mfr.merge_prepared(cur, scans, grid), ref)
+    for parallel in (False, True):  # the marker pass serial / on threads
+        scans = [
+            mfr.prepare_past_scan(p, o, grid, 5, i, T, parallel=parallel)
+            for p, o, i, T in zip(own, origins, idx, moves)
+        ]
+        np.testing.assert_array_equal(
+            mfr.merge_prepared(cur, scans, grid), ref)
     # every return casting its ray: index-free, moved by the transforms
     np.testing.assert_array_equal(
         mfr.merge_past_scans(cur, own, origins, grid, transforms=moves),
