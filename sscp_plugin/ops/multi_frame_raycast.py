@@ -123,31 +123,49 @@ _DENSE_XY = 256
 _DENSE_Z = 32
 
 
-@njit(cache=True, nogil=True)
-def _first_per_cell(xyz, cell):
-    n = xyz.shape[0]
-    hxy = _DENSE_XY
-    hz = _DENSE_Z
-    dense = np.zeros((2 * hxy, 2 * hxy), np.uint64)
-    keep = np.zeros(n, np.bool_)
-    far = np.empty(n, np.int64)  # points outside the dense map, in order
-    n_far = 0
-    lx, ly, lb = -1, -1, np.uint64(0)  # the previous point's dense cell
-    for i in range(n):
+@njit(cache=True, nogil=True, error_model='numpy')
+def _cell_codes(xyz, cell, codes):
+    """Per point its dense-map cube as ``(x * 512 + y) * 64 + z``, -1 when
+    outside the map, -2 when not finite: branch-free, so LLVM vectorizes
+    the divisions."""
+    hxy = np.float64(_DENSE_XY)
+    hz = np.float64(_DENSE_Z)
+    for i in range(xyz.shape[0]):
         x = np.float64(xyz[i, 0]) / cell
         y = np.float64(xyz[i, 1]) / cell
         z = np.float64(xyz[i, 2]) / cell
-        if (-hxy <= x < hxy) and (-hxy <= y < hxy) and (-hz <= z < hz):
-            fx = int(math.floor(x)) + hxy
-            fy = int(math.floor(y)) + hxy
-            b = np.uint64(1) << np.uint64(int(math.floor(z)) + hz)
-            if fx == lx and fy == ly and b == lb:
-                continue  # consecutive returns share cells (cheap test)
-            lx, ly, lb = fx, fy, b
-            if not dense[fx, fy] & b:
-                dense[fx, fy] |= b
+        dense = ((x >= -hxy) & (x < hxy) & (y >= -hxy) & (y < hxy) & (z >= -hz)
+                 & (z < hz))
+        finite = (abs(x) < np.inf) & (abs(y) < np.inf) & (abs(z) < np.inf)
+        c = ((math.floor(x) + hxy) * (2.0 * hxy) +
+             (math.floor(y) + hxy)) * (2.0 * hz) + (
+                 math.floor(z) + hz)
+        codes[i] = np.int32(c) if dense else (
+            np.int32(-1) if finite else np.int32(-2))
+
+
+@njit(cache=True, nogil=True)
+def _first_per_cell(xyz, cell):
+    n = xyz.shape[0]
+    codes = np.empty(n, np.int32)
+    _cell_codes(xyz, cell, codes)
+    dense = np.zeros(4 * _DENSE_XY * _DENSE_XY, np.uint64)  # a word a column
+    keep = np.zeros(n, np.bool_)
+    far = np.empty(n, np.int64)  # points outside the dense map, in order
+    n_far = 0
+    last = np.int32(-3)  # the previous point's cube
+    for i in range(n):
+        c = codes[i]
+        if c >= 0:
+            if c == last:
+                continue  # consecutive returns share cubes (cheap test)
+            last = c
+            b = np.uint64(1) << np.uint64(c & 63)
+            v = dense[c >> 6]
+            if not v & b:
+                dense[c >> 6] = v | b
                 keep[i] = True
-        elif math.isfinite(x) and math.isfinite(y) and math.isfinite(z):
+        elif c == -1:
             far[n_far] = i
             n_far += 1
         # a non-finite point casts no ray anyway
