@@ -70,6 +70,8 @@ def main(argv: Optional[List[str]] = None) -> int:
     from sscp_plugin.core.class_frequencies import weights_from_counts
     from sscp_plugin.core.label_map import SEMANTIC_KITTI
     from sscp_plugin.datasets.class_counts import count_ssc_classes
+    from sscp_plugin.datasets.prior_stage import (dataset_pipeline,
+                                                  without_stage)
     from sscp_plugin.fileio import SSCDataError, atomic_write_bytes
     from sscp_plugin.registry import DATASETS, build_in_scope
     from sscp_plugin.utils import to_plain
@@ -93,7 +95,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     ds_cfg = to_plain(dl['dataset'])
     while 'pipeline' not in ds_cfg and isinstance(ds_cfg.get('dataset'), dict):
         ds_cfg = ds_cfg['dataset']  # through dataset wrappers
-    ds_cfg = dict(ds_cfg, pipeline=[_target_loader(ds_cfg.get('pipeline'))])
+    ds_cfg = without_stage(ds_cfg, [_target_loader(dataset_pipeline(ds_cfg))])
     try:
         dataset = build_in_scope(DATASETS, ds_cfg)
         num_classes = SEMANTIC_KITTI.num_classes

@@ -8,20 +8,20 @@ Usage::
         [--cfg-options KEY=VALUE ...] [--no-progress]
 
 For each selected dataloader (``train`` -> ``train_dataloader``, ...) the
-dataset is built from the config, the prior transforms of its pipeline
-(``LoadPseudoLabels`` / ``RaycastVisibility`` / ``BuildPriorTensor``, or an
-existing ``CachedPriors``) are located, and every frame's prior is computed
-once in worker processes (with a progress bar) and written atomically to
-``DIR/<settings key>/sequences/XX/NNNNNN-<source key>.npz``. Valid entries
-are skipped, stale or corrupt ones rewritten (see
+dataset is built from the config, its prior stage (``dataset.prior``; in a
+plain pipeline without one: its ``LoadPseudoLabels`` / ``RaycastVisibility``
+/ ``BuildPriorTensor``, or an existing ``CachedPriors``) is taken, and every
+frame's prior is computed once in worker processes (with a progress bar)
+and written atomically to ``DIR/<settings key>/sequences/XX/NNNNNN-<source
+key>.npz``. Valid entries are skipped, stale or corrupt ones rewritten (see
 :mod:`sscp_plugin.datasets.transforms.cached_priors` for the keys). Frames
 shared by several dataloaders (val and test are often the same sequence)
 are computed once.
 
 The cache lives beside the data (``<data_root>/priors_cache``) unless
-``--cache-dir`` is given or the config's ``CachedPriors`` names one. To read
-it, the pipelines must wrap the prior transforms in ``CachedPriors``: the
-tool prints the config lines that do so (a child config of CONFIG), or
+``--cache-dir`` is given or the config's ``prior.cache`` (``CachedPriors``)
+names one. To read it, the prior stage needs ``cache=dict(root=DIR)``: the
+tool prints the config lines that set it (a child config of CONFIG), or
 writes them to ``--out-config``.
 
 Exit status: 0 on success, 1 when there is nothing to compute (no prior

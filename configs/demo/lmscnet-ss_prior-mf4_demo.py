@@ -13,18 +13,10 @@ _base_ = ['./lmscnet-ss_prior_demo.py']
 data_root = 'data/sscp_demo_all-scans'
 demo_data = dict(root=data_root, write_all_scans=True)
 
-__prior = dict(
-    RaycastVisibility=dict(
-        type='RaycastVisibilityMultiFrame',
-        num_past=4,
-        stride=1,
-        moving='semantic'))
-train_pipeline, val_pipeline, test_pipeline = ([{
-    k: v
-    for k, v in dict(t, **__prior.get(t.type, {})).items() if k != 'mode'
-} for t in _base_[f'{s}_pipeline']] for s in ('train', 'val', 'test'))
-train_dataloader, val_dataloader, test_dataloader = (
-    dict(
-        dataset=dict(
-            data_root=data_root, pseudo_label_root=data_root, pipeline=p))
-    for p in (train_pipeline, val_pipeline, test_pipeline))
+__dataset = dict(
+    prior=dict(multi_frame=dict(num_past=4, stride=1, moving='semantic')),
+    data_root=data_root,
+    pseudo_label_root=data_root)
+train_dataloader = dict(dataset=__dataset)
+val_dataloader = dict(dataset=__dataset)
+test_dataloader = dict(dataset=__dataset)

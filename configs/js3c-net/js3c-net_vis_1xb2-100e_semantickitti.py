@@ -8,13 +8,8 @@ _base_ = [
 
 model = dict(num_states=3)
 
-# prior variant (configs/README.md): the base's prior steps, each dropped
-# (None) or updated
-__prior = dict(LoadPseudoLabels=None, BuildPriorTensor=dict(semantic=False))
-train_pipeline, val_pipeline, test_pipeline = ([
-    dict(t, **__prior.get(t.type, {})) for t in _base_[f'{s}_pipeline']
-    if __prior.get(t.type, {}) is not None
-] for s in ('train', 'val', 'test'))
-train_dataloader, val_dataloader, test_dataloader = (
-    dict(dataset=dict(pipeline=p, pseudo_label_root=None))
-    for p in (train_pipeline, val_pipeline, test_pipeline))
+# prior variant (configs/README.md, "Prior variants")
+__prior = dict(semantic=None)
+train_dataloader = dict(dataset=dict(prior=__prior))
+val_dataloader = dict(dataset=dict(prior=__prior))
+test_dataloader = dict(dataset=dict(prior=__prior))

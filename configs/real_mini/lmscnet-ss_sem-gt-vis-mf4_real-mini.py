@@ -9,16 +9,7 @@
 #       configs/real_mini/lmscnet-ss_sem-gt-vis-mf4_real-mini.py
 _base_ = ['./lmscnet-ss_sem-gt-vis_real-mini.py']
 
-__prior = dict(
-    RaycastVisibility=dict(
-        type='RaycastVisibilityMultiFrame',
-        num_past=4,
-        stride=1,
-        moving='semantic'))
-train_pipeline, val_pipeline, test_pipeline = ([{
-    k: v
-    for k, v in dict(t, **__prior.get(t.type, {})).items() if k != 'mode'
-} for t in _base_[f'{s}_pipeline']] for s in ('train', 'val', 'test'))
-train_dataloader, val_dataloader, test_dataloader = (
-    dict(dataset=dict(pipeline=p))
-    for p in (train_pipeline, val_pipeline, test_pipeline))
+__prior = dict(multi_frame=dict(num_past=4, stride=1, moving='semantic'))
+train_dataloader = dict(dataset=dict(prior=__prior))
+val_dataloader = dict(dataset=dict(prior=__prior))
+test_dataloader = dict(dataset=dict(prior=__prior))

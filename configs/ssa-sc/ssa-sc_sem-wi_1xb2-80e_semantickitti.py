@@ -10,17 +10,9 @@ model = dict(num_states=21)
 
 # per-point predictions of WaffleIron (sequences/XX/predictions/*.label)
 pseudo_label_root = 'data/semantickitti/pseudo_labels/waffleiron'
-# prior variant (configs/README.md): the base's prior steps, each dropped
-# (None) or updated
-__prior = dict(
-    RaycastVisibility=None,
-    BuildPriorTensor=dict(visibility=False),
-    # no rays in the input: flip x and y, as the original does
-    RandomFlipSSC=dict(flip_ratio_x=0.5))
-train_pipeline, val_pipeline, test_pipeline = ([
-    dict(t, **__prior.get(t.type, {})) for t in _base_[f'{s}_pipeline']
-    if __prior.get(t.type, {}) is not None
-] for s in ('train', 'val', 'test'))
-train_dataloader, val_dataloader, test_dataloader = (
-    dict(dataset=dict(pipeline=p, pseudo_label_root=pseudo_label_root))
-    for p in (train_pipeline, val_pipeline, test_pipeline))
+# prior variant (configs/README.md, "Prior variants")
+__dataset = dict(
+    prior=dict(visibility=None), pseudo_label_root=pseudo_label_root)
+train_dataloader = dict(dataset=__dataset)
+val_dataloader = dict(dataset=__dataset)
+test_dataloader = dict(dataset=__dataset)

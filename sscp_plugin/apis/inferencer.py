@@ -22,6 +22,7 @@ from mmengine.runner.checkpoint import (_load_checkpoint,
 
 from ..core.grid import SEMANTIC_KITTI_GRID, detect_z_offset
 from ..core.label_map import SEMANTIC_KITTI
+from ..datasets.prior_stage import dataset_pipeline
 from ..engine.checkpoint_layouts import (adapt_checkpoint,
                                          check_release_priors,
                                          check_state_dict_fits,
@@ -206,7 +207,7 @@ class SSCInferencer(BaseInferencer):
     def _init_pipeline(self, cfg) -> List[Any]:
         loader = cfg.get('test_dataloader')
         dataset = loader.get('dataset') if loader else None
-        steps = dataset.get('pipeline') if dataset else None
+        steps = dataset_pipeline(dataset) if dataset else None
         if not steps:
             steps = cfg.get('test_pipeline')
         if not steps:

@@ -1,10 +1,11 @@
 """Precompute the prior grids of a config's splits into a priors cache.
 
-:func:`precompute_priors` builds each selected dataloader's dataset, finds
-its prior transforms (or ``CachedPriors``), computes every frame's prior
-once in worker processes and writes it atomically to ``DIR/<settings key>/
-sequences/XX/NNNNNN-<source key>.npz``; ``tools/precompute_priors.py`` is
-its command line. Keys and layout: docs/priors_cache.md.
+:func:`precompute_priors` builds each selected dataloader's dataset, takes
+its prior stage (``prior``; in a plain ``pipeline``: its prior transforms or
+``CachedPriors``), computes every frame's prior once in worker processes
+and writes it atomically to ``DIR/<settings key>/sequences/XX/NNNNNN-<source
+key>.npz``; ``tools/precompute_priors.py`` is its command line. Keys and
+layout: docs/priors_cache.md.
 """
 import os
 import os.path as osp
@@ -16,6 +17,8 @@ from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 from mmengine.config import Config
 from mmengine.utils import ProgressBar
 
+from ..datasets.prior_stage import (dataset_pipeline, prior_transforms,
+                                    without_stage)
 from ..datasets.transforms.cached_priors import EXTRA_KEYS, PRIOR_TRANSFORMS
 from ..fileio import atomic_write_bytes
 from ..ops.raycast import set_threads
@@ -32,11 +35,23 @@ SPLITS = ('train', 'val', 'test')
 
 # --------------------------------------------------------------------------- #
 class PrecomputeJob:
-    """One dataloader's dataset, pre-prior transforms and cache transform."""
+    """One dataloader's dataset, pre-prior transforms and cache transform.
 
-    def __init__(self, split: str, dataset, prefix: List, cached,
-                 cfg_path: Tuple[str,
-                                 ...], pipeline: List, wrapped: List) -> None:
+    ``override`` is what the child config writes into the dataset config
+    (``cfg_path``) to read the cache: ``prior=dict(cache=...)`` for a prior
+    stage, ``pipeline=wrapped`` for a plain pipeline.
+    """
+
+    def __init__(self,
+                 split: str,
+                 dataset,
+                 prefix: List,
+                 cached,
+                 cfg_path: Tuple[str, ...],
+                 pipeline: List,
+                 wrapped: Optional[List] = None,
+                 override: Optional[dict] = None,
+                 changed: Optional[bool] = None) -> None:
         self.split = split
         self.dataset = dataset
         self.prefix = prefix
@@ -44,6 +59,9 @@ class PrecomputeJob:
         self.cfg_path = cfg_path  # keys from the dataloader to the pipeline
         self.pipeline = pipeline
         self.wrapped = wrapped
+        self.override = dict(pipeline=wrapped) if override is None else \
+            override
+        self.changed = wrapped != pipeline if changed is None else changed
 
 
 _JOBS: List[PrecomputeJob] = []  # inherited by forked workers
@@ -210,7 +228,8 @@ def wrap_prior_transforms(pipeline: Sequence[Any], cache_root: str,
 def _dataset_cfg(dl_cfg) -> Tuple[dict, Tuple[str, ...]]:
     """The dataset config holding the pipeline (through dataset wrappers)."""
     ds, path = dl_cfg['dataset'], ('dataset', )
-    while 'pipeline' not in ds and isinstance(ds.get('dataset'), dict):
+    while 'pipeline' not in ds and 'prior' not in ds and isinstance(
+            ds.get('dataset'), dict):
         ds, path = ds['dataset'], path + ('dataset', )
     return ds, path
 
@@ -230,6 +249,9 @@ def build_jobs(cfg: Config, splits: List[str], cache_dir: Optional[str],
                 'skipped')
             continue
         ds_cfg, path = _dataset_cfg(dl)
+        if ds_cfg.get('prior') is not None:
+            jobs.append(_stage_job(split, to_plain(ds_cfg), path, cache_dir))
+            continue
         pipeline = to_plain(list(ds_cfg.get('pipeline', [])))
         try:
             loc = find_prior_transforms(pipeline)
@@ -242,7 +264,7 @@ def build_jobs(cfg: Config, splits: List[str], cache_dir: Optional[str],
         own = pipeline[start] if stop - start == 1 and str(
             pipeline[start].get('type', '')).split('.')[-1] == \
             'CachedPriors' else None
-        dataset = build_in_scope(DATASETS, dict(to_plain(ds_cfg), pipeline=[]))
+        dataset = build_in_scope(DATASETS, without_stage(to_plain(ds_cfg)))
         root = cache_dir or (own or {}).get('cache_root') or osp.join(
             dataset.data_root, 'priors_cache')
         wrapped = wrap_prior_transforms(pipeline, root)
@@ -253,6 +275,28 @@ def build_jobs(cfg: Config, splits: List[str], cache_dir: Optional[str],
             PrecomputeJob(split, dataset, prefix, cached, path, pipeline,
                           wrapped))
     return jobs
+
+
+def _stage_job(split: str, ds_cfg: dict, path: Tuple[str, ...],
+               cache_dir: Optional[str]) -> PrecomputeJob:
+    """The job of a dataset with a prior stage: its ``prior.cache``."""
+    prior = ds_cfg['prior']
+    own = dict(prior.get('cache') or {})
+    dataset = build_in_scope(DATASETS, without_stage(ds_cfg))
+    root = cache_dir or own.get('root') or osp.join(dataset.data_root,
+                                                    'priors_cache')
+    stage = prior_transforms(dict(prior, cache=dict(own, root=root)))
+    cached = build_in_scope(TRANSFORMS, dict(stage[0], write=True))
+    prefix = [build_in_scope(TRANSFORMS, t) for t in ds_cfg['pipeline']]
+    return PrecomputeJob(
+        split,
+        dataset,
+        prefix,
+        cached,
+        path,
+        dataset_pipeline(ds_cfg),
+        override=dict(prior=dict(cache=dict(root=root))),
+        changed=own.get('root') != root)
 
 
 # --------------------------------------------------------------------------- #
@@ -304,11 +348,11 @@ def format_child_config(base: str,
                      'pass them to tools/train.py too.')
     lines += [f'_base_ = [{base!r}]', '']
     for job in jobs:
-        body = _py(job.wrapped, 0)
+        body = ', '.join(f'{k}={_py(v, 0)}' for k, v in job.override.items())
         opening = f'{job.split}_dataloader = dict(' + ''.join(
             f'{k}=dict(' for k in job.cfg_path)
         closing = ')' * (len(job.cfg_path) + 1)
-        lines.append(f'{opening}pipeline={body}{closing}')
+        lines.append(f'{opening}{body}{closing}')
     return '\n'.join(lines) + '\n'
 
 
@@ -375,8 +419,9 @@ def precompute_priors(cfg: Config,
     sequence) are computed once; valid entries are skipped, stale or
     corrupt ones rewritten. The cache lives beside the data
     (``<data_root>/priors_cache``) unless ``cache_dir`` is given or the
-    config's ``CachedPriors`` names one. To read it, the pipelines must wrap
-    the prior transforms in ``CachedPriors``: the child config of
+    config's ``prior.cache`` (or ``CachedPriors``) names one. To read it, the
+    prior stage needs ``cache=dict(root=...)`` (a plain pipeline: its prior
+    transforms wrapped in ``CachedPriors``): the child config of
     ``config_path`` that does so is logged, or written to ``out_config``.
 
     Args:
@@ -484,7 +529,7 @@ def precompute_priors(cfg: Config,
             f'precompute_priors: ... and {len(errors) - 10} more failures',
             file=sys.stderr)
 
-    changed = [job for job in jobs if job.wrapped != job.pipeline]
+    changed = [job for job in jobs if job.changed]
     if not changed:
         log('the config already reads this cache (CachedPriors)')
     elif out_config:

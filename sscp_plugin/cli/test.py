@@ -20,6 +20,7 @@ from sscp_plugin.cli.common import (add_runner_args, build_runner,
                                     default_work_dir, load_config,
                                     parse_runner_args, run_console)
 from sscp_plugin.cli.demo_data import prepare_demo_data
+from sscp_plugin.datasets.prior_stage import dataset_pipeline
 from sscp_plugin.evaluation.submission import (SubmissionError,
                                                check_submission,
                                                write_submission_zip)
@@ -176,7 +177,7 @@ def multi_frame_steps(cfg: Any) -> List[str]:
                 found.append(f'{name}(num_past={step["num_past"]})')
             visit(step.get('transforms'))
 
-    visit(dataset.get('pipeline'))
+    visit(dataset_pipeline(dataset))
     return found
 
 

@@ -21,6 +21,7 @@ from ..fileio import (SSCDataError, layout, read_poses, read_scan,
                       read_voxel_mask)
 from ..fileio.layout import PREDICTION_PATTERN, SPLITS, list_frames
 from ..registry import DATASETS, TRANSFORMS, build_in_scope
+from .prior_stage import flip_transforms, prior_transforms, reads_pseudo_labels
 from .transforms.memory_cache import CacheInMemory
 
 __all__ = ['SemanticKittiSSCDataset', 'SPLITS', 'list_frames']
@@ -112,6 +113,8 @@ class SemanticKittiSSCDataset(BaseDataset):
                  skip_bad_frames: bool = False,
                  memory_cache: Optional[dict] = None,
                  pipeline: Sequence[Union[dict, Callable]] = (),
+                 prior: Optional[dict] = None,
+                 post_pipeline: Sequence[Union[dict, Callable]] = (),
                  test_mode: bool = False,
                  **kwargs) -> None:
         if sequences is None:
@@ -125,6 +128,8 @@ class SemanticKittiSSCDataset(BaseDataset):
             raise ValueError(
                 f"z_offset must be 0, 1 or 'auto', got {z_offset!r}")
         self.z_offset = z_offset
+        if not reads_pseudo_labels(prior):
+            pseudo_label_root = None  # the stage reads no segmentor files
         self.pseudo_label_root = pseudo_label_root
         self.pseudo_label_pattern = pseudo_label_pattern
         self.max_frames = max_frames
@@ -137,12 +142,14 @@ class SemanticKittiSSCDataset(BaseDataset):
         metainfo = kwargs.pop('metainfo', None) or self.label_map.metainfo()
         # Build through our registry so the dataset works without a default
         # scope too (other scopes stay reachable as 'mmcv.X', 'mmdet3d.X').
-        pipeline = [
-            build_in_scope(TRANSFORMS, t) if isinstance(t, dict) else t
-            for t in pipeline
-        ]
+        head, tail = list(pipeline), list(post_pipeline)
+        if prior is not None:
+            head += prior_transforms(prior)
+            tail = flip_transforms(prior) + tail
+        head, tail = _build(head), _build(tail)
         if memory_cache is not None:
-            pipeline = _cache_pipeline_head(pipeline, dict(memory_cache))
+            head = _cache_head(head, dict(memory_cache))
+        pipeline = head + tail
         super().__init__(
             ann_file='',
             data_root=data_root,
@@ -284,20 +291,23 @@ class SemanticKittiSSCDataset(BaseDataset):
         return info
 
 
-def _cache_pipeline_head(pipeline: list, cfg: dict) -> list:
-    """Wrap the transforms before the first ``cfg['until']`` type in a
+def _build(steps: list) -> list:
+    return [
+        build_in_scope(TRANSFORMS, t) if isinstance(t, dict) else t
+        for t in steps
+    ]
+
+
+def _cache_head(head: list, cfg: dict) -> list:
+    """``head`` (the loading steps and the prior stage) wrapped in a
     :class:`~sscp_plugin.datasets.transforms.CacheInMemory`."""
-    until = cfg.pop('until', None)
-    names = [type(t).__name__ for t in pipeline]
-    if until not in names or names.index(until) == 0:
+    if 'until' in cfg:
+        raise ValueError(
+            'memory_cache: `until` is gone; the cache keeps `pipeline` and '
+            'the prior stage, so move the steps to run every time into '
+            '`post_pipeline` and drop `until`')
+    if not head:
         # a tool building the dataset with its own pipeline (class counts,
         # precompute_priors) has nothing to cache: slower, never wrong
-        if pipeline:
-            print_log(
-                f"memory_cache: no transform before a {until!r} in the "
-                f'pipeline {names}; nothing is kept in memory',
-                logger='current',
-                level=logging.WARNING)
-        return pipeline
-    i = names.index(until)
-    return [CacheInMemory(transforms=pipeline[:i], **cfg), *pipeline[i:]]
+        return head
+    return [CacheInMemory(transforms=head, **cfg)]

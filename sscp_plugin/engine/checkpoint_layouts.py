@@ -18,6 +18,7 @@ from typing import Any, Iterator, Mapping, Optional, Sequence, Tuple, Union
 import numpy as np
 import torch
 
+from ..datasets.prior_stage import dataset_pipeline
 from ..fileio import atomic_write_bytes
 from ..models.semcity_ae import SemCityAE
 from ..models.semcity_ae.release import (RELEASE_COMPATIBLE_SEMANTICS,
@@ -127,10 +128,12 @@ def _steps(pipeline: Sequence) -> Iterator[Mapping]:
 
 
 def _pipeline_of(dataset: Any) -> Optional[Sequence]:
-    """The pipeline of a dataset config, through dataset wrappers."""
+    """The full pipeline of a dataset config (its prior stage expanded),
+    through dataset wrappers."""
     while isinstance(dataset, Mapping):
-        if dataset.get('pipeline') is not None:
-            return dataset['pipeline']
+        if dataset.get('pipeline') is not None or dataset.get(
+                'prior') is not None:
+            return dataset_pipeline(dataset)
         inner = dataset.get('dataset')
         if inner is None and dataset.get('datasets'):
             inner = dataset['datasets'][0]

@@ -24,20 +24,34 @@ def leaf_configs(repo: str = REPO) -> list:
         if '_base_' not in osp.relpath(p, repo).split(os.sep))
 
 
-def runs(cfg: dict) -> dict:
-    """What a resolved config runs: each dataloader's dataset with its prior
-    stage expanded into one ``pipeline`` by the function the dataset uses
-    (:func:`~sscp_plugin.datasets.prior_stage.runnable_dataset_cfg`), and
-    without the top-level ``*_pipeline`` variables (only the dataloaders
-    run: a pipeline variable no dataloader reads runs nowhere)."""
+def expand(cfg: dict) -> dict:
+    """``cfg`` with each dataloader's dataset as it runs: its prior stage
+    expanded into one ``pipeline`` by the function the dataset uses
+    (:func:`~sscp_plugin.datasets.prior_stage.runnable_dataset_cfg`)."""
     from sscp_plugin.datasets.prior_stage import runnable_dataset_cfg
-    out = {k: v for k, v in cfg.items() if not k.endswith('_pipeline')}
+    out = dict(cfg)
     for key, loader in out.items():
         if key.endswith('_dataloader') and isinstance(
                 loader, dict) and isinstance(loader.get('dataset'), dict):
             out[key] = dict(
                 loader, dataset=runnable_dataset_cfg(loader['dataset']))
     return out
+
+
+def load_expanded(path: str):
+    """``Config.fromfile(path)`` with its datasets :func:`expand` ed."""
+    from mmengine.config import Config
+    return Config(expand(Config.fromfile(path).to_dict()), filename=path)
+
+
+def runs(cfg: dict) -> dict:
+    """What a resolved config runs: :func:`expand` ed, without the top-level
+    ``*_pipeline`` variables (only the dataloaders run: a pipeline variable
+    no dataloader reads runs nowhere)."""
+    return {
+        k: v
+        for k, v in expand(cfg).items() if not k.endswith('_pipeline')
+    }
 
 
 def canonical(path: str) -> str:

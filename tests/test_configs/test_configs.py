@@ -11,6 +11,7 @@ from mmengine.config import Config
 import sscp_plugin  # noqa: F401
 from sscp_plugin import registry as R
 from sscp_plugin.utils import register_all_modules
+from .config_snapshot import load_expanded
 
 # tests/test_configs/<this file> -> the repository root
 REPO = osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__))))
@@ -70,7 +71,7 @@ def test_there_are_configs_for_every_paper_row():
 
 @pytest.mark.parametrize('path', CONFIGS, ids=rel)
 def test_parses_with_runtime_defaults(path):
-    cfg = Config.fromfile(path)
+    cfg = load_expanded(path)
     assert cfg.default_scope == 'sscp'
     assert 'sscp_plugin' in cfg.custom_imports['imports']
     assert cfg.custom_imports['allow_failed_imports'] is False
@@ -87,7 +88,7 @@ def test_parses_with_runtime_defaults(path):
 def test_name_matches_content(path):
     m = NAME_RE.match(osp.basename(path))
     assert m, f'{rel(path)} does not follow {{model}}_{{priors}}_NxbM-Ee_data'
-    cfg = Config.fromfile(path)
+    cfg = load_expanded(path)
     assert cfg.train_dataloader.batch_size == int(m['batch'])
     assert cfg.train_cfg.max_epochs == int(m['epochs'])
     assert cfg.model.type == MODEL_TYPES[m['model']]
@@ -147,7 +148,7 @@ def test_name_matches_content(path):
 def test_semcity_configs_build_the_released_network(path):
     """Every SemCity-AE paper config trains the network, queries, loss and
     recipe of the authors' release; only the priors differ by name."""
-    cfg = Config.fromfile(path)
+    cfg = load_expanded(path)
     m = cfg.model
     assert (m.scene_head, m.query_coords, m.train_queries, m.class_weights,
             m.num_train_queries) == (True, 'release', 'release',
@@ -196,7 +197,7 @@ def _check_official(cfg, pipe, priors):
 def test_pipelines_consistent_and_num_states(path):
     from sscp_plugin.core.prior_states import (RELEASE_NUM_STATES,
                                                num_prior_states)
-    cfg = Config.fromfile(path)
+    cfg = load_expanded(path)
     pipes = {
         s: cfg[f'{s}_dataloader'].dataset.pipeline
         for s in ('train', 'val', 'test')
@@ -308,7 +309,7 @@ def _check_args(cls, item, where):
 def test_only_registered_types_with_valid_arguments(path):
     # Every type must be registered: an unknown one is a config error or a
     # lost ``register_module`` (issue 18), never a skip.
-    cfg = Config.fromfile(path)
+    cfg = load_expanded(path)
     for section, registry, item in _entries(cfg):
         name = item['type']
         cls = registry.get(name)
@@ -325,9 +326,9 @@ def test_only_registered_types_with_valid_arguments(path):
 
 
 def test_demo_configs_share_the_schedule():
-    prior = Config.fromfile(
+    prior = load_expanded(
         osp.join(CONFIG_DIR, 'demo', 'lmscnet-ss_prior_demo.py'))
-    base = Config.fromfile(
+    base = load_expanded(
         osp.join(CONFIG_DIR, 'demo', 'lmscnet-ss_baseline_demo.py'))
     for key in ('train_cfg', 'val_cfg', 'test_cfg', 'optim_wrapper',
                 'param_scheduler', 'default_hooks', 'randomness', 'demo_data',
@@ -363,7 +364,7 @@ def test_segmentor_configs(path):
     """The segmentor configs: the shared runtime and a WaffleIronSegmentor
     with accepted arguments; the 48-256 one is the official model."""
     from sscp_plugin.models import WaffleIronSegmentor
-    cfg = Config.fromfile(path)
+    cfg = load_expanded(path)
     assert cfg.default_scope == 'sscp'
     assert 'sscp_plugin' in cfg.custom_imports['imports']
     assert cfg.model.type == 'WaffleIronSegmentor'
@@ -400,37 +401,42 @@ def test_study_specs_live_in_studies():
     for path in specs:
         assert osp.dirname(path) == osp.join(CONFIG_DIR, 'studies'), path
     for path in glob.glob(osp.join(CONFIG_DIR, 'studies', '*.py')):
-        study = Config.fromfile(path).study
+        study = load_expanded(path).study
         for row in study.rows:
             assert osp.join(REPO, row.config) in CONFIGS, (rel(path), row)
 
 
 def test_prior_steps_are_written_once():
-    """One home for the priors: every config derives its prior steps (and
-    their delta / safety margin) from semantickitti_ssc.py's (the paper's
-    text) or, the ``official-*`` configs, from semantickitti_ssc-release.py's
-    (the authors' release; one home of its own, no safety margin)."""
+    """One home for the priors: no config names a prior transform (the prior
+    stage, sscp_plugin/datasets/prior_stage.py, expands them); their delta /
+    safety margin are written in semantickitti_ssc.py (the paper's text) and,
+    for the ``official-*`` configs, semantickitti_ssc-release.py (the
+    authors' release; one home of its own, no safety margin)."""
+    base = '_base_/datasets/semantickitti_ssc.py'
     release = '_base_/datasets/semantickitti_ssc-release.py'
     text = {}
     for path in glob.glob(osp.join(CONFIG_DIR, '**', '*.py'), recursive=True):
         with open(path, encoding='utf-8') as f:
             text[rel(path)] = f.read()
     for step in ("type='LoadPseudoLabels'", "type='RaycastVisibility'",
-                 "type='BuildPriorTensor'", 'delta=', 'safety_margin='):
+                 "type='RaycastVisibilityMultiFrame'",
+                 "type='BuildPriorTensor'", 'safety_margin=',
+                 "type='RandomFlipSSC'"):
+        assert [name for name, src in text.items() if step in src] == [], step
+    # the point models' GT point labels for a loss are not a prior
+    assert "type='sscp.LoadPseudoLabels'" in text['_base_/point_inputs.py']
+    for step in ('delta=', 'margin='):
         homes = [name for name, src in text.items() if step in src]
-        if step == 'safety_margin=':
+        if step == 'margin=':
             # the journal's denoised oracle runs without the dilation: the
             # vis-dn leaves set exactly that, and nothing else
             dn = [h for h in homes if '_vis-dn_' in h]
             assert len(dn) == 2 and all(text[h].count(
-                step) == 1 and "mode='denoised', safety_margin=0)" in text[h]
+                step) == 1 and "visibility='denoised', margin=0)" in text[h]
                                         for h in dn), dn
             homes = [h for h in homes if h not in dn]
-        if step != 'safety_margin=':
-            assert release in homes and text[release].count(step) == 1, step
-            homes.remove(release)
-        assert homes == ['_base_/datasets/semantickitti_ssc.py'], (step, homes)
-        assert text[homes[0]].count(step) == 1, step
+        assert sorted(homes) == sorted([base, release]), (step, homes)
+        assert text[base].count(step) == text[release].count(step) == 1
 
 
 @pytest.mark.parametrize(
@@ -440,7 +446,7 @@ def test_lmscnet_initialisation_per_config_family(path):
     (the wrapper's default, ``init_cfg`` None); only the synthetic demo takes
     PyTorch's default (``init_cfg={}``), its documented, measured deviation
     (configs/demo/lmscnet-ss_prior_demo.py, docs/demo_results.md)."""
-    cfg = Config.fromfile(path)
+    cfg = load_expanded(path)
     init_cfg = cfg.model.get('init_cfg')
     if '/demo/' in path:
         assert init_cfg == {}
@@ -462,8 +468,8 @@ def test_multi_frame_configs_change_only_the_visibility_step(mf, single):
     safety margin) and nothing else, except the demo's all-scans tree; only
     those configs are refused for a test-server submission."""
     from sscp_plugin.cli.test import multi_frame_steps
-    a = Config.fromfile(osp.join(CONFIG_DIR, mf))
-    b = Config.fromfile(osp.join(CONFIG_DIR, single))
+    a = load_expanded(osp.join(CONFIG_DIR, mf))
+    b = load_expanded(osp.join(CONFIG_DIR, single))
     assert a.model == b.model and a.optim_wrapper == b.optim_wrapper
     assert a.train_cfg == b.train_cfg
     for s in ('train', 'val', 'test'):

@@ -27,13 +27,13 @@ import sys
 import numpy as np
 import pytest
 import torch
-from mmengine.config import Config
 
 pytest.importorskip('spconv.pytorch')
 
 from sscp_plugin import registry as R  # noqa: E402
 from sscp_plugin.utils import register_all_modules  # noqa: E402
 from tests._switches import slow_requested  # noqa: E402
+from .config_snapshot import load_expanded  # noqa: E402
 
 REPO = osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__))))
 CONFIG_DIR = osp.join(REPO, 'configs')
@@ -134,8 +134,8 @@ def test_every_paper_row_has_a_config():
 
 
 def test_ssasc_prior_is_the_paper_recipe():
-    cfg = Config.fromfile(PRODUCT)
-    ref = Config.fromfile(leaf('ssa-sc', 'sem-witta-vis'))
+    cfg = load_expanded(PRODUCT)
+    ref = load_expanded(leaf('ssa-sc', 'sem-witta-vis'))
     assert cfg.to_dict() == ref.to_dict()
     assert cfg.model.type == 'SSASC' and cfg.model.num_states == 21
     assert cfg.model.point_seg_loss_weight == 0  # the paper: no seg loss
@@ -174,7 +174,7 @@ def _lrs(cfg, epochs):
 
 @pytest.mark.parametrize('model', list(TAGS))
 def test_schedules_give_the_recipes_lr(model):
-    cfg = Config.fromfile(leaf(model, 'baseline'))
+    cfg = load_expanded(leaf(model, 'baseline'))
     epochs = cfg.train_cfg.max_epochs
     lrs, optim = _lrs(cfg, epochs)
     if model == 'ssa-sc':  # Adam 1e-3, lr * 0.98^epoch, 80 epochs
@@ -190,8 +190,8 @@ def test_schedules_give_the_recipes_lr(model):
 
 
 def test_ssasc_demo_configs_share_the_schedule():
-    prior = Config.fromfile(osp.join(CONFIG_DIR, 'demo', DEMOS[0]))
-    base = Config.fromfile(osp.join(CONFIG_DIR, 'demo', DEMOS[1]))
+    prior = load_expanded(osp.join(CONFIG_DIR, 'demo', DEMOS[0]))
+    base = load_expanded(osp.join(CONFIG_DIR, 'demo', DEMOS[1]))
     for key in ('train_cfg', 'optim_wrapper', 'param_scheduler',
                 'default_hooks', 'demo_data'):
         assert prior[key] == base[key], key
@@ -201,7 +201,7 @@ def test_ssasc_demo_configs_share_the_schedule():
         assert a.batch_size == b.batch_size
         assert a.dataset.max_frames == b.dataset.max_frames
     for demo in DEMOS:
-        cfg = Config.fromfile(osp.join(CONFIG_DIR, 'demo', demo))
+        cfg = load_expanded(osp.join(CONFIG_DIR, 'demo', demo))
         assert cfg.demo_data.root == 'data/sscp_demo'
         for s in ('train', 'val', 'test'):
             ds = cfg[f'{s}_dataloader'].dataset
@@ -214,7 +214,7 @@ def test_ssasc_demo_configs_share_the_schedule():
 # models and pipelines of every new config
 @pytest.mark.parametrize('path', NEW_CONFIGS, ids=rel)
 def test_builds_model_with_the_prior_widths(path):
-    cfg = Config.fromfile(path)
+    cfg = load_expanded(path)
     model, priors = model_of(path), priors_of(path)
     tags = priors.split('-')
     sem, vis = tags[0] == 'sem', 'vis' in tags
@@ -238,7 +238,7 @@ def test_builds_model_with_the_prior_widths(path):
 
 
 def test_product_config_parameter_count():
-    net = R.MODELS.build(Config.fromfile(PRODUCT).model)
+    net = R.MODELS.build(load_expanded(PRODUCT).model)
     unet = sum(p.numel() for p in net.backbone.unet.parameters())
     assert abs(unet / 1e6 - 27.23) <= 0.02 * 27.23  # issue 5: BEV U-Net
 
@@ -253,7 +253,7 @@ def _expected_labels(path, label_map):
 def test_pipelines_pack_what_the_model_reads(tiny_demo, model, priors):
     from sscp_plugin.core.label_map import SEMANTIC_KITTI
     from sscp_plugin.core.prior_states import num_prior_states
-    cfg = on_tree(Config.fromfile(leaf(model, priors)), tiny_demo)
+    cfg = on_tree(load_expanded(leaf(model, priors)), tiny_demo)
     sem, vis = priors.startswith('sem'), 'vis' in priors.split('-')
     for split in ('train', 'val'):
         dataset = R.DATASETS.build(cfg[f'{split}_dataloader'].dataset)
@@ -300,7 +300,7 @@ def test_gt_label_keymapper_builds_under_any_scope(tiny_demo, scope):
     from mmengine.registry import DefaultScope
 
     from sscp_plugin.core.label_map import SEMANTIC_KITTI
-    cfg = on_tree(Config.fromfile(PRODUCT), tiny_demo)
+    cfg = on_tree(load_expanded(PRODUCT), tiny_demo)
     mapper = next(t for t in cfg.train_dataloader.dataset.pipeline
                   if t.type == 'KeyMapper')
     dataset = R.DATASETS.build(dict(cfg.val_dataloader.dataset, pipeline=[]))
@@ -364,7 +364,7 @@ def test_config_model_trains_on_its_pipeline_output(tiny_demo, model, priors,
     from mmengine.dataset import pseudo_collate
     from mmengine.optim import build_optim_wrapper
     cfg = on_tree(
-        Config.fromfile(leaf(model, priors)), tiny_demo, splits=('train', ))
+        load_expanded(leaf(model, priors)), tiny_demo, splits=('train', ))
     # no random flip: the cut-out box near the sensor must hold the points
     cfg.train_dataloader.dataset.pipeline = [
         t for t in cfg.train_dataloader.dataset.pipeline
@@ -391,7 +391,7 @@ def test_config_model_trains_on_its_pipeline_output(tiny_demo, model, priors,
 def test_eval_pipelines_need_no_gt_point_labels(path):
     """GT point labels are a training input (losses): val/test, and so
     the test split, run without them unless the priors are an oracle's."""
-    cfg = Config.fromfile(path)
+    cfg = load_expanded(path)
     oracle = priors_of(path).startswith('sem-gt')
     for split in ('val', 'test'):
         pipe = cfg[f'{split}_dataloader'].dataset.pipeline
@@ -416,7 +416,7 @@ def test_eval_pipelines_need_no_gt_point_labels(path):
 def test_missing_data_root_names_the_keys_that_fix_it(path, tiny_demo,
                                                       tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)  # no data/ here
-    cfg = Config.fromfile(path)
+    cfg = load_expanded(path)
     with pytest.raises(FileNotFoundError) as err:
         R.DATASETS.build(cfg.train_dataloader.dataset)
     msg = str(err.value)
@@ -428,7 +428,7 @@ def test_missing_data_root_names_the_keys_that_fix_it(path, tiny_demo,
         assert '--cfg-options' in msg and key in msg, key
     assert 'configs/demo/' in msg and 'make_demo_data.py' in msg
     # a top-level override does not reach the datasets (as the hint says)
-    top = Config.fromfile(path)
+    top = load_expanded(path)
     top.merge_from_dict({'data_root': tiny_demo})
     assert top.train_dataloader.dataset.data_root != tiny_demo
     # ... the keys of the hint do

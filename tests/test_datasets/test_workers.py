@@ -19,6 +19,8 @@ import torch
 from mmengine.config import Config
 from mmengine.runner import Runner
 
+from sscp_plugin.datasets.prior_stage import dataset_pipeline
+
 REPO = osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__))))
 DEMO_CFG = osp.join(REPO, 'configs', 'demo', 'lmscnet-ss_prior_demo.py')
 N_FRAMES = 4
@@ -46,10 +48,10 @@ def demo_cfg(tmp_path_factory):
             sequences=['00'],
             max_frames=N_FRAMES)
     # the val pipeline (no random transforms) on the train frames
-    assert not any('Random' in t['type']
-                   for t in cfg.val_dataloader.dataset.pipeline)
+    val = dataset_pipeline(cfg.val_dataloader.dataset)
+    assert not any('Random' in t['type'] for t in val)
     assert any(t['type'] == 'RaycastVisibility' and t.get('parallel', True)
-               for t in cfg.val_dataloader.dataset.pipeline)
+               for t in val)
     return cfg
 
 
@@ -97,10 +99,10 @@ def test_forked_workers_give_the_main_process_priors(demo_cfg):
 def test_random_train_transforms_are_seeded_in_workers(demo_cfg):
     from sscp_plugin.datasets.transforms.formatting import DEFAULT_META_KEYS
     ds_cfg = demo_cfg.train_dataloader.dataset
-    types = [t['type'] for t in ds_cfg.pipeline]
+    types = [t['type'] for t in dataset_pipeline(ds_cfg)]
     assert 'RandomCropSSC' in types and 'RandomFlipSSC' in types
     assert types[-1] == 'PackSSCInputs'  # record the draws in the metainfo
-    ds_cfg.pipeline[-1]['meta_keys'] = tuple(DEFAULT_META_KEYS) + (
+    ds_cfg.post_pipeline[-1]['meta_keys'] = tuple(DEFAULT_META_KEYS) + (
         'crop_offset', )
     a = frames(ds_cfg, num_workers=2, seed=0)
     b = frames(ds_cfg, num_workers=2, seed=0)

@@ -238,10 +238,10 @@ def test_two_processes_write_one_prediction_file(tmp_path):
 @pytest.mark.slow
 def test_two_trainings_and_precompute_share_one_cache(tmp_path, request):
     """``tools/precompute_priors.py`` filling a cache while two
-    ``tools/train.py`` runs read and write it (``CachedPriors(write=True)``
-    in the config the tool generates), two rounds: every process exits 0,
-    and a rerun of the tool finds every entry valid (none stale or
-    corrupt)."""
+    ``tools/train.py`` runs read and write it (``prior.cache`` with
+    ``write=True`` in the config the tool generates), two rounds: every
+    process exits 0, and a rerun of the tool finds every entry valid (none
+    stale or corrupt)."""
     from tests.test_tools.tiny_demo import (make_demo, skip_unless_slow,
                                             tool_argv, tool_env,
                                             write_tiny_config)
@@ -266,8 +266,8 @@ def test_two_trainings_and_precompute_share_one_cache(tmp_path, request):
     for r in range(2):
         cache = str(tmp_path / f'cache{r + 1}')
         text = open(tmp_path / 'cached.py').read()
-        text = text.replace(f"cache_root='{tmp_path / 'cache0'}'",
-                            f"cache_root='{cache}', write=True")
+        text = text.replace(f"cache=dict(root='{tmp_path / 'cache0'}')",
+                            f"cache=dict(root='{cache}', write=True)")
         assert 'write=True' in text
         cfg = tmp_path / f'cached_write{r}.py'
         cfg.write_text(text)

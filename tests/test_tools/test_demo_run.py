@@ -85,6 +85,7 @@ def test_demo_configs_predict_and_score(tiny_demo, name, num_states):
     from mmengine.config import Config
     from mmengine.dataset import pseudo_collate
 
+    from sscp_plugin.datasets.prior_stage import dataset_pipeline
     from sscp_plugin.evaluation import SSCMetric
     from sscp_plugin.registry import DATASETS, MODELS
     from sscp_plugin.utils import register_all_modules
@@ -100,7 +101,8 @@ def test_demo_configs_predict_and_score(tiny_demo, name, num_states):
         sample = dataset[0]
         prior = sample['inputs']['prior']
         crop = [
-            t.crop_size for t in ds_cfg.pipeline if t.type == 'RandomCropSSC'
+            t['crop_size'] for t in dataset_pipeline(ds_cfg)
+            if t['type'] == 'RandomCropSSC'
         ]
         expected = tuple(crop[0]) if crop else (256, 256, 32)
         assert split == 'train' or expected == (256, 256, 32)

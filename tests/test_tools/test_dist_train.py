@@ -264,14 +264,15 @@ def _frame_confusions(cfg_path, submission_dir):
     from mmengine.config import Config
 
     from sscp_plugin.core.label_map import SEMANTIC_KITTI
+    from sscp_plugin.datasets.prior_stage import without_stage
     from sscp_plugin.evaluation.ssc_metric import ssc_confusion_matrix
     from sscp_plugin.fileio import read_voxel_labels
     from sscp_plugin.registry import DATASETS
     from sscp_plugin.utils import register_all_modules
     register_all_modules()
-    ds_cfg = Config.fromfile(cfg_path).test_dataloader.dataset
-    ds_cfg.pipeline = [dict(type='LoadSSCTarget')]
-    dataset = DATASETS.build(ds_cfg)
+    ds_cfg = Config.fromfile(cfg_path).test_dataloader.dataset.to_dict()
+    dataset = DATASETS.build(
+        without_stage(ds_cfg, [dict(type='LoadSSCTarget')]))
     confs = {}
     for i in range(len(dataset)):
         info = dataset[i]

@@ -85,9 +85,10 @@ def leftovers(root):
 
 def uncached_priors(cfg_path, split):
     """Each frame's prior through the config's own (uncached) pipeline."""
+    from sscp_plugin.datasets.prior_stage import runnable_dataset_cfg
     from sscp_plugin.registry import DATASETS, TRANSFORMS, build_in_scope
     cfg = Config.fromfile(cfg_path)
-    ds_cfg = cfg[f'{split}_dataloader'].dataset.to_dict()
+    ds_cfg = runnable_dataset_cfg(cfg[f'{split}_dataloader'].dataset.to_dict())
     pipeline = ds_cfg.pop('pipeline')
     stop = [t['type'] for t in pipeline].index('BuildPriorTensor') + 1
     ds = build_in_scope(DATASETS, dict(ds_cfg, pipeline=[]))
@@ -110,6 +111,7 @@ def run(argv, capsys):
 # --------------------------------------------------------------------------- #
 def test_precompute_then_skip_then_read_through_the_generated_config(
         tree, tmp_path, capsys):
+    from sscp_plugin.datasets.prior_stage import dataset_pipeline
     from sscp_plugin.fileio import read_cache_entry
     from sscp_plugin.registry import DATASETS, build_in_scope
     cfg = write_cfg(tmp_path, tree)
@@ -144,19 +146,21 @@ def test_precompute_then_skip_then_read_through_the_generated_config(
     assert rc == 0, out + err
     assert '0 written, 0 refreshed (stale/corrupt), 3 skipped' in out, out
     assert [os.stat(f).st_mtime_ns for f in files] == mtimes
-    assert 'CachedPriors' in out  # the snippet to enable the cache
+    # the snippet to enable the cache: the prior stage's cache root
+    assert f"prior=dict(cache=dict(root='{cache_root}'))" in out
 
     # the generated config reads the cache: every train frame is a hit
     gen = Config.fromfile(out_cfg)
     ds_cfg = gen.train_dataloader.dataset.to_dict()
-    types = [t['type'] for t in ds_cfg['pipeline']]
-    assert types == [
+    assert ds_cfg['prior']['cache'] == dict(root=cache_root)
+    steps = dataset_pipeline(ds_cfg)
+    assert [t['type'] for t in steps] == [
         'LoadLidarScan', 'LoadSSCTarget', 'CachedPriors', 'RandomFlipSSC',
         'RandomCropSSC', 'PackSSCInputs'
     ]
-    assert ds_cfg['pipeline'][2]['cache_root'] == cache_root
+    assert steps[2]['cache_root'] == cache_root
     ds = build_in_scope(DATASETS, ds_cfg)
-    crop = tuple(ds_cfg['pipeline'][4]['crop_size'])  # the config's crop
+    crop = tuple(steps[4]['crop_size'])  # the config's crop
     for i in range(len(ds)):
         assert ds[i]['inputs']['prior'].shape == crop
     # the demo dataset keeps the head in memory: CachedPriors is inside
@@ -190,7 +194,7 @@ def test_split_and_cache_dir(tree, tmp_path, capsys):
     assert rc == 0, out + err
     assert [osp.basename(osp.dirname(f)) for f in entries(cache)] == ['08']
     assert not osp.exists(osp.join(tree, 'priors_cache'))
-    assert f"cache_root='{cache}'" in out  # the printed snippet
+    assert f"cache=dict(root='{cache}')" in out  # the printed snippet
 
 
 def test_changed_setting_gets_its_own_cache(tree, tmp_path, capsys):
@@ -198,7 +202,7 @@ def test_changed_setting_gets_its_own_cache(tree, tmp_path, capsys):
     assert run([cfg, '--split', 'val', '--no-progress'], capsys)[0] == 0
     rc, out, err = run([
         cfg, '--split', 'val', '--no-progress', '--cfg-options',
-        'val_dataloader.dataset.pipeline.3.delta=0.4'
+        'val_dataloader.dataset.prior.delta=0.4'
     ], capsys)
     assert rc == 0, out + err
     assert '1 written' in out
@@ -213,9 +217,11 @@ def test_nothing_to_precompute_exits_non_zero(tree, tmp_path, capsys):
         tree,
         name='none.py',
         extra='''
-train_dataloader = dict(dataset=dict(pipeline=[dict(type='LoadLidarScan')]))
-val_dataloader = dict(dataset=dict(pipeline=[dict(type='LoadLidarScan')]))
-test_dataloader = dict(dataset=dict(pipeline=[dict(type='LoadLidarScan')]))
+__plain = dict(pipeline=[dict(type='LoadLidarScan')], prior=None,
+               post_pipeline=[])
+train_dataloader = dict(dataset=__plain)
+val_dataloader = dict(dataset=__plain)
+test_dataloader = dict(dataset=__plain)
 ''')
     rc, out, err = run([cfg_none, '--no-progress'], capsys)
     assert rc == 1 and 'nothing to precompute' in err, out + err
@@ -231,7 +237,7 @@ def test_uncacheable_pipeline_and_unwritable_cache_are_explained(
         tmp_path,
         tree,
         extra='''
-val_dataloader = dict(dataset=dict(pipeline=[
+val_dataloader = dict(dataset=dict(prior=None, post_pipeline=[], pipeline=[
     dict(type='LoadLidarScan'), dict(type='RandomFlipSSC'),
     dict(type='BuildPriorTensor', semantic=False, visibility=False)]))
 ''')

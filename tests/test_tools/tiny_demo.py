@@ -42,19 +42,10 @@ param_scheduler = [dict(type='ExponentialLR', gamma=0.98, by_epoch=True,
 default_hooks = dict(logger=dict(interval=1),
                      checkpoint=dict(interval=1, max_keep_ckpts=-1,
                                      save_best=None))
-train_pipeline = [
-    dict(type='LoadLidarScan'),
-    dict(type='LoadSSCTarget'),
-    dict(type='LoadPseudoLabels', source='label'),
-    dict(type='RaycastVisibility', delta=0.2, safety_margin=5, mode='ours'),
-    dict(type='BuildPriorTensor', semantic=True, visibility=True),
-    dict(type='RandomFlipSSC', flip_ratio_y=0.5),
-    dict(type='RandomCropSSC', crop_size=crop_size),
-    dict(type='PackSSCInputs', keys=('prior', )),
-]
 train_dataloader = dict(batch_size=1, dataset=dict(
     data_root=root, pseudo_label_root=root, max_frames={train_frames},
-    pipeline=train_pipeline))
+    post_pipeline=[dict(type='RandomCropSSC', crop_size=crop_size),
+                   dict(type='PackSSCInputs', keys=('prior', ))]))
 val_dataloader = dict(dataset=dict(data_root=root, pseudo_label_root=root,
                                    max_frames={val_frames}))
 test_dataloader = dict(dataset=dict(data_root=root, pseudo_label_root=root,

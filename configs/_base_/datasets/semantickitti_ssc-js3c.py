@@ -12,11 +12,8 @@ _base_ = ['./semantickitti_ssc-pts.py']
 # visibility-only variants; val/test load no GT point labels)
 pack_keys = ('prior', 'points', 'pts_semantic_mask', 'gt_pts_semantic_mask')
 
-train_pipeline, val_pipeline, test_pipeline = ([
-    dict(t, keys=pack_keys) if t.type == 'PackSSCInputs' else t
-    for t in _base_[f'{s}_pipeline'] if t.type != 'RandomFlipSSC'
-] for s in ('train', 'val', 'test'))
-
-train_dataloader = dict(dataset=dict(pipeline=train_pipeline))
-val_dataloader = dict(dataset=dict(pipeline=val_pipeline))
-test_dataloader = dict(dataset=dict(pipeline=test_pipeline))
+__pack = [dict(type='PackSSCInputs', keys=pack_keys)]
+train_dataloader = dict(
+    dataset=dict(prior=dict(flip=None), post_pipeline=__pack))
+val_dataloader = dict(dataset=dict(post_pipeline=__pack))
+test_dataloader = dict(dataset=dict(post_pipeline=__pack))

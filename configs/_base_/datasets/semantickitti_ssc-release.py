@@ -4,7 +4,7 @@
 # (coding='release': 21 states for all four inputs). Trained on plain
 # WaffleIron pseudo-labels, evaluated on WaffleIron+TTA ones, batch 1, its
 # flip draw (x, y, both or none x3) applied after the priors. Leaves switch
-# semantics / visibility off by replacing the pipelines (docs/fidelity.md).
+# semantics / visibility off in `prior` (docs/fidelity.md).
 #
 #   pseudo-labels: {root}/{waffleiron,waffleiron_tta}/sequences/XX/
 #                  predictions/NNNNNN.label (the release's tree)
@@ -15,35 +15,13 @@ test_pseudo_label_root = 'data/semantickitti/pseudo_labels/waffleiron_tta'
 # the release reads v1.1 voxels (no layer shift); 'auto' also runs on v1.0
 z_offset = 'auto'
 
-__priors = [
-    dict(type='LoadPseudoLabels', source='label'),
-    dict(type='RaycastVisibility', delta=0.2, mode='release'),
-    dict(
-        type='BuildPriorTensor',
-        semantic=True,
-        visibility=True,
-        coding='release'),
-]
-train_pipeline = [
-    dict(type='LoadLidarScan'),
-    dict(type='LoadSSCTarget'),
-    *__priors,
-    dict(type='RandomFlipSSC', flip_choices='release'),
-    dict(type='PackSSCInputs', keys=('prior', )),
-]
-val_pipeline = [
-    dict(type='LoadLidarScan'),
-    dict(type='LoadSSCTarget'),
-    *__priors,
-    dict(type='PackSSCInputs', keys=('prior', )),
-]
-# labels optional: the same pipeline runs on the test split
-test_pipeline = [
-    dict(type='LoadLidarScan'),
-    dict(type='LoadSSCTarget', allow_missing=True),
-    *__priors,
-    dict(type='PackSSCInputs', keys=('prior', )),
-]
+__prior = dict(
+    semantic='label',
+    visibility='release',
+    delta=0.2,
+    margin=None,
+    coding='release')
+__pack = [dict(type='PackSSCInputs', keys=('prior', ))]
 
 train_dataloader = dict(
     batch_size=1,
@@ -56,7 +34,10 @@ train_dataloader = dict(
         split='train',
         z_offset=z_offset,
         pseudo_label_root=train_pseudo_label_root,
-        pipeline=train_pipeline,
+        pipeline=[dict(type='LoadLidarScan'),
+                  dict(type='LoadSSCTarget')],
+        prior=dict(__prior, flip='release'),
+        post_pipeline=__pack,
         test_mode=False))
 val_dataloader = dict(
     batch_size=1,
@@ -70,12 +51,20 @@ val_dataloader = dict(
         split='val',
         z_offset=z_offset,
         pseudo_label_root=test_pseudo_label_root,
-        pipeline=val_pipeline,
+        pipeline=[dict(type='LoadLidarScan'),
+                  dict(type='LoadSSCTarget')],
+        prior=__prior,
+        post_pipeline=__pack,
         test_mode=True))
-# the val loader with the test pipeline (labels optional)
+# the val loader, labels optional: the same pipeline runs on the test split
 test_dataloader = dict(
     val_dataloader,
-    dataset=dict(val_dataloader['dataset'], pipeline=test_pipeline))
+    dataset=dict(
+        val_dataloader['dataset'],
+        pipeline=[
+            dict(type='LoadLidarScan'),
+            dict(type='LoadSSCTarget', allow_missing=True)
+        ]))
 
 val_evaluator = dict(type='SSCMetric')
 test_evaluator = val_evaluator

@@ -5,10 +5,11 @@
 #   pseudo_label_root/sequences/XX/predictions/NNNNNN.label  (uint32 raw ids,
 #       the format WaffleIron's eval_kitti.py / Pointcept write)
 #
-# The prior steps below are the only place the priors and their parameters
-# (delta, safety margin) are written: the other dataset bases derive their
-# pipelines from these, and a leaf config picks its prior variant by dropping
-# or overriding these steps (configs/README.md, "Prior variants").
+# The prior stage (`prior`, sscp_plugin/datasets/prior_stage.py) runs between
+# the loading steps (`pipeline`) and `post_pipeline`; its scalars below are
+# the only place the priors and their parameters (delta, safety margin) are
+# written. A leaf config picks its prior variant by overriding them
+# (configs/README.md, "Prior variants").
 dataset_type = 'SemanticKittiSSCDataset'
 data_root = 'data/semantickitti/dataset'
 # Segmentor predictions (Tab. 1: WaffleIron, MinkUNet, WaffleIron+TTA). Leaf
@@ -21,34 +22,8 @@ z_offset = 'auto'
 # Semantic prior: segmentor pseudo-labels voted into the occupied voxels.
 # Visibility prior: dense markers every delta = 0.2 m along each ray, EMPTY
 # only outside the 5x5x5 safety volume around occupied voxels.
-__priors = [
-    dict(type='LoadPseudoLabels', source='label'),
-    dict(type='RaycastVisibility', delta=0.2, safety_margin=5, mode='ours'),
-    dict(type='BuildPriorTensor', semantic=True, visibility=True),
-]
-__pack = dict(type='PackSSCInputs', keys=('prior', ))
-
-train_pipeline = [
-    dict(type='LoadLidarScan'),
-    dict(type='LoadSSCTarget'),
-    *__priors,
-    # y-flips only: an x-flip would make the rays come from the far face.
-    dict(type='RandomFlipSSC', flip_ratio_y=0.5),
-    __pack,
-]
-# val: the same priors, no augmentation, labels required.
-val_pipeline = [
-    dict(type='LoadLidarScan'),
-    dict(type='LoadSSCTarget'), *__priors, __pack
-]
-# test: labels optional, so the same pipeline runs on the test split
-# (--cfg-options test_dataloader.dataset.split=test --submission-dir DIR).
-test_pipeline = [
-    dict(type='LoadLidarScan'),
-    dict(type='LoadSSCTarget', allow_missing=True),
-    *__priors,
-    __pack,
-]
+__prior = dict(semantic='label', visibility='ours', delta=0.2, margin=5)
+__pack = [dict(type='PackSSCInputs', keys=('prior', ))]
 
 train_dataloader = dict(
     batch_size=4,
@@ -61,7 +36,11 @@ train_dataloader = dict(
         split='train',
         z_offset=z_offset,
         pseudo_label_root=pseudo_label_root,
-        pipeline=train_pipeline,
+        pipeline=[dict(type='LoadLidarScan'),
+                  dict(type='LoadSSCTarget')],
+        # y-flips (x-flips too when there are no rays: prior_stage.py)
+        prior=dict(__prior, flip=0.5),
+        post_pipeline=__pack,
         test_mode=False))
 val_dataloader = dict(
     batch_size=1,
@@ -75,10 +54,16 @@ val_dataloader = dict(
         split='val',
         z_offset=z_offset,
         pseudo_label_root=pseudo_label_root,
-        pipeline=val_pipeline,
+        # val: the same priors, no augmentation, labels required.
+        pipeline=[dict(type='LoadLidarScan'),
+                  dict(type='LoadSSCTarget')],
+        prior=__prior,
+        post_pipeline=__pack,
         test_mode=True))
 # The paper reports the val split (sequence 08); use split='test' for a
-# benchmark submission.
+# benchmark submission: labels are optional, so the same pipeline runs on the
+# test split (--cfg-options test_dataloader.dataset.split=test
+# --submission-dir DIR).
 test_dataloader = dict(
     batch_size=1,
     num_workers=4,
@@ -91,7 +76,12 @@ test_dataloader = dict(
         split='val',
         z_offset=z_offset,
         pseudo_label_root=pseudo_label_root,
-        pipeline=test_pipeline,
+        pipeline=[
+            dict(type='LoadLidarScan'),
+            dict(type='LoadSSCTarget', allow_missing=True)
+        ],
+        prior=__prior,
+        post_pipeline=__pack,
         test_mode=True))
 
 val_evaluator = dict(type='SSCMetric')

@@ -7,11 +7,11 @@ _base_ = ['./sscp_demo-pts.py']
 # as in semantickitti_ssc-js3c.py
 pack_keys = ('prior', 'points', 'pts_semantic_mask', 'gt_pts_semantic_mask')
 
-train_pipeline, val_pipeline, test_pipeline = ([
-    dict(t, keys=pack_keys) if t.type == 'PackSSCInputs' else t
-    for t in _base_[f'{s}_pipeline'] if t.type != 'RandomFlipSSC'
-] for s in ('train', 'val', 'test'))
-
-train_dataloader = dict(dataset=dict(pipeline=train_pipeline))
-val_dataloader = dict(dataset=dict(pipeline=val_pipeline))
-test_dataloader = dict(dataset=dict(pipeline=test_pipeline))
+__pack = [dict(type='PackSSCInputs', keys=pack_keys)]
+# no memory cache: the demo's kept the steps up to the flip, and there is
+# no flip here (the JS3C-Net demo reads 4 frames once)
+train_dataloader = dict(
+    dataset=dict(
+        prior=dict(flip=None), post_pipeline=__pack, memory_cache=None))
+val_dataloader = dict(dataset=dict(post_pipeline=__pack))
+test_dataloader = dict(dataset=dict(post_pipeline=__pack))

@@ -5,24 +5,21 @@
 # aligned with the full 256 x 256 x 32 grid.
 _base_ = ['./sscp_demo.py', '../point_inputs.py']
 
-
-def __point_inputs(pipeline, train=False):
-    """``pipeline`` packing the point inputs, without the crop; in
-    training with the GT point labels loaded right after the target."""
-    steps = [
-        dict(t, keys=_base_.pack_keys) if t.type == 'PackSSCInputs' else t
-        for t in pipeline if t.type != 'RandomCropSSC'
-    ]
-    if train:
-        at = [t['type'] for t in steps].index('LoadSSCTarget') + 1
-        steps.insert(at, _base_.gt_point_labels)
-    return steps
-
-
-train_pipeline = __point_inputs(_base_.train_pipeline, train=True)
-val_pipeline = __point_inputs(_base_.val_pipeline)
-test_pipeline = __point_inputs(_base_.test_pipeline)
-
-train_dataloader = dict(dataset=dict(pipeline=train_pipeline))
-val_dataloader = dict(dataset=dict(pipeline=val_pipeline))
-test_dataloader = dict(dataset=dict(pipeline=test_pipeline))
+__pack = [dict(type='PackSSCInputs', keys=_base_.pack_keys)]
+# in training the GT point labels are loaded right after the target
+train_dataloader = dict(
+    dataset=dict(
+        pipeline=[
+            dict(type='LoadLidarScan'),
+            dict(type='LoadSSCTarget'), _base_.gt_point_labels
+        ],
+        post_pipeline=__pack))
+val_dataloader = dict(dataset=dict(post_pipeline=__pack))
+# labels optional (sscp_demo.py tests with the val pipeline)
+test_dataloader = dict(
+    dataset=dict(
+        pipeline=[
+            dict(type='LoadLidarScan'),
+            dict(type='LoadSSCTarget', allow_missing=True)
+        ],
+        post_pipeline=__pack))

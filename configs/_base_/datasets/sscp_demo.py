@@ -17,11 +17,6 @@ demo_data = dict(root=data_root)
 # are computed on the full grid first (the rays start at the sensor), and
 # validation/test run on the full 256 x 256 x 32 grid.
 crop_size = (48, 48, 32)  # 9.6 m x 9.6 m; 4 crops per step (batch_size)
-train_pipeline = [  # the crop goes last, right before packing
-    *_base_.train_pipeline[:-1],
-    dict(type='RandomCropSSC', crop_size=crop_size),
-    _base_.train_pipeline[-1],
-]
 
 train_dataloader = dict(
     batch_size=4,
@@ -34,8 +29,12 @@ train_dataloader = dict(
         pseudo_label_root=data_root,
         # 24 frames x 90 epochs: read, ray-cast and vote each frame once;
         # the flip and the crop still draw every time (same training)
-        memory_cache=dict(until='RandomFlipSSC'),
-        pipeline=train_pipeline))
+        memory_cache=dict(),
+        # the crop goes last, right before packing
+        post_pipeline=[
+            dict(type='RandomCropSSC', crop_size=crop_size),
+            *_base_.train_dataloader.dataset.post_pipeline
+        ]))
 val_dataloader = dict(
     batch_size=1,
     num_workers=0,

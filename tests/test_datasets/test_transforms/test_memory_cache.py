@@ -131,7 +131,7 @@ def _samples(ds, epochs=3):
 
 
 def test_dataset_cache_gives_the_same_samples(demo):
-    assert demo['memory_cache'] == dict(until='RandomFlipSSC')
+    assert demo['memory_cache'] == dict()
     cached = SemanticKittiSSCDataset(**demo)
     plain = SemanticKittiSSCDataset(**{**demo, 'memory_cache': None})
     head = cached.pipeline.transforms[0]
@@ -156,21 +156,24 @@ def test_dataset_cache_gives_the_same_samples(demo):
     assert len({x['inputs']['prior'].sum().item() for x in a}) > 3  # crops
 
 
-def test_dataset_pipeline_without_until_is_left_alone(demo, monkeypatch):
-    """A tool's own pipeline (class counts, precompute_priors) has no flip:
-    nothing is cached, with a warning naming the types; none for an empty
-    pipeline."""
-    from sscp_plugin.datasets import semantickitti_ssc
-    seen = []
-    monkeypatch.setattr(semantickitti_ssc, 'print_log',
-                        lambda msg, *a, **k: seen.append(str(msg)))
-    for until in ('RandomRotate', 'LoadLidarScan'):
-        ds = SemanticKittiSSCDataset(**{
-            **demo, 'memory_cache': dict(until=until)
-        })
-        assert not any(
-            isinstance(t, CacheInMemory) for t in ds.pipeline.transforms)
-        assert f"'{until}'" in seen[-1] and 'LoadLidarScan' in seen[-1]
-    n = len(seen)
-    ds = SemanticKittiSSCDataset(**{**demo, 'pipeline': []})
-    assert ds.pipeline.transforms == [] and len(seen) == n
+def test_dataset_cache_keeps_the_steps_before_post_pipeline(demo):
+    """``memory_cache`` wraps ``pipeline`` and the prior stage, never the
+    flip or ``post_pipeline``; ``until`` (a type name) is refused; a tool's
+    empty pipeline has nothing to cache."""
+    ds = SemanticKittiSSCDataset(**{**demo, 'prior': None})
+    head = ds.pipeline.transforms[0]
+    assert [type(t).__name__
+            for t in head.transforms] == ['LoadLidarScan', 'LoadSSCTarget']
+    assert [type(t).__name__ for t in ds.pipeline.transforms[1:]
+            ] == ['RandomCropSSC', 'PackSSCInputs']
+    with pytest.raises(ValueError, match='until'):
+        SemanticKittiSSCDataset(
+            **{
+                **demo, 'memory_cache': dict(until='RandomFlipSSC')
+            })
+    ds = SemanticKittiSSCDataset(**{
+        **demo, 'pipeline': [],
+        'prior': None,
+        'post_pipeline': []
+    })
+    assert ds.pipeline.transforms == []

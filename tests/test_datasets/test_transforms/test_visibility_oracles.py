@@ -30,6 +30,7 @@ from mmengine.registry import DefaultScope
 
 import sscp_plugin  # noqa: F401  (registers the sscp scope)
 from sscp_plugin.core.grid import VoxelGrid
+from sscp_plugin.datasets.prior_stage import dataset_pipeline
 from sscp_plugin.datasets.transforms.priors import RaycastVisibility
 from sscp_plugin.ops import oracle_visibility
 
@@ -139,7 +140,7 @@ def _prior_steps(cfg_path):
     cfg = Config.fromfile(cfg_path)
     steps = [
         dict(t, grid=GRID) if t['type'] == 'RaycastVisibility' else t
-        for t in cfg.val_dataloader.dataset.pipeline
+        for t in dataset_pipeline(cfg.val_dataloader.dataset)
         if t['type'] == 'RaycastVisibility'
     ]
     assert len(steps) == 1, cfg_path
