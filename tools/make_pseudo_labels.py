@@ -38,10 +38,7 @@ end the point mIoU of PRED_ROOT is printed for the frames with GT labels
 Exit status: 0 on success, 2 for bad input (one line naming the file).
 """
 import argparse
-import hashlib
-import json
 import os
-import os.path as osp
 import sys
 from typing import List, Optional
 
@@ -155,211 +152,38 @@ def _one_line(err: BaseException) -> str:
     return ' '.join(str(err).split())
 
 
-def _file_digest(path: str) -> str:
-    h = hashlib.sha256()
-    with open(path, 'rb') as f:
-        for block in iter(lambda: f.read(1 << 20), b''):
-            h.update(block)
-    return h.hexdigest()
-
-
-def _init_dist(args: argparse.Namespace):
-    """``(rank, world_size, owned)``: sets up the process group for
-    ``--launcher pytorch`` (``owned``: this call created it)."""
-    import torch
-    from mmengine.dist import get_dist_info
-    if args.launcher == 'none':
-        return 0, 1, False
-    import torch.distributed as dist
-    missing = [
-        k for k in ('RANK', 'WORLD_SIZE', 'MASTER_ADDR', 'MASTER_PORT')
-        if k not in os.environ
-    ]
-    if missing:
-        raise ValueError(f'--launcher pytorch needs the torchrun environment; '
-                         f'{missing} are not set (start it with torchrun)')
-    owned = not dist.is_initialized()
-    if owned:
-        if args.device == 'cuda':
-            # mmengine's init_dist always sets a CUDA device, so CPU runs
-            # (gloo) set the group up here; CUDA runs do the same with nccl
-            torch.cuda.set_device(int(os.environ.get('LOCAL_RANK', 0)))
-        dist.init_process_group(
-            backend='nccl' if args.device == 'cuda' else 'gloo')
-    rank, world = get_dist_info()
-    return rank, world, owned
-
-
-def run(args: argparse.Namespace) -> int:
-    """The tool's work; raises the data errors that :func:`main` reports."""
-    import torch
-    from mmengine.config import Config
-
-    from sscp_plugin.cli.configs import resolve_config
-    from sscp_plugin.fileio import SSCDataError
-
-    if args.device == 'cuda' and not torch.cuda.is_available():
-        raise ValueError('--device cuda, but CUDA is not available')
-    config = resolve_config(args.config, log=False)
-    cfg = Config.fromfile(config)
-    if args.cfg_options:
-        cfg.merge_from_dict(args.cfg_options)
-    if 'model' not in cfg:
-        raise SSCDataError(f'{config}: the config has no `model`')
-    rank, world, owned = _init_dist(args)
-    try:
-        return _run(args, cfg, config, rank, world)
-    finally:
-        if owned:
-            import torch.distributed as dist
-            dist.destroy_process_group()
-
-
-def _run(args: argparse.Namespace, cfg, config: str, rank: int,
-         world: int) -> int:
-    """:func:`run` once the process group (if any) is up."""
-    import torch
-    from mmengine.dist import all_reduce, barrier
-
-    from sscp_plugin.apis.pseudo_label_job import (OutputLock, check_manifest,
-                                                   list_scan_frames,
-                                                   make_pseudo_labels,
-                                                   remove_stale_temps,
-                                                   write_manifest)
-    from sscp_plugin.evaluation.point_metric import evaluate_point_predictions
-    from sscp_plugin.fileio import SSCDataError
-    from sscp_plugin.fileio.layout import SPLITS, sequence_id
-    from sscp_plugin.models.waffleiron import (WaffleIronSegmentor,
-                                               load_segmentor_checkpoint)
-    from sscp_plugin.registry import MODELS, build_in_scope
-    from sscp_plugin.utils.config import to_plain
-
-    model_cfg = to_plain(cfg.model)
-    if args.split:
-        sequences = sorted({s for name in args.split for s in SPLITS[name]})
-    else:
-        sequences = [sequence_id(s) for s in args.sequences]
-    out_root = args.out or osp.join('work_dirs', 'pseudo_labels',
-                                    osp.splitext(osp.basename(args.config))[0])
-    frames = list_scan_frames(args.data_root, sequences, args.frames,
-                              args.max_frames)
-
-    # the model: the same weights on every rank (random init is seeded)
-    torch.manual_seed(args.seed)
-    model = build_in_scope(MODELS, model_cfg)
-    if not isinstance(model, WaffleIronSegmentor):
-        raise SSCDataError(f'{config}: model type {model_cfg.get("type")!r} '
-                           'is not WaffleIronSegmentor')
-    random_init = args.checkpoint.lower() == 'none'
-    if random_init:
-        layout_name, digest = 'random init', None
-        if rank == 0:
-            print(
-                f'{PROG}: --checkpoint none: random weights (PyTorch '
-                f'default init, seed {args.seed}); for smoke tests only, '
-                'the labels are meaningless',
-                file=sys.stderr)
-    else:
-        layout_name = load_segmentor_checkpoint(model, args.checkpoint,
-                                                args.trust_checkpoint)
-        digest = _file_digest(args.checkpoint)
-    device = torch.device('cpu')
-    if args.device == 'cuda':
-        device = torch.device('cuda', torch.cuda.current_device())
-    model.to(device).fold_norms()  # as the official evaluation does
-
-    # what decides the outputs; a rerun with other values is refused
-    tta = args.tta > 1
-    settings = json.loads(
-        json.dumps(
-            dict(
-                model=model_cfg,
-                checkpoint_sha256=digest,
-                random_init_seed=args.seed if random_init else None,
-                num_votes=args.tta,
-                seed=args.seed if tta else None,
-                batch_size=args.batch_size if tta else None,
-                amp=args.amp)))
-    if not args.overwrite:
-        check_manifest(out_root, settings)
-    ckpt_path = 'none' if random_init else osp.abspath(args.checkpoint)
-    barrier()
-    if rank == 0:
-        write_manifest(
-            out_root, settings,
-            dict(
-                config=osp.abspath(config),
-                checkpoint=ckpt_path,
-                checkpoint_layout=layout_name,
-                data_root=osp.abspath(args.data_root),
-                torch=torch.__version__,
-                device=str(device)))
-        with OutputLock(out_root) as lock:
-            # only while no other run writes here: its temps are live
-            stale = remove_stale_temps(out_root,
-                                       sequences) if lock.exclusive else 0
-        if stale:
-            print(f'removed {stale} temp file(s) of an interrupted run')
-    barrier()
-    summary = make_pseudo_labels(
-        model,
-        args.data_root,
-        out_root,
-        frames,
-        num_votes=args.tta,
-        seed=args.seed,
-        batch_size=args.batch_size,
-        probs=args.probs,
-        overwrite=args.overwrite,
-        amp=args.amp,
-        rank=rank,
-        world_size=world,
-        progress=not args.no_progress and rank == 0,
-        clean_temps=False)
-    mine = (len(summary.written), len(summary.skipped), len(summary.replaced),
-            summary.seconds)
-    counts = torch.tensor(mine, dtype=torch.float64)
-    # sums over the ranks (mmengine moves it to nccl's device and back;
-    # no-op without a group)
-    all_reduce(counts)
-    barrier()
-    if rank != 0:
-        return 0
-    written, skipped, replaced, seconds = counts.tolist()
-    speed = f', {seconds / written:.2f} s per scan' if written else ''
-    print(f'{PROG}: {int(written)} frame(s) written, {int(skipped)} '
-          f'complete and skipped, {int(replaced)} incomplete rewritten; '
-          f'{len(frames)} frames, votes {args.tta}, checkpoint '
-          f'{layout_name}{speed}; outputs under {out_root}')
-    if args.no_eval:
-        return 0
-    try:
-        res = evaluate_point_predictions(
-            args.data_root,
-            out_root,
-            sequences,
-            frames=args.frames,
-            allow_missing=True,
-            progress=False)
-    except FileNotFoundError:
-        print(f'{PROG}: no GT point labels (labels/*.label) with predictions '
-              f'in sequences {" ".join(sequences)}: not scored')
-        return 0
-    print(f'Point-level results of {out_root} (sequences '
-          f'{" ".join(res.sequences)}, frames={args.frames}): '
-          f'{res.num_frames} frames with GT labels and predictions')
-    print(res.table())
-    return 0
-
-
 def main(argv: Optional[List[str]] = None) -> int:
     """Run the tool; return the exit status."""
     args = parse_args(argv)
     from sscp_plugin.fileio import SSCDataError
     if 'LOCAL_RANK' not in os.environ:
         os.environ['LOCAL_RANK'] = str(args.local_rank)
+    from sscp_plugin.apis.pseudo_label_job import run_pseudo_label_job
+    from sscp_plugin.fileio.layout import SPLITS
+    sequences = args.sequences
+    if args.split:
+        sequences = sorted(set().union(*(SPLITS[n] for n in args.split)))
     try:
-        return run(args)
+        return run_pseudo_label_job(
+            args.config,
+            args.checkpoint,
+            args.data_root,
+            sequences,
+            frames=args.frames,
+            max_frames=args.max_frames,
+            num_votes=args.tta,
+            batch_size=args.batch_size,
+            seed=args.seed,
+            out_root=args.out,
+            probs=args.probs,
+            overwrite=args.overwrite,
+            device=args.device,
+            amp=args.amp,
+            launcher=args.launcher,
+            trust_checkpoint=args.trust_checkpoint,
+            cfg_options=args.cfg_options,
+            evaluate=not args.no_eval,
+            progress=not args.no_progress)
     except (SSCDataError, FileNotFoundError, ValueError) as e:
         print(f'{PROG}: {_one_line(e)}', file=sys.stderr)
         return 2

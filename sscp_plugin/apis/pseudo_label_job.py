@@ -9,6 +9,7 @@ keeps a rerun with other settings from mixing files, and :func:`frame_seed`
 makes a frame's votes independent of order, resume point and process count.
 See docs/pseudo_labels.md#waffleiron-pseudo-labels-inside-the-plugin.
 """
+import hashlib
 import json
 import logging
 import os
@@ -33,7 +34,7 @@ __all__ = [
     'MANIFEST_FILE', 'frame_seed', 'list_scan_frames',
     'frame_outputs_complete', 'predict_scan_file', 'write_frame_outputs',
     'remove_stale_temps', 'OutputLock', 'check_manifest', 'write_manifest',
-    'PseudoLabelSummary', 'make_pseudo_labels'
+    'PseudoLabelSummary', 'make_pseudo_labels', 'run_pseudo_label_job'
 ]
 
 #: Settings of the run that wrote a prediction root, at its top level.
@@ -404,3 +405,221 @@ def _label_frames(model, data_root, out_root, mine, summary, num_votes, seed,
             bar.update()
     if bar is not None:
         sys.stderr.write('\n')
+
+
+def _file_digest(path: str) -> str:
+    h = hashlib.sha256()
+    with open(path, 'rb') as f:
+        for block in iter(lambda: f.read(1 << 20), b''):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _init_dist(launcher: str, device: str) -> Tuple[int, int, bool]:
+    """``(rank, world_size, owned)``: the process group of ``launcher=
+    'pytorch'`` (gloo on CPU, nccl on CUDA; ``owned``: created here)."""
+    import torch
+    from mmengine.dist import get_dist_info
+    if launcher == 'none':
+        return 0, 1, False
+    if launcher != 'pytorch':
+        raise ValueError(f"launcher {launcher!r}: use 'none' or 'pytorch'")
+    import torch.distributed as dist
+    missing = [
+        k for k in ('RANK', 'WORLD_SIZE', 'MASTER_ADDR', 'MASTER_PORT')
+        if k not in os.environ
+    ]
+    if missing:
+        raise ValueError(f'--launcher pytorch needs the torchrun environment; '
+                         f'{missing} are not set (start it with torchrun)')
+    owned = not dist.is_initialized()
+    if owned:
+        if device == 'cuda':
+            # mmengine's init_dist always sets a CUDA device, so CPU runs
+            # (gloo) set the group up here; CUDA runs do the same with nccl
+            torch.cuda.set_device(int(os.environ.get('LOCAL_RANK', 0)))
+        dist.init_process_group(backend='nccl' if device == 'cuda' else 'gloo')
+    rank, world = get_dist_info()
+    return rank, world, owned
+
+
+def run_pseudo_label_job(config: str,
+                         checkpoint: str,
+                         data_root: str,
+                         sequences: Sequence[str],
+                         *,
+                         frames: str = 'all',
+                         max_frames: Optional[int] = None,
+                         num_votes: int = 1,
+                         batch_size: int = 1,
+                         seed: int = 0,
+                         out_root: Optional[str] = None,
+                         probs: bool = False,
+                         overwrite: bool = False,
+                         device: str = 'cpu',
+                         amp: bool = False,
+                         launcher: str = 'none',
+                         trust_checkpoint: bool = False,
+                         cfg_options: Optional[dict] = None,
+                         evaluate: bool = True,
+                         progress: bool = True) -> int:
+    """``tools/make_pseudo_labels.py``'s whole job; returns the exit status.
+
+    Builds the config's ``WaffleIronSegmentor`` (``checkpoint='none'``:
+    seeded random weights, smoke tests only), refuses a prediction root
+    written with other settings (the manifest), labels ``frames`` of
+    ``sequences`` (:func:`make_pseudo_labels`, split over the ranks of
+    ``launcher='pytorch'``), prints the summary and, with ``evaluate``, the
+    point mIoU of the frames with GT labels.
+
+    Raises:
+        SSCDataError, FileNotFoundError, ValueError: bad input (one line).
+    """
+    import torch
+    from mmengine.config import Config
+
+    from ..cli.configs import resolve_config
+    if device == 'cuda' and not torch.cuda.is_available():
+        raise ValueError('--device cuda, but CUDA is not available')
+    resolved = resolve_config(config, log=False)
+    cfg = Config.fromfile(resolved)
+    if cfg_options:
+        cfg.merge_from_dict(cfg_options)
+    if 'model' not in cfg:
+        raise SSCDataError(f'{resolved}: the config has no `model`')
+    sequences = [layout.sequence_id(s) for s in sequences]
+    out_root = out_root or osp.join('work_dirs', 'pseudo_labels',
+                                    osp.splitext(osp.basename(config))[0])
+    rank, world, owned = _init_dist(launcher, device)
+    try:
+        return _run_job(cfg, resolved, checkpoint, data_root, sequences,
+                        frames, max_frames, num_votes, batch_size, seed,
+                        out_root, probs, overwrite, device, amp,
+                        trust_checkpoint, evaluate, progress, rank, world)
+    finally:
+        if owned:
+            import torch.distributed as dist
+            dist.destroy_process_group()
+
+
+def _run_job(cfg, config, checkpoint, data_root, sequences, frames, max_frames,
+             num_votes, batch_size, seed, out_root, probs, overwrite, device,
+             amp, trust_checkpoint, evaluate, progress, rank, world) -> int:
+    """:func:`run_pseudo_label_job` once the process group (if any) is up."""
+    import torch
+    from mmengine.dist import all_reduce, barrier
+
+    from ..evaluation.point_metric import evaluate_point_predictions
+    from ..models.waffleiron import (WaffleIronSegmentor,
+                                     load_segmentor_checkpoint)
+    from ..registry import MODELS, build_in_scope
+    from ..utils.config import to_plain
+
+    prog = 'make_pseudo_labels'
+    model_cfg = to_plain(cfg.model)
+    selected = list_scan_frames(data_root, sequences, frames, max_frames)
+    # the model: the same weights on every rank (random init is seeded)
+    torch.manual_seed(seed)
+    model = build_in_scope(MODELS, model_cfg)
+    if not isinstance(model, WaffleIronSegmentor):
+        raise SSCDataError(f'{config}: model type {model_cfg.get("type")!r} '
+                           'is not WaffleIronSegmentor')
+    random_init = checkpoint.lower() == 'none'
+    if random_init:
+        layout_name, digest = 'random init', None
+        if rank == 0:
+            print(
+                f'{prog}: --checkpoint none: random weights (PyTorch '
+                f'default init, seed {seed}); for smoke tests only, '
+                'the labels are meaningless',
+                file=sys.stderr)
+    else:
+        layout_name = load_segmentor_checkpoint(model, checkpoint,
+                                                trust_checkpoint)
+        digest = _file_digest(checkpoint)
+    dev = torch.device('cpu')
+    if device == 'cuda':
+        dev = torch.device('cuda', torch.cuda.current_device())
+    model.to(dev).fold_norms()  # as the official evaluation does
+
+    # what decides the outputs; a rerun with other values is refused
+    tta = num_votes > 1
+    settings = json.loads(
+        json.dumps(
+            dict(
+                model=model_cfg,
+                checkpoint_sha256=digest,
+                random_init_seed=seed if random_init else None,
+                num_votes=num_votes,
+                seed=seed if tta else None,
+                batch_size=batch_size if tta else None,
+                amp=amp)))
+    if not overwrite:
+        check_manifest(out_root, settings)
+    barrier()
+    if rank == 0:
+        write_manifest(
+            out_root, settings,
+            dict(
+                config=osp.abspath(config),
+                checkpoint='none' if random_init else osp.abspath(checkpoint),
+                checkpoint_layout=layout_name,
+                data_root=osp.abspath(data_root),
+                torch=torch.__version__,
+                device=str(dev)))
+        with OutputLock(out_root) as lock:
+            # only while no other run writes here: its temps are live
+            stale = remove_stale_temps(out_root,
+                                       sequences) if lock.exclusive else 0
+        if stale:
+            print(f'removed {stale} temp file(s) of an interrupted run')
+    barrier()
+    summary = make_pseudo_labels(
+        model,
+        data_root,
+        out_root,
+        selected,
+        num_votes=num_votes,
+        seed=seed,
+        batch_size=batch_size,
+        probs=probs,
+        overwrite=overwrite,
+        amp=amp,
+        rank=rank,
+        world_size=world,
+        progress=progress and rank == 0,
+        clean_temps=False)
+    mine = (len(summary.written), len(summary.skipped), len(summary.replaced),
+            summary.seconds)
+    counts = torch.tensor(mine, dtype=torch.float64)
+    # sums over the ranks (mmengine moves it to nccl's device and back;
+    # no-op without a group)
+    all_reduce(counts)
+    barrier()
+    if rank != 0:
+        return 0
+    written, skipped, replaced, seconds = counts.tolist()
+    speed = f', {seconds / written:.2f} s per scan' if written else ''
+    print(f'{prog}: {int(written)} frame(s) written, {int(skipped)} '
+          f'complete and skipped, {int(replaced)} incomplete rewritten; '
+          f'{len(selected)} frames, votes {num_votes}, checkpoint '
+          f'{layout_name}{speed}; outputs under {out_root}')
+    if not evaluate:
+        return 0
+    try:
+        res = evaluate_point_predictions(
+            data_root,
+            out_root,
+            sequences,
+            frames=frames,
+            allow_missing=True,
+            progress=False)
+    except FileNotFoundError:
+        print(f'{prog}: no GT point labels (labels/*.label) with predictions '
+              f'in sequences {" ".join(sequences)}: not scored')
+        return 0
+    print(f'Point-level results of {out_root} (sequences '
+          f'{" ".join(res.sequences)}, frames={frames}): '
+          f'{res.num_frames} frames with GT labels and predictions')
+    print(res.table())
+    return 0
