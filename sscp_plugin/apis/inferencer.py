@@ -207,6 +207,9 @@ class SSCInferencer(BaseInferencer):
     def _init_pipeline(self, cfg) -> List[Any]:
         loader = cfg.get('test_dataloader')
         dataset = loader.get('dataset') if loader else None
+        if dataset and dataset.get('prior') is not None:
+            # the scan's own priors: a priors cache holds a dataset tree's
+            dataset = dict(dataset, prior=dict(dataset['prior'], cache=None))
         steps = dataset_pipeline(dataset) if dataset else None
         if not steps:
             steps = cfg.get('test_pipeline')

@@ -421,3 +421,20 @@ def test_sensor_height_moves_points_and_ray_origin(tmp_path):
     np.testing.assert_allclose(vis.origin, (0, 0, 1.0 - 1.73))
     got = inf.prepare(list_scans(str(tmp_path / 's.npy'))[0])
     np.testing.assert_allclose(got['points'][:, 2], street()[:, 2], atol=1e-5)
+
+
+def test_a_config_reading_a_priors_cache_infers_from_the_scan(tmp_path):
+    """The prior stage's ``cache`` (a dataset tree's) is left out: the
+    inferencer builds the priors from the scan, as without it."""
+    from sscp_plugin.apis import SSCInferencer
+    cached = tmp_path / 'cached.py'
+    cached.write_text(f"_base_ = [{CONFIG!r}]\n"
+                      "test_dataloader = dict(dataset=dict(prior=dict("
+                      "cache=dict(root='/nonexistent/cache'))))\n")
+    names = [
+        n for n, _ in SSCInferencer(str(cached), None, device='cpu').pipeline
+    ]
+    assert names == [
+        n for n, _ in SSCInferencer(CONFIG, None, device='cpu').pipeline
+    ]
+    assert 'CachedPriors' not in names and 'RaycastVisibility' in names
