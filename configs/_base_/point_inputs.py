@@ -14,3 +14,9 @@ gt_point_labels = dict(
     transforms=[dict(type='sscp.LoadPseudoLabels', source='gt')])
 # keys absent from a frame are skipped (val/test load no GT point labels)
 pack_keys = ('prior', 'points', 'gt_pts_semantic_mask')
+# the loading steps of training (the dataset's `pipeline`, before the prior
+# stage): the GT point labels right after the target
+train_load_pipeline = [
+    dict(type='LoadLidarScan'),
+    dict(type='LoadSSCTarget'), gt_point_labels
+]

@@ -9,14 +9,8 @@
 _base_ = ['./semantickitti_ssc.py', '../point_inputs.py']
 
 __pack = [dict(type='PackSSCInputs', keys=_base_.pack_keys)]
-# in training the GT point labels are loaded right after the target
 train_dataloader = dict(
     batch_size=2,
-    dataset=dict(
-        pipeline=[
-            dict(type='LoadLidarScan'),
-            dict(type='LoadSSCTarget'), _base_.gt_point_labels
-        ],
-        post_pipeline=__pack))
+    dataset=dict(pipeline=_base_.train_load_pipeline, post_pipeline=__pack))
 val_dataloader = dict(dataset=dict(post_pipeline=__pack))
 test_dataloader = dict(dataset=dict(post_pipeline=__pack))
