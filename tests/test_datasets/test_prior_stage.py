@@ -114,3 +114,28 @@ def test_the_dataset_runs_the_expanded_pipeline(tmp_path):
     assert staged.get_data_info(0)['pseudo_label_path'] is None
     a, b = staged[0]['inputs']['prior'], plain[0]['inputs']['prior']
     assert a.shape == b.shape and a.dtype == b.dtype
+
+
+def test_the_stage_builds_under_a_foreign_default_scope(tmp_path):
+    """From another scope (``sscp.`` dataset type, mmengine's default scope
+    left global): the stage's transforms are built in ``sscp``."""
+    from mmengine.registry import DATASETS as ROOT
+    from mmengine.registry import DefaultScope
+
+    import sscp_plugin  # noqa: F401  (registers the sscp scope)
+    from sscp_plugin.demo import generate_demo_dataset
+    root = str(tmp_path / 'demo')
+    generate_demo_dataset(
+        root, sequences={'08': 1}, azimuth_steps=64, progress=False)
+    with DefaultScope.overwrite_default_scope('mmengine'):
+        ds = ROOT.build(
+            dict(
+                type='sscp.SemanticKittiSSCDataset',
+                data_root=root,
+                split='val',
+                pseudo_label_root=root,
+                pipeline=[dict(type='LoadLidarScan')],
+                prior=dict(visibility=None)))
+        assert [type(t).__name__ for t in ds.pipeline.transforms
+                ] == ['LoadLidarScan', 'LoadPseudoLabels', 'BuildPriorTensor']
+        assert ds[0]['num_states'] == 21
