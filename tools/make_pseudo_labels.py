@@ -39,6 +39,7 @@ Exit status: 0 on success, 2 for bad input (one line naming the file).
 """
 import argparse
 import os
+import os.path as osp
 import sys
 from typing import List, Optional
 
@@ -159,22 +160,25 @@ def main(argv: Optional[List[str]] = None) -> int:
     if 'LOCAL_RANK' not in os.environ:
         os.environ['LOCAL_RANK'] = str(args.local_rank)
     from sscp_plugin.apis.pseudo_label_job import run_pseudo_label_job
+    from sscp_plugin.cli.configs import resolve_config
     from sscp_plugin.fileio.layout import SPLITS
     sequences = args.sequences
     if args.split:
         sequences = sorted(set().union(*(SPLITS[n] for n in args.split)))
+    out_root = args.out or osp.join('work_dirs', 'pseudo_labels',
+                                    osp.splitext(osp.basename(args.config))[0])
     try:
         return run_pseudo_label_job(
-            args.config,
+            resolve_config(args.config, log=False),
             args.checkpoint,
             args.data_root,
             sequences,
+            out_root,
             frames=args.frames,
             max_frames=args.max_frames,
             num_votes=args.tta,
             batch_size=args.batch_size,
             seed=args.seed,
-            out_root=args.out,
             probs=args.probs,
             overwrite=args.overwrite,
             device=args.device,

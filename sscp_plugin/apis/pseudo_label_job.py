@@ -447,13 +447,13 @@ def run_pseudo_label_job(config: str,
                          checkpoint: str,
                          data_root: str,
                          sequences: Sequence[str],
+                         out_root: str,
                          *,
                          frames: str = 'all',
                          max_frames: Optional[int] = None,
                          num_votes: int = 1,
                          batch_size: int = 1,
                          seed: int = 0,
-                         out_root: Optional[str] = None,
                          probs: bool = False,
                          overwrite: bool = False,
                          device: str = 'cpu',
@@ -477,25 +477,20 @@ def run_pseudo_label_job(config: str,
     """
     import torch
     from mmengine.config import Config
-
-    from ..cli.configs import resolve_config
     if device == 'cuda' and not torch.cuda.is_available():
         raise ValueError('--device cuda, but CUDA is not available')
-    resolved = resolve_config(config, log=False)
-    cfg = Config.fromfile(resolved)
+    cfg = Config.fromfile(config)
     if cfg_options:
         cfg.merge_from_dict(cfg_options)
     if 'model' not in cfg:
-        raise SSCDataError(f'{resolved}: the config has no `model`')
+        raise SSCDataError(f'{config}: the config has no `model`')
     sequences = [layout.sequence_id(s) for s in sequences]
-    out_root = out_root or osp.join('work_dirs', 'pseudo_labels',
-                                    osp.splitext(osp.basename(config))[0])
     rank, world, owned = _init_dist(launcher, device)
     try:
-        return _run_job(cfg, resolved, checkpoint, data_root, sequences,
-                        frames, max_frames, num_votes, batch_size, seed,
-                        out_root, probs, overwrite, device, amp,
-                        trust_checkpoint, evaluate, progress, rank, world)
+        return _run_job(cfg, config, checkpoint, data_root, sequences, frames,
+                        max_frames, num_votes, batch_size, seed, out_root,
+                        probs, overwrite, device, amp, trust_checkpoint,
+                        evaluate, progress, rank, world)
     finally:
         if owned:
             import torch.distributed as dist
