@@ -1,20 +1,12 @@
 # JS3C-Net: semantic prior, WaffleIron+TTA pseudo-labels -- beyond the paper
 # tables.
-_base_ = [
-    '../_base_/models/js3c-net.py',
-    '../_base_/datasets/semantickitti_ssc-js3c.py',
-    '../_base_/schedules/js3c-net_adam-step_100e.py',
-    '../_base_/default_runtime.py',
-]
+# = js3c-net_sem-witta-vis with the visibility prior off
+_base_ = ['./js3c-net_sem-witta-vis_1xb2-100e_semantickitti.py']
 
 # semantics without visibility: no EMPTY channel in the completion input
-model = dict(num_states=21, visibility_prior=False)
+model = dict(visibility_prior=False)
 
-# per-point predictions of WaffleIron+TTA (sequences/XX/predictions/*.label)
-pseudo_label_root = 'data/semantickitti/pseudo_labels/waffleiron-tta'
 # prior variant (configs/README.md, "Prior variants")
-__dataset = dict(
-    prior=dict(visibility=None), pseudo_label_root=pseudo_label_root)
-train_dataloader = dict(dataset=__dataset)
-val_dataloader = dict(dataset=__dataset)
-test_dataloader = dict(dataset=__dataset)
+__prior = dict(visibility=None)
+train_dataloader = val_dataloader = test_dataloader = dict(
+    dataset=dict(prior=__prior))

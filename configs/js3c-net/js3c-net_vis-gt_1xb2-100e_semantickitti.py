@@ -1,17 +1,10 @@
 # JS3C-Net: the ICIP visibility oracle (GT-empty voxels EMPTY, return voxels
 # OCCUPIED, the rest UNKNOWN; RaycastVisibility(mode="oracle")) -- beyond the
 # paper tables.
-_base_ = [
-    '../_base_/models/js3c-net.py',
-    '../_base_/datasets/semantickitti_ssc-js3c.py',
-    '../_base_/schedules/js3c-net_adam-step_100e.py',
-    '../_base_/default_runtime.py',
-]
-
-model = dict(num_states=3)
+# = js3c-net_vis with the ICIP visibility oracle for ours
+_base_ = ['./js3c-net_vis_1xb2-100e_semantickitti.py']
 
 # prior variant (configs/README.md, "Prior variants")
-__prior = dict(semantic=None, visibility='oracle')
-train_dataloader = dict(dataset=dict(prior=__prior))
-val_dataloader = dict(dataset=dict(prior=__prior))
-test_dataloader = dict(dataset=dict(prior=__prior))
+__prior = dict(visibility='oracle')
+train_dataloader = val_dataloader = test_dataloader = dict(
+    dataset=dict(prior=__prior))

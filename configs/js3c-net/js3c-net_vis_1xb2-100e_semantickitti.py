@@ -1,15 +1,10 @@
 # JS3C-Net: visibility prior (ours) -- beyond the paper tables.
-_base_ = [
-    '../_base_/models/js3c-net.py',
-    '../_base_/datasets/semantickitti_ssc-js3c.py',
-    '../_base_/schedules/js3c-net_adam-step_100e.py',
-    '../_base_/default_runtime.py',
-]
+# = js3c-net_sem-witta-vis with the semantic prior off (3 states)
+_base_ = ['./js3c-net_sem-witta-vis_1xb2-100e_semantickitti.py']
 
 model = dict(num_states=3)
 
 # prior variant (configs/README.md, "Prior variants")
 __prior = dict(semantic=None)
-train_dataloader = dict(dataset=dict(prior=__prior))
-val_dataloader = dict(dataset=dict(prior=__prior))
-test_dataloader = dict(dataset=dict(prior=__prior))
+train_dataloader = val_dataloader = test_dataloader = dict(
+    dataset=dict(prior=__prior))
