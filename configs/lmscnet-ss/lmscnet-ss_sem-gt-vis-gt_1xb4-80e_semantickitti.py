@@ -1,16 +1,9 @@
 # LMSCNet-SS: GT semantics + GT visibility (both oracles; beyond the paper
 # tables).
-_base_ = [
-    '../_base_/models/lmscnet-ss.py',
-    '../_base_/datasets/semantickitti_ssc.py',
-    '../_base_/schedules/lmscnet-ss_adam-exp_80e.py',
-    '../_base_/default_runtime.py',
-]
-
-model = dict(num_states=21)
+# = lmscnet-ss_sem-gt-vis with the ICIP visibility oracle for ours
+_base_ = ['./lmscnet-ss_sem-gt-vis_1xb4-80e_semantickitti.py']
 
 # prior variant (configs/README.md, "Prior variants")
-__prior = dict(semantic='gt', visibility='oracle')
-train_dataloader = dict(dataset=dict(prior=__prior))
-val_dataloader = dict(dataset=dict(prior=__prior))
-test_dataloader = dict(dataset=dict(prior=__prior))
+__prior = dict(visibility='oracle')
+train_dataloader = val_dataloader = test_dataloader = dict(
+    dataset=dict(prior=__prior))

@@ -1,15 +1,8 @@
 # LMSCNet-SS: semantic oracle (GT point labels) -- paper Tab. 1 (e).
-_base_ = [
-    '../_base_/models/lmscnet-ss.py',
-    '../_base_/datasets/semantickitti_ssc.py',
-    '../_base_/schedules/lmscnet-ss_adam-exp_80e.py',
-    '../_base_/default_runtime.py',
-]
-
-model = dict(num_states=21)
+# = lmscnet-ss_sem-witta with the semantic oracle (GT point labels)
+_base_ = ['./lmscnet-ss_sem-witta_1xb4-80e_semantickitti.py']
 
 # prior variant (configs/README.md, "Prior variants")
-__prior = dict(semantic='gt', visibility=None)
-train_dataloader = dict(dataset=dict(prior=__prior))
-val_dataloader = dict(dataset=dict(prior=__prior))
-test_dataloader = dict(dataset=dict(prior=__prior))
+__prior = dict(semantic='gt')
+train_dataloader = val_dataloader = test_dataloader = dict(
+    dataset=dict(prior=__prior))

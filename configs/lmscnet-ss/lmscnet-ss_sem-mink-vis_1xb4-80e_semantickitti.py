@@ -1,16 +1,9 @@
 # LMSCNet-SS: semantic prior (MinkUNet pseudo-labels) + visibility (ours)
 # (beyond the paper tables).
-_base_ = [
-    '../_base_/models/lmscnet-ss.py',
-    '../_base_/datasets/semantickitti_ssc.py',
-    '../_base_/schedules/lmscnet-ss_adam-exp_80e.py',
-    '../_base_/default_runtime.py',
-]
-
-model = dict(num_states=21)
+# = lmscnet-ss_sem-witta-vis with MinkUNet pseudo-labels
+_base_ = ['./lmscnet-ss_sem-witta-vis_1xb4-80e_semantickitti.py']
 
 # per-point predictions of MinkUNet (sequences/XX/predictions/*.label)
 pseudo_label_root = 'data/semantickitti/pseudo_labels/minkunet'
-train_dataloader = dict(dataset=dict(pseudo_label_root=pseudo_label_root))
-val_dataloader = dict(dataset=dict(pseudo_label_root=pseudo_label_root))
-test_dataloader = dict(dataset=dict(pseudo_label_root=pseudo_label_root))
+train_dataloader = val_dataloader = test_dataloader = dict(
+    dataset=dict(pseudo_label_root=pseudo_label_root))
