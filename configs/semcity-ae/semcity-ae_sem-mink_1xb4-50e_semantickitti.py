@@ -1,18 +1,8 @@
 # SemCity-AE: semantic prior, MinkUNet pseudo-labels -- paper Tab. 1 (h).
-_base_ = [
-    '../_base_/models/semcity-ae.py',
-    '../_base_/datasets/semantickitti_ssc.py',
-    '../_base_/schedules/semcity-ae_adam-cosine_50e.py',
-    '../_base_/default_runtime.py',
-]
-
-model = dict(num_states=21)
+# = semcity-ae_sem-witta with MinkUNet pseudo-labels
+_base_ = ['./semcity-ae_sem-witta_1xb4-50e_semantickitti.py']
 
 # per-point predictions of MinkUNet (sequences/XX/predictions/*.label)
 pseudo_label_root = 'data/semantickitti/pseudo_labels/minkunet'
-# prior variant (configs/README.md, "Prior variants")
-__dataset = dict(
-    prior=dict(visibility=None), pseudo_label_root=pseudo_label_root)
-train_dataloader = dict(dataset=__dataset)
-val_dataloader = dict(dataset=__dataset)
-test_dataloader = dict(dataset=__dataset)
+train_dataloader = val_dataloader = test_dataloader = dict(
+    dataset=dict(pseudo_label_root=pseudo_label_root))

@@ -1,16 +1,9 @@
 # SemCity-AE: semantic prior (WaffleIron pseudo-labels) + visibility (ours)
 # (beyond the paper tables).
-_base_ = [
-    '../_base_/models/semcity-ae.py',
-    '../_base_/datasets/semantickitti_ssc.py',
-    '../_base_/schedules/semcity-ae_adam-cosine_50e.py',
-    '../_base_/default_runtime.py',
-]
-
-model = dict(num_states=21)
+# = semcity-ae_sem-witta-vis with WaffleIron pseudo-labels
+_base_ = ['./semcity-ae_sem-witta-vis_1xb4-50e_semantickitti.py']
 
 # per-point predictions of WaffleIron (sequences/XX/predictions/*.label)
 pseudo_label_root = 'data/semantickitti/pseudo_labels/waffleiron'
-train_dataloader = dict(dataset=dict(pseudo_label_root=pseudo_label_root))
-val_dataloader = dict(dataset=dict(pseudo_label_root=pseudo_label_root))
-test_dataloader = dict(dataset=dict(pseudo_label_root=pseudo_label_root))
+train_dataloader = val_dataloader = test_dataloader = dict(
+    dataset=dict(pseudo_label_root=pseudo_label_root))

@@ -1,18 +1,8 @@
 # SemCity-AE: semantic prior, WaffleIron+TTA pseudo-labels -- paper Tab. 1 (i).
-_base_ = [
-    '../_base_/models/semcity-ae.py',
-    '../_base_/datasets/semantickitti_ssc.py',
-    '../_base_/schedules/semcity-ae_adam-cosine_50e.py',
-    '../_base_/default_runtime.py',
-]
+# = semcity-ae_sem-witta-vis with the visibility prior off
+_base_ = ['./semcity-ae_sem-witta-vis_1xb4-50e_semantickitti.py']
 
-model = dict(num_states=21)
-
-# per-point predictions of WaffleIron+TTA (sequences/XX/predictions/*.label)
-pseudo_label_root = 'data/semantickitti/pseudo_labels/waffleiron-tta'
 # prior variant (configs/README.md, "Prior variants")
-__dataset = dict(
-    prior=dict(visibility=None), pseudo_label_root=pseudo_label_root)
-train_dataloader = dict(dataset=__dataset)
-val_dataloader = dict(dataset=__dataset)
-test_dataloader = dict(dataset=__dataset)
+__prior = dict(visibility=None)
+train_dataloader = val_dataloader = test_dataloader = dict(
+    dataset=dict(prior=__prior))

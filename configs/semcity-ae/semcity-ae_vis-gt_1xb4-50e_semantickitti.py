@@ -1,17 +1,10 @@
 # SemCity-AE: the ICIP visibility oracle, "perfect knowledge of empty space"
 # (GT-empty voxels EMPTY, return voxels OCCUPIED, the rest UNKNOWN;
 # RaycastVisibility(mode="oracle")) -- paper Tab. 2 (f).
-_base_ = [
-    '../_base_/models/semcity-ae.py',
-    '../_base_/datasets/semantickitti_ssc.py',
-    '../_base_/schedules/semcity-ae_adam-cosine_50e.py',
-    '../_base_/default_runtime.py',
-]
-
-model = dict(num_states=3)
+# = semcity-ae_vis with the ICIP visibility oracle for ours
+_base_ = ['./semcity-ae_vis_1xb4-50e_semantickitti.py']
 
 # prior variant (configs/README.md, "Prior variants")
-__prior = dict(semantic=None, visibility='oracle')
-train_dataloader = dict(dataset=dict(prior=__prior))
-val_dataloader = dict(dataset=dict(prior=__prior))
-test_dataloader = dict(dataset=dict(prior=__prior))
+__prior = dict(visibility='oracle')
+train_dataloader = val_dataloader = test_dataloader = dict(
+    dataset=dict(prior=__prior))

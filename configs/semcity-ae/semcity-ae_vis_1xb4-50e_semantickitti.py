@@ -1,15 +1,10 @@
 # SemCity-AE: visibility prior (ours) -- paper Tab. 2 (e).
-_base_ = [
-    '../_base_/models/semcity-ae.py',
-    '../_base_/datasets/semantickitti_ssc.py',
-    '../_base_/schedules/semcity-ae_adam-cosine_50e.py',
-    '../_base_/default_runtime.py',
-]
+# = semcity-ae_sem-witta-vis with the semantic prior off (3 states)
+_base_ = ['./semcity-ae_sem-witta-vis_1xb4-50e_semantickitti.py']
 
 model = dict(num_states=3)
 
 # prior variant (configs/README.md, "Prior variants")
 __prior = dict(semantic=None)
-train_dataloader = dict(dataset=dict(prior=__prior))
-val_dataloader = dict(dataset=dict(prior=__prior))
-test_dataloader = dict(dataset=dict(prior=__prior))
+train_dataloader = val_dataloader = test_dataloader = dict(
+    dataset=dict(prior=__prior))
