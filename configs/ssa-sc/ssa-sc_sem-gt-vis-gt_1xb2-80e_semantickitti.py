@@ -1,16 +1,9 @@
 # SSA-SC: GT semantics + GT visibility (both oracles) -- beyond the paper
 # tables.
-_base_ = [
-    '../_base_/models/ssa-sc.py',
-    '../_base_/datasets/semantickitti_ssc-pts.py',
-    '../_base_/schedules/ssa-sc_adam-exp_80e.py',
-    '../_base_/default_runtime.py',
-]
-
-model = dict(num_states=21)
+# = ssa-sc_sem-gt-vis with the ICIP visibility oracle for ours
+_base_ = ['./ssa-sc_sem-gt-vis_1xb2-80e_semantickitti.py']
 
 # prior variant (configs/README.md, "Prior variants")
-__prior = dict(semantic='gt', visibility='oracle')
-train_dataloader = dict(dataset=dict(prior=__prior))
-val_dataloader = dict(dataset=dict(prior=__prior))
-test_dataloader = dict(dataset=dict(prior=__prior))
+__prior = dict(visibility='oracle')
+train_dataloader = val_dataloader = test_dataloader = dict(
+    dataset=dict(prior=__prior))

@@ -1,15 +1,8 @@
 # SSA-SC: semantic oracle (GT point labels) -- beyond the paper tables.
-_base_ = [
-    '../_base_/models/ssa-sc.py',
-    '../_base_/datasets/semantickitti_ssc-pts.py',
-    '../_base_/schedules/ssa-sc_adam-exp_80e.py',
-    '../_base_/default_runtime.py',
-]
-
-model = dict(num_states=21)
+# = ssa-sc_sem-witta with the semantic oracle (GT point labels)
+_base_ = ['./ssa-sc_sem-witta_1xb2-80e_semantickitti.py']
 
 # prior variant (configs/README.md, "Prior variants")
-__prior = dict(semantic='gt', visibility=None)
-train_dataloader = dict(dataset=dict(prior=__prior))
-val_dataloader = dict(dataset=dict(prior=__prior))
-test_dataloader = dict(dataset=dict(prior=__prior))
+__prior = dict(semantic='gt')
+train_dataloader = val_dataloader = test_dataloader = dict(
+    dataset=dict(prior=__prior))

@@ -1,16 +1,9 @@
 # SSA-SC: semantic prior (MinkUNet pseudo-labels) + visibility (ours) --
 # beyond the paper tables.
-_base_ = [
-    '../_base_/models/ssa-sc.py',
-    '../_base_/datasets/semantickitti_ssc-pts.py',
-    '../_base_/schedules/ssa-sc_adam-exp_80e.py',
-    '../_base_/default_runtime.py',
-]
-
-model = dict(num_states=21)
+# = ssa-sc_sem-witta-vis with MinkUNet pseudo-labels
+_base_ = ['./ssa-sc_sem-witta-vis_1xb2-80e_semantickitti.py']
 
 # per-point predictions of MinkUNet (sequences/XX/predictions/*.label)
 pseudo_label_root = 'data/semantickitti/pseudo_labels/minkunet'
-train_dataloader = dict(dataset=dict(pseudo_label_root=pseudo_label_root))
-val_dataloader = dict(dataset=dict(pseudo_label_root=pseudo_label_root))
-test_dataloader = dict(dataset=dict(pseudo_label_root=pseudo_label_root))
+train_dataloader = val_dataloader = test_dataloader = dict(
+    dataset=dict(pseudo_label_root=pseudo_label_root))

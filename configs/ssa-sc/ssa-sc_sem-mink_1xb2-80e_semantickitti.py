@@ -1,18 +1,8 @@
 # SSA-SC: semantic prior, MinkUNet pseudo-labels -- beyond the paper tables.
-_base_ = [
-    '../_base_/models/ssa-sc.py',
-    '../_base_/datasets/semantickitti_ssc-pts.py',
-    '../_base_/schedules/ssa-sc_adam-exp_80e.py',
-    '../_base_/default_runtime.py',
-]
-
-model = dict(num_states=21)
+# = ssa-sc_sem-witta with MinkUNet pseudo-labels
+_base_ = ['./ssa-sc_sem-witta_1xb2-80e_semantickitti.py']
 
 # per-point predictions of MinkUNet (sequences/XX/predictions/*.label)
 pseudo_label_root = 'data/semantickitti/pseudo_labels/minkunet'
-# prior variant (configs/README.md, "Prior variants")
-__dataset = dict(
-    prior=dict(visibility=None), pseudo_label_root=pseudo_label_root)
-train_dataloader = dict(dataset=__dataset)
-val_dataloader = dict(dataset=__dataset)
-test_dataloader = dict(dataset=__dataset)
+train_dataloader = val_dataloader = test_dataloader = dict(
+    dataset=dict(pseudo_label_root=pseudo_label_root))

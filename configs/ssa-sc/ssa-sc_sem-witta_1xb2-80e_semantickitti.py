@@ -1,19 +1,9 @@
 # SSA-SC: semantic prior, WaffleIron+TTA pseudo-labels -- beyond the paper
 # tables.
-_base_ = [
-    '../_base_/models/ssa-sc.py',
-    '../_base_/datasets/semantickitti_ssc-pts.py',
-    '../_base_/schedules/ssa-sc_adam-exp_80e.py',
-    '../_base_/default_runtime.py',
-]
+# = ssa-sc_sem-witta-vis with the visibility prior off
+_base_ = ['./ssa-sc_sem-witta-vis_1xb2-80e_semantickitti.py']
 
-model = dict(num_states=21)
-
-# per-point predictions of WaffleIron+TTA (sequences/XX/predictions/*.label)
-pseudo_label_root = 'data/semantickitti/pseudo_labels/waffleiron-tta'
 # prior variant (configs/README.md, "Prior variants")
-__dataset = dict(
-    prior=dict(visibility=None), pseudo_label_root=pseudo_label_root)
-train_dataloader = dict(dataset=__dataset)
-val_dataloader = dict(dataset=__dataset)
-test_dataloader = dict(dataset=__dataset)
+__prior = dict(visibility=None)
+train_dataloader = val_dataloader = test_dataloader = dict(
+    dataset=dict(prior=__prior))

@@ -1,15 +1,10 @@
 # SSA-SC: visibility prior (ours) -- beyond the paper tables.
-_base_ = [
-    '../_base_/models/ssa-sc.py',
-    '../_base_/datasets/semantickitti_ssc-pts.py',
-    '../_base_/schedules/ssa-sc_adam-exp_80e.py',
-    '../_base_/default_runtime.py',
-]
+# = ssa-sc_sem-witta-vis with the semantic prior off (3 states)
+_base_ = ['./ssa-sc_sem-witta-vis_1xb2-80e_semantickitti.py']
 
 model = dict(num_states=3)
 
 # prior variant (configs/README.md, "Prior variants")
 __prior = dict(semantic=None)
-train_dataloader = dict(dataset=dict(prior=__prior))
-val_dataloader = dict(dataset=dict(prior=__prior))
-test_dataloader = dict(dataset=dict(prior=__prior))
+train_dataloader = val_dataloader = test_dataloader = dict(
+    dataset=dict(prior=__prior))
