@@ -1,16 +1,9 @@
 # The SSC-Priors release's SemCity-AE + 'dense' visibility, semantics 'none'
 # (occupied 1, ray-crossed 0, the rest 255).
-_base_ = [
-    '../_base_/models/semcity-ae.py',
-    '../_base_/datasets/semantickitti_ssc-release.py',
-    '../_base_/schedules/semcity-ae_adam-cosine_50e.py',
-    '../_base_/default_runtime.py',
-]
+# = semcity-ae_official-sem-wi-vis-dense with the semantic prior off
+_base_ = ['./semcity-ae_official-sem-wi-vis-dense_1xb1-50e_semantickitti.py']
 
-# prior variant (configs/README.md): the release base's prior steps, each
-# dropped (None) or updated
 # prior variant (configs/README.md, "Prior variants")
 __prior = dict(semantic=None)
-train_dataloader = dict(dataset=dict(prior=__prior))
-val_dataloader = dict(dataset=dict(prior=__prior))
-test_dataloader = dict(dataset=dict(prior=__prior))
+train_dataloader = val_dataloader = test_dataloader = dict(
+    dataset=dict(prior=__prior))
