@@ -8,6 +8,7 @@
 # the frames between the voxel frames (write_all_scans: the default tree
 # keeps every 5th scan only); its voxel files equal the default tree's.
 #   python tools/train.py configs/demo/lmscnet-ss_prior-mf4_demo.py
+# = lmscnet-ss_prior_demo with the multi-frame ray cast on the all-scans tree
 _base_ = ['./lmscnet-ss_prior_demo.py']
 
 data_root = 'data/sscp_demo_all-scans'
@@ -17,6 +18,4 @@ __dataset = dict(
     prior=dict(multi_frame=dict(num_past=4, stride=1, moving='semantic')),
     data_root=data_root,
     pseudo_label_root=data_root)
-train_dataloader = dict(dataset=__dataset)
-val_dataloader = dict(dataset=__dataset)
-test_dataloader = dict(dataset=__dataset)
+train_dataloader = val_dataloader = test_dataloader = dict(dataset=__dataset)

@@ -3,14 +3,10 @@
 # lmscnet-ss_prior_demo.py (inherited) -- the demo's paper Tab. 3 "Oracle"
 # row. An upper bound: it reads GT at the input.
 #   python tools/train.py configs/demo/lmscnet-ss_sem-gt-vis_demo.py
+# = lmscnet-ss_prior_demo with the semantic oracle (GT point labels)
 _base_ = ['./lmscnet-ss_prior_demo.py']
 
-model = dict(num_states=21)
-
-# prior variant (configs/README.md): the base's prior steps, each dropped
-# (None) or updated -- the crop stays as in the prior model
 # prior variant (configs/README.md, "Prior variants")
 __prior = dict(semantic='gt')
-train_dataloader = dict(dataset=dict(prior=__prior))
-val_dataloader = dict(dataset=dict(prior=__prior))
-test_dataloader = dict(dataset=dict(prior=__prior))
+train_dataloader = val_dataloader = test_dataloader = dict(
+    dataset=dict(prior=__prior))

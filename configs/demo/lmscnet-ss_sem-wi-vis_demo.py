@@ -10,9 +10,9 @@
 #   python tools/train.py configs/demo/lmscnet-ss_sem-wi-vis_demo.py
 # Point mIoU of those pseudo-labels and the SSC result next to the
 # emulator's: docs/demo_results.md.
+# = lmscnet-ss_prior_demo with the demo WaffleIron's pseudo-labels
 _base_ = ['./lmscnet-ss_prior_demo.py']
 
 pseudo_label_root = 'data/sscp_demo_wi'
-train_dataloader = dict(dataset=dict(pseudo_label_root=pseudo_label_root))
-val_dataloader = dict(dataset=dict(pseudo_label_root=pseudo_label_root))
-test_dataloader = val_dataloader
+train_dataloader = val_dataloader = test_dataloader = dict(
+    dataset=dict(pseudo_label_root=pseudo_label_root))
