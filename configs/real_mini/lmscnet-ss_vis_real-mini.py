@@ -5,25 +5,13 @@
 #   python tools/make_ssc_labels.py ../shared/data/semantickitti_mini \
 #       --sequences 00 01 02 03 --out data/real_mini --dense --link-inputs
 #   python tools/train.py configs/real_mini/lmscnet-ss_vis_real-mini.py
-# Train 00-02 (30 frames), validate on 03 (10 frames). Everything else --
-# model, crops, schedule -- is the demo config's (CPU budget, 90 epochs).
-_base_ = ['../demo/lmscnet-ss_vis_demo.py']
+# = lmscnet-ss_sem-gt-vis_real-mini with the semantic prior off (= the demo's
+# lmscnet-ss_vis_demo.py on the real data, the same split and schedule)
+_base_ = ['./lmscnet-ss_sem-gt-vis_real-mini.py']
 
-data_root = 'data/real_mini'
-demo_data = None  # real data: never generate the demo tree
-# the original LMSCNet init (the demo's default-init deviation is not
-# inherited; the real-data table was measured with the original init)
-model = dict(init_cfg=None)
-train_dataloader = dict(
-    dataset=dict(
-        data_root=data_root,
-        sequences=['00', '01', '02'],
-        z_offset=0,  # the tool writes the v1.1 layout by default
-        pseudo_label_root=None))
-val_dataloader = dict(
-    dataset=dict(
-        data_root=data_root,
-        sequences=['03'],
-        z_offset=0,
-        pseudo_label_root=None))
-test_dataloader = val_dataloader
+model = dict(num_states=3)
+
+# prior variant (configs/README.md, "Prior variants")
+__prior = dict(semantic=None)
+train_dataloader = val_dataloader = test_dataloader = dict(
+    dataset=dict(prior=__prior))
