@@ -289,13 +289,13 @@ class RaycastVisibilityMultiFrame(RaycastVisibility):
 
         n_threads = numba.get_num_threads() if self.parallel else 1
 
-        def job(i, parallel=False):
+        def job(i):  # each scan serial: the threads run scans side by side
             entry = hits[i] or self._load_past(*files[i])
             scan, ray_idx = entry
             T = moves[i]
             return entry, prepare_past_scan(scan, T[:3, 3], grid,
                                             self.safety_margin, ray_idx, T,
-                                            self.delta, parallel)
+                                            self.delta)
 
         # past scans need nothing of the current one: read, moved and marked
         # on threads (each serial) while the main thread casts the current
