@@ -17,15 +17,8 @@ model = dict(num_states=21)
 # batch 2), then validation on the first 2 val frames.
 max_epochs = 1
 train_cfg = dict(max_epochs=max_epochs, val_interval=max_epochs)
-param_scheduler = [
-    dict(
-        type='StepLR',
-        step_size=10,
-        gamma=0.7,
-        by_epoch=True,
-        begin=0,
-        end=max_epochs),
-]
+# the schedule base's StepLR, ended at max_epochs
+param_scheduler = [dict(_base_.param_scheduler[0], end=max_epochs)]
 train_dataloader = dict(batch_size=2, dataset=dict(max_frames=4))
 val_dataloader = dict(dataset=dict(max_frames=2))
 default_hooks = dict(

@@ -49,14 +49,8 @@ model = dict(
 max_epochs = 90
 train_cfg = dict(max_epochs=max_epochs, val_interval=max_epochs)
 optim_wrapper = dict(optimizer=dict(lr=2e-3))
-param_scheduler = [
-    dict(
-        type='ExponentialLR',
-        gamma=0.99,
-        by_epoch=True,
-        begin=0,
-        end=max_epochs),
-]
+# the schedule base's ExponentialLR, x 0.99 per epoch, ended at max_epochs
+param_scheduler = [dict(_base_.param_scheduler[0], gamma=0.99, end=max_epochs)]
 default_hooks = dict(
     logger=dict(interval=5),
     checkpoint=dict(interval=max_epochs, max_keep_ckpts=1))
