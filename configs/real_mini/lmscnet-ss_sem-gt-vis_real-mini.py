@@ -15,16 +15,8 @@ demo_data = None  # real data: never generate the demo tree
 # the original LMSCNet init (the demo's default-init deviation is not
 # inherited; the real-data table was measured with the original init)
 model = dict(init_cfg=None)
-train_dataloader = dict(
-    dataset=dict(
-        data_root=data_root,
-        sequences=['00', '01', '02'],
-        z_offset=0,  # the tool writes the v1.1 layout by default
-        pseudo_label_root=None))
-val_dataloader = dict(
-    dataset=dict(
-        data_root=data_root,
-        sequences=['03'],
-        z_offset=0,
-        pseudo_label_root=None))
-test_dataloader = val_dataloader
+# the tool writes the v1.1 layout by default (z_offset=0); no segmentor
+__dataset = dict(data_root=data_root, z_offset=0, pseudo_label_root=None)
+train_dataloader = dict(dataset=dict(__dataset, sequences=['00', '01', '02']))
+val_dataloader = test_dataloader = dict(
+    dataset=dict(__dataset, sequences=['03']))
