@@ -8,24 +8,18 @@
 # Needs the WaffleIron pseudo-labels first (data/sscp_demo_wi; the commands
 # in configs/demo/lmscnet-ss_sem-wi-vis_demo.py), then
 #   python tools/study.py configs/studies/study_demo_segmentor.py --jobs 2
+# = study_demo.py (its work root and seeds; its baseline and +sem+vis rows,
+# the same runs) with the WaffleIron row in place of the others
+_base_ = ['./study_demo.py']
+
 study = dict(
     name='demo_segmentor',
     title='Demo: emulated segmentor vs the demo-trained WaffleIron (synthetic '
     'demo data, CPU; not SemanticKITTI numbers)',
-    work_root='work_dirs/study_demo',
     out_dir='work_dirs/study_demo_segmentor',
-    seeds=[0, 1, 2],
-    teaser=dict(metric='mIoU', variants=['+sem+vis', '+sem(WaffleIron)+vis']),
+    teaser=dict(variants=['+sem+vis', '+sem(WaffleIron)+vis']),
     rows=[
-        dict(
-            backbone='LMSCNet-SS',
-            variant='baseline',
-            baseline=True,
-            config='configs/demo/lmscnet-ss_baseline_demo.py'),
-        dict(
-            backbone='LMSCNet-SS',
-            variant='+sem+vis',
-            config='configs/demo/lmscnet-ss_prior_demo.py'),
+        *_base_.study.rows[:2],
         dict(
             backbone='LMSCNet-SS',
             variant='+sem(WaffleIron)+vis',
