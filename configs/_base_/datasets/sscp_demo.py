@@ -18,15 +18,15 @@ demo_data = dict(root=data_root)
 # validation/test run on the full 256 x 256 x 32 grid.
 crop_size = (48, 48, 32)  # 9.6 m x 9.6 m; 4 crops per step (batch_size)
 
+# the demo data follows the v1.1 convention; its own predictions/ tree
+__dataset = dict(data_root=data_root, z_offset=0, pseudo_label_root=data_root)
 train_dataloader = dict(
     batch_size=4,
     num_workers=0,
     persistent_workers=False,
     dataset=dict(
-        data_root=data_root,
+        __dataset,
         sequences=['00'],
-        z_offset=0,  # the demo data follows the v1.1 convention
-        pseudo_label_root=data_root,
         # 24 frames x 90 epochs: read, ray-cast and vote each frame once;
         # the flip and the crop still draw every time (same training)
         memory_cache=dict(),
@@ -35,13 +35,8 @@ train_dataloader = dict(
             dict(type='RandomCropSSC', crop_size=crop_size),
             *_base_.train_dataloader.dataset.post_pipeline
         ]))
-val_dataloader = dict(
+val_dataloader = test_dataloader = dict(
     batch_size=1,
     num_workers=0,
     persistent_workers=False,
-    dataset=dict(
-        data_root=data_root,
-        sequences=['08'],
-        z_offset=0,
-        pseudo_label_root=data_root))
-test_dataloader = val_dataloader
+    dataset=dict(__dataset, sequences=['08']))
