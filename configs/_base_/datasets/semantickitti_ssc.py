@@ -24,6 +24,16 @@ z_offset = 'auto'
 # only outside the 5x5x5 safety volume around occupied voxels.
 __prior = dict(semantic='label', visibility='ours', delta=0.2, margin=5)
 __pack = [dict(type='PackSSCInputs', keys=('prior', ))]
+# what the three splits' datasets share
+__dataset = dict(
+    type=dataset_type,
+    data_root=data_root,
+    z_offset=z_offset,
+    pseudo_label_root=pseudo_label_root,
+    pipeline=[dict(type='LoadLidarScan'),
+              dict(type='LoadSSCTarget')],
+    prior=__prior,
+    post_pipeline=__pack)
 
 train_dataloader = dict(
     batch_size=4,
@@ -31,58 +41,31 @@ train_dataloader = dict(
     persistent_workers=True,
     sampler=dict(type='DefaultSampler', shuffle=True),
     dataset=dict(
-        type=dataset_type,
-        data_root=data_root,
+        __dataset,
         split='train',
-        z_offset=z_offset,
-        pseudo_label_root=pseudo_label_root,
-        pipeline=[dict(type='LoadLidarScan'),
-                  dict(type='LoadSSCTarget')],
         # y-flips (x-flips too when there are no rays: prior_stage.py)
         prior=dict(__prior, flip=0.5),
-        post_pipeline=__pack,
         test_mode=False))
+# val: the same priors, no augmentation, labels required.
 val_dataloader = dict(
     batch_size=1,
     num_workers=4,
     persistent_workers=True,
     drop_last=False,
     sampler=dict(type='DefaultSampler', shuffle=False),
-    dataset=dict(
-        type=dataset_type,
-        data_root=data_root,
-        split='val',
-        z_offset=z_offset,
-        pseudo_label_root=pseudo_label_root,
-        # val: the same priors, no augmentation, labels required.
-        pipeline=[dict(type='LoadLidarScan'),
-                  dict(type='LoadSSCTarget')],
-        prior=__prior,
-        post_pipeline=__pack,
-        test_mode=True))
+    dataset=dict(__dataset, split='val', test_mode=True))
 # The paper reports the val split (sequence 08); use split='test' for a
 # benchmark submission: labels are optional, so the same pipeline runs on the
 # test split (--cfg-options test_dataloader.dataset.split=test
 # --submission-dir DIR).
 test_dataloader = dict(
-    batch_size=1,
-    num_workers=4,
-    persistent_workers=True,
-    drop_last=False,
-    sampler=dict(type='DefaultSampler', shuffle=False),
+    val_dataloader,
     dataset=dict(
-        type=dataset_type,
-        data_root=data_root,
-        split='val',
-        z_offset=z_offset,
-        pseudo_label_root=pseudo_label_root,
+        val_dataloader['dataset'],
         pipeline=[
             dict(type='LoadLidarScan'),
             dict(type='LoadSSCTarget', allow_missing=True)
-        ],
-        prior=__prior,
-        post_pipeline=__pack,
-        test_mode=True))
+        ]))
 
 val_evaluator = dict(type='SSCMetric')
 test_evaluator = val_evaluator
