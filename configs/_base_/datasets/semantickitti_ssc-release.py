@@ -23,21 +23,26 @@ __prior = dict(
     coding='release')
 __pack = [dict(type='PackSSCInputs', keys=('prior', ))]
 
+# what the three splits' datasets share
+__dataset = dict(
+    type=dataset_type,
+    data_root=data_root,
+    z_offset=z_offset,
+    pipeline=[dict(type='LoadLidarScan'),
+              dict(type='LoadSSCTarget')],
+    prior=__prior,
+    post_pipeline=__pack)
+
 train_dataloader = dict(
     batch_size=1,
     num_workers=4,
     persistent_workers=True,
     sampler=dict(type='DefaultSampler', shuffle=True),
     dataset=dict(
-        type=dataset_type,
-        data_root=data_root,
+        __dataset,
         split='train',
-        z_offset=z_offset,
         pseudo_label_root=train_pseudo_label_root,
-        pipeline=[dict(type='LoadLidarScan'),
-                  dict(type='LoadSSCTarget')],
         prior=dict(__prior, flip='release'),
-        post_pipeline=__pack,
         test_mode=False))
 val_dataloader = dict(
     batch_size=1,
@@ -46,15 +51,9 @@ val_dataloader = dict(
     drop_last=False,
     sampler=dict(type='DefaultSampler', shuffle=False),
     dataset=dict(
-        type=dataset_type,
-        data_root=data_root,
+        __dataset,
         split='val',
-        z_offset=z_offset,
         pseudo_label_root=test_pseudo_label_root,
-        pipeline=[dict(type='LoadLidarScan'),
-                  dict(type='LoadSSCTarget')],
-        prior=__prior,
-        post_pipeline=__pack,
         test_mode=True))
 # the val loader, labels optional: the same pipeline runs on the test split
 test_dataloader = dict(
