@@ -65,29 +65,20 @@ test_pipeline = [
         upsample=True),
 ]
 
+# what the splits' loaders and datasets share
+__loader = dict(batch_size=4, num_workers=8, persistent_workers=True)
+__dataset = dict(type=dataset_type, data_root=data_root)
 train_dataloader = dict(
-    batch_size=4,
-    num_workers=8,
-    persistent_workers=True,
+    __loader,
     drop_last=True,
     sampler=dict(type='DefaultSampler', shuffle=True),
-    dataset=dict(
-        type=dataset_type,
-        data_root=data_root,
-        split='train',
-        pipeline=train_pipeline))
+    dataset=dict(__dataset, split='train', pipeline=train_pipeline))
 val_dataloader = dict(
-    batch_size=4,
-    num_workers=8,
-    persistent_workers=True,
+    __loader,
     drop_last=False,
     sampler=dict(type='DefaultSampler', shuffle=False),
     dataset=dict(
-        type=dataset_type,
-        data_root=data_root,
-        split='val',
-        test_mode=True,
-        pipeline=test_pipeline))
+        __dataset, split='val', test_mode=True, pipeline=test_pipeline))
 test_dataloader = val_dataloader
 
 val_evaluator = dict(type='PointSegMetric')
