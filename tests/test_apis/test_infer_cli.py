@@ -10,7 +10,7 @@ import pytest
 import torch
 from mmengine.config import Config
 
-from tests.test_tools.toy_plugin import REPO
+from tests.helpers.toy_plugin import REPO
 
 CONFIG = osp.join(REPO, 'configs', 'demo', 'lmscnet-ss_prior_demo.py')
 ROAD, CAR = 40, 10  # raw SemanticKITTI ids (train ids 9 and 1)

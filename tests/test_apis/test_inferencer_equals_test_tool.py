@@ -12,8 +12,8 @@ import pytest
 import torch
 from mmengine.config import Config
 
-from tests.test_tools.tiny_demo import make_demo, skip_unless_slow
-from tests.test_tools.toy_plugin import REPO
+from tests.helpers.tiny_demo import make_demo, skip_unless_slow
+from tests.helpers.toy_plugin import REPO
 
 CONFIGS = {
     'lmscnet-ss': 'demo/lmscnet-ss_prior_demo.py',

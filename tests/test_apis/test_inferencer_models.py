@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 import torch
 
+from tests.helpers.toy_plugin import REPO
 from tests.release_checkpoints import rule_weights, save_release_checkpoint
 from tests.test_apis.test_infer_cli import raw_labels, street
-from tests.test_tools.toy_plugin import REPO
 
 OFFICIAL = osp.join(
     REPO, 'configs', 'semcity-ae',

@@ -8,7 +8,7 @@ import sys
 import pytest
 import torch
 
-from tests.test_tools.tiny_demo import make_demo, skip_unless_slow
+from tests.helpers.tiny_demo import make_demo, skip_unless_slow
 
 REPO = osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__))))
 SCRIPT = osp.join(REPO, 'benchmarks', 'gpu_check.py')

@@ -13,8 +13,8 @@ import pytest
 
 from sscp_plugin.datasets import SemanticKittiSSCDataset
 from sscp_plugin.fileio import SSCDataError, layout
-from tests.test_tools.tiny_demo import (make_demo, skip_unless_slow, tool_argv,
-                                        tool_env, write_tiny_config)
+from tests.helpers.tiny_demo import (make_demo, skip_unless_slow, tool_argv,
+                                     tool_env, write_tiny_config)
 
 PIPE = [dict(type='LoadLidarScan'), dict(type='LoadSSCTarget')]
 

@@ -3,7 +3,7 @@ grids (the network's weights do not depend on the grid size), for the
 checkpoint-loading tests of the Runner and the tools."""
 import os.path as osp
 
-from tests.test_tools.toy_plugin import RUNTIME
+from tests.helpers.toy_plugin import RUNTIME
 
 PLUGIN_NAME = 'toy_release_plugin'
 PLUGIN = '''

@@ -1,7 +1,7 @@
 """Kill anywhere: SIGKILL a real training at every checkpoint file event.
 
 A tiny demo training (tools/train.py on the tiny version of the main job,
-``tests/test_tools/tiny_demo.py``: 2 epochs, validation and ``save_best``
+``tests/helpers/tiny_demo.py``: 2 epochs, validation and ``save_best``
 every epoch, ``max_keep_ckpts=1`` -- the setting where a lost
 checkpoint is the only one) runs once uninterrupted with
 :mod:`tests.test_engine.kill_points` tracing every rename / remove under
@@ -36,10 +36,10 @@ import subprocess
 import pytest
 
 from tests._switches import kill_all_events
-from tests.test_tools.tiny_demo import (differing_tensors, load_checkpoint,
-                                        make_demo, skip_unless_slow, tool_argv,
-                                        tool_env, write_tiny_config)
-from tests.test_tools.toy_plugin import REPO
+from tests.helpers.tiny_demo import (differing_tensors, load_checkpoint,
+                                     make_demo, skip_unless_slow, tool_argv,
+                                     tool_env, write_tiny_config)
+from tests.helpers.toy_plugin import REPO
 
 MAX_EPOCHS = 2
 EXTRA = '''

@@ -28,7 +28,7 @@ import sys
 
 import pytest
 
-from tests.test_tools.tiny_demo import skip_unless_slow
+from tests.helpers.tiny_demo import skip_unless_slow
 
 pytestmark = pytest.mark.slow
 

@@ -54,7 +54,7 @@ from sscp_plugin.utils import (WEIGHTS_ONLY_ENV, CheckpointLoadError,
                                set_weights_only)
 from sscp_plugin.utils.checkpoint import AtomicLocalBackend
 from sscp_plugin.utils.setup_env import UnregisteredTypeError
-from tests.test_tools.toy_plugin import CONFIG_NAME, TOOLS, write_toy_files
+from tests.helpers.toy_plugin import CONFIG_NAME, TOOLS, write_toy_files
 
 DIMS = (256, 256, 32)
 N = 64
@@ -488,7 +488,7 @@ def test_num_states_mismatch_through_val_step(tmp_path):
 
 
 # --------------------------------------------------------------------------- #
-# tools, Runner and checkpoints (toy model of tests/test_tools/toy_plugin.py)
+# tools, Runner and checkpoints (toy model of tests/helpers/toy_plugin.py)
 def _load_tool(name: str):
     import importlib.util
     spec = importlib.util.spec_from_file_location(

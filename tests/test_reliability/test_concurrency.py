@@ -242,9 +242,9 @@ def test_two_trainings_and_precompute_share_one_cache(tmp_path, request):
     ``write=True`` in the config the tool generates), two rounds: every
     process exits 0, and a rerun of the tool finds every entry valid (none
     stale or corrupt)."""
-    from tests.test_tools.tiny_demo import (make_demo, skip_unless_slow,
-                                            tool_argv, tool_env,
-                                            write_tiny_config)
+    from tests.helpers.tiny_demo import (make_demo, skip_unless_slow,
+                                         tool_argv, tool_env,
+                                         write_tiny_config)
     skip_unless_slow(request.config)
     root = make_demo(tmp_path / 'demo')
     tiny = write_tiny_config(tmp_path / 'tiny.py', root, max_epochs=1)

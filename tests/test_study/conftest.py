@@ -10,8 +10,8 @@ import pytest
 from sscp_plugin.study.collect import find_train_runs
 from sscp_plugin.study.run import run_study
 from sscp_plugin.study.spec import parse_study
+from tests.helpers.toy_plugin import run_tool, write_toy_files
 from tests.test_study.helpers import FAKE_TRAIN, TOY_OPTS
-from tests.test_tools.toy_plugin import run_tool, write_toy_files
 
 
 @pytest.fixture

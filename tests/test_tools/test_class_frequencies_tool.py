@@ -9,7 +9,7 @@ import pytest
 
 from sscp_plugin.core.grid import SEMANTIC_KITTI_GRID
 from sscp_plugin.fileio import write_voxel_labels, write_voxel_mask
-from tests.test_tools.toy_plugin import load_tool
+from tests.helpers.toy_plugin import load_tool
 
 DIMS = SEMANTIC_KITTI_GRID.dims
 N = int(np.prod(DIMS))

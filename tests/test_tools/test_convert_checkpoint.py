@@ -15,10 +15,10 @@ from sscp_plugin.engine import CheckpointMismatchError
 from sscp_plugin.models.semcity_ae import SemCityAE
 from sscp_plugin.models.semcity_ae.release import (
     RELEASE_MODEL_OPTIONS, release_to_semcity_state_dict)
+from tests.helpers.toy_plugin import TOOLS, load_tool
 from tests.release_checkpoints import (release_checkpoint, rule_weights,
                                        save_release_checkpoint)
 from tests.test_engine.release_toy import write_release_toy
-from tests.test_tools.toy_plugin import TOOLS, load_tool
 
 
 @pytest.fixture(scope='module')

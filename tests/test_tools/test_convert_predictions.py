@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from sscp_plugin.fileio import read_point_labels
-from tests.test_tools.toy_plugin import TOOLS, load_tool
+from tests.helpers.toy_plugin import TOOLS, load_tool
 
 TOOL = osp.join(TOOLS, 'convert_predictions.py')
 

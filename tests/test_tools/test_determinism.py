@@ -17,11 +17,11 @@ import os.path as osp
 
 import pytest
 
-from tests.test_tools.tiny_demo import (differing_tensors, final_metrics,
-                                        load_checkpoint, make_demo,
-                                        skip_unless_slow, tool, train_losses,
-                                        write_tiny_config)
-from tests.test_tools.toy_plugin import TOOLS, write_toy_files
+from tests.helpers.tiny_demo import (differing_tensors, final_metrics,
+                                     load_checkpoint, make_demo,
+                                     skip_unless_slow, tool, train_losses,
+                                     write_tiny_config)
+from tests.helpers.toy_plugin import TOOLS, write_toy_files
 
 EPOCHS = 2
 

@@ -8,7 +8,7 @@ import subprocess
 import pytest
 import torch
 
-from tests.test_tools.toy_plugin import TOOLS, run_tool, write_toy_files
+from tests.helpers.toy_plugin import TOOLS, run_tool, write_toy_files
 
 METRICS_RE = re.compile(r'Epoch\(test\).*?IoU: ([\d.]+)\s+Precision: ([\d.]+)'
                         r'\s+Recall: ([\d.]+)\s+mIoU: ([\d.]+)')

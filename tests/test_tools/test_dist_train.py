@@ -30,11 +30,11 @@ import numpy as np
 import pytest
 import torch
 
-from tests.test_tools.tiny_demo import (differing_tensors, final_metrics,
-                                        free_port, load_checkpoint, make_demo,
-                                        skip_unless_slow, tool, tool_env,
-                                        write_tiny_config)
-from tests.test_tools.toy_plugin import TOOLS, write_toy_files
+from tests.helpers.tiny_demo import (differing_tensors, final_metrics,
+                                     free_port, load_checkpoint, make_demo,
+                                     skip_unless_slow, tool, tool_env,
+                                     write_tiny_config)
+from tests.helpers.toy_plugin import TOOLS, write_toy_files
 
 PROBE = '''
 """Test probe: what each rank trained on, and its final parameters."""

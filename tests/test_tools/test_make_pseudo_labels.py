@@ -36,7 +36,7 @@ from sscp_plugin.models import WaffleIronSegmentor
 from sscp_plugin.models.waffleiron import load_segmentor_checkpoint
 from sscp_plugin.registry import MODELS, build_in_scope
 from tests._switches import slow_requested
-from tests.test_tools.tiny_demo import free_port
+from tests.helpers.tiny_demo import free_port
 
 REPO = osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__))))
 TOOL = osp.join(REPO, 'tools', 'make_pseudo_labels.py')

@@ -24,11 +24,10 @@ import time
 
 import pytest
 
-from tests.test_tools.tiny_demo import (differing_tensors, final_metrics,
-                                        load_checkpoint, make_demo,
-                                        skip_unless_slow, tool, tool_argv,
-                                        tool_env, train_losses,
-                                        write_tiny_config)
+from tests.helpers.tiny_demo import (differing_tensors, final_metrics,
+                                     load_checkpoint, make_demo,
+                                     skip_unless_slow, tool, tool_argv,
+                                     tool_env, train_losses, write_tiny_config)
 
 MAX_EPOCHS = 3
 

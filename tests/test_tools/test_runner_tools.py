@@ -25,10 +25,10 @@ from sscp_plugin.demo import ensure_demo_data
 from sscp_plugin.evaluation.submission import check_submission
 from sscp_plugin.fileio import read_voxel_labels
 from sscp_plugin.registry import MODELS
-from tests.test_tools.tiny_demo import (TOOL_ENV, skip_unless_slow,
-                                        write_tiny_config)
-from tests.test_tools.toy_plugin import (TOOLS, load_tool, run_tool,
-                                         write_toy_files)
+from tests.helpers.tiny_demo import (TOOL_ENV, skip_unless_slow,
+                                     write_tiny_config)
+from tests.helpers.toy_plugin import (TOOLS, load_tool, run_tool,
+                                      write_toy_files)
 
 
 @pytest.fixture(scope='module')

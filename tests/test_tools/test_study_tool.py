@@ -12,7 +12,7 @@ import sys
 
 import pytest
 
-from tests.test_tools.toy_plugin import TOOLS, write_toy_files
+from tests.helpers.toy_plugin import TOOLS, write_toy_files
 
 STUDY = '''
 study = dict(

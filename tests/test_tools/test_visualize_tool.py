@@ -13,8 +13,7 @@ from sscp_plugin.core.label_map import SEMANTIC_KITTI
 from sscp_plugin.evaluation import SubmissionWriter
 from sscp_plugin.fileio import SSCDataError, write_voxel_labels
 from tests._switches import import_open3d, slow_requested
-from tests.test_tools.toy_plugin import (REPO, load_tool, run_tool,
-                                         write_toy_files)
+from tests.helpers.toy_plugin import REPO, load_tool, run_tool, write_toy_files
 
 DEMO_CFG = osp.join(REPO, 'configs', 'demo', 'lmscnet-ss_prior_demo.py')
 DEMO_PARAMS = dict(sequences={'08': 1}, azimuth_steps=256)

@@ -13,7 +13,7 @@ from sscp_plugin.core.label_map import SEMANTIC_KITTI
 from sscp_plugin.engine.hooks import SSCVisualizationHook
 from sscp_plugin.registry import HOOKS, VISUALIZERS, build_in_scope
 from sscp_plugin.structures import SSCDataSample
-from tests.test_tools.toy_plugin import write_toy_files
+from tests.helpers.toy_plugin import write_toy_files
 
 DIMS = (8, 8, 4)
 CAR = (100, 150, 245)

@@ -10,7 +10,7 @@ from mmengine.config import Config
 from sscp_plugin.datasets import SemanticKittiSSCDataset
 from sscp_plugin.datasets.transforms import CacheInMemory
 from sscp_plugin.registry import TRANSFORMS
-from tests.test_tools.tiny_demo import DEMO_CFG, make_demo
+from tests.helpers.tiny_demo import DEMO_CFG, make_demo
 
 
 class Count(BaseTransform):

@@ -204,7 +204,7 @@ def test_train_pipeline_is_the_official_order():
 @pytest.fixture(scope='module')
 def tiny_demo(tmp_path_factory):
     from sscp_plugin.demo import ensure_demo_data
-    from tests.test_tools.tiny_demo import DEMO_PARAMS
+    from tests.helpers.tiny_demo import DEMO_PARAMS
     root = str(tmp_path_factory.mktemp('wi_train') / 'demo')
     ensure_demo_data(root, progress=False, **DEMO_PARAMS)
     return root

@@ -23,7 +23,7 @@ import pytest
 import torch
 
 from tests._switches import slow_requested
-from tests.test_tools.toy_plugin import REPO, TOOLS, run_tool
+from tests.helpers.toy_plugin import REPO, TOOLS, run_tool
 
 DEMO_CFG = osp.join(REPO, 'configs', 'demo', 'lmscnet-ss_prior_demo.py')
 DEMO_PARAMS = dict(sequences={'00': 3, '08': 3}, azimuth_steps=256)
