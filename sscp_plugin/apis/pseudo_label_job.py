@@ -9,7 +9,6 @@ keeps a rerun with other settings from mixing files, and :func:`frame_seed`
 makes a frame's votes independent of order, resume point and process count.
 See docs/pseudo_labels.md#waffleiron-pseudo-labels-inside-the-plugin.
 """
-import hashlib
 import json
 import logging
 import os
@@ -25,7 +24,7 @@ from mmengine.logging import print_log
 
 from ..core.label_map import SEMANTIC_KITTI, LabelMap
 from ..fileio import (SSCDataError, atomic_save_npy, atomic_write_bytes,
-                      layout, read_scan, write_point_labels)
+                      file_sha256, layout, read_scan, write_point_labels)
 from ..fileio.locks import WriterLock
 from ..fileio.semantickitti import check_file_size
 from ..models.waffleiron.tta import VoteResult, tta_predict
@@ -407,14 +406,6 @@ def _label_frames(model, data_root, out_root, mine, summary, num_votes, seed,
         sys.stderr.write('\n')
 
 
-def _file_digest(path: str) -> str:
-    h = hashlib.sha256()
-    with open(path, 'rb') as f:
-        for block in iter(lambda: f.read(1 << 20), b''):
-            h.update(block)
-    return h.hexdigest()
-
-
 def _init_dist(launcher: str, device: str) -> Tuple[int, int, bool]:
     """``(rank, world_size, owned)``: the process group of ``launcher=
     'pytorch'`` (gloo on CPU, nccl on CUDA; ``owned``: created here)."""
@@ -531,7 +522,7 @@ def _run_job(cfg, config, checkpoint, data_root, sequences, frames, max_frames,
     else:
         layout_name = load_segmentor_checkpoint(model, checkpoint,
                                                 trust_checkpoint)
-        digest = _file_digest(checkpoint)
+        digest = file_sha256(checkpoint)
     dev = torch.device('cpu')
     if device == 'cuda':
         dev = torch.device('cuda', torch.cuda.current_device())

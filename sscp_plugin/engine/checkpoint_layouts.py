@@ -7,7 +7,6 @@ names the file (:class:`CheckpointMismatchError`). Also: the strict key and
 shape check, the release's priors against a config's pipeline, and
 :func:`convert_release_checkpoint` (``tools/convert_checkpoint.py``).
 """
-import hashlib
 import io
 import os
 import os.path as osp
@@ -19,7 +18,7 @@ import numpy as np
 import torch
 
 from ..datasets.prior_stage import dataset_pipeline
-from ..fileio import atomic_write_bytes
+from ..fileio import atomic_write_bytes, file_sha256
 from ..models.semcity_ae import SemCityAE
 from ..models.semcity_ae.release import (RELEASE_COMPATIBLE_SEMANTICS,
                                          RELEASE_MODEL_OPTIONS,
@@ -464,14 +463,6 @@ def check_state_dict_fits(
 
 
 # ------------------------------------------------------------------------ #
-def _sha256(path: str) -> str:
-    digest = hashlib.sha256()
-    with open(path, 'rb') as f:
-        for block in iter(lambda: f.read(1 << 20), b''):
-            digest.update(block)
-    return digest.hexdigest()
-
-
 def _first_priors(cfg: Mapping) -> Optional[PipelinePriors]:
     for split in ('test', 'val'):
         priors = pipeline_priors(cfg, split)
@@ -527,7 +518,7 @@ def convert_release_checkpoint(src: str,
                                                     (str,
                                                      os.PathLike)) else config
         model = build_in_scope(MODELS, dict(cfg['model']))
-    converted = release_to_mmengine(obj, model, src, _sha256(src))
+    converted = release_to_mmengine(obj, model, src, file_sha256(src))
     model.load_state_dict(converted['state_dict'], strict=True)
     release = converted['meta'][RELEASE_META_KEY]
     if cfg is not None:

@@ -4,7 +4,7 @@ from .converters import (ConversionReport, convert_mmdet3d, convert_openpcseg,
                          convert_pointcept, parse_sequence_frame,
                          prediction_label_path, to_raw_ids)
 from .io import (SSCDataError, atomic_output, atomic_save_npy,
-                 atomic_write_bytes)
+                 atomic_write_bytes, file_sha256)
 from .layout import SPLITS
 from .locks import WriterLock, exclusive_lock
 from .prior_cache import (CACHE_META_FILE, PRIOR_CACHE_VERSION,
@@ -24,7 +24,8 @@ __all__ = [
     'write_voxel_mask', 'ConversionReport', 'convert_mmdet3d',
     'convert_openpcseg', 'convert_pointcept', 'parse_sequence_frame',
     'prediction_label_path', 'to_raw_ids', 'layout', 'SPLITS',
-    'check_file_size', 'scan_num_points', 'WriterLock', 'exclusive_lock'
+    'check_file_size', 'scan_num_points', 'WriterLock', 'exclusive_lock',
+    'file_sha256'
 ]
 __all__ += [
     'CACHE_META_FILE', 'PRIOR_CACHE_VERSION', 'PriorCacheError',

@@ -1,10 +1,11 @@
-"""Format-free file helpers: the data error and atomic writes.
+"""Format-free file helpers: the data error, atomic writes, file digests.
 
 :class:`SSCDataError` is what every reader raises on a bad file;
 :func:`atomic_output` (temp file, fsync, ``os.replace``) and the writers on
 it, :func:`atomic_write_bytes` and :func:`atomic_save_npy`, never leave a
 half-written file behind.
 """
+import hashlib
 import os
 import os.path as osp
 import secrets
@@ -14,7 +15,8 @@ from contextlib import contextmanager
 import numpy as np
 
 __all__ = [
-    'SSCDataError', 'atomic_output', 'atomic_write_bytes', 'atomic_save_npy'
+    'SSCDataError', 'atomic_output', 'atomic_write_bytes', 'atomic_save_npy',
+    'file_sha256'
 ]
 
 
@@ -98,3 +100,12 @@ def atomic_save_npy(path: str, array: np.ndarray) -> None:
     buf = io.BytesIO()
     np.save(buf, np.ascontiguousarray(array), allow_pickle=False)
     atomic_write_bytes(path, buf.getvalue())
+
+
+def file_sha256(path: str) -> str:
+    """Hex sha256 of the file at ``path``, read in 1 MiB blocks."""
+    digest = hashlib.sha256()
+    with open(path, 'rb') as f:
+        for block in iter(lambda: f.read(1 << 20), b''):
+            digest.update(block)
+    return digest.hexdigest()
