@@ -14,6 +14,7 @@
   ``write_ssc_prediction``: every file read back while and after they write
   is complete and equal.
 """
+import contextlib
 import multiprocessing as mp
 import os
 import os.path as osp
@@ -23,9 +24,11 @@ import time
 
 import numpy as np
 import pytest
+import torch
 
 from sscp_plugin.apis.pseudo_label_job import OutputLock
 from sscp_plugin.fileio import layout, read_scan
+from tests.helpers.toy_plugin import load_tool
 
 REPO = osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__))))
 TOOL = osp.join(REPO, 'tools', 'make_pseudo_labels.py')
@@ -42,16 +45,33 @@ def demo(tmp_path_factory):
     return root
 
 
-def _tool(root, out):
-    return subprocess.Popen([
-        sys.executable, TOOL, TINY_CFG, '--checkpoint', 'none', '--data-root',
-        root, '--sequences', '08', '--out',
+def _pseudo_args(root, out):
+    return [
+        TINY_CFG, '--checkpoint', 'none', '--data-root', root, '--sequences',
+        '08', '--out',
         str(out), '--no-progress', '--no-eval'
-    ],
-                            env=ENV,
-                            stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT,
-                            text=True)
+    ]
+
+
+def _tool(root, out):
+    return subprocess.Popen(
+        [sys.executable, TOOL] + _pseudo_args(root, out),
+        env=ENV,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True)
+
+
+@contextlib.contextmanager
+def _one_thread():
+    """In-process runs with the subprocesses' OMP_NUM_THREADS=1: another
+    intra-op thread count sums the float votes in another order."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
 
 
 def _outputs(out):
@@ -70,9 +90,10 @@ def _temps(out):
 
 
 def test_two_pseudo_label_runs_on_one_root(demo, tmp_path):
-    ref = tmp_path / 'reference'
-    proc = _tool(demo, ref)
-    assert proc.wait(300) == 0, proc.stdout.read()
+    ref = tmp_path / 'reference'  # a single run: the tool's main in-process
+    with _one_thread():
+        assert load_tool('make_pseudo_labels').main(_pseudo_args(demo,
+                                                                 ref)) == 0
     expected = _outputs(ref)
     assert len(expected) == 6
     rounds = 3
@@ -236,12 +257,14 @@ def test_two_processes_write_one_prediction_file(tmp_path):
 
 # --------------------------------------------- trainings + precompute tool
 @pytest.mark.slow
-def test_two_trainings_and_precompute_share_one_cache(tmp_path, request):
+def test_two_trainings_and_precompute_share_one_cache(tmp_path, request,
+                                                      capsys):
     """``tools/precompute_priors.py`` filling a cache while two
     ``tools/train.py`` runs read and write it (``prior.cache`` with
     ``write=True`` in the config the tool generates), two rounds: every
     process exits 0, and a rerun of the tool finds every entry valid (none
-    stale or corrupt)."""
+    stale or corrupt). The generating run and the reruns are the tool's
+    main in-process; the concurrent ones are subprocesses."""
     from tests.helpers.tiny_demo import (make_demo, skip_unless_slow,
                                          tool_argv, tool_env,
                                          write_tiny_config)
@@ -249,20 +272,22 @@ def test_two_trainings_and_precompute_share_one_cache(tmp_path, request):
     root = make_demo(tmp_path / 'demo')
     tiny = write_tiny_config(tmp_path / 'tiny.py', root, max_epochs=1)
     env = tool_env(tmp_path)
+    precompute = load_tool('precompute_priors').main
 
-    def run(*args):
-        return subprocess.run(
+    def popen(*args):
+        return subprocess.Popen(
             tool_argv(*args),
             cwd=str(tmp_path),
             env=env,
-            capture_output=True,
-            text=True,
-            timeout=600)
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True)
 
-    made = run('precompute_priors.py', tiny, '--cache-dir',
-               str(tmp_path / 'cache0'), '--out-config',
-               str(tmp_path / 'cached.py'), '--no-progress')
-    assert made.returncode == 0, made.stdout + made.stderr
+    assert precompute([
+        tiny, '--cache-dir',
+        str(tmp_path / 'cache0'), '--out-config',
+        str(tmp_path / 'cached.py'), '--no-progress', '--workers', '1'
+    ]) == 0
     for r in range(2):
         cache = str(tmp_path / f'cache{r + 1}')
         text = open(tmp_path / 'cached.py').read()
@@ -272,31 +297,20 @@ def test_two_trainings_and_precompute_share_one_cache(tmp_path, request):
         cfg = tmp_path / f'cached_write{r}.py'
         cfg.write_text(text)
         procs = [
-            subprocess.Popen(
-                tool_argv('train.py', str(cfg), '--work-dir',
-                          str(tmp_path / f'work{r}_{i}')),
-                cwd=str(tmp_path),
-                env=env,
-                stdout=subprocess.PIPE,
-                stderr=subprocess.STDOUT,
-                text=True) for i in range(2)
+            popen('train.py', str(cfg), '--work-dir',
+                  str(tmp_path / f'work{r}_{i}')) for i in range(2)
         ]
         procs.append(
-            subprocess.Popen(
-                tool_argv('precompute_priors.py', tiny, '--cache-dir', cache,
-                          '--no-progress'),
-                cwd=str(tmp_path),
-                env=env,
-                stdout=subprocess.PIPE,
-                stderr=subprocess.STDOUT,
-                text=True))
+            popen('precompute_priors.py', tiny, '--cache-dir', cache,
+                  '--no-progress'))
         for p in procs:
             out = p.communicate(timeout=600)[0]
             assert p.returncode == 0, out[-3000:]
-        check = run('precompute_priors.py', tiny, '--cache-dir', cache,
-                    '--no-progress')
-        out = check.stdout + check.stderr
-        assert check.returncode == 0, out
+        capsys.readouterr()
+        assert precompute(
+            [tiny, '--cache-dir', cache, '--no-progress', '--workers',
+             '1']) == 0
+        out = capsys.readouterr().out
         assert '0 written, 0 refreshed (stale/corrupt), 4 skipped (valid)' \
             in out, out
         assert not _temps(cache)
@@ -306,16 +320,20 @@ def test_two_trainings_and_precompute_share_one_cache(tmp_path, request):
 GT_TOOL = osp.join(REPO, 'tools', 'make_ssc_labels.py')
 
 
-def _gt_tool(root, out):
-    return subprocess.Popen([
-        sys.executable, GT_TOOL, root, '--sequences', '00', '--stride', '1',
-        '--window', '2', '--out',
+def _gt_args(root, out):
+    return [
+        root, '--sequences', '00', '--stride', '1', '--window', '2', '--out',
         str(out), '--no-progress'
-    ],
-                            env=ENV,
-                            stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT,
-                            text=True)
+    ]
+
+
+def _gt_tool(root, out):
+    return subprocess.Popen(
+        [sys.executable, GT_TOOL] + _gt_args(root, out),
+        env=ENV,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True)
 
 
 def _voxels(out):
@@ -332,9 +350,8 @@ def gt_sequence(tmp_path_factory):
     tmp = tmp_path_factory.mktemp('gt_concurrency')
     root = str(tmp / 'data')
     write_sequence(root, n=6, seed=3)
-    ref = tmp / 'reference'
-    proc = _gt_tool(root, ref)
-    assert proc.wait(300) == 0, proc.stdout.read()
+    ref = tmp / 'reference'  # a single run: the tool's main in-process
+    assert load_tool('make_ssc_labels').main(_gt_args(root, ref)) == 0
     expected = _voxels(ref)
     assert len(expected) == 24  # 6 frames x 4 files
     return tmp, root, expected
