@@ -44,7 +44,8 @@ import torch
 from mmengine.dist import get_rank, get_world_size
 from mmengine.hooks import Hook
 
-from sscp_plugin.registry import HOOKS
+from sscp_plugin.datasets.transforms import RandomCropSSC
+from sscp_plugin.registry import HOOKS, TRANSFORMS
 
 
 @HOOKS.register_module(force=True)
@@ -66,6 +67,18 @@ class RankProbeHook(Hook):
                         params={k: v.detach().clone()
                                 for k, v in model.named_parameters()}),
                    osp.join(runner.work_dir, f'probe_rank{get_rank()}.pth'))
+
+
+@TRANSFORMS.register_module(force=True)
+class FixedCropSSC(RandomCropSSC):
+    """RandomCropSSC's crop, always at ``start``."""
+
+    def __init__(self, start, **kwargs):
+        super().__init__(**kwargs)
+        self.start = tuple(start)
+
+    def _draw(self, dims, gt):
+        return self.start
 '''
 
 PROBE_CFG = '''
@@ -258,9 +271,19 @@ def test_slurm_environment_translation(monkeypatch, tmp_path):
 
 
 # --------------------------------------------------------------------------- #
+# the test pipeline's box: x 0-12.8 m, y -6.4-6.4 m, the full height
+CROP_START, CROP_SIZE = (0, 96, 0), (64, 64, 32)
+CROPPED_TEST = f'''
+test_dataloader = dict(dataset=dict(post_pipeline=[
+    dict(type='FixedCropSSC', start={CROP_START!r}, crop_size={CROP_SIZE!r}),
+    dict(type='PackSSCInputs', keys=('prior', ))]))
+'''
+
+
 def _frame_confusions(cfg_path, submission_dir):
     """Per-frame confusion matrices of the written predictions against the
-    targets the test pipeline loads (LoadSSCTarget only, no model)."""
+    targets the test pipeline loads (LoadSSCTarget only, no model), in the
+    box of the cropped test pipeline."""
     from mmengine.config import Config
 
     from sscp_plugin.core.label_map import SEMANTIC_KITTI
@@ -279,10 +302,11 @@ def _frame_confusions(cfg_path, submission_dir):
         seq, frame = info['token'].split('/')
         raw = read_voxel_labels(
             osp.join(submission_dir, 'sequences', seq, 'predictions',
-                     f'{frame}.label'))
+                     f'{frame}.label'), CROP_SIZE)
         pred = SEMANTIC_KITTI.raw_to_ssc(raw)
-        confs[info['token']] = ssc_confusion_matrix(pred, info['gt_ssc'], 20,
-                                                    255)
+        gt = info['gt_ssc'][tuple(
+            slice(s, s + c) for s, c in zip(CROP_START, CROP_SIZE))]
+        confs[info['token']] = ssc_confusion_matrix(pred, gt, 20, 255)
     return confs
 
 
@@ -305,7 +329,7 @@ def test_two_rank_demo_train_and_eval(tmp_path, request):
     cfg = write_probe_config(
         str(tmp_path),
         tiny, ['sscp_plugin'],
-        extra='train_cfg = dict(val_begin=100)\n')
+        extra='train_cfg = dict(val_begin=100)\n' + CROPPED_TEST)
     work_dir = tmp_path / 'work'
     out = tool(['dist_train.sh', cfg, '2', '--work-dir',
                 str(work_dir)],
