@@ -1,29 +1,44 @@
 """The demo configs on a tiny generated demo tree.
 
 * ``test_demo_configs_predict_and_score``: each demo config's datasets,
-  pipelines, model and metric work together (one val sample through
-  ``model.val_step`` into ``SSCMetric``), without a Runner.
+  pipelines, model and metric work together (one val sample, full-grid,
+  through ``model.val_step`` into ``SSCMetric``), without a Runner.
 * ``test_test_split_without_labels_writes_submission``: the test pipeline,
   model and metric on a sequence without voxel labels.
 * ``test_demo_prior_config_two_iterations``: a 2-iteration train + test run
-  of the prior config through tools/train.py and tools/test.py. LMSCNet-SS
-  validates/tests on the full 256x256x32 grid and the run takes 1-2 min on 2
+  of the prior config through tools/train.py and tools/test.py; the test
+  run and its submission on the full 256x256x32 grid. It takes ~1 min on 2
   shared CPU cores, so it is opt-in on CPU (``-m slow`` or
   ``SSCP_RUN_SLOW=1``); it runs by default when CUDA is available.
+
+A full-grid LMSCNet-SS forward costs ~8 s on one CPU thread: the in-process
+tests run the model on the box :data:`BOX` of the full-grid samples (the
+model is fully convolutional; the full grid is the last test's), and the
+training run validates on that box (its test run covers the full grid
+with the same pipeline).
 """
-import os
 import os.path as osp
-import subprocess
-import sys
 
 import pytest
 import torch
 
 from tests._switches import slow_requested
+from tests.helpers.toy_plugin import run_tool
 
 REPO = osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__))))
-TOOLS = osp.join(REPO, 'tools')
 DEMO_CFG = osp.join(REPO, 'configs', 'demo', 'lmscnet-ss_prior_demo.py')
+#: x 0-12.8 m, y -6.4-6.4 m, the full height: the voxels in front of the
+#: sensor (1/16 of the grid).
+BOX = (slice(0, 64), slice(96, 160), slice(0, 32))
+
+
+def _boxed(sample):
+    """The packed sample with its grids (prior, gt_ssc) cut to BOX."""
+    sample['inputs']['prior'] = sample['inputs']['prior'][BOX].contiguous()
+    data = sample['data_samples']
+    if 'gt_ssc' in data:
+        data.gt_ssc = data.gt_ssc[BOX].contiguous()
+    return sample
 
 
 def _skip_unless_slow_enabled(config):
@@ -45,26 +60,35 @@ param_scheduler = [dict(type='ExponentialLR', gamma=0.98, by_epoch=True,
 default_hooks = dict(logger=dict(interval=1), checkpoint=dict(interval=1))
 train_dataloader = dict(batch_size=1, dataset=dict(
     data_root=root, pseudo_label_root=root, max_frames=2))
-val_dataloader = dict(dataset=dict(data_root=root, pseudo_label_root=root,
-                                   max_frames=1))
+# validation on BOX (box_crop.py); the test run is the full-grid one
+custom_imports = dict(imports=['sscp_plugin', 'box_crop'],
+                      allow_failed_imports=False)
+val_dataloader = dict(dataset=dict(
+    data_root=root, pseudo_label_root=root, max_frames=1,
+    post_pipeline=[dict(type='BoxCropSSC', crop_size=(64, 64, 32)),
+                   dict(type='PackSSCInputs', keys=('prior', ))]))
 test_dataloader = dict(dataset=dict(data_root=root, pseudo_label_root=root,
                                     max_frames=1))
+'''
+BOX_CROP = '''
+"""Test only: RandomCropSSC's crop at a fixed corner (demo_run's BOX)."""
+from sscp_plugin.datasets.transforms import RandomCropSSC
+from sscp_plugin.registry import TRANSFORMS
+
+
+@TRANSFORMS.register_module(force=True)
+class BoxCropSSC(RandomCropSSC):
+
+    def _draw(self, dims, gt):
+        return (0, 96, 0)
 '''
 
 
 def _run(script, args, cwd):
-    env = dict(os.environ)
-    env.pop('LOCAL_RANK', None)
-    proc = subprocess.run(
-        [sys.executable, osp.join(TOOLS, script)] + args,
-        cwd=cwd,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=1200)
-    out = proc.stdout + proc.stderr
-    assert proc.returncode == 0, out[-6000:]
-    return out
+    """The tools/ script run as a program (``run_tool``; ``cwd`` on
+    PYTHONPATH: the config's custom imports); its output, or the test
+    fails."""
+    return run_tool([script] + list(args), cwd, str(cwd), timeout=1200)
 
 
 @pytest.fixture(scope='module')
@@ -112,8 +136,8 @@ def test_demo_configs_predict_and_score(tiny_demo, name, num_states):
         assert int(prior.max()) < num_states
     model = MODELS.build(cfg.model).eval()
     with torch.no_grad():
-        out = model.val_step(pseudo_collate([sample]))
-    assert out[0].pred_ssc.shape == out[0].gt_ssc.shape
+        out = model.val_step(pseudo_collate([_boxed(sample)]))
+    assert out[0].pred_ssc.shape == out[0].gt_ssc.shape == (64, 64, 32)
     metric = SSCMetric(log_table=False)
     metric.process(None, [o.to_dict() for o in out])
     res = metric.evaluate(1)
@@ -147,15 +171,16 @@ def test_test_split_without_labels_writes_submission(tiny_demo, tmp_path):
         data_root=str(root), pseudo_label_root=str(root), sequences=['11'])
     sample = DATASETS.build(ds_cfg)[0]
     assert 'gt_ssc' not in sample['data_samples']
+    assert tuple(sample['inputs']['prior'].shape) == (256, 256, 32)
     model = MODELS.build(cfg.model).eval()
     with torch.no_grad():
-        out = model.test_step(pseudo_collate([sample]))
+        out = model.test_step(pseudo_collate([_boxed(sample)]))
     sub = tmp_path / 'submission'
     metric = SSCMetric(submission_dir=str(sub), log_table=False)
     metric.process(None, [o.to_dict() for o in out])
     assert metric.evaluate(1) == {}
     path = sub / 'sequences' / '11' / 'predictions' / '000000.label'
-    raw = read_voxel_labels(str(path))
+    raw = read_voxel_labels(str(path), (64, 64, 32))
     pred = out[0].pred_ssc.numpy()
     assert (SEMANTIC_KITTI.raw_to_ssc(raw) == pred).all()
 
@@ -165,6 +190,7 @@ def test_demo_prior_config_two_iterations(tmp_path, request):
     _skip_unless_slow_enabled(request.config)
     cfg = tmp_path / 'tiny_prior_demo.py'
     cfg.write_text(TINY.format(base=DEMO_CFG, root=str(tmp_path / 'demo')))
+    (tmp_path / 'box_crop.py').write_text(BOX_CROP)
     out = _run('train.py', [str(cfg)], str(tmp_path))
     assert 'Epoch(train) [1][2/2]' in out  # exactly 2 iterations
     assert 'SSC results over 1 samples' in out
