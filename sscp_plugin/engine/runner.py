@@ -7,10 +7,13 @@ model). Here every load is strict unless the config says
 an SSC-Priors release ``.pt`` is converted on the fly (its priors checked
 against the pipeline about to run); what cannot fit is refused in one line
 naming the file (:mod:`.checkpoint_layouts`). ``sscp-train`` / ``sscp-test``
-build it unless the config sets ``runner_type``.
+build it unless the config sets ``runner_type``. The config's formatted
+text (yapf, ~0.6 s on 2 cores, wanted by every checkpoint save) is kept
+until the config changes.
 """
 from typing import Callable, Optional, Sequence, Tuple, Union
 
+from mmengine.config import Config
 from mmengine.model import is_model_wrapper
 from mmengine.runner import Runner
 from mmengine.runner.checkpoint import (_load_checkpoint,
@@ -46,6 +49,20 @@ def checkpoint_strict_of(cfg) -> bool:
     return value
 
 
+class _TextCachedConfig(Config):
+    """A :class:`~mmengine.config.Config` that formats its text once per
+    content: mmengine asks for ``pretty_text`` at every checkpoint save."""
+
+    @property
+    def pretty_text(self) -> str:
+        key = repr(self.__getstate__())  # all the text depends on
+        cached = self.__dict__.get('_sscp_pretty_text')
+        if cached is None or cached[0] != key:
+            cached = (key, Config.pretty_text.fget(self))
+            object.__setattr__(self, '_sscp_pretty_text', cached)
+        return cached[1]
+
+
 @RUNNERS.register_module()
 class SSCRunner(Runner):
     """mmengine :class:`~mmengine.runner.Runner`, loading checkpoints
@@ -74,6 +91,8 @@ class SSCRunner(Runner):
 
     def __init__(self, *args, **kwargs) -> None:
         super().__init__(*args, **kwargs)
+        if type(self.cfg) is Config:  # its own deep copy
+            object.__setattr__(self.cfg, '__class__', _TextCachedConfig)
         self._resuming = False
         self._loop_splits: Tuple[str, ...] = _LOOP_SPLITS['test']
 

@@ -65,6 +65,43 @@ def test_the_cli_builds_an_ssc_runner(toy_dir):
                                                    'x.pth'])).checkpoint_strict
 
 
+def test_config_text_is_formatted_once_per_content(toy_dir, monkeypatch):
+    """Checkpoint saves reuse the formatted config text; a changed config
+    is formatted again, and the text is mmengine's own."""
+    runner = _runner(write_release_toy(toy_dir), toy_dir / 'a')
+    calls = []
+    original = Config.pretty_text.fget
+
+    def counting(self):
+        calls.append(1)
+        return original(self)
+
+    monkeypatch.setattr(Config, 'pretty_text', property(counting))
+    plain = Config(runner.cfg.to_dict(), filename=runner.cfg.filename)
+    expected = plain.pretty_text
+    calls.clear()
+    assert runner.cfg.pretty_text == expected
+    assert runner.cfg.pretty_text == expected
+    assert len(calls) == 1
+    runner.cfg.work_dir = str(toy_dir / 'b')  # mmengine edits it in place
+    assert "work_dir='" + str(toy_dir / 'b') in runner.cfg.pretty_text.replace(
+        ' ', '')
+    assert len(calls) == 2
+    runner.save_checkpoint(
+        str(toy_dir),
+        'x.pth',
+        save_optimizer=False,
+        save_param_scheduler=False)
+    runner.save_checkpoint(
+        str(toy_dir),
+        'y.pth',
+        save_optimizer=False,
+        save_param_scheduler=False)
+    assert len(calls) == 2
+    saved = torch.load(str(toy_dir / 'y.pth'), weights_only=False)
+    assert saved['meta']['cfg'] == runner.cfg.pretty_text
+
+
 def test_test_tool_takes_a_release_checkpoint(toy_dir):
     """``tools/test.py CONFIG release.pt``: converted, priors checked
     (trained with 'waffleiron', the config's labels may be TTA ones), the
