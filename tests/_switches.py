@@ -17,6 +17,9 @@ error, so a typo such as ``SSCP_RUN_SLOW=yes`` cannot turn tests off quietly.
   (``tests/test_engine/test_kill_anywhere.py``, slow) SIGKILLs the training
   at every traced checkpoint event instead of the first of each kind; run
   it whenever the checkpoint hook changes.
+* ``SSCP_TEST_FRESH_INTERPRETERS``: every ``tools/*.py`` run starts a new
+  interpreter instead of a fork of the tool server
+  (``tests/helpers/tool_server.py``).
 
 ``.ci/run`` sets the first four; docs/testing.md lists what each one guards.
 """
@@ -78,6 +81,12 @@ def kill_all_events() -> bool:
     """Whether kill-anywhere kills at every event (``SSCP_KILL_ALL_EVENTS``).
     """
     return env_flag('SSCP_KILL_ALL_EVENTS')
+
+
+def fresh_interpreters() -> bool:
+    """Whether tool runs start new interpreters
+    (``SSCP_TEST_FRESH_INTERPRETERS``)."""
+    return env_flag('SSCP_TEST_FRESH_INTERPRETERS')
 
 
 def import_open3d():

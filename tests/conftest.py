@@ -1,14 +1,34 @@
-"""Shared fixtures: the real SemanticKITTI sample.
+"""Shared fixtures: the real SemanticKITTI sample; one torch thread share
+per xdist worker.
 
 Tests that need the sample skip when it is absent, or fail with
 ``SSCP_REQUIRE_REAL_SAMPLE=1`` (CI, where it always lies beside the clone).
+Under ``pytest -n N`` each worker (and every tool it starts) gets
+``cpu_count // N`` intra-op threads unless ``OMP_NUM_THREADS`` is set:
+two workers of two threads each on two cores ran torch 1.6x slower than
+one thread each (docs/testing.md, "Threads").
 """
 import os
 import os.path as osp
+import sys
 
 import pytest
 
 from tests._switches import require_real_sample
+
+
+def _share_cores_between_workers() -> None:
+    workers = int(os.environ.get('PYTEST_XDIST_WORKER_COUNT', '0') or 0)
+    if workers < 2 or os.environ.get('OMP_NUM_THREADS'):
+        return
+    share = str(max(1, (os.cpu_count() or 1) // workers))
+    # before torch is imported by any test module: libgomp reads it at load
+    os.environ['OMP_NUM_THREADS'] = os.environ['MKL_NUM_THREADS'] = share
+    if 'torch' in sys.modules:  # a plugin imported it first
+        sys.modules['torch'].set_num_threads(int(share))
+
+
+_share_cores_between_workers()
 
 _HERE = osp.dirname(osp.abspath(__file__))
 _CANDIDATES = [
@@ -54,3 +74,16 @@ def _restore_default_scope():
     yield
     DefaultScope._instance_dict.clear()
     DefaultScope._instance_dict.update(saved)
+
+
+@pytest.fixture(scope='session')
+def tiny_reference(tmp_path_factory, request) -> dict:
+    """The one uninterrupted tiny demo training of the test run
+    (:func:`tests.helpers.tiny_demo.shared_reference`), shared by the
+    kill-anywhere, resume and determinism tests across xdist workers."""
+    from tests.helpers.tiny_demo import shared_reference, skip_unless_slow
+    skip_unless_slow(request.config)
+    base = tmp_path_factory.getbasetemp()
+    if os.environ.get('PYTEST_XDIST_WORKER'):
+        base = base.parent  # shared by the workers of this run
+    return shared_reference(base)

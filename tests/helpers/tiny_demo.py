@@ -12,9 +12,11 @@ Every tool runs in a fresh interpreter with ``OMP_NUM_THREADS=1``: CPU
 float results depend on the intra-op thread count, so runs that must be
 bit-identical have to use the same one.
 """
+import json
 import os
 import os.path as osp
 import re
+import shutil
 import socket
 import sys
 from typing import Dict, Optional
@@ -47,7 +49,7 @@ train_dataloader = dict(batch_size=1, dataset=dict(
     post_pipeline=[dict(type='RandomCropSSC', crop_size=crop_size),
                    dict(type='PackSSCInputs', keys=('prior', ))]))
 val_dataloader = dict(dataset=dict(data_root=root, pseudo_label_root=root,
-                                   max_frames={val_frames}))
+                                   max_frames={val_frames}{val_post}))
 test_dataloader = dict(dataset=dict(data_root=root, pseudo_label_root=root,
                                     max_frames={val_frames}))
 '''
@@ -73,23 +75,124 @@ def make_demo(root) -> str:
     return ensure_demo_data(str(root), progress=False, **DEMO_PARAMS)
 
 
+#: The validation frames' crop (the test split stays full-grid): a full
+#: 256 x 256 x 32 LMSCNet-SS forward is ~8 s on one thread, this one ~0.6 s.
+VAL_CROP = (64, 64, 32)
+_VAL_POST = ''',
+    post_pipeline=[dict(type='RandomCropSSC', crop_size={crop!r},
+                        max_ignored_fraction=0.9),
+                   dict(type='PackSSCInputs', keys=('prior', ))]'''
+
+
 def write_tiny_config(path,
                       root: str,
                       max_epochs: int = 3,
                       train_frames: int = 3,
                       val_frames: int = 1,
-                      extra: str = '') -> str:
-    """Write the tiny demo config to ``path``; return the path."""
+                      extra: str = '',
+                      val_crop: Optional[tuple] = VAL_CROP) -> str:
+    """Write the tiny demo config to ``path``; return the path.
+
+    ``val_crop``: validate on one random crop of that size per frame
+    (:data:`VAL_CROP`; drawn after the epoch's seeded training crops, so
+    two runs of one seed validate on the same voxels), or ``None`` for the
+    full grid.
+    """
     text = TINY.format(
         base=DEMO_CFG,
         root=str(root),
         max_epochs=max_epochs,
         train_frames=train_frames,
         val_frames=val_frames,
+        val_post=_VAL_POST.format(crop=tuple(val_crop)) if val_crop else '',
         **DEMO_PARAMS) + extra
     with open(path, 'w') as f:
         f.write(text)
     return str(path)
+
+
+#: The shared reference run (:func:`shared_reference`): kill-anywhere's
+#: setting, where a lost checkpoint is the only one -- validation and
+#: ``save_best`` every epoch on two metrics with opposite rules (one of them
+#: improves in epoch 2, so a best file is replaced), ``max_keep_ckpts=1``,
+#: and the file-event tracer of ``tests/test_engine/kill_points.py``
+#: (active only with ``$SSCP_KILL_DIR``).
+REFERENCE_EPOCHS = 2
+REFERENCE_EXTRA = '''
+train_cfg = dict(max_epochs=max_epochs, val_interval=1)
+default_hooks = dict(
+    logger=dict(interval=1),
+    checkpoint=dict(type={hook!r}, interval=1, max_keep_ckpts=1,
+                    save_best=['mIoU', 'IoU'], rule=['greater', 'less']))
+custom_imports = dict(
+    imports=['sscp_plugin', 'tests.test_engine.kill_points'],
+    allow_failed_imports=False)
+'''
+
+
+def reference_config(path,
+                     root: str,
+                     hook: str = 'AtomicCheckpointHook') -> str:
+    """Write the reference run's config (with checkpoint hook ``hook``)."""
+    return write_tiny_config(
+        path,
+        root,
+        max_epochs=REFERENCE_EPOCHS,
+        extra=REFERENCE_EXTRA.format(hook=hook))
+
+
+def reference_env(cwd, work_dir=None, trace=None) -> dict:
+    """The environment of a reference-config run: ``cwd`` and the repository
+    on PYTHONPATH (the tracer is a test module); with ``work_dir`` the
+    tracer watches it, with ``trace`` it logs every event there."""
+    env = dict(
+        PYTHONPATH=os.pathsep.join([str(cwd), REPO] +
+                                   ([os.environ['PYTHONPATH']] if os.environ.
+                                    get('PYTHONPATH') else [])))
+    if work_dir is not None:
+        env['SSCP_KILL_DIR'] = str(work_dir)
+    if trace is not None:
+        env['SSCP_KILL_TRACE'] = str(trace)
+    return env
+
+
+def shared_reference(base) -> dict:
+    """The test run's one uninterrupted tiny training, traced.
+
+    The first process that asks builds it under ``base`` (the test run's
+    shared temp dir: every xdist worker sees it) while holding a lock; the
+    others wait and read it. Callers must not write into it.
+
+    Returns:
+        dict: ``root`` (demo tree), ``cfg``, ``work_dir`` (its checkpoints:
+        ``epoch_2.pth``, best files), ``trace`` (the file events), ``out``
+        (the tool's output).
+    """
+    from sscp_plugin.fileio.locks import exclusive_lock
+    base = osp.join(str(base), 'tiny_reference')
+    manifest = osp.join(base, 'reference.json')
+    with exclusive_lock(base + '.lock'):
+        if not osp.isfile(manifest):
+            shutil.rmtree(base, ignore_errors=True)
+            os.makedirs(base)
+            root = make_demo(osp.join(base, 'demo'))
+            cfg = reference_config(osp.join(base, 'tiny_reference.py'), root)
+            work = osp.join(base, 'work')
+            trace = osp.join(base, 'trace.tsv')
+            out = tool(['train.py', cfg, '--work-dir', work],
+                       base,
+                       env=reference_env(base, work, trace))
+            with open(osp.join(base, 'out.txt'), 'w') as f:
+                f.write(out)
+            info = dict(root=root, cfg=cfg, work_dir=work, trace=trace)
+            with open(manifest + '.tmp', 'w') as f:
+                json.dump(info, f)
+            os.replace(manifest + '.tmp', manifest)
+    with open(manifest) as f:
+        info = json.load(f)
+    with open(osp.join(base, 'out.txt')) as f:
+        info['out'] = f.read()
+    return info
 
 
 def tool(command, cwd, timeout: int = 600, env: Optional[dict] = None) -> str:

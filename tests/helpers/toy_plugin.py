@@ -2,8 +2,9 @@
 import importlib.util
 import os
 import os.path as osp
-import subprocess
 import sys
+
+from tests.helpers.tool_server import run_script
 
 TOY_PLUGIN = '''
 """Toy SSC model and dataset registered in the sscp scope (test only)."""
@@ -133,13 +134,7 @@ def run_tool(command, cwd, toy_dir, timeout=240, env=None) -> str:
     script = osp.join(TOOLS, command[0])
     argv = ([sys.executable, script] if script.endswith('.py') else
             ['bash', script]) + list(command[1:])
-    proc = subprocess.run(
-        argv,
-        cwd=str(cwd),
-        env=full_env,
-        capture_output=True,
-        text=True,
-        timeout=timeout)
+    proc = run_script(argv, str(cwd), full_env, timeout=timeout)
     out = proc.stdout + proc.stderr
     assert proc.returncode == 0, out[-4000:]
     return out

@@ -1,57 +1,58 @@
 """Kill anywhere: SIGKILL a real training at every checkpoint file event.
 
-A tiny demo training (tools/train.py on the tiny version of the main job,
-``tests/helpers/tiny_demo.py``: 2 epochs, validation and ``save_best``
-every epoch, ``max_keep_ckpts=1`` -- the setting where a lost
-checkpoint is the only one) runs once uninterrupted with
-:mod:`tests.test_engine.kill_points` tracing every rename / remove under
-its work dir; ``save_best`` watches two metrics with opposite rules, so
-one of them improves in epoch 2 and a best file is replaced. Then, for
-the first traced event of each *kind* that touches a checkpoint
-(``*.pth``, ``last_checkpoint``; the kind is the operation, the file
-kind -- ``epoch_N.pth``, ``best_*.pth``, ``last_checkpoint``, a temp file
--- whether the target existed, and before / after: 14 of the 26 events),
-or for every such event with ``SSCP_KILL_ALL_EVENTS=1`` (run it whenever
-the checkpoint hook changes), a fresh run is SIGKILLed at exactly that
-instant and checked:
+The test run's reference training (fixture ``tiny_reference``,
+``tests/helpers/tiny_demo.py``: the tiny main demo job, 2 epochs,
+validation and ``save_best`` every epoch on two metrics with opposite
+rules, ``max_keep_ckpts=1`` -- the setting where a lost checkpoint is the
+only one) ran once uninterrupted with :mod:`tests.test_engine.kill_points`
+tracing every rename / remove under its work dir. Then, for the first
+traced event of each *kind* that touches a checkpoint (``*.pth``,
+``last_checkpoint``; the kind is the operation, the file kind --
+``epoch_N.pth``, ``best_*.pth``, ``last_checkpoint``, a temp file --
+whether the target existed, and before / after: 14 of the 26 events), or
+for every such event with ``SSCP_KILL_ALL_EVENTS=1`` (run it whenever the
+checkpoint hook changes), a fresh run is SIGKILLed at exactly that instant
+and checked:
 
 * the work dir is resumable: ``last_checkpoint``, when present, names a
   complete checkpoint, and every ``*.pth`` left loads;
 * a best checkpoint exists whenever one had been fully written before the
   kill;
-* ``--resume`` finishes, and its final checkpoint is bit-identical to the
-  uninterrupted run's (weights, optimizer state).
+* ``--resume`` finishes, continues at the saved epoch (not retraining it),
+  logs the reference run's losses for every iteration it runs, validates to
+  the reference's metrics, and its final checkpoint is bit-identical to the
+  reference's (weights, optimizer state).
+
+Why a resumed CPU run is exact: a fixed ``randomness.seed``, one intra-op
+thread for every run, mmengine restoring epoch, iteration, optimizer,
+schedulers and the DefaultSampler's shuffle (seed + epoch), and
+:class:`sscp_plugin.engine.EpochSeedHook` (added by tools/train.py)
+reseeding ``random`` / ``np.random`` / torch at every epoch start, so the
+flips and crops of a resumed epoch are the uninterrupted one's. mmengine
+resumes at the epoch boundary of the last checkpoint.
 
 The same kill points against mmengine's stock ``CheckpointHook`` show the
-windows :class:`sscp_plugin.engine.AtomicCheckpointHook` closes. Each run
-is a fresh single-threaded interpreter; two run at a time.
+windows :class:`sscp_plugin.engine.AtomicCheckpointHook` closes. Runs are
+forked from the tool server (``tests/helpers/tool_server.py``); two at a
+time.
 """
 import concurrent.futures as futures
 import os
 import os.path as osp
 import re
 import signal
-import subprocess
 
 import pytest
 
 from tests._switches import kill_all_events
-from tests.helpers.tiny_demo import (differing_tensors, load_checkpoint,
-                                     make_demo, skip_unless_slow, tool_argv,
-                                     tool_env, write_tiny_config)
-from tests.helpers.toy_plugin import REPO
+from tests.helpers.tiny_demo import (REFERENCE_EPOCHS, differing_tensors,
+                                     final_metrics, load_checkpoint,
+                                     reference_config, reference_env,
+                                     tool_argv, tool_env, train_losses)
+from tests.helpers.tool_server import run_script
 
-MAX_EPOCHS = 2
-EXTRA = '''
-train_cfg = dict(max_epochs=max_epochs, val_interval=1)
-default_hooks = dict(
-    logger=dict(interval=1),
-    checkpoint=dict(type={hook!r}, interval=1, max_keep_ckpts=1,
-                    save_best=['mIoU', 'IoU'], rule=['greater', 'less']))
-custom_imports = dict(
-    imports=['sscp_plugin', 'tests.test_engine.kill_points'],
-    allow_failed_imports=False)
-'''
+MAX_EPOCHS = REFERENCE_EPOCHS
+ITERS_PER_EPOCH = 3
 
 
 def _is_checkpoint_event(path: str) -> bool:
@@ -65,15 +66,9 @@ def _run(cfg, work_dir, cwd, env_extra, resume=False, timeout=600):
     if resume:
         argv.append('--resume')
     env = tool_env(cwd)
-    env['PYTHONPATH'] = os.pathsep.join([REPO, env['PYTHONPATH']])
+    env.update(reference_env(cwd))
     env.update(env_extra)
-    return subprocess.run(
-        argv,
-        cwd=str(cwd),
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=timeout)
+    return run_script(argv, str(cwd), env, timeout=timeout)
 
 
 def _trace(path):
@@ -113,25 +108,56 @@ def _check_work_dir(work_dir, events_before):
 
 
 @pytest.fixture(scope='module')
-def kill_setup(tmp_path_factory, request):
-    skip_unless_slow(request.config)
+def kill_setup(tmp_path_factory, tiny_reference):
     tmp = tmp_path_factory.mktemp('kill_anywhere')
-    root = make_demo(tmp / 'demo')
-    cfgs = {}
-    for hook in ('AtomicCheckpointHook', 'CheckpointHook'):
-        cfgs[hook] = write_tiny_config(
-            tmp / f'tiny_{hook}.py',
-            root,
-            max_epochs=MAX_EPOCHS,
-            extra=EXTRA.format(hook=hook))
-    ref = tmp / 'reference'
-    trace = tmp / 'trace.tsv'
-    proc = _run(cfgs['AtomicCheckpointHook'], ref, tmp,
-                dict(SSCP_KILL_DIR=str(ref), SSCP_KILL_TRACE=str(trace)))
-    assert proc.returncode == 0, (proc.stdout + proc.stderr)[-4000:]
-    events = _trace(trace)
-    final = load_checkpoint(ref / f'epoch_{MAX_EPOCHS}.pth')
-    return dict(tmp=tmp, cfgs=cfgs, events=events, final=final)
+    cfgs = {
+        'AtomicCheckpointHook':
+        tiny_reference['cfg'],
+        'CheckpointHook':
+        reference_config(
+            tmp / 'tiny_CheckpointHook.py',
+            tiny_reference['root'],
+            hook='CheckpointHook')
+    }
+    work = tiny_reference['work_dir']
+    return dict(
+        tmp=tmp,
+        cfgs=cfgs,
+        events=_trace(tiny_reference['trace']),
+        final=load_checkpoint(osp.join(work, f'epoch_{MAX_EPOCHS}.pth')),
+        losses=train_losses(tiny_reference['out']),
+        metrics=final_metrics(tiny_reference['out']))
+
+
+def _saved_epoch(work_dir):
+    """The epoch ``last_checkpoint`` names (0 without a usable pointer)."""
+    pointer = osp.join(work_dir, 'last_checkpoint')
+    if not osp.isfile(pointer):
+        return 0
+    target = open(pointer).read().strip()
+    match = re.fullmatch(r'epoch_(\d+)\.pth', osp.basename(target))
+    return int(match.group(1)) if match and osp.isfile(target) else 0
+
+
+def _resumed_like_the_reference(setup, out, saved):
+    """What the resumed run's log must show; returns the violations."""
+    problems = []
+    if saved and (f'resumed epoch: {saved}, iter: '
+                  f'{ITERS_PER_EPOCH * saved}') not in out:
+        problems.append(f'no "resumed epoch: {saved}" line')
+    losses, reference = train_losses(out), setup['losses']
+    ran = sorted({int(k[1:k.index(']')]) for k in losses})
+    if ran != list(range(saved + 1, MAX_EPOCHS + 1)):
+        problems.append(f'resumed from epoch {saved} but trained epochs {ran}')
+    differ = [k for k in losses if losses[k] != reference.get(k)]
+    if differ:
+        problems.append(f'resumed losses differ at {differ[:3]}: '
+                        f'{[(losses[k], reference.get(k)) for k in differ]}')
+    # a run resumed after its last epoch has nothing left to validate
+    if saved < MAX_EPOCHS and final_metrics(out) != setup['metrics']:
+        problems.append(f'resumed val metrics {final_metrics(out)} != '
+                        f'{setup["metrics"]}')
+    return problems
 
 
 def _kill_and_resume(setup, hook, index):
@@ -147,6 +173,7 @@ def _kill_and_resume(setup, hook, index):
                 (killed.stdout + killed.stderr)[-2000:]
             ])
     problems = _check_work_dir(str(work), events[:index])
+    saved = _saved_epoch(str(work))
     resumed = _run(setup['cfgs'][hook], work, tmp, {}, resume=True)
     if resumed.returncode != 0:
         problems.append('--resume failed: ' +
@@ -164,6 +191,8 @@ def _kill_and_resume(setup, hook, index):
                 problems.append(f'resumed {part} differs: {diff[:5]}')
         if not any(p.startswith('best_') for p in os.listdir(work)):
             problems.append('no best checkpoint after the resumed run')
+        problems += _resumed_like_the_reference(
+            setup, resumed.stdout + resumed.stderr, saved)
     return dict(index=index, event=events[index], problems=problems)
 
 
@@ -290,7 +319,10 @@ def test_stock_checkpoint_hook_loses_checkpoints(kill_setup):
     ]
     assert removals, events
     setup = dict(kill_setup, events=events)
-    results = [_kill_and_resume(setup, 'CheckpointHook', i) for i in removals]
+    with futures.ThreadPoolExecutor(max_workers=2) as pool:
+        results = list(
+            pool.map(lambda i: _kill_and_resume(setup, 'CheckpointHook', i),
+                     removals))
     for r in results:
         print(f"stock hook, kill at {r.get('event')}: {r['problems']}")
     lost = [

@@ -2,14 +2,15 @@
 
 * ``test_train_adds_epoch_seed_hook`` (fast): tools/train.py adds
   ``EpochSeedHook`` once, keeps a config's own, honours the opt-out.
-* ``test_same_seed_same_weights_and_metrics`` (slow): two runs of the tiny
-  demo job (tiny_demo.py) with the same seed give bit-identical weights and
-  identical val metrics; the second run also sets
-  ``randomness.deterministic=True`` (``torch.use_deterministic_algorithms``),
-  which must work on CPU and change nothing there. A run with another seed
-  gives other weights, so the comparison can fail.
+* ``test_same_seed_same_weights_and_metrics`` (slow): a second run of the
+  test run's reference training (fixture ``tiny_reference``,
+  tiny_demo.py) with the same seed gives bit-identical weights and
+  identical val metrics; it also sets ``randomness.deterministic=True``
+  (``torch.use_deterministic_algorithms``), which must work on CPU and
+  change nothing there. A run with another seed gives other weights, so
+  the comparison can fail.
 
-Both runs use one intra-op thread: CPU results are only bit-identical for
+Every run uses one intra-op thread: CPU results are only bit-identical for
 the same thread count (and the same CPU kernels / ISA).
 """
 import importlib.util
@@ -17,13 +18,12 @@ import os.path as osp
 
 import pytest
 
-from tests.helpers.tiny_demo import (differing_tensors, final_metrics,
-                                     load_checkpoint, make_demo,
-                                     skip_unless_slow, tool, train_losses,
-                                     write_tiny_config)
+from tests.helpers.tiny_demo import (REFERENCE_EPOCHS, differing_tensors,
+                                     final_metrics, load_checkpoint,
+                                     reference_env, tool, train_losses)
 from tests.helpers.toy_plugin import TOOLS, write_toy_files
 
-EPOCHS = 2
+EPOCHS = REFERENCE_EPOCHS
 
 
 def _load_train_tool():
@@ -61,32 +61,36 @@ def test_train_adds_epoch_seed_hook(tmp_path, monkeypatch):
 
 
 @pytest.fixture(scope='module')
-def runs(tmp_path_factory, request):
-    skip_unless_slow(request.config)
+def runs(tmp_path_factory, tiny_reference):
     tmp = tmp_path_factory.mktemp('determinism')
-    root = make_demo(tmp / 'demo')
-    cfg = write_tiny_config(
-        tmp / 'tiny_determinism.py', root, max_epochs=EPOCHS)
-    out = {}
-    out['a'] = tool(['train.py', cfg, '--work-dir', str(tmp / 'a')], tmp)
+    cfg, env = tiny_reference['cfg'], reference_env(tmp)
+    out = dict(a=tiny_reference['out'])
+    work = dict(a=tiny_reference['work_dir'], b=str(tmp / 'b'))
     out['b'] = tool([
-        'train.py', cfg, '--work-dir',
-        str(tmp / 'b'), '--cfg-options', 'randomness.deterministic=True'
-    ], tmp)
-    # another seed: one epoch, no validation, is enough to differ
+        'train.py', cfg, '--work-dir', work['b'], '--cfg-options',
+        'randomness.deterministic=True'
+    ],
+                    tmp,
+                    env=env)
+    # another seed, the same epochs (validation off: the weights differ)
+    work['c'] = str(tmp / 'c')
     out['c'] = tool([
-        'train.py', cfg, '--work-dir',
-        str(tmp / 'c'), '--cfg-options', 'randomness.seed=1',
-        'train_cfg.max_epochs=1', 'train_cfg.val_begin=100'
-    ], tmp)
-    return tmp, out
+        'train.py', cfg, '--work-dir', work['c'], '--cfg-options',
+        'randomness.seed=1', 'train_cfg.val_begin=100'
+    ],
+                    tmp,
+                    env=env)
+    return work, out
+
+
+def _final(work_dir):
+    return load_checkpoint(f'{work_dir}/epoch_{EPOCHS}.pth')
 
 
 @pytest.mark.slow
 def test_same_seed_same_weights_and_metrics(runs):
-    tmp, out = runs
-    a = load_checkpoint(tmp / 'a' / f'epoch_{EPOCHS}.pth')
-    b = load_checkpoint(tmp / 'b' / f'epoch_{EPOCHS}.pth')
+    work, out = runs
+    a, b = _final(work['a']), _final(work['b'])
     assert a['meta']['seed'] == b['meta']['seed'] == 0
     assert len(a['state_dict']) > 50
     assert differing_tensors(a['state_dict'], b['state_dict']) == []
@@ -99,9 +103,9 @@ def test_same_seed_same_weights_and_metrics(runs):
 
 @pytest.mark.slow
 def test_other_seed_other_weights(runs):
-    tmp, out = runs
-    a = load_checkpoint(tmp / 'a' / 'epoch_1.pth')['state_dict']
-    c = load_checkpoint(tmp / 'c' / 'epoch_1.pth')
+    work, out = runs
+    a = _final(work['a'])['state_dict']
+    c = _final(work['c'])
     assert c['meta']['seed'] == 1
     assert len(differing_tensors(a, c['state_dict'])) > len(a) // 2
     assert 'Epoch(val)' not in out['c']
