@@ -20,12 +20,19 @@ Sections, each a table row or several:
 Without CUDA (the CI smoke test) the same code runs on the CPU where it can
 (the torch ray cast against numba, one fp32 step per backbone, a short
 training) and every CUDA row is marked skipped, so the script cannot rot
-unnoticed. Exit status 1 if any check fails.
+unnoticed. The CPU smoke is sized down (``--cpu-xy``, default 32 x 32): the
+backbones and the training see a 32 x 32 x 32 cut-out of the grid next to
+the sensor (all 32 heights, so the input widths are the real ones; the
+points filtered to it, the sparse models built on its grid, SemCity-AE's
+training queries scaled with the voxel count), not the 256 x 256 x 32 grid
+(minutes a step on the CPU); the rows say so. On CUDA the full grid always
+runs. Exit status 1 if any check fails.
 
 Usage::
 
     python benchmarks/gpu_check.py --out gpu_check.md
     python benchmarks/gpu_check.py --train-iters 2 --demo-root DIR   # smoke
+    python benchmarks/gpu_check.py --cpu-xy 256 256 ...  # full grid on a CPU
 """
 import argparse
 import math
@@ -45,6 +52,11 @@ SAMPLE = osp.normpath(
 #: the 21-state priors.
 A100_MS = {'SSA-SC': 37, 'LMSCNet-SS': 47, 'SemCity-AE': 163, 'JS3C-Net': 667}
 RAYCAST_TARGET_MS = 2.0
+#: The SemanticKITTI grid (what every CUDA row measures).
+FULL_DIMS = (256, 256, 32)
+#: The CPU smoke's cut-out (``--cpu-xy``): x from the sensor on, centred in y
+#: (the training y-flip keeps its points), all heights.
+CPU_XY = (32, 32)
 
 ROWS: List[tuple] = []
 
@@ -81,6 +93,78 @@ def _scans(demo_root: str) -> List[tuple]:
                 if osp.isfile(layout.scan_path(SAMPLE, s, 0))]
     frames = layout.list_sequence_frames(demo_root, '00', 'bin')[:4]
     return [(layout.scan_path(demo_root, '00', f), 0) for f in frames]
+
+
+def smoke_box(xy) -> tuple:
+    """``(lo, dims)`` of the CPU smoke's cut-out of the grid for ``xy``
+    voxels in x and y: from the sensor on in x, centred in y, all heights;
+    None for the full grid."""
+    x, y = (int(v) for v in xy)
+    full_x, full_y, full_z = FULL_DIMS
+    if not (0 < x <= full_x and 0 < y <= full_y and x % 16 == 0
+            and y % 16 == 0):
+        raise ValueError(f'--cpu-xy: multiples of 16 up to {full_x} x '
+                         f'{full_y}, got {x} x {y}')
+    if (x, y) == (full_x, full_y):
+        return None
+    return (0, (full_y - y) // 2, 0), (x, y, full_z)
+
+
+def box_name(box) -> str:
+    """How a row names the size it ran at."""
+    if box is None:
+        return 'full grid'
+    return 'x'.join(str(d) for d in box[1]) + ' cut-out'
+
+
+def box_grid(box) -> dict:
+    """The ``grid`` (model config) of the cut-out ``box = (lo, dims)``."""
+    from sscp_plugin.core.grid import SEMANTIC_KITTI_GRID as G
+    lo, dims = box
+    return dict(
+        min_bound=tuple(G.min_bound[i] + lo[i] * G.voxel_size
+                        for i in range(3)),
+        dims=tuple(dims))
+
+
+def cut_out(inputs: dict, data_sample, box) -> tuple:
+    """A packed sample (``PackSSCInputs``'s inputs and data sample)
+    restricted to ``box = (lo, dims)``: the prior and ``gt_ssc`` sliced, the
+    points (and their labels) filtered to the box."""
+    import torch
+
+    from sscp_plugin.core.grid import SEMANTIC_KITTI_GRID as G
+    lo, dims = box
+    sl = tuple(slice(a, a + d) for a, d in zip(lo, dims))
+    inputs = dict(inputs)
+    inputs['prior'] = inputs['prior'][sl].contiguous()
+    if inputs.get('points') is not None:
+        xyz = inputs['points'][:, :3]
+        mn = torch.tensor(box_grid(box)['min_bound'], dtype=xyz.dtype)
+        mx = mn + torch.tensor(dims, dtype=xyz.dtype) * G.voxel_size
+        keep = ((xyz >= mn) & (xyz < mx)).all(1)
+        if not keep.any():
+            raise RuntimeError(f'no point of the frame in the cut-out {box}')
+        for k in ('points', 'pts_semantic_mask', 'gt_pts_semantic_mask'):
+            if inputs.get(k) is not None:
+                inputs[k] = inputs[k][keep]
+    sample = data_sample.clone()
+    if 'gt_ssc' in sample:
+        sample.gt_ssc = sample.gt_ssc[sl].contiguous()
+    return inputs, sample
+
+
+class SmokeCutOut:
+    """Last ``post_pipeline`` step of the CPU smoke training: the packed
+    sample cut to ``box`` (:func:`cut_out`)."""
+
+    def __init__(self, lo, dims) -> None:
+        self.box = (tuple(lo), tuple(dims))
+
+    def __call__(self, results: dict) -> dict:
+        inputs, sample = cut_out(results['inputs'], results['data_samples'],
+                                 self.box)
+        return dict(inputs=inputs, data_samples=sample)
 
 
 # --------------------------------------------------------------------------- #
@@ -143,9 +227,12 @@ def _have_spconv() -> bool:
 SPARSE = ('SSA-SC', 'JS3C-Net')
 
 
-def _model_and_batch(name: str, seed: int = 0):
+def _model_and_batch(name: str, seed: int = 0, box=None):
+    """The backbone ``name`` (21 states) and a one-frame batch: the full
+    grid, or with ``box = (lo, dims)`` its cut-out (:func:`cut_out`)."""
     import numpy as np
     import torch
+    from mmengine.dataset import pseudo_collate
 
     from sscp_plugin.models import SSASC, JS3CNet, LMSCNetSS, SemCityAE
     torch.manual_seed(seed)
@@ -154,24 +241,36 @@ def _model_and_batch(name: str, seed: int = 0):
         batch = _bench('bench_models').make_batch(21, seed)
         model = LMSCNetSS(num_states=21) if name == 'LMSCNet-SS' else \
             SemCityAE(num_states=21)
-        return model, batch
-    sp = _bench('bench_models_spconv')
-    points, labels, _ = sp.load_scan(sp.DEFAULT_SCAN)
-    batch = sp.make_batch(points, labels, 21, seed)
-    model = SSASC(num_states=21) if name == 'SSA-SC' else \
-        JS3CNet(num_states=21)
+        if box is not None and name == 'SemCity-AE':
+            # its training queries per frame, scaled with the voxel count
+            share = math.prod(box[1]) / math.prod(FULL_DIMS)
+            model.num_train_queries = round(model.num_train_queries * share)
+    else:
+        sp = _bench('bench_models_spconv')
+        points, labels, _ = sp.load_scan(sp.DEFAULT_SCAN)
+        batch = sp.make_batch(points, labels, 21, seed)
+        cls = SSASC if name == 'SSA-SC' else JS3CNet
+        model = cls(num_states=21, grid=None if box is None else box_grid(box))
+    if box is not None:
+        first = {k: v[0] for k, v in batch['inputs'].items()}
+        inputs, sample = cut_out(first, batch['data_samples'][0], box)
+        batch = pseudo_collate([dict(inputs=inputs, data_samples=sample)])
     return model, batch
 
 
-def check_backbones(device, models: List[str], iters: int) -> None:
+def check_backbones(device, models: List[str], iters: int, box=None) -> None:
+    """``box``: the CPU smoke's cut-out (:func:`smoke_box`); CUDA always
+    measures the full grid."""
     import torch
     cuda = device.type == 'cuda'
+    if cuda:
+        box = None
     for name in models:
         if name in SPARSE and not _have_spconv():
             row('backbones', f'{name} fwd+bwd', '-', f'A100 {A100_MS[name]} '
                 'ms', 'skipped (spconv not installed)')
             continue
-        model, batch = _model_and_batch(name)
+        model, batch = _model_and_batch(name, box=box)
         model = model.to(device).train()
         for amp in (False, True):
             label = f'{name} fwd+bwd, {"AMP fp16" if amp else "fp32"}'
@@ -200,8 +299,9 @@ def check_backbones(device, models: List[str], iters: int) -> None:
                     f'{med:.1f} ms (x{med / ref:.2f} of the A100; peak '
                     f'{peak:.1f} GiB)', f'A100 {ref} ms', 'ok')
             else:
-                row('backbones', label + ' (CPU smoke)', f'{med:.0f} ms',
-                    f'A100 {ref} ms', 'ran; A100 comparison skipped')
+                row('backbones', f'{label} (CPU smoke, {box_name(box)})',
+                    f'{med:.0f} ms', f'A100 {ref} ms (full grid)',
+                    'ran; A100 comparison skipped')
         model = None  # free it before the next backbone
         if cuda:
             torch.cuda.empty_cache()
@@ -239,13 +339,19 @@ def check_spconv(device) -> None:
 
 
 # --------------------------------------------------------------------------- #
-def check_training(device, demo_root: str, iters: int) -> None:
+def check_training(device, demo_root: str, iters: int, box=None) -> None:
+    """``box``: the CPU smoke's cut-out (:func:`smoke_box`: the packed
+    samples cut to it, the model built on its grid); CUDA always trains on
+    the full grid."""
     from mmengine.config import Config
     from mmengine.runner import Runner
 
     from sscp_plugin.demo import ensure_demo_data
     from sscp_plugin.fileio import layout
+    from sscp_plugin.registry import TRANSFORMS
     from sscp_plugin.utils import add_epoch_seed_hook
+    if device.type == 'cuda':
+        box = None
     root = ensure_demo_data(demo_root, progress=False) \
         if not osp.isdir(layout.sequences_root(demo_root)) else demo_root
     cfg = Config.fromfile(osp.join(REPO, 'configs', 'ssasc_prior.py'))
@@ -268,6 +374,12 @@ def check_training(device, demo_root: str, iters: int) -> None:
             'train_cfg.val_interval': epochs + 1,
             'default_hooks.checkpoint.interval': epochs,
         })
+        if box is not None:
+            TRANSFORMS.register_module(
+                name='GpuCheckSmokeCutOut', module=SmokeCutOut, force=True)
+            cfg.train_dataloader.dataset.post_pipeline.append(
+                dict(type='GpuCheckSmokeCutOut', lo=box[0], dims=box[1]))
+            cfg.model.grid = box_grid(box)
         cfg.val_cfg = cfg.val_dataloader = cfg.val_evaluator = None
         cfg.test_cfg = cfg.test_dataloader = cfg.test_evaluator = None
         add_epoch_seed_hook(cfg)
@@ -281,7 +393,8 @@ def check_training(device, demo_root: str, iters: int) -> None:
     ok = done == epochs * per_epoch and math.isfinite(loss) and ckpt
     row(
         'training', f'configs/ssasc_prior.py on the demo data, '
-        f'{device.type}, batch {bs}',
+        f'{device.type}, batch {bs}' +
+        ('' if box is None else f' (CPU smoke, {box_name(box)})'),
         f'{done} iterations in {wall:.1f} s ({wall / max(done, 1):.2f} s '
         f'per iteration, data loading included), last loss {loss:.3f}, '
         f'checkpoint {"written" if ckpt else "MISSING"}',
@@ -305,17 +418,32 @@ def main() -> int:
     p.add_argument(
         '--models', nargs='+', default=list(A100_MS), choices=list(A100_MS))
     p.add_argument(
+        '--cpu-xy',
+        type=int,
+        nargs=2,
+        default=list(CPU_XY),
+        metavar=('X', 'Y'),
+        help='without CUDA: the backbones and the training on an X x Y x 32 '
+        'cut-out of the grid (default 32 32; 256 256 = the full grid, '
+        'minutes a step); ignored on CUDA')
+    p.add_argument(
         '--skip',
         nargs='*',
         default=[],
         choices=['raycast', 'backbones', 'spconv', 'training'])
     args = p.parse_args()
+    try:
+        box = smoke_box(args.cpu_xy)
+    except ValueError as e:
+        p.error(str(e))
     t_start = time.perf_counter()
     import torch
 
     import sscp_plugin  # noqa: F401  (registers; numba's fork-safe layer)
     cuda = torch.cuda.is_available()
     device = torch.device('cuda' if cuda else 'cpu')
+    if cuda:
+        box = None  # the full grid, always
     gpu = torch.cuda.get_device_name(device) if cuda else 'none'
     try:
         import spconv
@@ -330,10 +458,11 @@ def main() -> int:
             'skipped (CPU fallback: CUDA rows skipped)')
     steps = dict(
         raycast=lambda: check_raycast(device, args.demo_root, args.iters),
-        backbones=lambda: check_backbones(device, args.models, args.iters),
+        backbones=lambda: check_backbones(
+            device, args.models, args.iters, box=box),
         spconv=lambda: check_spconv(device),
-        training=lambda: check_training(device, args.demo_root, args.
-                                        train_iters))
+        training=lambda: check_training(
+            device, args.demo_root, args.train_iters, box=box))
     for name, fn in steps.items():
         if name not in args.skip:
             section(name, fn)
