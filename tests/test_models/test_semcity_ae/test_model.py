@@ -232,18 +232,54 @@ def test_wrong_num_states_and_registry_train_step():
 
 
 @pytest.mark.slow
-def test_full_resolution_dense_predict(request):
-    """~30 s on 2 CPU cores: dense decoding of 2.1 M voxels."""
+def test_full_resolution_dense_predict(request, monkeypatch):
+    """The (256, 256, 32) grid through the default encoder, planes and chunk
+    (2**18 voxels: 8 chunks): ``mode='predict'`` (chunked argmax) equals the
+    argmax of ``mode='tensor'`` (the full logits volume).
+
+    The decoder MLP is narrowed (``mlp_hidden=16``; its width is not a
+    resolution path, and at 256 wide it alone cost ~40 s of one CPU thread
+    per pass; the full-width release model decodes the full grid in
+    ``tests/test_tools/test_release_eval.py``). The planes and each chunk's
+    logits are computed once, by the predict pass: the tensor pass must ask
+    for the same prior and the same chunks in the same order, and assembles
+    the volume from those logits."""
     run_slow(request)
-    model = SemCityAE(num_states=21).eval()
+    torch.manual_seed(0)
+    model = SemCityAE(num_states=21, mlp_hidden=16).eval()
     data = model.data_preprocessor(
         make_batch((256, 256, 32), 21, n=1, with_gt=False))
+    encode, decode = model.backbone.encode, model.backbone.decode
+    encoded, decoded = [], []
+
+    def encode_once(index):
+        if encoded:
+            assert torch.equal(index, encoded[0][0])
+        else:
+            encoded.append((index.clone(), encode(index)))
+        return encoded[0][1]
+
+    def decode_once(planes, query):
+        assert all(map(torch.equal, planes, encoded[0][1]))  # batch of 1
+        n = len(decoded)
+        if n < 8:  # the predict pass
+            decoded.append((query.clone(), decode(planes, query)))
+            return decoded[-1][1]
+        decoded.append(None)  # the tensor pass: the same chunk again
+        assert torch.equal(query, decoded[n - 8][0])
+        return decoded[n - 8][1]
+
+    monkeypatch.setattr(model.backbone, 'encode', encode_once)
+    monkeypatch.setattr(model.backbone, 'decode', decode_once)
     with torch.no_grad():
         out = model(**data, mode='predict')
         logits = model(data['inputs'], mode='tensor')
+    assert len(encoded) == 1 and len(decoded) == 16
+    assert [q.shape[1] for q, _ in decoded[:8]] == [2**18] * 8
     pred = out[0].pred_ssc
     assert pred.shape == (256, 256, 32) and pred.dtype == torch.uint8
     assert logits.shape == (1, model.num_classes, 256, 256, 32)
     # chunked argmax decoding == argmax of the full logits volume
     assert torch.equal(pred, logits[0].argmax(0).to(torch.uint8))
     assert int(pred.max()) < model.num_classes
+    assert len(torch.unique(pred)) > 1  # not a constant grid
