@@ -267,16 +267,23 @@ def _server_for(executable: str, env: Dict[str, str]) -> Optional[_Server]:
 
 
 def run_script(argv: List[str],
-               cwd: str,
-               env: Dict[str, str],
-               timeout: Optional[float] = None) -> subprocess.CompletedProcess:
+               cwd: Optional[str] = None,
+               env: Optional[Dict[str, str]] = None,
+               timeout: Optional[float] = None,
+               capture_output: bool = True,
+               text: bool = True) -> subprocess.CompletedProcess:
     """``subprocess.run(argv, cwd=cwd, env=env, capture_output=True,
     text=True, timeout=timeout)`` for ``argv = [python, script.py, ...]``,
-    forked from the tool server where its environment allows.
+    forked from the tool server where its environment allows (``cwd`` and
+    ``env`` default to this process's).
 
     Raises:
         subprocess.TimeoutExpired: the run took longer (it is killed).
     """
+    if not (capture_output and text):
+        raise ValueError('run_script captures text output only')
+    cwd = os.getcwd() if cwd is None else str(cwd)
+    env = dict(os.environ) if env is None else env
     server = None
     if len(argv) >= 2 and argv[1].endswith('.py'):
         server = _server_for(argv[0], env)

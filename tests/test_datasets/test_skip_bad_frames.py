@@ -6,7 +6,6 @@ drawn, and ``SkippedFramesHook`` logs the count at the end of the epoch.
 """
 import os.path as osp
 import shutil
-import subprocess
 
 import numpy as np
 import pytest
@@ -15,6 +14,7 @@ from sscp_plugin.datasets import SemanticKittiSSCDataset
 from sscp_plugin.fileio import SSCDataError, layout
 from tests.helpers.tiny_demo import (make_demo, skip_unless_slow, tool_argv,
                                      tool_env, write_tiny_config)
+from tests.helpers.tool_server import run_script
 
 PIPE = [dict(type='LoadLidarScan'), dict(type='LoadSSCTarget')]
 
@@ -106,7 +106,7 @@ def test_training_goes_on_and_reports_the_count(broken, request):
     text = open(cfg).read().replace('demo_data = dict(', 'demo_data = None\n'
                                     '_unused = dict(')
     open(cfg, 'w').write(text)
-    proc = subprocess.run(
+    proc = run_script(
         tool_argv('train.py', cfg, '--work-dir', str(tmp / 'work')),
         cwd=str(tmp),
         env=tool_env(tmp),

@@ -3,7 +3,6 @@ opt-out, release checkpoints converted on the fly and checked against the
 pipeline, and every refusal in one line naming the file."""
 import os
 import os.path as osp
-import subprocess
 import sys
 
 import pytest
@@ -17,6 +16,7 @@ from sscp_plugin.models.semcity_ae import SemCityAE
 from sscp_plugin.models.semcity_ae.release import (
     RELEASE_MODEL_OPTIONS, release_to_semcity_state_dict)
 from sscp_plugin.utils import CheckpointLoadError
+from tests.helpers.tool_server import run_script
 from tests.helpers.toy_plugin import TOOLS
 from tests.release_checkpoints import (release_checkpoint, rule_weights,
                                        save_release_checkpoint)
@@ -306,16 +306,16 @@ def test_test_tool_exits_1_with_one_line(toy_dir):
     env['PYTHONPATH'] = os.pathsep.join([str(toy_dir)] + (
         [env['PYTHONPATH']] if env.get('PYTHONPATH') else []))
     env.pop('LOCAL_RANK', None)
-    proc = subprocess.run([
+    proc = run_script([
         sys.executable,
         osp.join(TOOLS, 'test.py'), cfg, ckpt, '--work-dir',
         str(toy_dir / 'w')
     ],
-                          cwd=str(toy_dir),
-                          env=env,
-                          capture_output=True,
-                          text=True,
-                          timeout=300)
+                      cwd=str(toy_dir),
+                      env=env,
+                      capture_output=True,
+                      text=True,
+                      timeout=300)
     assert proc.returncode == 1, proc.stdout[-2000:] + proc.stderr[-2000:]
     assert 'Traceback' not in proc.stderr
     last = proc.stderr.strip().splitlines()[-1]

@@ -6,7 +6,6 @@ root with explicit directory entries, one per ``voxels/NNNNNN.bin``,
 256 * 256 * 32 uint16 values each, nothing else but ``description.txt``.
 """
 import os
-import subprocess
 import sys
 import zipfile
 
@@ -17,6 +16,7 @@ from sscp_plugin.cli import check_submission as check_cli
 from sscp_plugin.evaluation.submission import (SubmissionError,
                                                check_submission,
                                                write_submission_zip)
+from tests.helpers.tool_server import run_script
 
 NBYTES = 256 * 256 * 32 * 2  # what the server wants per frame: 4,194,304
 RAW_IDS = (0, 10, 40, 48, 50, 70, 72, 81)  # some of learning_map_inv's
@@ -369,7 +369,7 @@ def test_check_command_errors_in_one_line(tmp_path, capsys):
 
 def test_check_script(sub, data_root):
     script = os.path.join(REPO, 'tools', 'check_submission.py')
-    proc = subprocess.run(
+    proc = run_script(
         [sys.executable, script,
          str(sub), '--data-root', data_root],
         capture_output=True,

@@ -27,7 +27,6 @@ import logging
 import os
 import os.path as osp
 import shutil
-import subprocess
 import sys
 from typing import Callable, Dict, List, NamedTuple, Optional
 
@@ -54,6 +53,7 @@ from sscp_plugin.utils import (WEIGHTS_ONLY_ENV, CheckpointLoadError,
                                set_weights_only)
 from sscp_plugin.utils.checkpoint import AtomicLocalBackend
 from sscp_plugin.utils.setup_env import UnregisteredTypeError
+from tests.helpers.tool_server import run_script
 from tests.helpers.toy_plugin import CONFIG_NAME, TOOLS, write_toy_files
 
 DIMS = (256, 256, 32)
@@ -573,17 +573,17 @@ def test_unregistered_type_through_train_script(toy, tmp_path):
                                    ([os.environ['PYTHONPATH']] if os.environ.
                                     get('PYTHONPATH') else [])))
     env.pop('LOCAL_RANK', None)
-    proc = subprocess.run([
+    proc = run_script([
         sys.executable,
         osp.join(TOOLS, 'train.py'),
         str(cfg), '--work-dir',
         str(tmp_path / 'wd')
     ],
-                          cwd=str(tmp_path),
-                          env=env,
-                          capture_output=True,
-                          text=True,
-                          timeout=240)
+                      cwd=str(tmp_path),
+                      env=env,
+                      capture_output=True,
+                      text=True,
+                      timeout=240)
     out = proc.stdout + proc.stderr
     assert proc.returncode != 0
     assert 'NoSuchModel is not in the sscp::model registry' in out

@@ -1,11 +1,11 @@
 import os.path as osp
-import subprocess
 import sys
 
 import numpy as np
 
 from sscp_plugin.datasets.check import check_dataset, format_report
 from sscp_plugin.fileio import write_scan, write_voxel_mask
+from tests.helpers.tool_server import run_script
 from tests.test_datasets.test_semantickitti_ssc import make_tree
 
 REPO = osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__))))
@@ -13,10 +13,10 @@ TOOL = osp.join(REPO, 'tools', 'check_dataset.py')
 
 
 def run_tool(*args):
-    return subprocess.run([sys.executable, TOOL, *args, '--no-progress'],
-                          capture_output=True,
-                          text=True,
-                          timeout=300)
+    return run_script([sys.executable, TOOL, *args, '--no-progress'],
+                      capture_output=True,
+                      text=True,
+                      timeout=300)
 
 
 def test_real_sample_reports_offset_plus_one(real_root):

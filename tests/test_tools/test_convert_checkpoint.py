@@ -3,7 +3,6 @@ checkpoint of SemCityAE (strict, atomic, meta recorded), and the refusals."""
 import hashlib
 import os
 import os.path as osp
-import subprocess
 import sys
 
 import pytest
@@ -15,6 +14,7 @@ from sscp_plugin.engine import CheckpointMismatchError
 from sscp_plugin.models.semcity_ae import SemCityAE
 from sscp_plugin.models.semcity_ae.release import (
     RELEASE_MODEL_OPTIONS, release_to_semcity_state_dict)
+from tests.helpers.tool_server import run_script
 from tests.helpers.toy_plugin import TOOLS, load_tool
 from tests.release_checkpoints import (release_checkpoint, rule_weights,
                                        save_release_checkpoint)
@@ -118,14 +118,14 @@ def test_a_converted_file_is_checked_like_the_release(tmp_path, monkeypatch):
 def test_script_exit_status(tmp_path):
     src = str(tmp_path / 'x.pt')
     torch.save({'state_dict': {}, 'meta': {}}, src)
-    proc = subprocess.run([
+    proc = run_script([
         sys.executable,
         osp.join(TOOLS, 'convert_checkpoint.py'), src,
         str(tmp_path / 'y.pth')
     ],
-                          capture_output=True,
-                          text=True,
-                          timeout=300)
+                      capture_output=True,
+                      text=True,
+                      timeout=300)
     assert proc.returncode == 1
     assert proc.stderr.strip() == (
         f'error: {src}: not an SSC-Priors release checkpoint (mmengine '

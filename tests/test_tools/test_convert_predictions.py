@@ -8,13 +8,13 @@ the original.
 """
 import json
 import os.path as osp
-import subprocess
 import sys
 
 import numpy as np
 import pytest
 
 from sscp_plugin.fileio import read_point_labels
+from tests.helpers.tool_server import run_script
 from tests.helpers.toy_plugin import TOOLS, load_tool
 
 TOOL = osp.join(TOOLS, 'convert_predictions.py')
@@ -152,13 +152,13 @@ def test_cli_subprocess(demo, tmp_path):
     for frame, data in preds.items():
         np.save(src / f'08_{frame}_pred.npy', train_ids(data) - 1)
     out = str(tmp_path / 'out')
-    res = subprocess.run([
+    res = run_script([
         sys.executable, TOOL, 'pointcept',
         str(src), out, '--data-root', root
     ],
-                         capture_output=True,
-                         text=True,
-                         timeout=300)
+                     capture_output=True,
+                     text=True,
+                     timeout=300)
     assert res.returncode == 0, res.stderr
     assert '2/2' in res.stderr  # the progress bar
     assert_identical(out, preds)

@@ -10,7 +10,6 @@ import importlib.util
 import os
 import os.path as osp
 import shutil
-import subprocess
 import sys
 
 import numpy as np
@@ -18,6 +17,7 @@ import pytest
 from mmengine.config import Config
 
 from sscp_plugin.apis import precompute_job as api
+from tests.helpers.tool_server import run_script
 
 REPO = osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__))))
 TOOL = osp.join(REPO, 'tools', 'precompute_priors.py')
@@ -375,11 +375,11 @@ def test_child_config_text_parses_and_nests_dataset_wrappers(tmp_path):
 
 
 def test_command_line_help():
-    r = subprocess.run([sys.executable, TOOL, '--help'],
-                       capture_output=True,
-                       text=True,
-                       timeout=120,
-                       cwd=REPO)
+    r = run_script([sys.executable, TOOL, '--help'],
+                   capture_output=True,
+                   text=True,
+                   timeout=120,
+                   cwd=REPO)
     assert r.returncode == 0, r.stderr
     for opt in ('--split', '--cache-dir', '--workers', '--out-config',
                 '--cfg-options'):

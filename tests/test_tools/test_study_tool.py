@@ -7,11 +7,11 @@ import importlib.util
 import os
 import os.path as osp
 import re
-import subprocess
 import sys
 
 import pytest
 
+from tests.helpers.tool_server import run_script
 from tests.helpers.toy_plugin import TOOLS, write_toy_files
 
 STUDY = '''
@@ -37,7 +37,7 @@ def _study(args, cwd, toy_dir, timeout=300):
     env['PYTHONPATH'] = os.pathsep.join(
         [toy_dir] + ([env['PYTHONPATH']] if env.get('PYTHONPATH') else []))
     env.pop('LOCAL_RANK', None)
-    proc = subprocess.run(
+    proc = run_script(
         [sys.executable, osp.join(TOOLS, 'study.py')] + list(args),
         cwd=str(cwd),
         env=env,
