@@ -4,6 +4,12 @@ each of the four backbones (random weights: the plumbing is what is held).
 ``tools/test.py --submission-dir`` writes the frames of a private demo tree;
 :class:`SSCInferencer` runs on the same ``velodyne/*.bin`` files with the
 same pseudo-labels; the ``.label`` files must be identical bytes.
+
+SemCity-AE's decoder MLP is narrowed here (``mlp_hidden=16`` in the dumped
+config both sides read): its width is no part of the plumbing, and at 256 it
+cost ~40 s of one CPU thread per full-grid decode and side (the full-width
+release model runs ``tools/test.py`` on a real frame in
+``tests/test_tools/test_release_eval.py``).
 """
 import os.path as osp
 
@@ -22,8 +28,10 @@ CONFIGS = {
     'semcity-ae': 'semcity-ae/semcity-ae_sem-wi-vis_1xb4-50e_semantickitti.py',
 }
 # frames of 08 compared per backbone (the slow full-grid CPU forwards of
-# JS3C-Net and SemCity-AE get one: ~60 s and ~150 s per frame and tool)
+# JS3C-Net and SemCity-AE get one)
 FRAMES = {'lmscnet-ss': 2, 'ssa-sc': 2, 'js3c-net': 1, 'semcity-ae': 1}
+# config overrides of the model (see the module docstring)
+MODEL = {'semcity-ae': dict(mlp_hidden=16)}
 
 
 @pytest.fixture(scope='module')
@@ -34,6 +42,7 @@ def demo_root(tmp_path_factory):
 def _config(root: str, name: str, out: str, frames: int) -> str:
     cfg = Config.fromfile(osp.join(REPO, 'configs', CONFIGS[name]))
     cfg.demo_data = None
+    cfg.model.update(MODEL.get(name, {}))
     for split in ('train', 'val', 'test'):
         ds = cfg[f'{split}_dataloader'].dataset
         ds.data_root = root
