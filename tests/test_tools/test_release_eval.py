@@ -8,6 +8,12 @@ v1.1 voxels, GT point labels as the WaffleIron-TTA pseudo-labels):
 ``tests/data/ssc_priors_release/release_eval_one_frame.json`` (its confusion
 matrix and printed table). ``SSCP_RELEASE_EVAL_FRAMES=8`` runs the 8 frames
 (000000, 000005 of sequences 00-03) of ``release_eval_conf.npz`` instead.
+
+The scores must match to the last voxel, and CPU float sums depend on the
+intra-op thread count: the tool runs with the 2 threads it reproduces the
+official confusion matrices with (torch's default on the 2-core CI machine;
+with 1 thread a few voxels flip and the mIoU differs in the 7th digit),
+whatever thread share the test worker has.
 """
 import glob
 import json
@@ -79,8 +85,9 @@ def test_tools_test_equals_the_official_evaluation(tree):
         'test_dataloader.num_workers=0',
         'test_dataloader.persistent_workers=False'
     ]
+    env = dict(os.environ, OMP_NUM_THREADS='2', MKL_NUM_THREADS='2')
     out = subprocess.run(
-        cmd, cwd=REPO, capture_output=True, text=True, timeout=1500)
+        cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=1500)
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
     log = out.stdout + out.stderr
     assert 'SSC-Priors release model' in log and '(strict)' in log
