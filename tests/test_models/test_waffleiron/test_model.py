@@ -154,14 +154,23 @@ def test_predict_and_loss_modes():
 
 
 def test_full_48_256_on_real_scan(request, real_root):
-    """The KITTI 48-256 model on a whole scan (random weights): a finite
-    score for every point."""
+    """The KITTI 48-256 model on a real scan (random weights): a finite
+    score for every point.
+
+    Every 8th point of the scan (its whole field of view, near and far,
+    beyond the grid's 50 m too): the 48 layers cost in proportion to the
+    kept points (~58 k of the whole scan: ~70 s of one thread). The
+    embedding's chunks are smaller than the default 32768 so that the
+    neighbourhood term still runs in several, as on a whole scan."""
     run_slow(request)
     torch.set_num_threads(1)
     path = osp.join(real_root, 'sequences', '00', 'velodyne', '000000.bin')
-    scan = np.fromfile(path, dtype=np.float32).reshape(-1, 4)
+    scan = np.fromfile(path, dtype=np.float32).reshape(-1, 4)[::8]
+    assert np.linalg.norm(scan[:, :2], axis=1).max() > 50
     torch.manual_seed(0)
-    model = WaffleIronSegmentor().eval()
+    model = WaffleIronSegmentor(embed_eval_chunk=4096).eval()
+    kept = model.preprocess_scan(scan)['feat'].shape[-1]
+    assert kept > 3 * 4096
     logits = model.forward_scan(scan)
     assert logits.shape == (scan.shape[0], 19)
     assert torch.isfinite(logits).all()
