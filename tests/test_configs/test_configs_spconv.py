@@ -21,7 +21,6 @@
 import glob
 import os
 import os.path as osp
-import subprocess
 import sys
 
 import numpy as np
@@ -33,6 +32,7 @@ pytest.importorskip('spconv.pytorch')
 from sscp_plugin import registry as R  # noqa: E402
 from sscp_plugin.utils import register_all_modules  # noqa: E402
 from tests._switches import slow_requested  # noqa: E402
+from tests.helpers.tool_server import run_script  # noqa: E402
 from .config_snapshot import load_expanded  # noqa: E402
 
 REPO = osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__))))
@@ -442,14 +442,14 @@ def test_missing_data_root_names_the_keys_that_fix_it(path, tiny_demo,
 
 
 def _run(args, cwd, check=True):
+    """``tools/train.py ARGS`` as a separate run (forked from the tests'
+    pre-imported tool server: the ~5 s of imports once per worker)."""
     env = dict(os.environ)
     env.pop('LOCAL_RANK', None)
-    proc = subprocess.run(
+    proc = run_script(
         [sys.executable, osp.join(TOOLS, 'train.py')] + args,
         cwd=cwd,
         env=env,
-        capture_output=True,
-        text=True,
         timeout=1200)
     out = proc.stdout + proc.stderr
     if check:
@@ -519,7 +519,8 @@ def test_ssasc_prior_two_iterations(tmp_path, request):
     assert '-> 0' in out and 'z_offset=auto' in out
     ckpt = work / 'epoch_1.pth'
     assert ckpt.is_file()
-    state = torch.load(str(ckpt), map_location='cpu', weights_only=False)
+    state = torch.load(
+        str(ckpt), map_location='cpu', weights_only=False, mmap=True)
     assert (state['meta']['epoch'], state['meta']['iter']) == (1, 2)
     # the prior-widened BEV U-Net: 21 states x 32 heights + 32 features
     assert state['state_dict']['backbone.unet.inc.0.weight'].shape[1] == 704
