@@ -7,7 +7,6 @@ grid is minutes a step on the CPU; the full-grid training of
 :func:`test_cpu_smoke_cut_out_keeps_inputs_aligned` checks the cut-out."""
 import importlib.util
 import os.path as osp
-import subprocess
 import sys
 
 import numpy as np
@@ -15,6 +14,7 @@ import pytest
 import torch
 
 from tests.helpers.tiny_demo import make_demo, skip_unless_slow
+from tests.helpers.tool_server import run_script
 
 REPO = osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__))))
 SCRIPT = osp.join(REPO, 'benchmarks', 'gpu_check.py')
@@ -35,13 +35,13 @@ def test_cpu_fallback_runs_every_section(tmp_path, pytestconfig):
         pytest.skip('a CUDA machine runs the real check')
     root = make_demo(tmp_path / 'demo')
     out = tmp_path / 'gpu_check.md'
-    proc = subprocess.run([
+    proc = run_script([
         sys.executable, SCRIPT, '--out',
         str(out), '--train-iters', '2', '--demo-root', root
     ],
-                          capture_output=True,
-                          text=True,
-                          timeout=1200)
+                      capture_output=True,
+                      text=True,
+                      timeout=1200)
     log = proc.stdout + proc.stderr
     assert proc.returncode == 0, log[-4000:]
     table = out.read_text()
@@ -72,15 +72,15 @@ def test_a_failing_section_fails_the_script(tmp_path):
     empty = tmp_path / 'empty'
     (empty / 'sequences').mkdir(parents=True)
     out = tmp_path / 'o.md'
-    proc = subprocess.run([
+    proc = run_script([
         sys.executable, SCRIPT, '--skip', 'backbones', 'spconv', 'raycast',
         '--demo-root',
         str(empty), '--train-iters', '1', '--out',
         str(out)
     ],
-                          capture_output=True,
-                          text=True,
-                          timeout=600)
+                      capture_output=True,
+                      text=True,
+                      timeout=600)
     assert proc.returncode == 1, proc.stdout[-3000:] + proc.stderr[-3000:]
     table = out.read_text()
     assert '| training | section | FileNotFoundError' in table, table
