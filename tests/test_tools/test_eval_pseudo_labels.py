@@ -10,10 +10,11 @@ import json
 import os
 import os.path as osp
 import shutil
-import subprocess
 import sys
 
 import pytest
+
+from tests.helpers.tool_server import run_script
 
 REPO = osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__))))
 TOOL = osp.join(REPO, 'tools', 'eval_pseudo_labels.py')
@@ -93,13 +94,11 @@ def test_point_count_mismatch_exit_code(tool, demo, tmp_path, capsys):
 
 def test_cli_subprocess_ssc_frames(demo):
     root, seg = demo
-    res = subprocess.run([
+    res = run_script([
         sys.executable, TOOL, root, root, '--sequences', '8', '--frames',
         'ssc', '--no-progress'
     ],
-                         capture_output=True,
-                         text=True,
-                         timeout=300)
+                     timeout=300)
     assert res.returncode == 0, res.stderr
     line = next(ln for ln in res.stdout.splitlines()
                 if ln.startswith('| mIoU (present)'))

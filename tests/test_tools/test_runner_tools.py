@@ -9,7 +9,6 @@ globals are what ``monkeypatch`` must replace), the real runs the scripts.
 import importlib
 import os
 import os.path as osp
-import subprocess
 import sys
 import zipfile
 from types import SimpleNamespace
@@ -27,6 +26,7 @@ from sscp_plugin.fileio import read_voxel_labels
 from sscp_plugin.registry import MODELS
 from tests.helpers.tiny_demo import (TOOL_ENV, skip_unless_slow,
                                      write_tiny_config)
+from tests.helpers.tool_server import run_script
 from tests.helpers.toy_plugin import (TOOLS, load_tool, run_tool,
                                       write_toy_files)
 
@@ -320,17 +320,15 @@ def test_submission_zip_end_to_end_on_demo_data(tmp_path, request):
     def test_py(sub):
         env = dict(os.environ, **TOOL_ENV)
         env.pop('LOCAL_RANK', None)
-        return subprocess.run([
+        return run_script([
             sys.executable,
             osp.join(TOOLS, 'test.py'), cfg_path, ckpt, '--work-dir',
             str(tmp_path / 'wd'), '--submission-dir',
             str(sub), '--submission-zip'
         ],
-                              cwd=str(tmp_path),
-                              env=env,
-                              capture_output=True,
-                              text=True,
-                              timeout=600)
+                          cwd=str(tmp_path),
+                          env=env,
+                          timeout=600)
 
     sub = tmp_path / 'sub'
     proc = test_py(sub)
