@@ -129,3 +129,23 @@ def test_no_fork_once_an_import_started_a_thread(script, tmp_path,
     proc = run_script([sys.executable, str(script), 'ok'], str(tmp_path), env)
     assert proc.returncode == 0, proc.stderr
     assert _report(proc)['preloaded'] is False
+
+
+def test_start_script_is_a_popen_with_merged_output(script, tmp_path):
+    from tests.helpers.tool_server import ScriptProcess, start_script
+    proc = start_script([sys.executable, str(script), 'code'], str(tmp_path),
+                        _env(tmp_path, 'popen'))
+    assert isinstance(proc, ScriptProcess) and proc.pid > 0
+    text = proc.stdout.read()  # waits for the exit, like a pipe's EOF
+    assert proc.wait(30) == 3 and proc.returncode == 3
+    assert json.loads(text.splitlines()[0])['preloaded']
+    assert 'to stderr' in text and 'atexit ran' in text
+    assert proc.communicate()[0] == text
+    sleeper = start_script(
+        [sys.executable, str(script), 'sleep'], str(tmp_path),
+        _env(tmp_path, 'sleeper'))
+    assert sleeper.poll() is None
+    with pytest.raises(subprocess.TimeoutExpired):
+        sleeper.wait(0.5)
+    sleeper.kill()
+    assert sleeper.wait(30) == -9

@@ -69,9 +69,14 @@ def run_child(req):
     importlib.invalidate_caches()
     null = os.open(os.devnull, os.O_RDONLY)
     os.dup2(null, 0)
-    for fd, path in ((1, req['stdout']), (2, req['stderr'])):
-        f = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
-        os.dup2(f, fd)
+    files = {}  # one file for both when stderr goes to stdout
+    for fd, key in ((1, 'stdout'), (2, 'stderr')):
+        if req[key] not in files:
+            files[req[key]] = os.open(req[key],
+                                      os.O_WRONLY | os.O_CREAT | os.O_TRUNC,
+                                      0o644)
+        os.dup2(files[req[key]], fd)
+    for f in files.values():
         os.close(f)
     code = 0
     try:
@@ -167,7 +172,11 @@ class _Server:
             time.sleep(0.05)
         return self.proc.poll() is None
 
-    def submit(self, argv: List[str], cwd: str, env: Dict[str, str]):
+    def submit(self,
+               argv: List[str],
+               cwd: str,
+               env: Dict[str, str],
+               merge: bool = False):
         with self.lock:
             self.count += 1
             stem = osp.join(self.dir, f'run{self.count}')
@@ -176,12 +185,12 @@ class _Server:
                 cwd=cwd,
                 env=env,
                 stdout=stem + '.out',
-                stderr=stem + '.err',
+                stderr=stem + ('.out' if merge else '.err'),
                 pid=stem + '.pid',
                 status=stem + '.status')
             self.proc.stdin.write(json.dumps(req) + '\n')
             self.proc.stdin.flush()
-        return _Run(req, self)
+        return (ScriptProcess if merge else _Run)(req, self)
 
     def close(self):
         if self.proc.poll() is None:
@@ -238,12 +247,45 @@ class _Run:
                 pass
 
     def output(self):
+        """``(stdout, stderr)`` once it exited (``stderr`` None when it
+        went to stdout)."""
         texts = []
         for key in ('stdout', 'stderr'):
+            if key == 'stderr' and self.req['stderr'] == self.req['stdout']:
+                texts.append(None)
+                continue
             with open(self.req[key], errors='replace') as f:
                 texts.append(f.read())
             os.remove(self.req[key])
         return texts
+
+
+class _Output:
+    """``Popen.stdout`` of a forked run: ``read()`` waits for the exit."""
+
+    def __init__(self, run: 'ScriptProcess'):
+        self.run = run
+
+    def read(self) -> str:
+        return self.run.communicate()[0]
+
+
+class ScriptProcess(_Run):
+    """The part of ``subprocess.Popen(argv, stdout=PIPE,
+    stderr=STDOUT, text=True)`` the tests use: ``pid``, :meth:`poll`,
+    :meth:`wait`, :meth:`kill`, ``returncode``, :meth:`communicate` and
+    ``stdout.read()``."""
+
+    def __init__(self, req: dict, server: _Server):
+        super().__init__(req, server)
+        self.stdout = _Output(self)
+        self._text: Optional[str] = None
+
+    def communicate(self, timeout: Optional[float] = None):
+        if self._text is None:
+            self.wait(timeout)
+            self._text = self.output()[0]
+        return self._text, None
 
 
 #: at most this many servers per test process, one per import-time setting
@@ -304,3 +346,29 @@ def run_script(argv: List[str],
         raise
     out, err = run.output()
     return subprocess.CompletedProcess(argv, code, out, err)
+
+
+def start_script(argv: List[str],
+                 cwd: Optional[str] = None,
+                 env: Optional[Dict[str, str]] = None):
+    """``subprocess.Popen(argv, cwd=cwd, env=env, stdout=subprocess.PIPE,
+    stderr=subprocess.STDOUT, text=True)`` for ``argv = [python,
+    script.py, ...]``: a :class:`ScriptProcess` forked from the tool server
+    where the environment allows, else that ``Popen``."""
+    cwd = os.getcwd() if cwd is None else str(cwd)
+    env = dict(os.environ) if env is None else env
+    server = None
+    if len(argv) >= 2 and str(argv[1]).endswith('.py'):
+        server = _server_for(argv[0], env)
+    if server is None:
+        return subprocess.Popen(
+            argv,
+            cwd=cwd,
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True)
+    return server.submit([str(a) for a in argv[1:]],
+                         cwd,
+                         dict(env),
+                         merge=True)

@@ -18,7 +18,6 @@ import contextlib
 import multiprocessing as mp
 import os
 import os.path as osp
-import subprocess
 import sys
 import time
 
@@ -28,6 +27,7 @@ import torch
 
 from sscp_plugin.apis.pseudo_label_job import OutputLock
 from sscp_plugin.fileio import layout, read_scan
+from tests.helpers.tool_server import start_script
 from tests.helpers.toy_plugin import load_tool
 
 REPO = osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__))))
@@ -54,12 +54,8 @@ def _pseudo_args(root, out):
 
 
 def _tool(root, out):
-    return subprocess.Popen(
-        [sys.executable, TOOL] + _pseudo_args(root, out),
-        env=ENV,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True)
+    return start_script(
+        [sys.executable, TOOL] + _pseudo_args(root, out), env=ENV)
 
 
 @contextlib.contextmanager
@@ -275,13 +271,7 @@ def test_two_trainings_and_precompute_share_one_cache(tmp_path, request,
     precompute = load_tool('precompute_priors').main
 
     def popen(*args):
-        return subprocess.Popen(
-            tool_argv(*args),
-            cwd=str(tmp_path),
-            env=env,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True)
+        return start_script(tool_argv(*args), str(tmp_path), env)
 
     assert precompute([
         tiny, '--cache-dir',
@@ -328,12 +318,8 @@ def _gt_args(root, out):
 
 
 def _gt_tool(root, out):
-    return subprocess.Popen(
-        [sys.executable, GT_TOOL] + _gt_args(root, out),
-        env=ENV,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True)
+    return start_script(
+        [sys.executable, GT_TOOL] + _gt_args(root, out), env=ENV)
 
 
 def _voxels(out):
