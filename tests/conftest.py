@@ -42,15 +42,6 @@ REAL_ROOT = next(
     osp.normpath(_CANDIDATES[1]))
 
 
-def pytest_collection_modifyitems(config, items):
-    """Modules with a ``slow`` test run first (order kept otherwise): under
-    ``-n 2 --dist loadfile`` the long modules then start early and the
-    short ones fill in beside them, instead of a long one running alone at
-    the end."""
-    slow = {item.path for item in items if item.get_closest_marker('slow')}
-    items.sort(key=lambda item: item.path not in slow)
-
-
 @pytest.fixture(scope='session')
 def real_root() -> str:
     """Root of the real sample tree (``sequences/00``), or skip the test
