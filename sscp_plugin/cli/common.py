@@ -1,7 +1,8 @@
 """What ``sscp-train`` and ``sscp-test`` share: the runner options, loading
 the config with them, the default work dir, building the Runner
 (:class:`~sscp_plugin.engine.SSCRunner` unless the config sets
-``runner_type``) and turning a refused checkpoint into one line and exit 1."""
+``runner_type``) and turning a missing config or a refused checkpoint into
+one line and exit 1."""
 import argparse
 import os
 import os.path as osp
@@ -11,7 +12,7 @@ from typing import Callable, List, Optional
 from mmengine.config import Config, DictAction
 from mmengine.runner import Runner
 
-from sscp_plugin.cli.configs import resolve_config
+from sscp_plugin.cli.configs import ConfigNotFoundError, resolve_config
 from sscp_plugin.engine import SSCRunner
 from sscp_plugin.registry import RUNNERS
 from sscp_plugin.utils import CheckpointLoadError, registry_hint
@@ -82,19 +83,21 @@ def build_runner(cfg: Config) -> Runner:
 
 def run_console(main: Callable[[Optional[List[str]]], object],
                 argv: Optional[List[str]] = None) -> int:
-    """Run a CLI ``main``; a checkpoint it cannot load ends it with the
-    one-line reason on stderr and exit status 1 (no traceback).
+    """Run a CLI ``main``; a config it cannot find or a checkpoint it cannot
+    load ends it with the one-line reason on stderr and exit status 1 (no
+    traceback).
 
     Args:
         main: ``sscp_plugin.cli.{train,test}.main``.
         argv: Arguments (default ``sys.argv[1:]``).
 
     Returns:
-        0, or 1 after a :class:`~sscp_plugin.utils.CheckpointLoadError`.
+        0, or 1 after a :class:`~sscp_plugin.cli.configs.ConfigNotFoundError`
+        or a :class:`~sscp_plugin.utils.CheckpointLoadError`.
     """
     try:
         main(argv)
-    except CheckpointLoadError as e:
+    except (ConfigNotFoundError, CheckpointLoadError) as e:
         print(f'error: {e}', file=sys.stderr)
         return 1
     return 0

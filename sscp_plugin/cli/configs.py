@@ -46,6 +46,11 @@ def _candidates(config: str, root: str) -> List[str]:
     return found
 
 
+class ConfigNotFoundError(FileNotFoundError):
+    """A config path that is neither a file nor in the config tree (the
+    message names every place looked at)."""
+
+
 def resolve_config(config: str, log: bool = True) -> str:
     """Resolve a config path given on the command line.
 
@@ -62,7 +67,8 @@ def resolve_config(config: str, log: bool = True) -> str:
         str: ``config`` itself, or the matching file under the config root.
 
     Raises:
-        FileNotFoundError: Neither ``config`` nor a packaged match exists.
+        ConfigNotFoundError: Neither ``config`` nor a packaged match exists
+            (a :class:`FileNotFoundError`).
     """
     if osp.isfile(config):
         return config
@@ -78,8 +84,8 @@ def resolve_config(config: str, log: bool = True) -> str:
                         logger='current')
                 return candidate
             tried.append(candidate)
-    raise FileNotFoundError(f'config {config!r} not found; looked for ' +
-                            ', '.join(dict.fromkeys(tried)))
+    raise ConfigNotFoundError(f'config {config!r} not found; looked for ' +
+                              ', '.join(dict.fromkeys(tried)))
 
 
 def main(argv: Optional[List[str]] = None) -> int:

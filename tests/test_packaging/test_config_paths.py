@@ -3,6 +3,7 @@ a path that exists is used as given; otherwise it is looked up in the
 project's config tree (``sscp_plugin/.mim/configs`` of a wheel, the
 checkout's ``configs/`` here), with or without a leading ``configs/``."""
 import os.path as osp
+import sys
 
 import pytest
 
@@ -67,3 +68,19 @@ def test_config_path_command(tmp_path, monkeypatch, capsys):
     out = capsys.readouterr().out.splitlines()
     assert out[0] == osp.join(REPO, 'configs', DEMO)
     assert 'not found' in out[1]
+
+
+@pytest.mark.parametrize('tool', ['train.py', 'test.py'])
+def test_tools_name_a_missing_config_in_one_line(tool, tmp_path):
+    """No traceback: the error line names the config and where it looked."""
+    from tests.helpers.tool_server import run_script
+    argv = [sys.executable, osp.join(REPO, 'tools', tool), 'no_such.py']
+    if tool == 'test.py':
+        argv.append('x.pth')
+    proc = run_script(argv, cwd=str(tmp_path))
+    assert proc.returncode == 1, proc.stdout + proc.stderr
+    assert 'Traceback' not in proc.stderr
+    assert proc.stderr.strip().splitlines()[-1] == (
+        "error: config 'no_such.py' not found; looked for "
+        f"{tmp_path / 'no_such.py'}, {osp.join(REPO, 'configs', 'no_such.py')}"
+    )
