@@ -11,6 +11,7 @@ build it unless the config sets ``runner_type``. The config's formatted
 text (yapf, ~0.6 s on 2 cores, wanted by every checkpoint save) is kept
 until the config changes.
 """
+import copy
 from typing import Callable, Optional, Sequence, Tuple, Union
 
 from mmengine.config import Config
@@ -90,6 +91,14 @@ class SSCRunner(Runner):
     """
 
     def __init__(self, *args, **kwargs) -> None:
+        cfg = kwargs.get('cfg')
+        if type(cfg) is Config:
+            # before mmengine's __init__: it logs, dumps and hands the text
+            # to the visualizer (three formattings); its deep copy keeps
+            # the class. A shallow copy: the caller's object stays as it is
+            cfg = copy.copy(cfg)
+            object.__setattr__(cfg, '__class__', _TextCachedConfig)
+            kwargs['cfg'] = cfg
         super().__init__(*args, **kwargs)
         if type(self.cfg) is Config:  # its own deep copy
             object.__setattr__(self.cfg, '__class__', _TextCachedConfig)

@@ -66,9 +66,10 @@ def test_the_cli_builds_an_ssc_runner(toy_dir):
 
 
 def test_config_text_is_formatted_once_per_content(toy_dir, monkeypatch):
-    """Checkpoint saves reuse the formatted config text; a changed config
-    is formatted again, and the text is mmengine's own."""
-    runner = _runner(write_release_toy(toy_dir), toy_dir / 'a')
+    """Building the runner (mmengine logs, dumps and visualizes the text)
+    and checkpoint saves reuse the formatted config text; a changed config
+    is formatted again, and the text is mmengine's own; the caller's config
+    object is left as it was."""
     calls = []
     original = Config.pretty_text.fget
 
@@ -77,16 +78,21 @@ def test_config_text_is_formatted_once_per_content(toy_dir, monkeypatch):
         return original(self)
 
     monkeypatch.setattr(Config, 'pretty_text', property(counting))
+    given = Config.fromfile(write_release_toy(toy_dir))
+    given.work_dir = str(toy_dir / 'a')
+    runner = cli_common.build_runner(given)
+    assert type(given) is Config
+    assert len(calls) == 1, 'the text was formatted %d times' % len(calls)
     plain = Config(runner.cfg.to_dict(), filename=runner.cfg.filename)
     expected = plain.pretty_text
     calls.clear()
     assert runner.cfg.pretty_text == expected
     assert runner.cfg.pretty_text == expected
-    assert len(calls) == 1
+    assert len(calls) == 0
     runner.cfg.work_dir = str(toy_dir / 'b')  # mmengine edits it in place
     assert "work_dir='" + str(toy_dir / 'b') in runner.cfg.pretty_text.replace(
         ' ', '')
-    assert len(calls) == 2
+    assert len(calls) == 1
     runner.save_checkpoint(
         str(toy_dir),
         'x.pth',
@@ -97,7 +103,7 @@ def test_config_text_is_formatted_once_per_content(toy_dir, monkeypatch):
         'y.pth',
         save_optimizer=False,
         save_param_scheduler=False)
-    assert len(calls) == 2
+    assert len(calls) == 1
     saved = torch.load(str(toy_dir / 'y.pth'), weights_only=False)
     assert saved['meta']['cfg'] == runner.cfg.pretty_text
 
