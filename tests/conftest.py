@@ -30,6 +30,17 @@ def _share_cores_between_workers() -> None:
 
 _share_cores_between_workers()
 
+
+def _huge_pages_for_large_tensors() -> None:
+    # torch reads it at its first allocation: before any test module imports
+    # it. Fresh 4 KiB pages of the full-grid tensors cost page faults: on
+    # the 2-core VM a ReLU of a new 1.2 GB tensor 0.95 s, 0.18 s with it
+    # (docs/testing.md, "Huge pages"); results are bit-identical
+    os.environ.setdefault('THP_MEM_ALLOC_ENABLE', '1')
+
+
+_huge_pages_for_large_tensors()
+
 _HERE = osp.dirname(osp.abspath(__file__))
 _CANDIDATES = [
     os.environ.get('SSCP_REAL_SAMPLE', ''),

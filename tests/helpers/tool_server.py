@@ -3,8 +3,9 @@
 A fresh interpreter spends ~5 s importing torch, mmengine and the plugin
 before a tool does anything, and ~2 s exiting; the suite runs well over a
 hundred tool scripts. :func:`run_script` forks each of them instead from a
-per-worker server that imported those once (and ran nothing: no thread, no
-numba kernel, no torch op) and runs the script as ``__main__`` there: its
+per-worker server that imported those once (and ran nothing of them: no
+thread, no kernel of the plugin, no torch op; numba's compiler is set up on
+a throw-away function) and runs the script as ``__main__`` there: its
 own argv, cwd, environment, ``sys.path`` (script directory, ``PYTHONPATH``
 entries, the rest), stdout / stderr files and exit status, a SIGKILL
 (kill-anywhere's) reported as ``-9`` like ``subprocess``.
@@ -29,14 +30,18 @@ from typing import Dict, List, Optional
 
 from tests._switches import fresh_interpreters
 
-#: What the server imports once (what tools/train.py and test.py import).
+#: What the server imports once: what tools/train.py and test.py import,
+#: and what a Runner imports when it runs (pyplot: the Visualizer;
+#: torch._dynamo: torch's optimizers, 0.8 s).
 PRELOAD = ('torch', 'numpy', 'mmengine.runner', 'sscp_plugin',
-           'sscp_plugin.cli.train', 'sscp_plugin.cli.test')
+           'sscp_plugin.cli.train', 'sscp_plugin.cli.test',
+           'matplotlib.pyplot', 'torch._dynamo')
 #: Variables read when those modules load: a different value needs a fresh
 #: interpreter.
 IMPORT_TIME_PREFIXES = ('OMP_', 'MKL_', 'KMP_', 'GOMP_', 'OPENBLAS_', 'NUMBA_',
                         'TORCH', 'PYTORCH_', 'CUDA_', 'LD_', 'MALLOC_',
-                        'PYTHON', 'SPCONV_', 'NUMEXPR_')
+                        'PYTHON', 'SPCONV_', 'NUMEXPR_', 'THP_', 'MPL',
+                        'DISPLAY')
 _NOT_IMPORT_TIME = ('PYTHONPATH', )
 
 _SERVER = r'''
@@ -47,6 +52,8 @@ base_path = [p for p in sys.path if p not in
 import importlib
 for name in json.loads(sys.argv[1]):
     importlib.import_module(name)
+import numba, numpy  # the compiler's one-time set-up (~0.5 s), once:
+numba.njit(lambda a: a.sum())(numpy.zeros(2))  # a throw-away function
 import threading
 if threading.active_count() != 1 or len(os.listdir('/proc/self/task')) != 1:
     sys.exit(0)  # a thread started at import (a BLAS pool): cannot fork
