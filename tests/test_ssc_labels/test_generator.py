@@ -2,7 +2,6 @@
 rules, the real sample's release files, and bad inputs."""
 import os
 import os.path as osp
-import subprocess
 import sys
 
 import numpy as np
@@ -16,6 +15,7 @@ from sscp_plugin.ssc_labels import (ScanSequence, VoxelizerRules, invalid_grid,
                                     make_ssc_labels, occlusion_grid, shift_v10,
                                     vote_labels, voxelize_frame)
 from sscp_plugin.ssc_labels.generator import _inv_f32
+from tests.helpers.tool_server import run_script
 from tests.test_ssc_labels import reference_voxelizer as ref
 
 REPO = osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__))))
@@ -394,10 +394,8 @@ def test_check_dataset_detects_the_layout_we_wrote(real_root, tmp_path):
         res = _run(real_root, '--sequences', '00', '--frames', '0', '--out',
                    out, '--layout', name, '--link-inputs')
         assert res.returncode == 0, res.stderr
-        res = subprocess.run(
+        res = run_script(
             [sys.executable, check, out, '--sequences', '00', '--no-progress'],
-            capture_output=True,
-            text=True,
             timeout=300)
         assert res.returncode == 0, res.stdout + res.stderr
         assert f'Detected voxel z_offset: {offset}' in res.stdout, res.stdout
@@ -406,10 +404,8 @@ def test_check_dataset_detects_the_layout_we_wrote(real_root, tmp_path):
 # --------------------------------------------------------------------------- #
 # bad inputs (the reliability catalogue)
 def _run(*args):
-    return subprocess.run([sys.executable, TOOL, *args, '--no-progress'],
-                          capture_output=True,
-                          text=True,
-                          timeout=300)
+    return run_script([sys.executable, TOOL, *args, '--no-progress'],
+                      timeout=300)
 
 
 def _broken(tmp_path, how):

@@ -8,8 +8,8 @@ scored by ``evaluate_point_predictions``; resume, ``--overwrite``, the
 settings manifest, checkpoint layouts, data errors, the rank split, and a
 run SIGKILLed after its first file that leaves no partial file and
 completes on a rerun. Most runs call the tool's ``main`` in-process (a
-fresh interpreter costs ~5 s of imports); the kill and the torchrun run
-are subprocesses.
+fresh interpreter costs ~5 s of imports); the killed run is forked from
+the tool server, the torchrun run is a subprocess.
 """
 import contextlib
 import importlib.util
@@ -37,6 +37,7 @@ from sscp_plugin.models.waffleiron import load_segmentor_checkpoint
 from sscp_plugin.registry import MODELS, build_in_scope
 from tests._switches import slow_requested
 from tests.helpers.tiny_demo import free_port
+from tests.helpers.tool_server import start_script
 
 REPO = osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__))))
 TOOL = osp.join(REPO, 'tools', 'make_pseudo_labels.py')
@@ -342,22 +343,19 @@ def test_sigkill_leaves_no_partial_file_and_rerun_completes(
     env['PYTHONPATH'] = os.pathsep.join(
         [REPO] + ([env['PYTHONPATH']] if env.get('PYTHONPATH') else []))
     # 8 votes per frame: ~1 s per frame, the kill lands before the end
-    proc = subprocess.Popen(
+    proc = start_script(
         [sys.executable, TOOL] + _args(demo, out, '--tta', '8', '--probs'),
-        env=env,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT)
+        env=env)
     try:
         deadline = time.monotonic() + 240
         while not (osp.isdir(folder)
                    and any(_LABEL.match(n) for n in os.listdir(folder))):
-            assert proc.poll() is None, proc.stdout.read().decode()[-3000:]
+            assert proc.poll() is None, proc.stdout.read()[-3000:]
             assert time.monotonic() < deadline, 'no output file in time'
             time.sleep(0.01)
         os.kill(proc.pid, signal.SIGKILL)
     finally:
         rc = proc.wait(timeout=60)
-        proc.stdout.close()
     assert rc == -signal.SIGKILL, 'the run ended before the kill'
     done = [n for n in os.listdir(folder) if _LABEL.match(n)]
     assert 1 <= len(done) < 3
