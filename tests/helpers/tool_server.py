@@ -315,6 +315,19 @@ def _server_for(executable: str, env: Dict[str, str]) -> Optional[_Server]:
         return server if server.alive() else None
 
 
+def _request(argv: List[str],
+             cwd: Optional[str] = None,
+             env: Optional[Dict[str, str]] = None):
+    """``(cwd, env, server)``: the defaults (this process's) and the server
+    that can fork ``argv`` (``[python, script.py, ...]``), or None."""
+    cwd = os.getcwd() if cwd is None else str(cwd)
+    env = dict(os.environ) if env is None else env
+    server = None
+    if len(argv) >= 2 and str(argv[1]).endswith('.py'):
+        server = _server_for(argv[0], env)
+    return cwd, env, server
+
+
 def run_script(argv: List[str],
                cwd: Optional[str] = None,
                env: Optional[Dict[str, str]] = None,
@@ -331,20 +344,16 @@ def run_script(argv: List[str],
     """
     if not (capture_output and text):
         raise ValueError('run_script captures text output only')
-    cwd = os.getcwd() if cwd is None else str(cwd)
-    env = dict(os.environ) if env is None else env
-    server = None
-    if len(argv) >= 2 and argv[1].endswith('.py'):
-        server = _server_for(argv[0], env)
+    cwd, env, server = _request(argv, cwd, env)
     if server is None:
         return subprocess.run(
             argv,
-            cwd=str(cwd),
+            cwd=cwd,
             env=env,
             capture_output=True,
             text=True,
             timeout=timeout)
-    run = server.submit([str(a) for a in argv[1:]], str(cwd), dict(env))
+    run = server.submit([str(a) for a in argv[1:]], cwd, dict(env))
     try:
         code = run.wait(timeout)
     except subprocess.TimeoutExpired:
@@ -362,11 +371,7 @@ def start_script(argv: List[str],
     stderr=subprocess.STDOUT, text=True)`` for ``argv = [python,
     script.py, ...]``: a :class:`ScriptProcess` forked from the tool server
     where the environment allows, else that ``Popen``."""
-    cwd = os.getcwd() if cwd is None else str(cwd)
-    env = dict(os.environ) if env is None else env
-    server = None
-    if len(argv) >= 2 and str(argv[1]).endswith('.py'):
-        server = _server_for(argv[0], env)
+    cwd, env, server = _request(argv, cwd, env)
     if server is None:
         return subprocess.Popen(
             argv,
