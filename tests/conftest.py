@@ -98,3 +98,11 @@ def tiny_reference(tmp_path_factory, request) -> dict:
     if os.environ.get('PYTEST_XDIST_WORKER'):
         base = base.parent  # shared by the workers of this run
     return shared_reference(base)
+
+
+def pytest_collection_finish(session):
+    # what collection imported (torch, mmengine, the plugin, the tests) lives
+    # for the whole run: full collections, mmengine's one per dataset build
+    # included (0.2 s over ~400k objects), and forked children skip it
+    import gc
+    gc.freeze()

@@ -57,6 +57,8 @@ numba.njit(lambda a: a.sum())(numpy.zeros(2))  # a throw-away function
 import threading
 if threading.active_count() != 1 or len(os.listdir('/proc/self/task')) != 1:
     sys.exit(0)  # a thread started at import (a BLAS pool): cannot fork
+import gc  # the preloaded heap is permanent: a child's collections skip
+gc.freeze()  # it instead of writing its pages (copy-on-write faults)
 open(sys.argv[2], 'w').close()  # ready
 import signal
 signal.signal(signal.SIGCHLD, signal.SIG_IGN)  # reap the waiters
