@@ -6,6 +6,7 @@ markers fall in layer 1 and a voxel is ``(floor(x / 0.2), floor((y + 2) /
 0.2), 1)``. Trees are written with the fileio writers; ``Tr`` is KITTI's
 axis swap (velodyne -> camera) so the pose chain is exercised.
 """
+import functools
 import os
 import os.path as osp
 
@@ -337,31 +338,54 @@ def old_past_scans(root,
     """The pre-fusion reading and moving of the past scans (the oracle's
     input): read, filter, ``xyz.astype(float64) @ R.T + T``; with ``cell``
     also the ray-casting subset: the first return of every ``cell`` cube of
-    the scan's own frame (``np.unique`` on the floored coordinates)."""
-    poses = read_poses(layout.poses_path(root, seq))
-    tr = read_calib(layout.calib_path(root, seq))['Tr']
+    the scan's own frame (:func:`_own_frame_scan`)."""
+    poses, tr = _poses_and_tr(root, seq)
     pp, rr, oo = [], [], []
     for fid in frames:
-        scan = read_scan(layout.scan_path(root, seq, fid))
-        if moving == 'labels':
-            raw = read_point_labels(layout.point_label_path(root, seq, fid))
-            scan = scan[~np.isin(raw, mf_mod.MOVING_RAW)]
-        if max_past_points is not None and len(scan) > max_past_points:
-            scan = scan[np.linspace(0,
-                                    len(scan) - 1,
-                                    max_past_points).astype(np.int64)]
+        xyz, first = _own_frame_scan(root, seq, fid, moving, max_past_points,
+                                     cell)
         T = velo_past_to_current(poses[t], poses[int(fid)], tr)
-        xyz = scan[:, :3].astype(np.float64)
         moved = xyz @ T[:3, :3].T + T[:3, 3]
         pp.append(moved)
         if cell is not None:
-            _, first = np.unique(
-                np.floor(xyz / cell), axis=0, return_index=True)
-            rr.append(moved[np.sort(first)])
+            rr.append(moved[first])
         oo.append(T[:3, 3].copy())
     if cell is not None:
         return pp, oo, rr
     return pp, oo
+
+
+@functools.lru_cache(maxsize=4)
+def _poses_and_tr(root, seq):
+    return (read_poses(layout.poses_path(root, seq)),
+            read_calib(layout.calib_path(root, seq))['Tr'])
+
+
+# a past scan serves the next K frames: read, filter and subset it once
+@functools.lru_cache(maxsize=16)
+def _own_frame_scan(root, seq, fid, moving, max_past_points, cell):
+    """A past scan in its own frame, filtered (float64 xyz), and with
+    ``cell`` the sorted indices of the first return of every ``cell`` cube
+    (``np.unique`` of the floored coordinates, packed into one int64 key:
+    the same first rows as ``np.unique(axis=0)``, without its slow row
+    sort)."""
+    scan = read_scan(layout.scan_path(root, seq, fid))
+    if moving == 'labels':
+        raw = read_point_labels(layout.point_label_path(root, seq, fid))
+        scan = scan[~np.isin(raw, mf_mod.MOVING_RAW)]
+    if max_past_points is not None and len(scan) > max_past_points:
+        scan = scan[np.linspace(0,
+                                len(scan) - 1,
+                                max_past_points).astype(np.int64)]
+    xyz = scan[:, :3].astype(np.float64)
+    first = None
+    if cell is not None:
+        q = np.floor(xyz / cell).astype(np.int64)
+        q -= q.min(axis=0)
+        assert (q < 1 << 21).all()  # the packing below is one-to-one
+        key = (q[:, 0] << 42) | (q[:, 1] << 21) | q[:, 2]
+        first = np.sort(np.unique(key, return_index=True)[1])
+    return xyz, first
 
 
 def past_free_with_ray_subset(pp, oo, rr, grid, margin):
