@@ -121,14 +121,22 @@ def test_fresh_interpreter_when_it_must(script, tmp_path, monkeypatch, why):
 def test_no_fork_once_an_import_started_a_thread(script, tmp_path,
                                                  monkeypatch):
     """Without one thread, numpy's OpenBLAS pool starts at import: that
-    server stops at once and the run is a fresh interpreter."""
-    monkeypatch.setattr(tool_server, 'MAX_SERVERS', 99)
+    server stops at once and the run is a fresh interpreter; the slot it
+    took is free again for the next setting."""
+    # the refusing server stays out of the worker's list after the test
+    monkeypatch.setattr(tool_server, '_servers', list(tool_server._servers))
+    monkeypatch.setattr(tool_server, 'MAX_SERVERS',
+                        len(tool_server._servers) + 1)
     env = _env(tmp_path, 'blas')
     for key in ('OMP_NUM_THREADS', 'MKL_NUM_THREADS', 'OPENBLAS_NUM_THREADS'):
         env.pop(key, None)
     proc = run_script([sys.executable, str(script), 'ok'], str(tmp_path), env)
     assert proc.returncode == 0, proc.stderr
     assert _report(proc)['preloaded'] is False
+    env = _env(tmp_path, 'next', NUMBA_NUM_THREADS='1')
+    proc = run_script([sys.executable, str(script), 'ok'], str(tmp_path), env)
+    assert proc.returncode == 0, proc.stderr
+    assert _report(proc)['preloaded'] is True
 
 
 def test_start_script_is_a_popen_with_merged_output(script, tmp_path):

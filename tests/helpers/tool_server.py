@@ -307,6 +307,8 @@ def _server_for(executable: str, env: Dict[str, str]) -> Optional[_Server]:
     if fresh_interpreters() or not sys.platform.startswith('linux'):
         return None
     with _servers_lock:
+        # a server that refused to serve (or died) frees its slot
+        _servers[:] = [s for s in _servers if s.proc.poll() is None]
         for server in _servers:
             if server.accepts(executable, env):
                 return server if server.alive() else None
