@@ -4,6 +4,7 @@ the config with them, the default work dir, building the Runner
 ``runner_type``) and turning a missing config or a refused checkpoint into
 one line and exit 1."""
 import argparse
+import gc
 import os
 import os.path as osp
 import sys
@@ -95,6 +96,10 @@ def run_console(main: Callable[[Optional[List[str]]], object],
         0, or 1 after a :class:`~sscp_plugin.cli.configs.ConfigNotFoundError`
         or a :class:`~sscp_plugin.utils.CheckpointLoadError`.
     """
+    # what the imports built lives until exit: out of the collector's way
+    # (mmengine collects at every dataset build, 0.2 s over ~400k objects;
+    # the exit; forked dataloader workers would copy the pages it writes)
+    gc.freeze()
     try:
         main(argv)
     except (ConfigNotFoundError, CheckpointLoadError) as e:
