@@ -125,6 +125,7 @@ def test_no_fork_once_an_import_started_a_thread(script, tmp_path,
     took is free again for the next setting."""
     # the refusing server stays out of the worker's list after the test
     monkeypatch.setattr(tool_server, '_servers', list(tool_server._servers))
+    monkeypatch.setattr(tool_server, '_refused', [])
     monkeypatch.setattr(tool_server, 'MAX_SERVERS',
                         len(tool_server._servers) + 1)
     env = _env(tmp_path, 'blas')
@@ -133,6 +134,7 @@ def test_no_fork_once_an_import_started_a_thread(script, tmp_path,
     proc = run_script([sys.executable, str(script), 'ok'], str(tmp_path), env)
     assert proc.returncode == 0, proc.stderr
     assert _report(proc)['preloaded'] is False
+    assert tool_server._refused  # not started again for the next such run
     env = _env(tmp_path, 'next', NUMBA_NUM_THREADS='1')
     proc = run_script([sys.executable, str(script), 'ok'], str(tmp_path), env)
     assert proc.returncode == 0, proc.stderr

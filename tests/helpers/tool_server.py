@@ -300,6 +300,9 @@ class ScriptProcess(_Run):
 #: at most this many servers per test process, one per import-time setting
 MAX_SERVERS = 2
 _servers: List[_Server] = []
+#: import-time settings whose server refused to serve: never retried, and
+#: out of the count (a refusing server exits)
+_refused: List[Dict[str, str]] = []
 _servers_lock = threading.Lock()
 
 
@@ -307,16 +310,23 @@ def _server_for(executable: str, env: Dict[str, str]) -> Optional[_Server]:
     if fresh_interpreters() or not sys.platform.startswith('linux'):
         return None
     with _servers_lock:
-        # a server that refused to serve (or died) frees its slot
-        _servers[:] = [s for s in _servers if s.proc.poll() is None]
+        if _import_time_env(env) in _refused:
+            return None
         for server in _servers:
             if server.accepts(executable, env):
-                return server if server.alive() else None
+                if server.alive():
+                    return server
+                _servers.remove(server)  # it frees its slot
+                _refused.append(_import_time_env(server.env))
+                return None
         if executable != sys.executable or len(_servers) >= MAX_SERVERS:
             return None  # a fresh interpreter
         server = _Server(env)
-        _servers.append(server)
-        return server if server.alive() else None
+        if server.alive():
+            _servers.append(server)
+            return server
+        _refused.append(_import_time_env(env))
+        return None
 
 
 def _request(argv: List[str],
