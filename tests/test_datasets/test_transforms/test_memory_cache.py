@@ -9,7 +9,7 @@ from mmengine.config import Config
 
 from sscp_plugin.datasets import SemanticKittiSSCDataset
 from sscp_plugin.datasets.transforms import CacheInMemory
-from sscp_plugin.registry import TRANSFORMS
+from sscp_plugin.registry import TRANSFORMS, build_in_scope
 from tests.helpers.tiny_demo import DEMO_CFG, make_demo
 
 
@@ -101,7 +101,10 @@ def test_refuses_bad_arguments():
 
 
 def test_registered_and_builds_configs():
-    t = TRANSFORMS.build(
+    # in the sscp scope whatever scope is current (a bare type resolves in
+    # the current default scope: once, in CI, another test's 'mmengine')
+    t = build_in_scope(
+        TRANSFORMS,
         dict(
             type='CacheInMemory',
             transforms=[dict(type='LoadLidarScan')],
