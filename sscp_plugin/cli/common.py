@@ -98,7 +98,9 @@ def run_console(main: Callable[[Optional[List[str]]], object],
     """
     # what the imports built lives until exit: out of the collector's way
     # (mmengine collects at every dataset build, 0.2 s over ~400k objects;
-    # the exit; forked dataloader workers would copy the pages it writes)
+    # the exit; forked dataloader workers would copy the pages it writes).
+    # One collection first: no garbage of an in-process caller is kept
+    gc.collect()
     gc.freeze()
     try:
         main(argv)
